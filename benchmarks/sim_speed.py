@@ -1,0 +1,58 @@
+"""Simulator steps/s per task with a random policy (single env, as the algorithms use it).
+
+Run: .venv/bin/python benchmarks/sim_speed.py [--steps 5000]
+Prints a markdown table: raw env.step throughput, and throughput including reward_fn and
+termination_fn on the same transitions batched afterwards (their cost per transition).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+import mbpge
+
+warnings.filterwarnings("ignore")
+
+
+def measure(name: str, steps: int, seed: int = 0) -> tuple[float, float]:
+    task = mbpge.make_task(name)
+    env = task.make_env(seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(task.action_low, task.action_high, size=(steps, task.act_dim))
+    obs, _ = env.reset(seed=seed)
+    o, no = np.empty((steps, task.obs_dim)), np.empty((steps, task.obs_dim))
+    t0 = time.perf_counter()
+    for i in range(steps):
+        o[i] = obs
+        obs, _, term, trunc, _ = env.step(actions[i])
+        no[i] = obs
+        if term or trunc:
+            obs, _ = env.reset()
+    sim = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    batch = 1000
+    for i in range(0, steps, batch):
+        task.reward_fn(o[i : i + batch], actions[i : i + batch], no[i : i + batch])
+        task.termination_fn(no[i : i + batch])
+    fn = time.perf_counter() - t0
+    env.close()
+    return steps / sim, steps / fn
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--steps", type=int, default=5000)
+    args = parser.parse_args()
+    print("| task | env steps/s (random actions, incl. resets) | reward+termination fn, transitions/s (batches of 1000) |")
+    print("|---|---|---|")
+    for name in ["Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant"]:
+        sim, fn = measure(name, args.steps)
+        print(f"| {name} | {sim:,.0f} | {fn:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()

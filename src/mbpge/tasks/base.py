@@ -1,0 +1,186 @@
+"""Task = Gymnasium env factory + reward and termination computed from observations.
+
+Model-based RL scores imagined transitions with the task's own reward and termination, so both
+must be functions of observations (and actions) only, batched over any leading shape, for numpy
+arrays and torch tensors alike (paper, Appendix A.1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+Array = np.ndarray | torch.Tensor
+RewardFn = Callable[[Array, Array, Array], Array]
+TerminationFn = Callable[[Array], Array]
+
+DEFAULT_HORIZON = 200
+
+
+def isfinite(x: Array) -> Array:
+    """Elementwise finiteness for numpy or torch."""
+    return torch.isfinite(x) if isinstance(x, torch.Tensor) else np.isfinite(x)
+
+
+def _check_array(name: str, x: Any, dim: int, expected_dim_name: str) -> None:
+    if not isinstance(x, np.ndarray | torch.Tensor):
+        raise TypeError(f"{name} must be a numpy array or a torch tensor, got {type(x).__name__}")
+    floating = (
+        x.is_floating_point()
+        if isinstance(x, torch.Tensor)
+        else np.issubdtype(x.dtype, np.floating)
+    )
+    if not floating:
+        raise TypeError(f"{name} must have a floating dtype (float32/float64), got {x.dtype}")
+    if x.ndim < 1 or x.shape[-1] != dim:
+        raise ValueError(
+            f"{name} must have shape [..., {dim}] ({expected_dim_name}), got {tuple(x.shape)}"
+        )
+
+
+@dataclass
+class Task:
+    """One environment of the library: how to build it and how to score observations.
+
+    ``reward_fn(obs, action, next_obs)`` and ``termination_fn(next_obs)`` accept any leading batch
+    shape and return arrays of that leading shape (float reward, bool termination), in the array
+    library of their inputs. Inputs are validated (type, dtype, last dimension) before any work.
+    """
+
+    name: str
+    env_id: str
+    obs_dim: int
+    act_dim: int
+    dt: float
+    horizon: int
+    raw_reward_fn: RewardFn = field(repr=False)
+    raw_termination_fn: TerminationFn = field(repr=False)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    action_low: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    action_high: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    notes: str = ""
+
+    def make_env(self, seed: int | None = None) -> gym.Env:
+        """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked."""
+        env = gym.make(self.env_id, max_episode_steps=self.horizon, **self.env_kwargs)
+        if seed is not None:
+            env.reset(seed=seed)
+            env.action_space.seed(seed)
+        return env
+
+    def reward_fn(self, obs: Array, action: Array, next_obs: Array) -> Array:
+        """Reward of the transition ``obs --action--> next_obs``, batched."""
+        _check_array("obs", obs, self.obs_dim, f"obs_dim of {self.name}")
+        _check_array("action", action, self.act_dim, f"act_dim of {self.name}")
+        _check_array("next_obs", next_obs, self.obs_dim, f"obs_dim of {self.name}")
+        if not (type(obs) is type(action) is type(next_obs)):
+            raise TypeError(
+                "obs, action and next_obs must all be numpy arrays or all torch tensors"
+            )
+        if not (obs.shape[:-1] == action.shape[:-1] == next_obs.shape[:-1]):
+            raise ValueError(
+                "obs, action and next_obs must share their leading shape, got "
+                f"{tuple(obs.shape)}, {tuple(action.shape)}, {tuple(next_obs.shape)}"
+            )
+        return self.raw_reward_fn(obs, action, next_obs)
+
+    def termination_fn(self, next_obs: Array) -> Array:
+        """True where ``next_obs`` ends the episode (early termination), batched."""
+        _check_array("next_obs", next_obs, self.obs_dim, f"obs_dim of {self.name}")
+        return self.raw_termination_fn(next_obs)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """What :func:`register_task` stores; :func:`make_task` turns it into a :class:`Task`."""
+
+    env_id: str
+    reward_fn: RewardFn
+    termination_fn: TerminationFn
+    env_kwargs: dict[str, Any]
+    notes: str = ""
+
+
+_REGISTRY: dict[str, TaskSpec] = {}
+
+
+def register_task(
+    name: str,
+    env_id: str,
+    reward_fn: RewardFn,
+    termination_fn: TerminationFn | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    notes: str = "",
+    overwrite: bool = False,
+) -> None:
+    """Register a Gymnasium env (by its registered id) under ``name`` for :func:`make_task`.
+
+    ``reward_fn(obs, action, next_obs)`` and ``termination_fn(next_obs)`` must be batched over
+    leading dimensions and work for numpy and torch inputs; ``termination_fn=None`` means the
+    task never terminates early (only the horizon truncates it).
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError("task name must be a non-empty string")
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"task {name!r} is already registered; pass overwrite=True to replace it")
+    if env_id not in gym.registry:
+        raise ValueError(
+            f"env_id {env_id!r} is not a registered Gymnasium environment; register it with "
+            "gymnasium.register(...) first"
+        )
+    if not callable(reward_fn):
+        raise TypeError("reward_fn must be callable: reward_fn(obs, action, next_obs)")
+    if termination_fn is None:
+        termination_fn = never_terminates
+    _REGISTRY[name] = TaskSpec(env_id, reward_fn, termination_fn, dict(env_kwargs or {}), notes)
+
+
+def never_terminates(next_obs: Array) -> Array:
+    """Termination function of tasks without early termination."""
+    if isinstance(next_obs, torch.Tensor):
+        return torch.zeros(next_obs.shape[:-1], dtype=torch.bool, device=next_obs.device)
+    return np.zeros(next_obs.shape[:-1], dtype=bool)
+
+
+def available_tasks() -> list[str]:
+    """Names accepted by :func:`make_task`."""
+    return sorted(_REGISTRY)
+
+
+def make_task(name: str, horizon: int = DEFAULT_HORIZON) -> Task:
+    """Build the registered task ``name`` with episodes truncated at ``horizon`` steps."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}")
+    if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
+        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+    spec = _REGISTRY[name]
+    env = gym.make(spec.env_id, **spec.env_kwargs)
+    try:
+        obs_space, act_space = env.observation_space, env.action_space
+        if not (isinstance(obs_space, gym.spaces.Box) and isinstance(act_space, gym.spaces.Box)):
+            raise TypeError(
+                f"task {name!r}: only Box observation and action spaces are supported, got "
+                f"{obs_space} and {act_space}"
+            )
+        dt = float(getattr(env.unwrapped, "dt", 1.0))
+        return Task(
+            name=name,
+            env_id=spec.env_id,
+            obs_dim=int(np.prod(obs_space.shape)),
+            act_dim=int(np.prod(act_space.shape)),
+            dt=dt,
+            horizon=horizon,
+            raw_reward_fn=spec.reward_fn,
+            raw_termination_fn=spec.termination_fn,
+            env_kwargs=dict(spec.env_kwargs),
+            action_low=np.asarray(act_space.low, dtype=np.float64),
+            action_high=np.asarray(act_space.high, dtype=np.float64),
+            notes=spec.notes,
+        )
+    finally:
+        env.close()
