@@ -47,7 +47,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=5000)
     args = parser.parse_args()
-    print("| task | env steps/s (random actions, incl. resets) | reward+termination fn, transitions/s (batches of 1000) |")
+    print(
+        "| task | env steps/s (random actions, incl. resets) "
+        "| reward+termination fn, transitions/s (batches of 1000) |"
+    )
     print("|---|---|---|")
     for name in ["Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant"]:
         sim, fn = measure(name, args.steps)

@@ -11,13 +11,14 @@ def main() -> None:
     task = mbpge.make_task("Hopper")
     env = task.make_env(seed=0)
     returns, ret = [], 0.0
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     while len(returns) < 10:
-        obs, r, term, trunc, _ = env.step(env.action_space.sample())
+        _, r, term, trunc, _ = env.step(env.action_space.sample())
         ret += r
         if term or trunc:
             returns.append(ret)
-            ret, (obs, _) = 0.0, env.reset()
+            ret = 0.0
+            env.reset()
     print(f"Hopper random policy, 10 episodes: mean return {np.mean(returns):.2f}")
 
 

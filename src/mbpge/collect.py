@@ -1,0 +1,70 @@
+"""Real collection: whole episodes in the simulator with the current policy.
+
+(Imagined trajectories on a learned model live in :mod:`mbpge.imagine`; the two never share a
+name: ``collect_real`` touches the simulator, ``imagine`` never does.)
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from mbpge.data import Trajectory
+from mbpge.nets import GaussianPolicy, NumpyPolicy
+
+
+def collect_real(
+    env: gym.Env,
+    policy: GaussianPolicy | NumpyPolicy,
+    rng: np.random.Generator,
+    n_trajectories: int | None = None,
+    min_steps: int | None = None,
+) -> list[Trajectory]:
+    """Roll out whole episodes until ``n_trajectories`` episodes or ``min_steps`` steps are done.
+
+    Exactly one of ``n_trajectories`` / ``min_steps`` must be given. An episode ends at the
+    simulator's termination (``terminated=True``) or at the env's time limit (``truncated=True``);
+    it is never cut in the middle, so ``min_steps`` is a lower bound. Actions are sampled
+    from the Gaussian policy with ``rng``, clipped to the action box for the simulator and stored
+    unclipped with their log-probabilities.
+    """
+    if (n_trajectories is None) == (min_steps is None):
+        raise ValueError("give exactly one of n_trajectories or min_steps")
+    if n_trajectories is not None and n_trajectories < 1:
+        raise ValueError(f"n_trajectories must be >= 1, got {n_trajectories}")
+    if min_steps is not None and min_steps < 1:
+        raise ValueError(f"min_steps must be >= 1, got {min_steps}")
+    if isinstance(policy, GaussianPolicy):
+        policy = policy.numpy_snapshot()
+    low, high = env.action_space.low, env.action_space.high
+    trajectories: list[Trajectory] = []
+    steps = 0
+    while (n_trajectories is not None and len(trajectories) < n_trajectories) or (
+        min_steps is not None and steps < min_steps
+    ):
+        trajectories.append(_episode(env, policy, rng, low, high))
+        steps += len(trajectories[-1])
+    return trajectories
+
+
+def _episode(env, policy: NumpyPolicy, rng, low, high) -> Trajectory:
+    obs, _ = env.reset()
+    observations, actions, rewards, log_probs = [obs], [], [], []
+    while True:
+        action, logp = policy.sample(obs, rng)
+        obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
+        observations.append(obs)
+        actions.append(action)
+        rewards.append(reward)
+        log_probs.append(logp)
+        if terminated or truncated:
+            break
+    return Trajectory(
+        observations=np.asarray(observations, dtype=np.float64),
+        actions=np.asarray(actions, dtype=np.float64),
+        rewards=np.asarray(rewards, dtype=np.float64),
+        log_probs=np.asarray(log_probs, dtype=np.float64),
+        terminated=bool(terminated),
+        truncated=bool(truncated and not terminated),
+        source="real",
+    )

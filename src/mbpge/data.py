@@ -1,0 +1,204 @@
+"""Trajectories from any source (real or imagined), their padded batch, and the dataset D.
+
+A :class:`Trajectory` is one whole episode piece ``s_0, a_0, r_0, ..., a_{T-1}, r_{T-1}, s_T``.
+:class:`TrajectoryBatch` pads many of them to ``[N, T_max]`` with a mask so that GAE and the
+losses run vectorised over trajectories of different lengths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+
+Source = Literal["real", "model"]
+
+
+@dataclass
+class Trajectory:
+    """One trajectory. ``observations`` has ``T + 1`` rows; the others have ``T``.
+
+    ``actions`` are the policy's samples (before clipping to the action box; the log-probability
+    is of these), ``terminated`` means ``s_T`` is terminal (no bootstrap), ``truncated`` means the
+    horizon cut it (bootstrap ``V(s_T)``).
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    log_probs: np.ndarray
+    terminated: bool
+    truncated: bool
+    source: Source = "real"
+
+    def __post_init__(self) -> None:
+        T = len(self.actions)
+        if T < 1:
+            raise ValueError("a trajectory needs at least one step")
+        if self.observations.shape[0] != T + 1:
+            raise ValueError(
+                f"observations must have T + 1 = {T + 1} rows, got {self.observations.shape[0]}"
+            )
+        if self.rewards.shape != (T,) or self.log_probs.shape != (T,):
+            raise ValueError(
+                f"rewards and log_probs must have shape ({T},), got "
+                f"{self.rewards.shape} and {self.log_probs.shape}"
+            )
+        if self.source not in ("real", "model"):
+            raise ValueError(f"source must be 'real' or 'model', got {self.source!r}")
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def total_return(self) -> float:
+        """Undiscounted return R(tau) = sum_t r_t (the quantity of eq. 16)."""
+        return float(self.rewards.sum())
+
+
+def pad_stack(arrays: list[np.ndarray], length: int) -> np.ndarray:
+    """Stack arrays of shape [T_i, ...] into [N, length, ...], zero padded."""
+    first = arrays[0]
+    out = np.zeros((len(arrays), length, *first.shape[1:]), dtype=first.dtype)
+    for i, a in enumerate(arrays):
+        out[i, : len(a)] = a
+    return out
+
+
+@dataclass
+class TrajectoryBatch:
+    """Padded, masked tensors of N trajectories (obs ``[N, T_max + 1, d]``, mask ``[N, T_max]``).
+
+    ``lengths[i]`` is the number of steps of trajectory i; ``bootstrap[i]`` is True when
+    ``V(s_T)`` must be used (not terminated).
+    """
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    log_probs: torch.Tensor
+    mask: torch.Tensor
+    lengths: torch.Tensor
+    bootstrap: torch.Tensor
+    is_real: torch.Tensor
+
+    @classmethod
+    def from_trajectories(
+        cls, trajectories: list[Trajectory], device: torch.device | str = "cpu"
+    ) -> TrajectoryBatch:
+        if not trajectories:
+            raise ValueError("cannot batch an empty list of trajectories")
+        lengths = np.array([len(t) for t in trajectories])
+        T = int(lengths.max())
+
+        def as_t(x: np.ndarray, dtype=torch.float32) -> torch.Tensor:
+            return torch.as_tensor(x, dtype=dtype, device=device)
+
+        mask = np.arange(T)[None, :] < lengths[:, None]
+        return cls(
+            obs=as_t(pad_stack([t.observations for t in trajectories], T + 1)),
+            actions=as_t(pad_stack([t.actions for t in trajectories], T)),
+            rewards=as_t(pad_stack([t.rewards for t in trajectories], T)),
+            log_probs=as_t(pad_stack([t.log_probs for t in trajectories], T)),
+            mask=as_t(mask, torch.bool),
+            lengths=as_t(lengths, torch.long),
+            bootstrap=as_t(np.array([not t.terminated for t in trajectories]), torch.bool),
+            is_real=as_t(np.array([t.source == "real" for t in trajectories]), torch.bool),
+        )
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.lengths.sum())
+
+
+def gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    mask: torch.Tensor,
+    lengths: torch.Tensor,
+    bootstrap: torch.Tensor,
+    gamma: float = 0.99,
+    lam: float = 0.95,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimation (Schulman et al. 2015b), vectorised over trajectories.
+
+    ``values`` is ``V(s_t)`` for ``t = 0..T_max`` (shape ``[N, T_max + 1]``). At ``t = T_i`` the
+    value is kept only where ``bootstrap`` (truncation) and zeroed at termination. Returns
+    ``(advantages, returns)`` of shape ``[N, T_max]``, zero outside the mask;
+    ``returns = advantages + V(s_t)`` are the value targets.
+    """
+    N, T = rewards.shape
+    idx = torch.arange(T + 1, device=values.device)
+    # V(s_{t+1}) with the terminal value zeroed and everything past the end zeroed
+    alive_next = (idx[None, :] < lengths[:, None]) | (
+        (idx[None, :] == lengths[:, None]) & bootstrap[:, None]
+    )
+    v = values * alive_next
+    deltas = (rewards + gamma * v[:, 1:] - values[:, :-1]) * mask
+    adv = torch.zeros_like(rewards)
+    running = torch.zeros(N, dtype=rewards.dtype, device=rewards.device)
+    gl = gamma * lam
+    for t in range(T - 1, -1, -1):
+        running = deltas[:, t] + gl * running * mask[:, t]
+        adv[:, t] = running
+    adv = adv * mask
+    return adv, (adv + values[:, :-1]) * mask
+
+
+class TransitionDataset:
+    """Dataset D of real trajectories kept whole, for fitting dynamics models.
+
+    Stores what a second-order model needs: ``(s_{t-1}, a_{t-1}, s_t, a_t, s_{t+1})`` rows for
+    ``t >= 1`` and the first transitions ``(s_0, a_0, s_1)`` separately, plus the initial states.
+    Actions are stored as the environment received them (clipped to the action box).
+    """
+
+    def __init__(self) -> None:
+        self.trajectories: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def add(self, trajectories: list[Trajectory], action_low, action_high) -> None:
+        for t in trajectories:
+            if t.source != "real":
+                raise ValueError("only real trajectories belong in the dataset D")
+            acts = np.clip(t.actions, action_low, action_high).astype(np.float32)
+            self.trajectories.append((t.observations.astype(np.float32), acts))
+
+    def __len__(self) -> int:
+        return sum(len(a) for _, a in self.trajectories)
+
+    @property
+    def n_trajectories(self) -> int:
+        return len(self.trajectories)
+
+    def initial_states(self) -> np.ndarray:
+        return np.stack([o[0] for o, _ in self.trajectories])
+
+    def first_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s_0, a_0, s_1) of every trajectory."""
+        s0 = np.stack([o[0] for o, _ in self.trajectories])
+        a0 = np.stack([a[0] for _, a in self.trajectories])
+        s1 = np.stack([o[1] for o, _ in self.trajectories])
+        return s0, a0, s1
+
+    def second_order(self) -> tuple[np.ndarray, ...]:
+        """(s_t, a_t, s_{t-1}, a_{t-1}, s_{t+1}) for every t >= 1 of every trajectory."""
+        parts = [
+            (o[1:-1], a[1:], o[:-2], a[:-1], o[2:]) for o, a in self.trajectories if len(a) >= 2
+        ]
+        if not parts:
+            raise ValueError("no trajectory has two steps; second-order data is empty")
+        return tuple(np.concatenate(col) for col in zip(*parts, strict=True))
+
+    def state_dict(self) -> dict:
+        return {
+            "observations": [torch.from_numpy(o) for o, _ in self.trajectories],
+            "actions": [torch.from_numpy(a) for _, a in self.trajectories],
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.trajectories = [
+            (o.numpy(), a.numpy())
+            for o, a in zip(state["observations"], state["actions"], strict=True)
+        ]

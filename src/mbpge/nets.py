@@ -1,0 +1,133 @@
+"""Policy and value networks (Appendix A.2, "Policy").
+
+``a ~ N(mu(s), sigma)`` with ``mu`` an MLP of two tanh layers of 128 units and ``sigma`` a
+state-independent vector initialised to 1; Xavier-initialised weights (Glorot & Bengio 2010).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def mlp(
+    in_dim: int,
+    out_dim: int,
+    hidden: tuple[int, ...],
+    activation: type[nn.Module] = nn.Tanh,
+    generator: torch.Generator | None = None,
+) -> nn.Sequential:
+    """An MLP with Xavier-uniform weights and zero biases."""
+    layers: list[nn.Module] = []
+    dims = (in_dim, *hidden)
+    for a, b in zip(dims[:-1], dims[1:], strict=True):
+        layers += [nn.Linear(a, b), activation()]
+    layers.append(nn.Linear(dims[-1], out_dim))
+    for m in layers:
+        if isinstance(m, nn.Linear):
+            nn.init.xavier_uniform_(m.weight, generator=generator)
+            nn.init.zeros_(m.bias)
+    return nn.Sequential(*layers)
+
+
+class GaussianPolicy(nn.Module):
+    """Diagonal Gaussian policy with a state-independent log standard deviation."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...] = (128, 128),
+        init_std: float = 1.0,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.mu = mlp(obs_dim, act_dim, hidden, nn.Tanh, generator)
+        self.log_std = nn.Parameter(torch.full((act_dim,), math.log(init_std)))
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean ``[..., act_dim]`` and log-std ``[act_dim]``."""
+        return self.mu(obs), self.log_std
+
+    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        mean, log_std = self(obs)
+        return gaussian_log_prob(actions, mean, log_std)
+
+    def sample(
+        self, obs: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One action per observation and its log-probability (no gradient)."""
+        with torch.no_grad():
+            mean, log_std = self(obs)
+            eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+            actions = mean + log_std.exp() * eps
+            logp = -0.5 * (eps * eps).sum(-1) - log_std.sum() - 0.5 * self.act_dim * LOG_2PI
+        return actions, logp
+
+    def entropy(self) -> torch.Tensor:
+        return (self.log_std + 0.5 * (1.0 + LOG_2PI)).sum()
+
+    def numpy_snapshot(self) -> NumpyPolicy:
+        """A frozen numpy copy for fast single-state acting in the simulator loop."""
+        linears = [m for m in self.mu if isinstance(m, nn.Linear)]
+        return NumpyPolicy(
+            [m.weight.detach().cpu().double().numpy().T.copy() for m in linears],
+            [m.bias.detach().cpu().double().numpy().copy() for m in linears],
+            self.log_std.detach().cpu().double().numpy().copy(),
+        )
+
+
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+def gaussian_log_prob(
+    actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
+) -> torch.Tensor:
+    z = (actions - mean) * torch.exp(-log_std)
+    return -0.5 * (z * z).sum(-1) - log_std.sum() - 0.5 * actions.shape[-1] * LOG_2PI
+
+
+class NumpyPolicy:
+    """The policy's tanh MLP in numpy (float64): torch's per-call overhead (~10 us per op) costs
+    more than the whole matmul for one 12-dimensional state, and the simulator loop acts one state
+    at a time. Log-probabilities for updates are recomputed in torch from the stored actions."""
+
+    def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray], log_std: np.ndarray):
+        self.weights, self.biases, self.log_std = weights, biases, log_std
+        self.std = np.exp(log_std)
+
+    def mean(self, obs: np.ndarray) -> np.ndarray:
+        h = obs
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ w + b
+            if i < last:
+                h = np.tanh(h)
+        return h
+
+    def sample(self, obs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Actions ``[..., act_dim]`` and their log-probabilities ``[...]``."""
+        mean = self.mean(obs)
+        eps = rng.standard_normal(mean.shape)
+        logp = -0.5 * (eps * eps).sum(-1) - self.log_std.sum() - 0.5 * len(self.std) * LOG_2PI
+        return mean + self.std * eps, logp
+
+
+class ValueNet(nn.Module):
+    """State-value function V(s): a tanh MLP (two layers of 128 units by default)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: tuple[int, ...] = (128, 128),
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        self.v = mlp(obs_dim, 1, hidden, nn.Tanh, generator)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.v(obs).squeeze(-1)
