@@ -1,8 +1,22 @@
 """mbpge: Model-Based Policy Gradient Enrichment and its comparison systems."""
 
 from mbpge import tasks
+from mbpge.algorithms import PPO, TRPO, PPOConfig, TRPOConfig
+from mbpge.collect import collect_real
+from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.tasks import make_task, register_task
 
 __version__ = "0.1.0"
 
-__all__ = ["make_task", "register_task", "tasks"]
+__all__ = [
+    "PPO",
+    "TRPO",
+    "PPOConfig",
+    "TRPOConfig",
+    "Trajectory",
+    "TrajectoryBatch",
+    "collect_real",
+    "make_task",
+    "register_task",
+    "tasks",
+]

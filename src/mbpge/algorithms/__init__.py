@@ -1,0 +1,17 @@
+"""Algorithms: PPO, TRPO (model-free) and the model-based ones built on them."""
+
+from mbpge.algorithms.base import ALGORITHMS, Algorithm, CheckpointError, ConfigError
+from mbpge.algorithms.ppo import PPO, PPOConfig, PPOLearner
+from mbpge.algorithms.trpo import TRPO, TRPOConfig
+
+__all__ = [
+    "ALGORITHMS",
+    "PPO",
+    "TRPO",
+    "Algorithm",
+    "CheckpointError",
+    "ConfigError",
+    "PPOConfig",
+    "PPOLearner",
+    "TRPOConfig",
+]

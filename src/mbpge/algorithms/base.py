@@ -1,0 +1,319 @@
+"""What every algorithm shares: construction, the learn loop, predict/evaluate, save/load.
+
+The user API follows Stable-Baselines3: ``Algo(task, config, seed).learn(total_steps)``,
+``predict(obs)``, ``evaluate(n_episodes)``, ``save(path)`` / ``Algo.load(path)``.
+``total_steps`` always counts real (simulator) steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from mbpge.nets import GaussianPolicy, ValueNet
+from mbpge.tasks import Task, make_task
+
+CHECKPOINT_FORMAT = 1
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field and what is allowed."""
+
+
+def check_config(config: Any, rules: dict[str, tuple[Callable[[Any], bool], str]]) -> None:
+    """Raise :class:`ConfigError` for the first field of ``config`` that breaks its rule."""
+    for name, (ok, allowed) in rules.items():
+        value = getattr(config, name)
+        if not ok(value):
+            raise ConfigError(
+                f"{type(config).__name__}.{name} = {value!r} is invalid; allowed: {allowed}"
+            )
+
+
+def positive_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 1
+
+
+def positive(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and x > 0
+
+
+def unit_interval(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
+
+
+def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
+    """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"unknown {cls.__name__} keys {unknown}; allowed keys: {', '.join(sorted(fields))}"
+        )
+    kwargs = {}
+    for k, v in values.items():
+        default = fields[k].default
+        kwargs[k] = tuple(v) if isinstance(default, tuple) and isinstance(v, list) else v
+    return cls(**kwargs)
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
+    """Write ``obj`` to ``path`` via a temp file in the same folder and an atomic rename, so a
+    crash mid-write never leaves a truncated file where the previous checkpoint was."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be read (truncated, corrupted, wrong format)."""
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``: tensors and plain containers only, so opening
+    a file never runs code from it."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises several types for truncated or hostile files
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} cannot be read safely ({type(e).__name__}: "
+            f"{str(e).splitlines()[0][:200]}); it is truncated, corrupted or not a checkpoint"
+        ) from e
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(
+            f"{str(path)!r} is not an mbpge checkpoint (format {CHECKPOINT_FORMAT})"
+        )
+    return state
+
+
+def _rng_state(gen: np.random.Generator) -> dict:
+    return gen.bit_generator.state
+
+
+def _set_rng_state(gen: np.random.Generator, state: dict) -> None:
+    gen.bit_generator.state = state
+
+
+class Algorithm:
+    """Base class: owns the task, the env, the policy, the value net and all randomness.
+
+    Randomness is explicit: ``np_rng`` (actions in the simulator), ``torch_gen`` (network
+    initialisation, minibatch order, imagined rollouts) and the env's own seeded generator.
+    """
+
+    name: ClassVar[str] = "algorithm"
+    config_cls: ClassVar[type]
+
+    def __init__(
+        self,
+        task: Task | str,
+        config: Any = None,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.task = make_task(task) if isinstance(task, str) else task
+        self.config = self.config_cls() if config is None else config
+        if not isinstance(self.config, self.config_cls):
+            raise ConfigError(
+                f"{type(self).__name__} needs a {self.config_cls.__name__}, "
+                f"got {type(self.config).__name__}"
+            )
+        self.validate_config(self.config)
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+        self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ConfigError("device='cuda' was asked for but torch.cuda.is_available() is False")
+        self.seed = seed
+        self.np_rng = np.random.default_rng(seed)
+        self.torch_gen = torch.Generator().manual_seed(seed)
+        self.env = self.task.make_env(seed=seed)
+        hidden = tuple(self.config.hidden)
+        self.policy = GaussianPolicy(
+            self.task.obs_dim, self.task.act_dim, hidden, self.config.init_std, self.torch_gen
+        ).to(self.device)
+        self.value = ValueNet(self.task.obs_dim, hidden, self.torch_gen).to(self.device)
+        self.real_steps = 0
+        self.total_steps = 0  # real + fictitious samples used in updates
+        self.iteration = 0
+        self.history: list[dict[str, float]] = []
+        self.setup()
+
+    # --- hooks for subclasses ---------------------------------------------------------------
+    @classmethod
+    def validate_config(cls, config: Any) -> None:
+        """Raise :class:`ConfigError` before any work if ``config`` is invalid."""
+
+    def setup(self) -> None:
+        """Create optimisers and algorithm-specific state (after nets exist)."""
+
+    def iterate(self) -> dict[str, float]:
+        """One algorithm iteration; returns its statistics (must include real steps used)."""
+        raise NotImplementedError
+
+    def extra_state(self) -> dict[str, Any]:
+        return {}
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        pass
+
+    # --- the loop -----------------------------------------------------------------------------
+    def learn(
+        self,
+        total_steps: int,
+        callback: Callable[[Algorithm, dict[str, float]], bool | None] | None = None,
+        progress: bool = False,
+    ) -> Algorithm:
+        """Iterate until ``real_steps >= total_steps`` (real simulator steps, cumulative over
+        calls, so ``learn(N); learn(2N)`` trains N more). ``callback(algo, stats)`` runs after
+        every iteration; returning ``False`` stops early."""
+        if not isinstance(total_steps, int) or isinstance(total_steps, bool) or total_steps < 0:
+            raise ConfigError(f"total_steps must be a non-negative integer, got {total_steps!r}")
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=total_steps, initial=min(self.real_steps, total_steps), unit="step")
+        try:
+            while self.real_steps < total_steps:
+                t0 = time.perf_counter()
+                stats = self.iterate()
+                self.iteration += 1
+                stats = {
+                    "iteration": self.iteration,
+                    "real_steps": self.real_steps,
+                    "total_steps": self.total_steps,
+                    **stats,
+                    "time_iteration_s": time.perf_counter() - t0,
+                }
+                self.history.append(stats)
+                if bar is not None:
+                    bar.update(min(self.real_steps, total_steps) - bar.n)
+                    bar.set_postfix(ret=f"{stats.get('return_real_mean', float('nan')):.1f}")
+                if callback is not None and callback(self, stats) is False:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+    # --- acting -------------------------------------------------------------------------------
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Action(s) for ``obs`` of shape ``[obs_dim]`` or ``[B, obs_dim]``, clipped to the box."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.shape[-1] != self.task.obs_dim:
+            raise ValueError(f"obs must have shape [..., {self.task.obs_dim}], got {obs.shape}")
+        pol = self.policy.numpy_snapshot()
+        act = pol.mean(obs) if deterministic else pol.sample(obs, self.np_rng)[0]
+        return np.clip(act, self.task.action_low, self.task.action_high)
+
+    def evaluate(
+        self, n_episodes: int = 10, seed: int | None = None, deterministic: bool = True
+    ) -> dict[str, float]:
+        """Mean and std of the undiscounted return over ``n_episodes`` fresh episodes, on a
+        separate env (training randomness untouched)."""
+        if not positive_int(n_episodes):
+            raise ConfigError(f"n_episodes must be a positive integer, got {n_episodes!r}")
+        env = self.task.make_env(seed=self.seed + 1_000_003 if seed is None else seed)
+        pol, rng = self.policy.numpy_snapshot(), np.random.default_rng(seed)
+        returns, lengths = [], []
+        for _ in range(n_episodes):
+            obs, _ = env.reset()
+            ret, n, done = 0.0, 0, False
+            while not done:
+                act = pol.mean(obs) if deterministic else pol.sample(obs, rng)[0]
+                obs, r, term, trunc, _ = env.step(
+                    np.clip(act, self.task.action_low, self.task.action_high)
+                )
+                ret, n, done = ret + float(r), n + 1, term or trunc
+            returns.append(ret)
+            lengths.append(n)
+        env.close()
+        return {
+            "return_mean": float(np.mean(returns)),
+            "return_std": float(np.std(returns)),
+            "length_mean": float(np.mean(lengths)),
+        }
+
+    # --- persistence --------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        env_rng = self.env.unwrapped.np_random
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "algo": self.name,
+            "task": self.task.name,
+            "horizon": self.task.horizon,
+            "config": dataclasses.asdict(self.config),
+            "seed": self.seed,
+            "policy": self.policy.state_dict(),
+            "value": self.value.state_dict(),
+            "real_steps": self.real_steps,
+            "total_steps": self.total_steps,
+            "iteration": self.iteration,
+            "history": self.history,
+            "np_rng": _rng_state(self.np_rng),
+            "torch_gen": self.torch_gen.get_state(),
+            "env_rng": _rng_state(env_rng),
+            "env_action_rng": _rng_state(self.env.action_space.np_random),
+            "extra": self.extra_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.value.load_state_dict(state["value"])
+        self.real_steps = int(state["real_steps"])
+        self.total_steps = int(state["total_steps"])
+        self.iteration = int(state["iteration"])
+        self.history = list(state["history"])
+        _set_rng_state(self.np_rng, state["np_rng"])
+        self.torch_gen.set_state(state["torch_gen"])
+        _set_rng_state(self.env.unwrapped.np_random, state["env_rng"])
+        _set_rng_state(self.env.action_space.np_random, state["env_action_rng"])
+        self.load_extra_state(state["extra"])
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Everything needed to continue as if never stopped, written atomically."""
+        atomic_torch_save(self.state_dict(), path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> Algorithm:
+        state = load_checkpoint(path)
+        if state["algo"] != cls.name and cls is not Algorithm:
+            raise CheckpointError(
+                f"{str(path)!r} holds a {state['algo']!r} agent, not {cls.name!r}"
+            )
+        klass = cls if cls is not Algorithm else ALGORITHMS[state["algo"]]
+        config = config_from_dict(klass.config_cls, state["config"])
+        task = make_task(state["task"], horizon=int(state["horizon"]))
+        agent = klass(task, config, seed=int(state["seed"]), device=device)
+        agent.load_state_dict(state)
+        return agent
+
+
+ALGORITHMS: dict[str, type[Algorithm]] = {}
+
+
+def register_algorithm(cls: type[Algorithm]) -> type[Algorithm]:
+    ALGORITHMS[cls.name] = cls
+    return cls

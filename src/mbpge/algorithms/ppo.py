@@ -1,0 +1,228 @@
+"""Proximal Policy Optimisation (Schulman et al. 2017), clipped objective eq. 5.
+
+``PPO.update(trajectories)`` takes a list of whole trajectories from any source (real or
+imagined); MBPGE calls it with its enriched batch U_PPO.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from mbpge.algorithms.base import (
+    Algorithm,
+    check_config,
+    positive,
+    positive_int,
+    register_algorithm,
+    unit_interval,
+)
+from mbpge.collect import collect_real
+from mbpge.data import Trajectory, TrajectoryBatch, gae
+
+
+@dataclass
+class PPOConfig:
+    """PPO settings; defaults are the paper's Table 2 (and SB3's where the paper is silent)."""
+
+    t_min: int = 2048
+    """T_min: collect whole real trajectories until the batch has at least this many steps."""
+    n_epochs: int = 10
+    """Passes over the batch per update (paper silent; SB3 default)."""
+    minibatch_size: int = 64
+    """M: minibatch size."""
+    lr: float = 3e-4
+    """Adam step size (policy and value)."""
+    clip_eps: float = 0.2
+    """epsilon of the clipped objective (eq. 5)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """lambda of GAE."""
+    value_coef: float = 0.5
+    """Weight of the value loss."""
+    entropy_coef: float = 0.0
+    """Weight of the entropy bonus (0: none)."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip (0 disables)."""
+    normalize_advantages: bool = True
+    """Normalise advantages over the whole batch to zero mean and unit std."""
+    target_kl: float | None = None
+    """Stop the epochs early when the approximate KL exceeds this (None: never)."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layers of the policy mean and the value net (2 x 128 tanh, Appendix A.2)."""
+    init_std: float = 1.0
+    """Initial standard deviation of the Gaussian policy."""
+
+
+PPO_RULES = {
+    "t_min": (positive_int, "an integer >= 1"),
+    "n_epochs": (positive_int, "an integer >= 1"),
+    "minibatch_size": (positive_int, "an integer >= 1"),
+    "lr": (positive, "a number > 0"),
+    "clip_eps": (positive, "a number > 0"),
+    "gamma": (unit_interval, "a number in [0, 1]"),
+    "gae_lambda": (unit_interval, "a number in [0, 1]"),
+    "init_std": (positive, "a number > 0"),
+    "hidden": (lambda h: len(h) >= 1 and all(positive_int(x) for x in h), "positive integers"),
+}
+
+
+def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
+    var = target.var()
+    return float("nan") if var == 0 else float(1.0 - (target - pred).var() / var)
+
+
+class PPOLearner:
+    """The PPO update on any list of trajectories; shared by :class:`PPO` and MBPGE."""
+
+    def __init__(self, policy, value, config: PPOConfig, generator: torch.Generator, device):
+        self.policy, self.value, self.config = policy, value, config
+        self.generator, self.device = generator, device
+        params = list(policy.parameters()) + list(value.parameters())
+        self.params = params
+        # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
+        self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
+
+    def advantages(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            values = self.value(batch.obs)
+        return gae(
+            batch.rewards,
+            values,
+            batch.mask,
+            batch.lengths,
+            batch.bootstrap,
+            self.config.gamma,
+            self.config.gae_lambda,
+        )
+
+    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
+        batch = TrajectoryBatch.from_trajectories(trajectories, self.device)
+        adv, ret = self.advantages(batch)
+        m = batch.mask
+        obs, act = batch.obs[:, :-1][m], batch.actions[m]
+        logp_old, adv, ret = batch.log_probs[m], adv[m], ret[m]
+        return self.update_flat(obs, act, logp_old, adv, ret)
+
+    def update_flat(
+        self,
+        obs: torch.Tensor,
+        act: torch.Tensor,
+        logp_old: torch.Tensor,
+        adv: torch.Tensor,
+        ret: torch.Tensor,
+    ) -> dict[str, float]:
+        """The clipped-objective epochs on flat per-step tensors (advantages already computed)."""
+        cfg = self.config
+        if cfg.normalize_advantages and adv.numel() > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        n = obs.shape[0]
+        stats: dict[str, list[torch.Tensor]] = {"pg": [], "vf": [], "kl": [], "clip": []}
+        stop = False
+        for _ in range(cfg.n_epochs):
+            perm = torch.randperm(n, generator=self.generator).to(self.device)
+            for start in range(0, n, cfg.minibatch_size):
+                idx = perm[start : start + cfg.minibatch_size]
+                logp = self.policy.log_prob(obs[idx], act[idx])
+                log_ratio = logp - logp_old[idx]
+                ratio = log_ratio.exp()
+                a = adv[idx]
+                # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
+                pg_loss = -torch.min(
+                    ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a
+                ).mean()
+                vf_loss = (self.value(obs[idx]) - ret[idx]).pow(2).mean()
+                loss = pg_loss + cfg.value_coef * vf_loss
+                if cfg.entropy_coef:
+                    loss = loss - cfg.entropy_coef * self.policy.entropy()
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if cfg.max_grad_norm:
+                    torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+                self.optimizer.step()
+                with torch.no_grad():  # kept as tensors: no per-minibatch sync with .item()
+                    kl = ((ratio - 1) - log_ratio).mean()  # Schulman's k3 estimator
+                    stats["pg"].append(pg_loss.detach())
+                    stats["vf"].append(vf_loss.detach())
+                    stats["kl"].append(kl)
+                    stats["clip"].append(((ratio - 1).abs() > cfg.clip_eps).float().mean())
+                if cfg.target_kl is not None and kl.item() > 1.5 * cfg.target_kl:
+                    stop = True
+                    break
+            if stop:
+                break
+        with torch.no_grad():
+            ev = explained_variance(self.value(obs), ret)
+
+        def mean(xs: list[torch.Tensor]) -> float:
+            return float(torch.stack(xs).mean())
+
+        return {
+            "policy_loss": mean(stats["pg"]),
+            "value_loss": mean(stats["vf"]),
+            "approx_kl": float(stats["kl"][-1]),
+            "clip_fraction": mean(stats["clip"]),
+            "explained_variance": ev,
+            "entropy": float(self.policy.entropy().detach()),
+            "policy_std": float(self.policy.log_std.detach().exp().mean()),
+            "update_samples": n,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+def return_stats(trajectories: list[Trajectory], prefix: str) -> dict[str, float]:
+    rets = [t.total_return for t in trajectories]
+    return {
+        f"return_{prefix}_mean": sum(rets) / len(rets),
+        f"n_{prefix}": len(trajectories),
+        f"length_{prefix}_mean": sum(len(t) for t in trajectories) / len(trajectories),
+    }
+
+
+@register_algorithm
+class PPO(Algorithm):
+    """PPO on real trajectories only: the model-free baseline of the paper."""
+
+    name = "ppo"
+    config_cls = PPOConfig
+
+    @classmethod
+    def validate_config(cls, config: PPOConfig) -> None:
+        check_config(config, PPO_RULES)
+
+    def setup(self) -> None:
+        self.learner = PPOLearner(self.policy, self.value, self.config, self.torch_gen, self.device)
+
+    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
+        """One PPO update on ``trajectories`` (any mix of real and imagined)."""
+        return self.learner.update(trajectories)
+
+    def iterate(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        trajs = collect_real(self.env, self.policy, self.np_rng, min_steps=self.config.t_min)
+        t1 = time.perf_counter()
+        n = sum(len(t) for t in trajs)
+        self.real_steps += n
+        self.total_steps += n
+        stats = self.update(trajs)
+        return {
+            **return_stats(trajs, "real"),
+            **stats,
+            "time_collect_s": t1 - t0,
+            "time_update_s": time.perf_counter() - t1,
+        }
+
+    def extra_state(self) -> dict[str, Any]:
+        return self.learner.state_dict()
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state)

@@ -1,0 +1,229 @@
+"""Trust Region Policy Optimisation (Schulman et al. 2015a), eq. 4.
+
+Natural-gradient direction by conjugate gradient on the Fisher-vector product of the mean KL,
+step scaled to the KL limit, then a backtracking line search that accepts a step only if the
+measured KL is within the limit and the surrogate improves. The value net is fitted by Adam.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+from mbpge.algorithms.base import (
+    Algorithm,
+    check_config,
+    positive,
+    positive_int,
+    register_algorithm,
+    unit_interval,
+)
+from mbpge.algorithms.ppo import return_stats
+from mbpge.collect import collect_real
+from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.nets import gaussian_log_prob
+
+
+@dataclass
+class TRPOConfig:
+    """TRPO settings; defaults are the paper's Table 2 (sb3-contrib's where the paper is silent)."""
+
+    t_min: int = 2048
+    """T_min: collect whole real trajectories until the batch has at least this many steps."""
+    max_kl: float = 0.01
+    """delta of eq. 4: the mean-KL trust region."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """lambda of GAE."""
+    cg_iters: int = 15
+    """Conjugate-gradient iterations."""
+    cg_damping: float = 0.1
+    """Damping added to the Fisher-vector product."""
+    line_search_steps: int = 10
+    """Maximum backtracking steps."""
+    line_search_shrink: float = 0.8
+    """Step fraction multiplier per backtracking step."""
+    value_lr: float = 1e-3
+    """Adam step size of the value net."""
+    value_epochs: int = 10
+    """Passes over the batch fitting the value net per iteration."""
+    value_minibatch_size: int = 128
+    """Minibatch size of the value fit."""
+    normalize_advantages: bool = True
+    """Normalise advantages to zero mean and unit std."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layers of the policy mean and the value net."""
+    init_std: float = 1.0
+    """Initial standard deviation of the Gaussian policy."""
+
+
+TRPO_RULES = {
+    "t_min": (positive_int, "an integer >= 1"),
+    "max_kl": (positive, "a number > 0"),
+    "gamma": (unit_interval, "a number in [0, 1]"),
+    "gae_lambda": (unit_interval, "a number in [0, 1]"),
+    "cg_iters": (positive_int, "an integer >= 1"),
+    "line_search_steps": (positive_int, "an integer >= 1"),
+    "line_search_shrink": (lambda x: 0 < x < 1, "a number in (0, 1)"),
+    "value_lr": (positive, "a number > 0"),
+    "value_epochs": (positive_int, "an integer >= 1"),
+    "value_minibatch_size": (positive_int, "an integer >= 1"),
+    "init_std": (positive, "a number > 0"),
+}
+
+
+def conjugate_gradient(
+    avp: Callable[[torch.Tensor], torch.Tensor], b: torch.Tensor, iters: int, tol: float = 1e-10
+) -> torch.Tensor:
+    """Solve ``A x = b`` for symmetric positive definite ``A`` given only ``v -> A v``."""
+    x = torch.zeros_like(b)
+    r, p = b.clone(), b.clone()
+    rr = r @ r
+    for _ in range(iters):
+        if rr < tol:
+            break
+        ap = avp(p)
+        alpha = rr / (p @ ap)
+        x += alpha * p
+        r -= alpha * ap
+        rr_new = r @ r
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    return x
+
+
+def gaussian_kl(
+    mean_old: torch.Tensor, log_std_old: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
+) -> torch.Tensor:
+    """KL(N_old || N_new) per state for diagonal Gaussians, summed over action dimensions."""
+    var_old, var = (2 * log_std_old).exp(), (2 * log_std).exp()
+    return (log_std - log_std_old + (var_old + (mean_old - mean) ** 2) / (2 * var) - 0.5).sum(-1)
+
+
+@register_algorithm
+class TRPO(Algorithm):
+    """TRPO on real trajectories: the paper's second model-free baseline."""
+
+    name = "trpo"
+    config_cls = TRPOConfig
+
+    @classmethod
+    def validate_config(cls, config: TRPOConfig) -> None:
+        check_config(config, TRPO_RULES)
+
+    def setup(self) -> None:
+        self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=self.config.value_lr)
+
+    def policy_step(
+        self, obs: torch.Tensor, act: torch.Tensor, adv: torch.Tensor
+    ) -> dict[str, float]:
+        """One trust-region step on (obs, act, adv); returns KL, improvement, line-search info."""
+        cfg = self.config
+        params = list(self.policy.parameters())
+        with torch.no_grad():
+            mean_old, log_std_old = self.policy(obs)
+            logp_old = gaussian_log_prob(act, mean_old, log_std_old)
+
+        def surrogate() -> torch.Tensor:  # eq. 4 objective
+            mean, log_std = self.policy(obs)
+            return (torch.exp(gaussian_log_prob(act, mean, log_std) - logp_old) * adv).mean()
+
+        def mean_kl() -> torch.Tensor:
+            mean, log_std = self.policy(obs)
+            return gaussian_kl(mean_old, log_std_old, mean, log_std).mean()
+
+        surr = surrogate()
+        g = parameters_to_vector(torch.autograd.grad(surr, params))
+        kl_grad = parameters_to_vector(torch.autograd.grad(mean_kl(), params, create_graph=True))
+
+        def fvp(v: torch.Tensor) -> torch.Tensor:
+            hv = torch.autograd.grad(kl_grad @ v, params, retain_graph=True)
+            return parameters_to_vector(hv) + cfg.cg_damping * v
+
+        step_dir = conjugate_gradient(fvp, g, cfg.cg_iters)
+        shs = 0.5 * (step_dir @ fvp(step_dir))
+        full_step = step_dir * torch.sqrt(2 * cfg.max_kl / shs.clamp_min(1e-12))
+        old = parameters_to_vector(params).detach()
+        surr_old = surr.item()
+        accepted, frac, kl, improve = False, 1.0, 0.0, 0.0
+        with torch.no_grad():
+            for i in range(cfg.line_search_steps):
+                frac = cfg.line_search_shrink**i
+                vector_to_parameters(old + frac * full_step, params)
+                kl, improve = mean_kl().item(), surrogate().item() - surr_old
+                if kl <= cfg.max_kl and improve > 0:
+                    accepted = True
+                    break
+            if not accepted:
+                vector_to_parameters(old, params)
+                kl, improve = 0.0, 0.0
+        return {
+            "kl": kl,
+            "improvement": improve,
+            "step_fraction": frac if accepted else 0.0,
+            "line_search_accepted": float(accepted),
+        }
+
+    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
+        cfg = self.config
+        batch = TrajectoryBatch.from_trajectories(trajectories, self.device)
+        with torch.no_grad():
+            values = self.value(batch.obs)
+        adv, ret = gae(
+            batch.rewards,
+            values,
+            batch.mask,
+            batch.lengths,
+            batch.bootstrap,
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        m = batch.mask
+        obs, act, adv, ret = batch.obs[:, :-1][m], batch.actions[m], adv[m], ret[m]
+        if cfg.normalize_advantages and adv.numel() > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        stats = self.policy_step(obs, act, adv)
+        n = obs.shape[0]
+        losses = []
+        for _ in range(cfg.value_epochs):
+            perm = torch.randperm(n, generator=self.torch_gen).to(self.device)
+            for start in range(0, n, cfg.value_minibatch_size):
+                idx = perm[start : start + cfg.value_minibatch_size]
+                loss = (self.value(obs[idx]) - ret[idx]).pow(2).mean()
+                self.value_optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.value_optimizer.step()
+                losses.append(loss.item())
+        return {
+            **stats,
+            "value_loss": sum(losses) / len(losses),
+            "policy_std": float(self.policy.log_std.detach().exp().mean()),
+            "update_samples": n,
+        }
+
+    def iterate(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        trajs = collect_real(self.env, self.policy, self.np_rng, min_steps=self.config.t_min)
+        t1 = time.perf_counter()
+        n = sum(len(t) for t in trajs)
+        self.real_steps += n
+        self.total_steps += n
+        stats = self.update(trajs)
+        return {
+            **return_stats(trajs, "real"),
+            **stats,
+            "time_collect_s": t1 - t0,
+            "time_update_s": time.perf_counter() - t1,
+        }
+
+    def extra_state(self) -> dict[str, Any]:
+        return {"value_optimizer": self.value_optimizer.state_dict()}
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.value_optimizer.load_state_dict(state["value_optimizer"])

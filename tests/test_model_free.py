@@ -1,0 +1,230 @@
+import numpy as np
+import pytest
+import torch
+
+import mbpge
+from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
+from mbpge.collect import collect_real
+from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.nets import GaussianPolicy
+
+GAMMA, LAM = 0.99, 0.95
+
+
+def reference_gae(rewards, values, last_value, terminated):
+    """Textbook GAE for one trajectory, written with plain Python loops."""
+    T = len(rewards)
+    v_next = [values[t + 1] for t in range(T - 1)] + [0.0 if terminated else last_value]
+    deltas = [rewards[t] + GAMMA * v_next[t] - values[t] for t in range(T)]
+    adv = [0.0] * T
+    acc = 0.0
+    for t in reversed(range(T)):
+        acc = deltas[t] + GAMMA * LAM * acc
+        adv[t] = acc
+    return adv
+
+
+def test_gae_terminated_and_truncated_by_hand():
+    # hand-checked values: trajectory 1 terminates after 3 steps, trajectory 2 is truncated at 2
+    r1, v1 = [1.0, 2.0, 3.0], [0.5, 0.4, 0.3, 9.0]  # V(s_3) = 9 must be ignored (terminal)
+    r2, v2 = [1.0, -1.0], [0.2, 0.1, 2.0]  # V(s_2) = 2 must be bootstrapped (truncated)
+    rewards = torch.tensor([r1, r2 + [0.0]])
+    values = torch.tensor([v1, v2 + [0.0]])
+    lengths = torch.tensor([3, 2])
+    mask = torch.arange(3)[None] < lengths[:, None]
+    adv, ret = gae(rewards, values, mask, lengths, torch.tensor([False, True]), GAMMA, LAM)
+    # trajectory 1 by hand: delta_2 = 3 - 0.3, delta_1 = 2 + .99*.3 - .4, delta_0 = 1 + .99*.4 - .5
+    d2, d1, d0 = 3 - 0.3, 2 + 0.99 * 0.3 - 0.4, 1 + 0.99 * 0.4 - 0.5
+    a2 = d2
+    a1 = d1 + 0.99 * 0.95 * a2
+    a0 = d0 + 0.99 * 0.95 * a1
+    np.testing.assert_allclose(adv[0].numpy(), [a0, a1, a2], rtol=1e-6)
+    # trajectory 2 by hand: delta_1 = -1 + .99*2 - .1, delta_0 = 1 + .99*.1 - .2
+    e1, e0 = -1 + 0.99 * 2.0 - 0.1, 1 + 0.99 * 0.1 - 0.2
+    np.testing.assert_allclose(adv[1, :2].numpy(), [e0 + 0.99 * 0.95 * e1, e1], rtol=1e-6)
+    assert adv[1, 2] == 0 and ret[1, 2] == 0
+    np.testing.assert_allclose(ret[0].numpy(), adv[0].numpy() + np.array(v1[:3]), rtol=1e-6)
+    np.testing.assert_allclose(adv[0].numpy(), reference_gae(r1, v1[:3], v1[3], True), rtol=1e-6)
+    np.testing.assert_allclose(
+        adv[1, :2].numpy(), reference_gae(r2, v2[:2], v2[2], False), rtol=1e-6
+    )
+
+
+def test_gae_random_batch_matches_reference():
+    rng = np.random.default_rng(0)
+    lengths = [5, 1, 7, 3]
+    term = [True, False, False, True]
+    T = max(lengths)
+    rewards, values = np.zeros((4, T)), np.zeros((4, T + 1))
+    refs = []
+    for i, n in enumerate(lengths):
+        r, v = rng.normal(size=n), rng.normal(size=n + 1)
+        rewards[i, :n], values[i, : n + 1] = r, v
+        values[i, n + 1 :] = rng.normal(size=T - n)  # garbage past the end must not leak
+        refs.append(reference_gae(r, v[:n], v[n], term[i]))
+    L = torch.tensor(lengths)
+    mask = torch.arange(T)[None] < L[:, None]
+    adv, _ = gae(
+        torch.tensor(rewards), torch.tensor(values), mask, L, ~torch.tensor(term), GAMMA, LAM
+    )
+    for i, n in enumerate(lengths):
+        np.testing.assert_allclose(adv[i, :n].numpy(), refs[i], rtol=1e-10)
+        assert (adv[i, n:] == 0).all()
+
+
+def test_conjugate_gradient_solves_spd():
+    g = torch.Generator().manual_seed(0)
+    a = torch.randn(20, 20, generator=g, dtype=torch.float64)
+    A = a @ a.T + 0.5 * torch.eye(20, dtype=torch.float64)
+    b = torch.randn(20, generator=g, dtype=torch.float64)
+    x = conjugate_gradient(lambda v: A @ v, b, iters=100, tol=1e-24)
+    torch.testing.assert_close(x, torch.linalg.solve(A, b), rtol=1e-7, atol=1e-8)
+
+
+def test_gaussian_kl_matches_torch_distributions():
+    g = torch.Generator().manual_seed(1)
+    m0, m1 = torch.randn(8, 3, generator=g), torch.randn(8, 3, generator=g)
+    s0, s1 = torch.randn(3, generator=g) * 0.3, torch.randn(3, generator=g) * 0.3
+    ref = torch.distributions.kl_divergence(
+        torch.distributions.Normal(m0, s0.exp()), torch.distributions.Normal(m1, s1.exp())
+    ).sum(-1)
+    torch.testing.assert_close(gaussian_kl(m0, s0, m1, s1), ref)
+
+
+def test_policy_init_and_log_prob():
+    pol = GaussianPolicy(12, 3, generator=torch.Generator().manual_seed(0))
+    assert torch.all(pol.log_std == 0)  # sigma initialised to 1
+    obs, act = torch.randn(5, 12), torch.randn(5, 3)
+    mean, _ = pol(obs)
+    ref = torch.distributions.Normal(mean, torch.ones(3)).log_prob(act).sum(-1)
+    torch.testing.assert_close(pol.log_prob(obs, act), ref)
+    snap = pol.numpy_snapshot()
+    np.testing.assert_allclose(
+        snap.mean(obs.numpy().astype(np.float64)), mean.detach().numpy(), rtol=1e-5, atol=1e-6
+    )
+
+
+def test_collect_real_whole_episodes_and_log_probs():
+    task = mbpge.make_task("Hopper")
+    env = task.make_env(seed=0)
+    pol = GaussianPolicy(task.obs_dim, task.act_dim, generator=torch.Generator().manual_seed(0))
+    trajs = collect_real(env, pol, np.random.default_rng(0), min_steps=500)
+    assert sum(len(t) for t in trajs) >= 500
+    assert sum(len(t) for t in trajs[:-1]) < 500  # stopped after the first episode crossing it
+    for t in trajs:
+        assert t.terminated != t.truncated and len(t) <= task.horizon
+        assert t.truncated == (len(t) == task.horizon and not t.terminated)
+        # stored log-probs are those of the sampling policy
+        lp = pol.log_prob(
+            torch.tensor(t.observations[:-1]).float(), torch.tensor(t.actions).float()
+        )
+        np.testing.assert_allclose(lp.detach().numpy(), t.log_probs, rtol=1e-4, atol=1e-4)
+        # rewards are the simulator's; the task's reward_fn reproduces them from the stored data
+        a = np.clip(t.actions, task.action_low, task.action_high)
+        np.testing.assert_allclose(
+            task.reward_fn(t.observations[:-1], a, t.observations[1:]), t.rewards, rtol=1e-6
+        )
+    assert len(collect_real(env, pol, np.random.default_rng(0), n_trajectories=3)) == 3
+    with pytest.raises(ValueError, match="exactly one"):
+        collect_real(env, pol, np.random.default_rng(0))
+
+
+def test_ppo_zero_advantages_leave_policy_mean_unchanged():
+    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=300), seed=0)
+    trajs = collect_real(agent.env, agent.policy, agent.np_rng, min_steps=300)
+    batch = TrajectoryBatch.from_trajectories(trajs)
+    m = batch.mask
+    obs, act, logp = batch.obs[:, :-1][m], batch.actions[m], batch.log_probs[m]
+    ret = torch.randn(obs.shape[0], generator=torch.Generator().manual_seed(0))
+    before = [p.detach().clone() for p in agent.policy.parameters()]
+    v_before = [p.detach().clone() for p in agent.value.parameters()]
+    agent.learner.update_flat(obs, act, logp, torch.zeros(obs.shape[0]), ret)
+    for b, p in zip(before, agent.policy.parameters(), strict=True):
+        torch.testing.assert_close(p, b, atol=0, rtol=0)
+    # the value net did learn from the same update (the test is not vacuous)
+    assert any(
+        not torch.equal(b, p) for b, p in zip(v_before, agent.value.parameters(), strict=False)
+    )
+
+
+def test_trpo_step_respects_kl_limit():
+    agent = mbpge.TRPO("Hopper", mbpge.TRPOConfig(t_min=600), seed=0)
+    trajs = collect_real(agent.env, agent.policy, agent.np_rng, min_steps=600)
+    batch = TrajectoryBatch.from_trajectories(trajs)
+    obs = batch.obs[:, :-1][batch.mask]
+    with torch.no_grad():
+        mean_old, log_std_old = agent.policy(obs)
+    stats = agent.update(trajs)
+    with torch.no_grad():
+        mean, log_std = agent.policy(obs)
+        kl = gaussian_kl(mean_old, log_std_old, mean, log_std).mean().item()
+    assert stats["line_search_accepted"] == 1.0
+    assert 0 < kl <= agent.config.max_kl * (1 + 1e-5)
+    assert kl == pytest.approx(stats["kl"], rel=1e-4)
+    assert stats["improvement"] > 0
+
+
+@pytest.mark.parametrize("algo", ["PPO", "TRPO"])
+def test_same_seed_same_parameters(algo):
+    cls, cfg_cls = getattr(mbpge, algo), getattr(mbpge, algo + "Config")
+
+    def run(seed):
+        agent = cls("Hopper", cfg_cls(t_min=256, hidden=(32, 32)), seed=seed).learn(600)
+        return torch.cat([p.detach().flatten() for p in agent.policy.parameters()])
+
+    a, b, c = run(0), run(0), run(1)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert not torch.equal(a, c)
+
+
+@pytest.mark.parametrize("algo", ["PPO", "TRPO"])
+def test_save_load_round_trip(tmp_path, algo):
+    cls, cfg_cls = getattr(mbpge, algo), getattr(mbpge, algo + "Config")
+    agent = cls("Hopper", cfg_cls(t_min=256, hidden=(32, 32)), seed=3).learn(300)
+    path = tmp_path / "agent.pt"
+    agent.save(path)
+    loaded = cls.load(path)
+    obs = np.random.default_rng(0).normal(size=(10, 12))
+    np.testing.assert_array_equal(agent.predict(obs), loaded.predict(obs))
+    assert loaded.real_steps == agent.real_steps and loaded.config == agent.config
+    assert -1 <= agent.predict(obs).min() and agent.predict(obs).max() <= 1
+    # both continue identically: optimiser and every RNG state came back
+    agent.learn(600)
+    loaded.learn(600)
+    for p, q in zip(agent.policy.parameters(), loaded.policy.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_ppo_learns_pendulum_quickly():
+    """A short PPO run clearly improves the return on Pendulum (dense reward, no termination)."""
+    from test_tasks import pendulum_reward
+
+    mbpge.register_task("PendulumPPO", "Pendulum-v1", pendulum_reward, overwrite=True)
+    task = mbpge.make_task("PendulumPPO", horizon=100)
+    cfg = mbpge.PPOConfig(t_min=1000, n_epochs=10, lr=1e-3, init_std=1.0)
+    agent = mbpge.PPO(task, cfg, seed=0)
+    before = agent.evaluate(n_episodes=10, seed=123)["return_mean"]
+    agent.learn(30_000)
+    after = agent.evaluate(n_episodes=10, seed=123)["return_mean"]
+    assert after > before + 150, (before, after)
+
+
+def test_evaluate_and_bad_inputs():
+    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=64, hidden=(16,)), seed=0)
+    ev = agent.evaluate(n_episodes=2)
+    assert set(ev) == {"return_mean", "return_std", "length_mean"}
+    with pytest.raises(ValueError, match="total_steps"):
+        agent.learn(-5)
+    with pytest.raises(ValueError, match="t_min"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=0))
+    with pytest.raises(ValueError, match="max_kl"):
+        mbpge.TRPO("Hopper", mbpge.TRPOConfig(max_kl=-1.0))
+    with pytest.raises(ValueError, match="obs must have shape"):
+        agent.predict(np.zeros(5))
+
+
+def test_trajectory_validation():
+    with pytest.raises(ValueError, match="T \\+ 1"):
+        Trajectory(np.zeros((3, 2)), np.zeros((3, 1)), np.zeros(3), np.zeros(3), True, False)
+    with pytest.raises(ValueError, match="source"):
+        Trajectory(np.zeros((4, 2)), np.zeros((3, 1)), np.zeros(3), np.zeros(3), True, False, "x")
