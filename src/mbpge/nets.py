@@ -43,10 +43,13 @@ class GaussianPolicy(nn.Module):
         hidden: tuple[int, ...] = (128, 128),
         init_std: float = 1.0,
         generator: torch.Generator | None = None,
+        output_scale: float = 1.0,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.mu = mlp(obs_dim, act_dim, hidden, nn.Tanh, generator)
+        with torch.no_grad():  # a near-zero initial mean keeps early actions off the box limits
+            self.mu[-1].weight.mul_(output_scale)
         self.log_std = nn.Parameter(torch.full((act_dim,), math.log(init_std)))
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -151,7 +151,12 @@ class Algorithm:
         self.env = self.task.make_env(seed=seed)
         hidden = tuple(self.config.hidden)
         self.policy = GaussianPolicy(
-            self.task.obs_dim, self.task.act_dim, hidden, self.config.init_std, self.torch_gen
+            self.task.obs_dim,
+            self.task.act_dim,
+            hidden,
+            self.config.init_std,
+            self.torch_gen,
+            output_scale=self.config.policy_output_scale,
         ).to(self.device)
         self.value = ValueNet(self.task.obs_dim, hidden, self.torch_gen).to(self.device)
         self.real_steps = 0

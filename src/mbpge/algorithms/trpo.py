@@ -61,6 +61,9 @@ class TRPOConfig:
     """Hidden layers of the policy mean and the value net."""
     init_std: float = 1.0
     """Initial standard deviation of the Gaussian policy."""
+    policy_output_scale: float = 0.01
+    """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
+    0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
 
 
 TRPO_RULES = {

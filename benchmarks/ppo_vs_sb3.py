@@ -1,0 +1,195 @@
+"""Our PPO / TRPO against Stable-Baselines3 PPO / sb3-contrib TRPO, side by side in one process.
+
+Same task (our Hopper: x in the observation, 200-step horizon), same hyperparameters, same
+network shape (2 x 128 tanh, state-independent log-std starting at 0), same real-step budget,
+one torch thread each, runs interleaved seed by seed so machine noise hits both alike.
+
+Differences that remain, by design of each library: SB3 collects exactly ``n_steps = 2048`` steps
+per update (episodes cut and bootstrapped), ours collects whole episodes until >= 2048 steps
+(T_min of the paper); SB3 initialises with orthogonal weights, ours with Xavier (Appendix A.2);
+SB3 normalises advantages per minibatch, ours over the batch.
+
+Run (needs the bench extra: pip install -e .[bench]):
+    python benchmarks/ppo_vs_sb3.py --algo ppo --seeds 0 1 2 --steps 100000
+    python benchmarks/ppo_vs_sb3.py --algo trpo --seeds 0 1 2 --steps 100000
+Writes results/{algo}_vs_sb3.md and .csv and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import platform
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import mbpge
+
+warnings.filterwarnings("ignore")
+
+EVAL_EPISODES = 10
+
+
+def eval_sb3(model, task, seed: int) -> float:
+    env = task.make_env(seed=seed)
+    returns = []
+    for _ in range(EVAL_EPISODES):
+        obs, _ = env.reset()
+        done, ret = False, 0.0
+        while not done:
+            act, _ = model.predict(obs, deterministic=True)
+            obs, r, term, trunc, _ = env.step(act)
+            ret, done = ret + float(r), term or trunc
+        returns.append(ret)
+    return float(np.mean(returns))
+
+
+def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(task.make_env(seed=seed))
+    policy_kwargs = dict(
+        net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=torch.nn.Tanh, log_std_init=0.0
+    )
+    common = dict(
+        gamma=0.99,
+        gae_lambda=0.95,
+        n_steps=2048,
+        seed=seed,
+        device="cpu",
+        policy_kwargs=policy_kwargs,
+        verbose=0,
+    )
+    if algo == "ppo":
+        from stable_baselines3 import PPO
+
+        model = PPO(
+            "MlpPolicy",
+            env,
+            learning_rate=3e-4,
+            batch_size=64,
+            n_epochs=10,
+            clip_range=0.2,
+            ent_coef=0.0,
+            vf_coef=0.5,
+            max_grad_norm=0.5,
+            **common,
+        )
+    else:
+        from sb3_contrib import TRPO
+
+        model = TRPO(
+            "MlpPolicy",
+            env,
+            learning_rate=1e-3,
+            batch_size=128,
+            target_kl=0.01,
+            cg_max_steps=15,
+            cg_damping=0.1,
+            line_search_shrinking_factor=0.8,
+            line_search_max_iter=10,
+            n_critic_updates=10,
+            **common,
+        )
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    rets = env.get_episode_rewards()
+    return {
+        "wall_s": wall,
+        "steps": model.num_timesteps,
+        "train_return_last10": float(np.mean(rets[-10:])),
+        "eval_return": eval_sb3(model, task, seed + 1_000_003),
+    }
+
+
+def run_ours(algo: str, task, seed: int, steps: int) -> dict:
+    cls = mbpge.PPO if algo == "ppo" else mbpge.TRPO
+    agent = cls(task, seed=seed)
+    episode_returns: list[float] = []
+
+    def keep(a, stats):
+        episode_returns.extend([stats["return_real_mean"]] * int(stats["n_real"]))
+
+    t0 = time.perf_counter()
+    agent.learn(steps, callback=keep)
+    wall = time.perf_counter() - t0
+    return {
+        "wall_s": wall,
+        "steps": agent.real_steps,
+        "train_return_last10": agent.history[-1]["return_real_mean"],
+        "eval_return": agent.evaluate(EVAL_EPISODES)["return_mean"],
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--algo", choices=["ppo", "trpo"], default="ppo")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--task", default="Hopper")
+    p.add_argument("--out", type=Path, default=Path("results"))
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    task = mbpge.make_task(args.task)
+    rows = []
+    for seed in args.seeds:
+        for lib, fn in (("mbpge", run_ours), ("sb3", run_sb3)):
+            r = fn(args.algo, task, seed, args.steps)
+            r.update(lib=lib, seed=seed, s_per_10k=r["wall_s"] / r["steps"] * 1e4)
+            rows.append(r)
+            print(f"{lib:6s} seed {seed}: {r}", flush=True)
+
+    def col(lib, key):
+        return np.array([r[key] for r in rows if r["lib"] == lib])
+
+    peer = "Stable-Baselines3 PPO" if args.algo == "ppo" else "sb3-contrib TRPO"
+    lines = [
+        f"# {args.algo.upper()}: mbpge vs {peer} on {args.task}",
+        "",
+        f"Command: `python benchmarks/ppo_vs_sb3.py --algo {args.algo} --seeds "
+        f"{' '.join(map(str, args.seeds))} --steps {args.steps}`  ",
+        f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
+        f"1 torch thread, Python {sys.version.split()[0]}, runs interleaved in one process.",
+        "",
+        "| lib | seed | real steps | wall s | s per 10k steps | train return (last iter) "
+        f"| eval return ({EVAL_EPISODES} det. episodes) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['lib']} | {r['seed']} | {r['steps']} | {r['wall_s']:.1f} | {r['s_per_10k']:.2f} "
+            f"| {r['train_return_last10']:.1f} | {r['eval_return']:.1f} |"
+        )
+    ours_t, sb3_t = col("mbpge", "s_per_10k").mean(), col("sb3", "s_per_10k").mean()
+    lines += [
+        "",
+        "| summary | mbpge | peer |",
+        "|---|---|---|",
+        f"| mean s per 10k real steps | {ours_t:.2f} | {sb3_t:.2f} |",
+        f"| speed-up (peer time / our time) | {sb3_t / ours_t:.2f}x | |",
+    ]
+    for key, label in (("eval_return", "eval return"), ("train_return_last10", "train return")):
+        o, s = col("mbpge", key), col("sb3", key)
+        verdict = "within or above peer's seed range" if o.mean() >= s.min() else "BELOW peer range"
+        lines.append(
+            f"| {label}: mean [min, max] | {o.mean():.1f} [{o.min():.1f}, {o.max():.1f}] "
+            f"| {s.mean():.1f} [{s.min():.1f}, {s.max():.1f}] ({verdict}) |"
+        )
+    text = "\n".join(lines) + "\n"
+    print(text)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / f"{args.algo}_vs_sb3.md").write_text(text)
+    with open(args.out / f"{args.algo}_vs_sb3.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+if __name__ == "__main__":
+    main()
