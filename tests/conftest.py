@@ -31,3 +31,30 @@ def hopper_random_data():
 
     task = mbpge.make_task("Hopper")
     return task, random_transitions(task, 4000, seed=0)
+
+
+def inverted_pendulum_termination(next_obs):
+    """InvertedPendulum-v5 ends when the pole leaves |angle| <= 0.2 or the state is not finite."""
+    from mbpge.tasks.base import isfinite
+
+    return ~isfinite(next_obs).all(-1) | (abs(next_obs[..., 1]) > 0.2)
+
+
+def inverted_pendulum_reward(obs, action, next_obs):
+    alive = ~inverted_pendulum_termination(next_obs)
+    return alive.to(next_obs.dtype) if hasattr(alive, "to") else alive.astype(next_obs.dtype)
+
+
+@pytest.fixture(scope="session")
+def inverted_pendulum():
+    """A task PPO learns in seconds: InvertedPendulum-v5, 100-step horizon."""
+    import mbpge
+
+    mbpge.register_task(
+        "InvertedPendulum",
+        "InvertedPendulum-v5",
+        inverted_pendulum_reward,
+        inverted_pendulum_termination,
+        overwrite=True,
+    )
+    return mbpge.make_task("InvertedPendulum", horizon=100)

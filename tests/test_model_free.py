@@ -3,6 +3,7 @@ import pytest
 import torch
 
 import mbpge
+from conftest import random_transitions
 from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
@@ -195,18 +196,17 @@ def test_save_load_round_trip(tmp_path, algo):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
 
 
-def test_ppo_learns_pendulum_quickly():
-    """A short PPO run clearly improves the return on Pendulum (dense reward, no termination)."""
-    from test_tasks import pendulum_reward
-
-    mbpge.register_task("PendulumPPO", "Pendulum-v1", pendulum_reward, overwrite=True)
-    task = mbpge.make_task("PendulumPPO", horizon=100)
-    cfg = mbpge.PPOConfig(t_min=1000, n_epochs=10, lr=1e-3, init_std=1.0)
-    agent = mbpge.PPO(task, cfg, seed=0)
-    before = agent.evaluate(n_episodes=10, seed=123)["return_mean"]
-    agent.learn(30_000)
-    after = agent.evaluate(n_episodes=10, seed=123)["return_mean"]
-    assert after > before + 150, (before, after)
+def test_ppo_learns_inverted_pendulum_quickly(inverted_pendulum):
+    """A short PPO run (12k steps, seconds) lifts the return from ~26 to near the horizon."""
+    task = inverted_pendulum
+    obs, act, next_obs, rew, term = random_transitions(task, 500, seed=0)
+    np.testing.assert_array_equal(task.reward_fn(obs, act, next_obs), rew)
+    np.testing.assert_array_equal(task.termination_fn(next_obs), term)
+    agent = mbpge.PPO(task, mbpge.PPOConfig(t_min=1000), seed=0)
+    before = agent.evaluate(n_episodes=10, seed=5)["return_mean"]
+    agent.learn(12_000)
+    after = agent.evaluate(n_episodes=10, seed=5)["return_mean"]
+    assert before < 40 and after > 90, (before, after)
 
 
 def test_evaluate_and_bad_inputs():
