@@ -64,6 +64,8 @@ class Task:
     action_low: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     action_high: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     notes: str = ""
+    position_dims: tuple[int, ...] = ()
+    """Observation indices of absolute root positions (x, y) that dynamics do not depend on."""
 
     def make_env(self, seed: int | None = None) -> gym.Env:
         """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked."""
@@ -104,6 +106,7 @@ class TaskSpec:
     termination_fn: TerminationFn
     env_kwargs: dict[str, Any]
     notes: str = ""
+    position_dims: tuple[int, ...] = ()
 
 
 _REGISTRY: dict[str, TaskSpec] = {}
@@ -117,12 +120,14 @@ def register_task(
     env_kwargs: dict[str, Any] | None = None,
     notes: str = "",
     overwrite: bool = False,
+    position_dims: tuple[int, ...] = (),
 ) -> None:
     """Register a Gymnasium env (by its registered id) under ``name`` for :func:`make_task`.
 
     ``reward_fn(obs, action, next_obs)`` and ``termination_fn(next_obs)`` must be batched over
     leading dimensions and work for numpy and torch inputs; ``termination_fn=None`` means the
-    task never terminates early (only the horizon truncates it).
+    task never terminates early (only the horizon truncates it). ``position_dims`` names the
+    observation indices of absolute positions a dynamics model may leave out of its inputs.
     """
     if not isinstance(name, str) or not name:
         raise ValueError("task name must be a non-empty string")
@@ -137,7 +142,9 @@ def register_task(
         raise TypeError("reward_fn must be callable: reward_fn(obs, action, next_obs)")
     if termination_fn is None:
         termination_fn = never_terminates
-    _REGISTRY[name] = TaskSpec(env_id, reward_fn, termination_fn, dict(env_kwargs or {}), notes)
+    _REGISTRY[name] = TaskSpec(
+        env_id, reward_fn, termination_fn, dict(env_kwargs or {}), notes, tuple(position_dims)
+    )
 
 
 def never_terminates(next_obs: Array) -> Array:
@@ -181,6 +188,7 @@ def make_task(name: str, horizon: int = DEFAULT_HORIZON) -> Task:
             action_low=np.asarray(act_space.low, dtype=np.float64),
             action_high=np.asarray(act_space.high, dtype=np.float64),
             notes=spec.notes,
+            position_dims=spec.position_dims,
         )
     finally:
         env.close()

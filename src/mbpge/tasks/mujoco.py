@@ -180,6 +180,7 @@ def register_paper_tasks() -> None:
             "terminate_when_unhealthy": True,
         },
         notes="termination from |qvel| >= 100 is invisible in the clipped observation",
+        position_dims=(0,),
         overwrite=True,
     )
     register_task(
@@ -195,6 +196,7 @@ def register_paper_tasks() -> None:
             "healthy_angle_range": WALKER["angle"],
             "terminate_when_unhealthy": True,
         },
+        position_dims=(0,),
         overwrite=True,
     )
     register_task(
@@ -203,6 +205,7 @@ def register_paper_tasks() -> None:
         partial(forward_minus_ctrl_reward, **CHEETAH),
         never_terminates,
         env_kwargs={**keep_x, "ctrl_cost_weight": CHEETAH["ctrl"]},
+        position_dims=(0,),
         overwrite=True,
     )
     register_task(
@@ -212,6 +215,7 @@ def register_paper_tasks() -> None:
         never_terminates,
         env_kwargs={**keep_x, "ctrl_cost_weight": SWIMMER["ctrl"]},
         notes="observation holds x and y (Gymnasium adds both root positions)",
+        position_dims=(0, 1),
         overwrite=True,
     )
     register_task(
@@ -220,5 +224,6 @@ def register_paper_tasks() -> None:
         ant_reward,
         ant_termination,
         notes="x = qpos[0]; observation holds x and y, no contact forces; no contact cost",
+        position_dims=(0, 1),
         overwrite=True,
     )

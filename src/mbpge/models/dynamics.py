@@ -1,0 +1,323 @@
+"""Second-order dynamics model on two anchored ensembles (paper Appendix A.2, "Dynamics Model").
+
+* main ensemble ``f(s_t, a_t, s_{t-1}, a_{t-1}) -> s_{t+1} - s_t`` (second-order Markov
+  assumption, Fu et al. 2015), paper sizes 4 ReLU layers of 1000/900/800/700;
+* first-step ensemble ``f0(s_0, a_0) -> s_1 - s_0`` (3 x 50), because ``s_{-1}, a_{-1}`` do not
+  exist at the first step of a rollout;
+* inputs and targets normalised to zero mean and unit variance from the training data,
+  a held-out split (every ``holdout_every``-th trajectory, fixed once assigned), shuffling, early
+  stopping with Prechelt's GL criterion (``GL(t) = 100 (E_va(t) / E_opt(t) - 1) > threshold``)
+  with each member's best weights restored;
+* warm start: refitting continues from the current weights and optimiser state (the anchors
+  stay, so the MAP target is unchanged) with a cap on gradient steps per fit.
+
+The model knows nothing of algorithms: it sees a :class:`~mbpge.data.TransitionDataset`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from mbpge.data import TransitionDataset
+from mbpge.models.ensemble import AnchoredEnsemble
+
+PRESETS: dict[str, tuple[int, ...]] = {
+    "paper": (1000, 900, 800, 700),
+    "fast": (200, 200, 200, 200),
+}
+
+
+@dataclass
+class DynamicsConfig:
+    """Dynamics model settings (Appendix A.2 where the paper gives them)."""
+
+    preset: str = "fast"
+    """Main ensemble size: 'paper' (1000/900/800/700 ReLU) or 'fast' (4 x 200, CPU default)."""
+    hidden: tuple[int, ...] | None = None
+    """Explicit main-ensemble hidden layers (overrides preset)."""
+    first_hidden: tuple[int, ...] = (50, 50, 50)
+    """Hidden layers of the first-step ensemble f0 (paper: 3 x 50)."""
+    ensemble_size: int = 5
+    """K, members per ensemble (Table 1)."""
+    noise_var: float = 1e-5
+    """sigma_epsilon^2, data-noise variance estimate in normalised target units (Table 1)."""
+    lr: float = 1e-3
+    """Adam step size."""
+    batch_size: int = 256
+    """Minibatch size per member."""
+    max_epochs: int = 100
+    """Epoch cap of one fit."""
+    max_steps: int | None = None
+    """Gradient-step cap of one fit after the first (warm-started refits); None: epochs only."""
+    gl_threshold: float = 5.0
+    """Prechelt's GL_alpha (percent): a member is over-fitting when its GL exceeds it."""
+    gl_strips: int = 3
+    """Stop once every member's GL has exceeded ``gl_threshold`` for this many consecutive epochs
+    (a single noisy epoch early in training does not end the fit; best weights are restored)."""
+    holdout_every: int = 10
+    """Every n-th real trajectory is held out (validation, early stopping, calibration)."""
+    exclude_position_inputs: bool = True
+    """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
+    are still predicted. Dynamics do not depend on where the robot stands."""
+    bf16: bool = False
+    """Run ensemble matmuls under bfloat16 autocast (faster on AMX CPUs; see benchmarks)."""
+
+    def main_hidden(self) -> tuple[int, ...]:
+        if self.hidden is not None:
+            return tuple(self.hidden)
+        if self.preset not in PRESETS:
+            raise ValueError(
+                f"DynamicsConfig.preset must be one of {sorted(PRESETS)}, got {self.preset!r}"
+            )
+        return PRESETS[self.preset]
+
+
+class Normalizer(torch.nn.Module):
+    """Per-dimension mean/std from data; constant dimensions get std 1 (no division by ~0)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def update(self, x: torch.Tensor) -> None:
+        self.mean.copy_(x.mean(0))
+        std = x.std(0) if x.shape[0] > 1 else torch.ones_like(self.std)
+        self.std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std))
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        return (x - self.mean) / self.std
+
+    def inverse(self, z: torch.Tensor) -> torch.Tensor:
+        return z * self.std + self.mean
+
+
+class _Head(torch.nn.Module):
+    """One ensemble with its input and target normalisers and its optimiser."""
+
+    def __init__(self, in_dim: int, out_dim: int, hidden, cfg: DynamicsConfig, generator, device):
+        super().__init__()
+        self.ens = AnchoredEnsemble(
+            in_dim,
+            out_dim,
+            hidden,
+            cfg.ensemble_size,
+            cfg.noise_var,
+            "relu",
+            generator,
+            device,
+            bf16=cfg.bf16,
+        )
+        self.x_norm, self.y_norm = Normalizer(in_dim).to(device), Normalizer(out_dim).to(device)
+        self.optimizer = self.ens.make_optimizer(cfg.lr)
+        self.n_fits = 0
+
+    def fit(self, X, Y, Xv, Yv, cfg: DynamicsConfig, generator) -> dict[str, float]:
+        self.x_norm.update(X)
+        self.y_norm.update(Y)
+        Xn, Yn = self.x_norm(X), self.y_norm(Y)
+        Xvn, Yvn = self.x_norm(Xv), self.y_norm(Yv)
+        ens = self.ens
+        best = ens.member_mse(Xvn, Yvn)
+        best_state = [p.detach().clone() for p in ens.parameters()]
+        max_steps = cfg.max_steps if self.n_fits > 0 else None
+        steps_per_epoch = math.ceil(X.shape[0] / cfg.batch_size)
+        epochs_run, steps = 0, 0
+        over = torch.zeros(ens.K, dtype=torch.long, device=ens.device)
+        for _ in range(cfg.max_epochs):
+            budget = None if max_steps is None else max_steps - steps
+            if budget is not None and budget <= 0:
+                break
+            ens.fit(
+                Xn,
+                Yn,
+                epochs=1,
+                batch_size=cfg.batch_size,
+                generator=generator,
+                optimizer=self.optimizer,
+                max_steps=budget,
+            )
+            steps += min(steps_per_epoch, budget or steps_per_epoch)
+            epochs_run += 1
+            val = ens.member_mse(Xvn, Yvn)
+            improved = val < best
+            best = torch.where(improved, val, best)
+            with torch.no_grad():
+                for p, b in zip(ens.parameters(), best_state, strict=True):
+                    b[improved] = p[improved]
+            gl = 100.0 * (val / best - 1.0)  # Prechelt's generalisation loss, per member
+            over = torch.where(gl > cfg.gl_threshold, over + 1, torch.zeros_like(over))
+            if bool((over >= cfg.gl_strips).all()):
+                break
+        with torch.no_grad():  # restore every member's best weights
+            for p, b in zip(ens.parameters(), best_state, strict=True):
+                p.copy_(b)
+        self.n_fits += 1
+        return {"epochs": epochs_run, "steps": steps, "holdout_mse": float(best.mean())}
+
+    def predict_delta(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
+        xn = self.x_norm(x)
+        if sample:
+            z = self.ens.sample(xn, generator)
+        else:
+            z = self.ens.predict(xn)[0]
+        return self.y_norm.inverse(z)
+
+
+class DynamicsModel(torch.nn.Module):
+    """Predicts ``s_{t+1}`` from ``(s_t, a_t, s_{t-1}, a_{t-1})``, or from ``(s_0, a_0)`` at the
+    first step, by sampling the anchored ensembles' predictive Gaussians."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: DynamicsConfig | None = None,
+        position_dims: tuple[int, ...] = (),
+        generator: torch.Generator | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        super().__init__()
+        self.config = cfg = config or DynamicsConfig()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        excluded = set(position_dims) if cfg.exclude_position_inputs else set()
+        self.state_inputs = [i for i in range(obs_dim) if i not in excluded]
+        ns = len(self.state_inputs)
+        self.register_buffer("_state_idx", torch.tensor(self.state_inputs, dtype=torch.long))
+        self.main = _Head(2 * (ns + act_dim), obs_dim, cfg.main_hidden(), cfg, generator, device)
+        self.first = _Head(ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device)
+        self.generator = generator
+        self.trained = False
+        self.last_fit: dict[str, float] = {}
+
+    @property
+    def device(self) -> torch.device:
+        return self.main.ens.device
+
+    # --- inputs ----------------------------------------------------------------------------
+    def _in_first(self, s, a) -> torch.Tensor:
+        return torch.cat([s[..., self._state_idx], a], -1)
+
+    def _in_main(self, s, a, s_prev, a_prev) -> torch.Tensor:
+        i = self._state_idx
+        return torch.cat([s[..., i], a, s_prev[..., i], a_prev], -1)
+
+    def _tensors(self, arrays) -> list[torch.Tensor]:
+        return [
+            torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.device) for x in arrays
+        ]
+
+    def _split(self, dataset: TransitionDataset):
+        n = dataset.n_trajectories
+        k = self.config.holdout_every
+        hold = np.array([(i % k) == k - 1 for i in range(n)])
+        if not hold.any():
+            hold[-1] = n > 1
+        train = TransitionDataset()
+        val = TransitionDataset()
+        train.trajectories = [t for t, h in zip(dataset.trajectories, hold, strict=True) if not h]
+        val.trajectories = [t for t, h in zip(dataset.trajectories, hold, strict=True) if h]
+        if not val.trajectories:  # a single trajectory: validate on the training data
+            val.trajectories = list(train.trajectories)
+        return train, val
+
+    def first_step_data(self, dataset: TransitionDataset):
+        s0, a0, s1 = self._tensors(dataset.first_step())
+        return self._in_first(s0, a0), s1 - s0
+
+    def second_order_data(self, dataset: TransitionDataset):
+        s, a, sp, ap, sn = self._tensors(dataset.second_order())
+        return self._in_main(s, a, sp, ap), sn - s
+
+    # --- training --------------------------------------------------------------------------
+    def fit(self, dataset: TransitionDataset) -> dict[str, float]:
+        """Fit (or warm-start refit) both ensembles on D; returns holdout losses and calibration."""
+        if dataset.n_trajectories == 0:
+            raise ValueError("cannot fit a dynamics model on an empty dataset")
+        train, val = self._split(dataset)
+        g = self.generator
+        first = self.first.fit(
+            *self.first_step_data(train), *self.first_step_data(val), self.config, g
+        )
+        stats = {f"model_first_{k}": v for k, v in first.items()}
+        try:
+            main = self.main.fit(
+                *self.second_order_data(train), *self.second_order_data(val), self.config, g
+            )
+            stats.update({f"model_{k}": v for k, v in main.items()})
+            stats.update({f"model_{k}": v for k, v in self.calibration(val).items()})
+        except ValueError:  # only one-step trajectories so far: nothing second-order to learn
+            pass
+        self.trained = True
+        self.last_fit = stats
+        return stats
+
+    # --- prediction ------------------------------------------------------------------------
+    def step(
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        prev_state: torch.Tensor | None = None,
+        prev_action: torch.Tensor | None = None,
+        sample: bool = True,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Next state for a batch ``[B, obs_dim]``: ``f0`` when ``prev_state`` is None, else the
+        second-order ensemble. ``sample=True`` draws from ``N(mean, var)`` (MBPGE);
+        ``sample=False`` returns the mean (MBPGE-Deterministic)."""
+        with torch.no_grad():
+            if prev_state is None:
+                delta = self.first.predict_delta(self._in_first(state, action), sample, generator)
+            else:
+                x = self._in_main(state, action, prev_state, prev_action)
+                delta = self.main.predict_delta(x, sample, generator)
+        return state + delta
+
+    # --- calibration -----------------------------------------------------------------------
+    def calibration(self, dataset: TransitionDataset) -> dict[str, float]:
+        """Held-out quality of the second-order ensemble on real transitions in ``dataset``.
+
+        ``rmse`` / ``rmse_no_change`` are next-state errors in raw units of the model vs the
+        "no change" baseline ``s_{t+1} = s_t``; ``*_normalized`` are the same in units of each
+        target dimension's training std. ``nll`` is the mean Gaussian negative log-likelihood per
+        dimension (normalised units); ``coverage_1sigma`` / ``coverage_2sigma`` are the fractions
+        of targets inside the predicted intervals (0.683 / 0.954 for a calibrated Gaussian).
+        """
+        x, y = self.second_order_data(dataset)
+        head = self.main
+        with torch.no_grad():
+            mean, var = head.ens.predict(head.x_norm(x))
+            z = head.y_norm(y)
+            err = z - mean
+            nll = 0.5 * (torch.log(2 * math.pi * var) + err**2 / var)
+            raw_err = head.y_norm.inverse(mean) - y
+            return {
+                "rmse": float(raw_err.pow(2).mean().sqrt()),
+                "rmse_no_change": float(y.pow(2).mean().sqrt()),
+                "rmse_normalized": float((raw_err / head.y_norm.std).pow(2).mean().sqrt()),
+                "rmse_no_change_normalized": float((y / head.y_norm.std).pow(2).mean().sqrt()),
+                "nll": float(nll.mean()),
+                "coverage_1sigma": float((err.abs() <= var.sqrt()).float().mean()),
+                "coverage_2sigma": float((err.abs() <= 2 * var.sqrt()).float().mean()),
+                "n_holdout": int(x.shape[0]),
+            }
+
+    def extra_state(self) -> dict[str, Any]:
+        return {
+            "config": asdict(self.config),
+            "main_optimizer": self.main.optimizer.state_dict(),
+            "first_optimizer": self.first.optimizer.state_dict(),
+            "n_fits": [self.main.n_fits, self.first.n_fits],
+            "trained": self.trained,
+        }
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.main.optimizer.load_state_dict(state["main_optimizer"])
+        self.first.optimizer.load_state_dict(state["first_optimizer"])
+        self.main.n_fits, self.first.n_fits = state["n_fits"]
+        self.trained = bool(state["trained"])

@@ -1,0 +1,200 @@
+"""Anchored ensemble: randomized anchored MAP sampling (Pearce et al. 2018; paper sec. 2.2, Alg. 1).
+
+All K members live in stacked weight tensors ``[K, fan_in, fan_out]`` and are computed together
+with batched matrix products: there is no Python loop over members in forward, fit or predict.
+
+Prior: ``N(0, Sigma_prior)`` with ``Sigma_prior = 2 / (fan_in + fan_out)`` for every weight and
+bias of a layer (Xavier, Appendix A.2). Each member's initial parameters ``theta_{j,0}`` are drawn
+from the prior and are also its anchor (Alg. 1, lines 4-7; eq. 10-11 with
+``Sigma_0 ~= Sigma_prior``); anchors are buffers and never change.
+
+Loss per member (eq. 13), with ``Gamma = noise_var * Sigma_prior^{-1}``::
+
+    (1/N) sum_n ||y_n - f(x_n)||^2  +  (1/N) sum_i Gamma_i (theta_i - theta_{0,i})^2
+
+squared error summed over output dimensions, N the number of training points; with minibatches
+the data term is the minibatch mean (an unbiased estimate of the same quantity) and the anchor
+term keeps the full-data 1/N.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator
+
+import torch
+from torch import nn
+
+ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.functional.silu}
+
+
+class AnchoredEnsemble(nn.Module):
+    """K MLP regressors trained as anchored MAP samples; a plain regressor on given X, Y."""
+
+    def __init__(
+        self,
+        in_dim: int,
+        out_dim: int,
+        hidden: tuple[int, ...] = (1000, 900, 800, 700),
+        ensemble_size: int = 5,
+        noise_var: float = 1e-5,
+        activation: str = "relu",
+        generator: torch.Generator | None = None,
+        device: str | torch.device = "cpu",
+        bf16: bool = False,
+    ) -> None:
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        if not (isinstance(ensemble_size, int) and ensemble_size >= 1):
+            raise ValueError(f"ensemble_size must be an integer >= 1, got {ensemble_size!r}")
+        if not noise_var > 0:
+            raise ValueError(f"noise_var must be > 0, got {noise_var!r}")
+        self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
+        self.K, self.noise_var, self.activation = ensemble_size, float(noise_var), activation
+        self.bf16 = bf16
+        self._act = ACTIVATIONS[activation]
+        dims = (in_dim, *self.hidden, out_dim)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        gammas = []
+        for i, (a, b) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
+            prior_var = 2.0 / (a + b)  # Sigma_prior, Xavier (Appendix A.2)
+            std = math.sqrt(prior_var)
+            w0 = torch.randn(ensemble_size, a, b, generator=generator) * std  # theta_{j,0}
+            b0 = torch.randn(ensemble_size, 1, b, generator=generator) * std
+            self.register_buffer(f"anchor_w{i}", w0.clone())
+            self.register_buffer(f"anchor_b{i}", b0.clone())
+            self.weights.append(nn.Parameter(w0))
+            self.biases.append(nn.Parameter(b0))
+            gammas.append(self.noise_var / prior_var)  # Gamma = noise_var * Sigma_prior^{-1}
+        self.gammas = gammas
+        self.to(device)
+
+    @property
+    def device(self) -> torch.device:
+        return self.weights[0].device
+
+    def anchors(self) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+        for i in range(len(self.weights)):
+            yield getattr(self, f"anchor_w{i}"), getattr(self, f"anchor_b{i}")
+
+    def _autocast(self):
+        if self.bf16:
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` is ``[B, in]`` (shared by all members) or ``[K, B, in]`` (one batch per member);
+        returns ``[K, B, out]``."""
+        if x.shape[-1] != self.in_dim:
+            raise ValueError(f"input must have shape [..., {self.in_dim}], got {tuple(x.shape)}")
+        h = x
+        last = len(self.weights) - 1
+        with self._autocast():
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                # [B, in] @ [K, in, out] broadcasts to [K, B, out]; [K, B, in] is a bmm
+                h = torch.baddbmm(b, h, w) if h.dim() == 3 else torch.matmul(h, w) + b
+                if i < last:
+                    h = self._act(h)
+        return h.float()
+
+    def members(self, x: torch.Tensor) -> torch.Tensor:
+        """Every member's prediction ``[K, B, out]`` (no gradient)."""
+        with torch.no_grad():
+            return self(x)
+
+    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Predictive mean (eq. 14) and per-dimension variance (eq. 15, diagonal):
+        ``noise_var + mean_j (f_j - mean)^2``."""
+        f = self.members(x)
+        mean = f.mean(0)
+        var = self.noise_var + ((f - mean) ** 2).mean(0)
+        return mean, var
+
+    def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """One draw from ``N(mean, var)`` of :meth:`predict` per input row."""
+        mean, var = self.predict(x)
+        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        return mean + var.sqrt() * eps
+
+    def anchor_penalty(self) -> torch.Tensor:
+        """``sum_i Gamma_i (theta_i - theta_{0,i})^2`` per member, shape ``[K]``."""
+        total = torch.zeros(self.K, device=self.device)
+        for (w, b), (w0, b0), g in zip(
+            zip(self.weights, self.biases, strict=True), self.anchors(), self.gammas, strict=True
+        ):
+            total = total + g * ((w - w0).pow(2).sum((1, 2)) + (b - b0).pow(2).sum((1, 2)))
+        return total
+
+    def loss(self, x: torch.Tensor, y: torch.Tensor, n_total: int) -> torch.Tensor:
+        """eq. 13 per member ``[K]``: ``x`` ``[K, B, in]``, ``y`` ``[K, B, out]``."""
+        data = (self(x) - y).pow(2).sum(-1).mean(-1)
+        return data + self.anchor_penalty() / n_total
+
+    def make_optimizer(self, lr: float) -> torch.optim.Optimizer:
+        fused = self.device.type in ("cpu", "cuda")
+        return torch.optim.Adam(self.parameters(), lr=lr, fused=fused)
+
+    def fit(
+        self,
+        X: torch.Tensor,
+        Y: torch.Tensor,
+        *,
+        epochs: int,
+        batch_size: int,
+        lr: float = 1e-3,
+        validation: tuple[torch.Tensor, torch.Tensor] | None = None,
+        generator: torch.Generator | None = None,
+        optimizer: torch.optim.Optimizer | None = None,
+        max_steps: int | None = None,
+    ) -> dict[str, list]:
+        """Minimise eq. 13 for every member with Adam; each member sees its own shuffle.
+
+        Returns the history: ``train`` (mean loss per epoch, averaged over members) and, with
+        ``validation=(Xv, Yv)``, ``val`` (per-member mean squared error per epoch, ``[K]``).
+        """
+        N = X.shape[0]
+        if X.shape != (N, self.in_dim) or Y.shape != (N, self.out_dim):
+            raise ValueError(
+                f"X must be [N, {self.in_dim}] and Y [N, {self.out_dim}], "
+                f"got {tuple(X.shape)} and {tuple(Y.shape)}"
+            )
+        if N == 0:
+            raise ValueError("cannot fit on an empty dataset")
+        opt = optimizer or self.make_optimizer(lr)
+        X, Y = X.to(self.device), Y.to(self.device)
+        history: dict[str, list] = {"train": [], "val": []}
+        steps = 0
+        for _ in range(epochs):
+            # one permutation per member, drawn outside any compiled region (PERF-NOTES)
+            perm = torch.argsort(torch.rand(self.K, N, generator=generator), dim=1).to(self.device)
+            total = torch.zeros((), device=self.device)
+            n_batches = 0
+            for start in range(0, N, batch_size):
+                idx = perm[:, start : start + batch_size]
+                loss = self.loss(X[idx], Y[idx], N).sum()  # members are independent: sum
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += loss.detach()
+                n_batches += 1
+                steps += 1
+                if max_steps is not None and steps >= max_steps:
+                    break
+            history["train"].append(float(total) / n_batches / self.K)
+            if validation is not None:
+                history["val"].append(self.member_mse(*validation))
+            if max_steps is not None and steps >= max_steps:
+                break
+        return history
+
+    def member_mse(self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192) -> torch.Tensor:
+        """Per-member mean squared error (summed over outputs) on (X, Y): ``[K]``."""
+        X, Y = X.to(self.device), Y.to(self.device)
+        total = torch.zeros(self.K, device=self.device)
+        for s in range(0, X.shape[0], chunk):
+            f = self.members(X[s : s + chunk])
+            total += (f - Y[s : s + chunk]).pow(2).sum((1, 2))
+        return total / max(X.shape[0], 1)

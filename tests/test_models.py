@@ -1,0 +1,211 @@
+import numpy as np
+import pytest
+import torch
+
+import mbpge
+from mbpge.collect import collect_real
+from mbpge.data import TransitionDataset
+from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
+from mbpge.nets import GaussianPolicy
+
+
+def linear_problem(seed=0, N=40, d=3, o=2):
+    g = torch.Generator().manual_seed(seed)
+    X = torch.randn(N, d, generator=g)
+    Y = X @ torch.randn(d, o, generator=g) + 0.3 * torch.randn(N, o, generator=g)
+    return X, Y
+
+
+def closed_form_map(X, Y, theta0, noise_var, prior_var):
+    """(X^T X + noise_var Sigma^-1)^-1 (X^T Y + noise_var Sigma^-1 theta0), bias as a column."""
+    Xt = torch.cat([X, torch.ones(len(X), 1)], 1).double()
+    G = torch.eye(Xt.shape[1], dtype=torch.float64) * noise_var / prior_var
+    return torch.linalg.solve(Xt.T @ Xt + G, Xt.T @ Y.double() + G @ theta0.double())
+
+
+def member_params(ens):
+    """[K, d + 1, o] parameters (weights then bias) of a linear ensemble."""
+    return torch.cat([ens.weights[0], ens.biases[0]], 1).detach().double()
+
+
+def anchor_params(ens):
+    return torch.cat([ens.anchor_w0, ens.anchor_b0], 1).double()
+
+
+def test_prior_and_anchors():
+    ens = AnchoredEnsemble(
+        30,
+        20,
+        hidden=(50,),
+        ensemble_size=400,
+        noise_var=1e-5,
+        generator=torch.Generator().manual_seed(0),
+    )
+    for (w0, b0), (a, b) in zip(ens.anchors(), [(30, 50), (50, 20)], strict=True):
+        var = 2.0 / (a + b)  # Xavier prior on weights and biases
+        assert w0.var().item() == pytest.approx(var, rel=0.03)
+        assert b0.var().item() == pytest.approx(var, rel=0.1)
+        assert w0.shape == (400, a, b)
+    # initial parameters are the anchors; training does not move the anchors
+    assert torch.equal(ens.weights[0], ens.anchor_w0)
+    X, Y = torch.randn(64, 30), torch.randn(64, 20)
+    a0 = ens.anchor_w0.clone()
+    ens.fit(X, Y, epochs=2, batch_size=32, lr=1e-2)
+    assert torch.equal(ens.anchor_w0, a0) and not torch.equal(ens.weights[0], a0)
+
+
+def test_linear_members_equal_closed_form_map():
+    X, Y = linear_problem()
+    noise_var = 0.5  # large enough that the anchor visibly pulls each member
+    ens = AnchoredEnsemble(
+        3,
+        2,
+        hidden=(),
+        ensemble_size=4,
+        noise_var=noise_var,
+        generator=torch.Generator().manual_seed(1),
+    )
+    ens.fit(X, Y, epochs=2500, batch_size=len(X), lr=0.03)
+    prior_var = 2.0 / (3 + 2)
+    got, anchors = member_params(ens), anchor_params(ens)
+    least_squares = closed_form_map(X, Y, torch.zeros(4, 2), 1e-12, prior_var)
+    for k in range(4):
+        ref = closed_form_map(X, Y, anchors[k], noise_var, prior_var)
+        torch.testing.assert_close(got[k], ref, rtol=0, atol=1e-5)
+        assert (ref - least_squares).abs().max() > 1e-2  # the anchor term matters here
+    assert (got[0] - got[1]).abs().max() > 1e-2  # members differ through their anchors
+
+
+def test_linear_ensemble_mean_approaches_posterior_mean():
+    X, Y = linear_problem(seed=2, N=10)
+    noise_var, K = 0.5, 512
+    ens = AnchoredEnsemble(
+        3,
+        2,
+        hidden=(),
+        ensemble_size=K,
+        noise_var=noise_var,
+        generator=torch.Generator().manual_seed(3),
+    )
+    ens.fit(X, Y, epochs=2500, batch_size=len(X), lr=0.03)
+    prior_var = 2.0 / 5
+    posterior_mean = closed_form_map(X, Y, torch.zeros(4, 2), noise_var, prior_var)
+    theta = member_params(ens)
+    errors = {k: (theta[:k].mean(0) - posterior_mean).norm().item() for k in (4, 32, 512)}
+    assert errors[512] < errors[32] < errors[4]
+    assert errors[512] < 0.35 * errors[4]  # ~1/sqrt(K) shrinkage (sqrt(4/512) = 0.09)
+    # spread of the members: theta_MAP = A^-1 (X^T Y / s2 + P^-1 theta0) is linear in theta0, so
+    # with anchors from the prior P (eq. 11's approximation) Cov = A^-1 P^-1 A^-1 (Pearce et al.)
+    Xt = torch.cat([X, torch.ones(len(X), 1)], 1).double()
+    P_inv = torch.eye(4).double() / prior_var
+    A_inv = torch.linalg.inv(Xt.T @ Xt / noise_var + P_inv)
+    cov = A_inv @ P_inv @ A_inv
+    np.testing.assert_allclose(theta[:, :, 0].var(0).numpy(), cov.diag().numpy(), rtol=0.2)
+
+
+def test_predict_and_sample_follow_eq14_eq15():
+    ens = AnchoredEnsemble(
+        2,
+        3,
+        hidden=(16,),
+        ensemble_size=5,
+        noise_var=1e-3,
+        generator=torch.Generator().manual_seed(0),
+    )
+    x = torch.randn(7, 2)
+    f = ens.members(x)
+    assert f.shape == (5, 7, 3)
+    mean, var = ens.predict(x)
+    torch.testing.assert_close(mean, f.mean(0))
+    torch.testing.assert_close(var, 1e-3 + f.var(0, unbiased=False))
+    draws = torch.stack([ens.sample(x, torch.Generator().manual_seed(i)) for i in range(4000)])
+    torch.testing.assert_close(draws.mean(0), mean, atol=0.08 * var.sqrt().max().item(), rtol=0)
+    torch.testing.assert_close(draws.var(0), var, rtol=0.1, atol=0)
+    a = ens.sample(x, torch.Generator().manual_seed(5))
+    torch.testing.assert_close(a, ens.sample(x, torch.Generator().manual_seed(5)), rtol=0, atol=0)
+
+
+def test_toy_gap_uncertainty():
+    g = torch.Generator().manual_seed(0)
+    x = torch.cat(
+        [torch.rand(100, 1, generator=g) * 2 - 3, torch.rand(100, 1, generator=g) * 2 + 1]
+    )
+    y = torch.sin(x) + 0.03 * torch.randn(x.shape, generator=g)
+    ens = AnchoredEnsemble(1, 1, hidden=(50, 50), ensemble_size=10, noise_var=1e-3, generator=g)
+    ens.fit(x, y, epochs=300, batch_size=50, lr=3e-3, generator=g)
+    on_data = ens.predict(x)[1].mean().item()
+    in_gap = ens.predict(torch.linspace(-0.5, 0.5, 50)[:, None])[1].mean().item()
+    outside = torch.cat([torch.linspace(-6, -5, 25), torch.linspace(5, 6, 25)])[:, None]
+    assert in_gap > 4 * on_data
+    assert ens.predict(outside)[1].mean().item() > 50 * on_data
+
+
+def test_ensemble_bad_input():
+    ens = AnchoredEnsemble(2, 1, hidden=(4,), ensemble_size=2)
+    with pytest.raises(ValueError, match=r"\[N, 2\]"):
+        ens.fit(torch.zeros(5, 3), torch.zeros(5, 1), epochs=1, batch_size=2)
+    with pytest.raises(ValueError, match="activation"):
+        AnchoredEnsemble(2, 1, hidden=(4,), activation="gelu6")
+
+
+@pytest.fixture(scope="module")
+def hopper_dataset():
+    task = mbpge.make_task("Hopper")
+    env = task.make_env(seed=0)
+    pol = GaussianPolicy(
+        12, 3, init_std=0.5, generator=torch.Generator().manual_seed(0), output_scale=0.01
+    )
+    trajs = collect_real(env, pol, np.random.default_rng(0), min_steps=6000)
+    D = TransitionDataset()
+    D.add(trajs, task.action_low, task.action_high)
+    return task, D
+
+
+def test_dynamics_model_beats_no_change_on_hopper(hopper_dataset):
+    task, D = hopper_dataset
+    model = DynamicsModel(
+        12,
+        3,
+        DynamicsConfig(hidden=(128, 128)),
+        task.position_dims,
+        torch.Generator().manual_seed(0),
+    )
+    stats = model.fit(D)
+    # held-out RMSE of the next state: far below "s_{t+1} = s_t"
+    assert stats["model_rmse"] < 0.5 * stats["model_rmse_no_change"]
+    assert stats["model_rmse_normalized"] < 0.6 * stats["model_rmse_no_change_normalized"]
+    assert 0.3 < stats["model_coverage_1sigma"] <= stats["model_coverage_2sigma"] <= 1
+    # warm start: a refit continues from the current weights and respects the step cap
+    model.config.max_steps = 20
+    w = model.main.ens.weights[0].detach().clone()
+    again = model.fit(D)
+    assert again["model_steps"] <= 20 and model.main.n_fits == 2
+    assert (model.main.ens.weights[0] - w).abs().max() < 0.05  # small move, not a re-init
+
+
+def test_dynamics_step_shapes_and_determinism(hopper_dataset):
+    task, D = hopper_dataset
+    model = DynamicsModel(
+        12,
+        3,
+        DynamicsConfig(hidden=(32,), max_epochs=2),
+        task.position_dims,
+        torch.Generator().manual_seed(0),
+    )
+    model.fit(D)
+    s, a = torch.randn(1000, 12), torch.rand(1000, 3) * 2 - 1
+    s1 = model.step(s, a, generator=torch.Generator().manual_seed(0))  # f0
+    s2 = model.step(s1, a, s, a, generator=torch.Generator().manual_seed(1))
+    assert s1.shape == s2.shape == (1000, 12)
+    again = model.step(s1, a, s, a, generator=torch.Generator().manual_seed(1))
+    torch.testing.assert_close(s2, again, rtol=0, atol=0)
+    other = model.step(s1, a, s, a, generator=torch.Generator().manual_seed(2))
+    assert not torch.equal(s2, other)
+    mean1 = model.step(s1, a, s, a, sample=False)
+    torch.testing.assert_close(mean1, model.step(s1, a, s, a, sample=False), rtol=0, atol=0)
+    # the x position is not an input: shifting x shifts the prediction by the same amount
+    shift = torch.zeros(12)
+    shift[0] = 3.0
+    torch.testing.assert_close(
+        model.step(s1 + shift, a, s + shift, a, sample=False), mean1 + shift, rtol=0, atol=1e-5
+    )
