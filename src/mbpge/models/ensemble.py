@@ -128,6 +128,18 @@ class AnchoredEnsemble(nn.Module):
             total = total + g * ((w - w0).pow(2).sum((1, 2)) + (b - b0).pow(2).sum((1, 2)))
         return total
 
+    @torch.no_grad()
+    def _add_anchor_grad(self, n_total: int) -> None:
+        """Add the gradient of eq. 13's anchor term, ``2 Gamma (theta - theta_0) / N``, in place.
+
+        Analytic instead of through autograd: the same gradient, one fused pass over the weights
+        instead of building and differentiating a graph over ~2M parameters per step."""
+        for (w, b), (w0, b0), g in zip(
+            zip(self.weights, self.biases, strict=True), self.anchors(), self.gammas, strict=True
+        ):
+            c = 2.0 * g / n_total
+            torch._foreach_add_([w.grad, b.grad], torch._foreach_sub([w, b], [w0, b0]), alpha=c)
+
     def loss(self, x: torch.Tensor, y: torch.Tensor, n_total: int) -> torch.Tensor:
         """eq. 13 per member ``[K]``: ``x`` ``[K, B, in]``, ``y`` ``[K, B, out]``."""
         data = (self(x) - y).pow(2).sum(-1).mean(-1)
@@ -152,7 +164,7 @@ class AnchoredEnsemble(nn.Module):
     ) -> dict[str, list]:
         """Minimise eq. 13 for every member with Adam; each member sees its own shuffle.
 
-        Returns the history: ``train`` (mean loss per epoch, averaged over members) and, with
+        Returns the history: ``train`` (mean data term per epoch, averaged over members) and, with
         ``validation=(Xv, Yv)``, ``val`` (per-member mean squared error per epoch, ``[K]``).
         """
         N = X.shape[0]
@@ -174,11 +186,13 @@ class AnchoredEnsemble(nn.Module):
             n_batches = 0
             for start in range(0, N, batch_size):
                 idx = perm[:, start : start + batch_size]
-                loss = self.loss(X[idx], Y[idx], N).sum()  # members are independent: sum
+                # members are independent, so their losses are summed into one backward pass
+                data = (self(X[idx]) - Y[idx]).pow(2).sum(-1).mean(-1).sum()
                 opt.zero_grad(set_to_none=True)
-                loss.backward()
+                data.backward()
+                self._add_anchor_grad(N)
                 opt.step()
-                total += loss.detach()
+                total += data.detach()
                 n_batches += 1
                 steps += 1
                 if max_steps is not None and steps >= max_steps:
