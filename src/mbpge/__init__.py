@@ -1,14 +1,19 @@
 """mbpge: Model-Based Policy Gradient Enrichment and its comparison systems."""
 
-from mbpge import tasks
-from mbpge.algorithms import PPO, TRPO, PPOConfig, TRPOConfig
+from mbpge import models, tasks
+from mbpge.algorithms import MBPGE, PPO, TRPO, MBPGEConfig, PPOConfig, TRPOConfig
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch
+from mbpge.imagine import imagine
 from mbpge.tasks import make_task, register_task
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "MBPGE",
+    "MBPGEConfig",
+    "imagine",
+    "models",
     "PPO",
     "TRPO",
     "PPOConfig",

@@ -19,18 +19,30 @@ def mlp(
     hidden: tuple[int, ...],
     activation: type[nn.Module] = nn.Tanh,
     generator: torch.Generator | None = None,
+    init: str = "xavier",
 ) -> nn.Sequential:
-    """An MLP with Xavier-uniform weights and zero biases."""
+    """An MLP with zero biases and Xavier-uniform weights (Appendix A.2) or, with
+    ``init="orthogonal"``, orthogonal weights of gain sqrt(2) in hidden layers and 1 at the output
+    (the convention of Stable-Baselines3 and CleanRL)."""
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
     layers: list[nn.Module] = []
     dims = (in_dim, *hidden)
     for a, b in zip(dims[:-1], dims[1:], strict=True):
         layers += [nn.Linear(a, b), activation()]
     layers.append(nn.Linear(dims[-1], out_dim))
-    for m in layers:
-        if isinstance(m, nn.Linear):
+    linears = [m for m in layers if isinstance(m, nn.Linear)]
+    for i, m in enumerate(linears):
+        if init == "xavier":
             nn.init.xavier_uniform_(m.weight, generator=generator)
-            nn.init.zeros_(m.bias)
+        else:
+            gain = 1.0 if i == len(linears) - 1 else math.sqrt(2.0)
+            nn.init.orthogonal_(m.weight, gain=gain, generator=generator)
+        nn.init.zeros_(m.bias)
     return nn.Sequential(*layers)
+
+
+INITS = ("xavier", "orthogonal")
 
 
 class GaussianPolicy(nn.Module):
@@ -44,10 +56,11 @@ class GaussianPolicy(nn.Module):
         init_std: float = 1.0,
         generator: torch.Generator | None = None,
         output_scale: float = 1.0,
+        init: str = "xavier",
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.mu = mlp(obs_dim, act_dim, hidden, nn.Tanh, generator)
+        self.mu = mlp(obs_dim, act_dim, hidden, nn.Tanh, generator, init)
         with torch.no_grad():  # a near-zero initial mean keeps early actions off the box limits
             self.mu[-1].weight.mul_(output_scale)
         self.log_std = nn.Parameter(torch.full((act_dim,), math.log(init_std)))
@@ -128,9 +141,10 @@ class ValueNet(nn.Module):
         obs_dim: int,
         hidden: tuple[int, ...] = (128, 128),
         generator: torch.Generator | None = None,
+        init: str = "xavier",
     ) -> None:
         super().__init__()
-        self.v = mlp(obs_dim, 1, hidden, nn.Tanh, generator)
+        self.v = mlp(obs_dim, 1, hidden, nn.Tanh, generator, init)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.v(obs).squeeze(-1)

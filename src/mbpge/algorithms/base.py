@@ -58,10 +58,17 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
         raise ConfigError(
             f"unknown {cls.__name__} keys {unknown}; allowed keys: {', '.join(sorted(fields))}"
         )
+    defaults = cls()
     kwargs = {}
     for k, v in values.items():
-        default = fields[k].default
-        kwargs[k] = tuple(v) if isinstance(default, tuple) and isinstance(v, list) else v
+        default = getattr(defaults, k)
+        if dataclasses.is_dataclass(default) and isinstance(v, dict):
+            v = config_from_dict(type(default), v)
+        elif isinstance(default, tuple) and isinstance(v, list):
+            v = tuple(v)
+        elif isinstance(v, list) and k in ("hidden", "first_hidden"):
+            v = tuple(v)
+        kwargs[k] = v
     return cls(**kwargs)
 
 
@@ -149,16 +156,18 @@ class Algorithm:
         self.np_rng = np.random.default_rng(seed)
         self.torch_gen = torch.Generator().manual_seed(seed)
         self.env = self.task.make_env(seed=seed)
-        hidden = tuple(self.config.hidden)
+        net = getattr(self.config, "ppo", self.config)  # model-based configs nest their PPO
+        hidden = tuple(net.hidden)
         self.policy = GaussianPolicy(
             self.task.obs_dim,
             self.task.act_dim,
             hidden,
-            self.config.init_std,
+            net.init_std,
             self.torch_gen,
-            output_scale=self.config.policy_output_scale,
+            output_scale=net.policy_output_scale,
+            init=net.init,
         ).to(self.device)
-        self.value = ValueNet(self.task.obs_dim, hidden, self.torch_gen).to(self.device)
+        self.value = ValueNet(self.task.obs_dim, hidden, self.torch_gen, net.init).to(self.device)
         self.real_steps = 0
         self.total_steps = 0  # real + fictitious samples used in updates
         self.iteration = 0

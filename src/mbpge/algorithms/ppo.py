@@ -22,6 +22,7 @@ from mbpge.algorithms.base import (
 )
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.nets import INITS
 
 
 @dataclass
@@ -56,6 +57,8 @@ class PPOConfig:
     """Hidden layers of the policy mean and the value net (2 x 128 tanh, Appendix A.2)."""
     init_std: float = 1.0
     """Initial standard deviation of the Gaussian policy."""
+    init: str = "xavier"
+    """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
     policy_output_scale: float = 0.01
     """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
     0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
@@ -70,6 +73,7 @@ PPO_RULES = {
     "gamma": (unit_interval, "a number in [0, 1]"),
     "gae_lambda": (unit_interval, "a number in [0, 1]"),
     "init_std": (positive, "a number > 0"),
+    "init": (lambda x: x in INITS, f"one of {INITS}"),
     "hidden": (lambda h: len(h) >= 1 and all(positive_int(x) for x in h), "positive integers"),
 }
 

@@ -26,7 +26,7 @@ from mbpge.algorithms.base import (
 from mbpge.algorithms.ppo import return_stats
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
-from mbpge.nets import gaussian_log_prob
+from mbpge.nets import INITS, gaussian_log_prob
 
 
 @dataclass
@@ -61,6 +61,8 @@ class TRPOConfig:
     """Hidden layers of the policy mean and the value net."""
     init_std: float = 1.0
     """Initial standard deviation of the Gaussian policy."""
+    init: str = "xavier"
+    """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
     policy_output_scale: float = 0.01
     """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
     0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
@@ -78,6 +80,7 @@ TRPO_RULES = {
     "value_epochs": (positive_int, "an integer >= 1"),
     "value_minibatch_size": (positive_int, "an integer >= 1"),
     "init_std": (positive, "a number > 0"),
+    "init": (lambda x: x in INITS, f"one of {INITS}"),
 }
 
 
@@ -150,8 +153,9 @@ class TRPO(Algorithm):
             return parameters_to_vector(hv) + cfg.cg_damping * v
 
         step_dir = conjugate_gradient(fvp, g, cfg.cg_iters)
-        shs = 0.5 * (step_dir @ fvp(step_dir))
-        full_step = step_dir * torch.sqrt(2 * cfg.max_kl / shs.clamp_min(1e-12))
+        # the quadratic KL model 0.5 b^2 s^T F s reaches max_kl at b = sqrt(2 max_kl / s^T F s)
+        sfs = step_dir @ fvp(step_dir)
+        full_step = step_dir * torch.sqrt(2 * cfg.max_kl / sfs.clamp_min(1e-12))
         old = parameters_to_vector(params).detach()
         surr_old = surr.item()
         accepted, frac, kl, improve = False, 1.0, 0.0, 0.0

@@ -26,6 +26,20 @@ import torch
 from mbpge.data import TransitionDataset
 from mbpge.models.ensemble import AnchoredEnsemble
 
+MAIN_STAT_KEYS = (
+    "epochs",
+    "steps",
+    "holdout_mse",
+    "rmse",
+    "rmse_no_change",
+    "rmse_normalized",
+    "rmse_no_change_normalized",
+    "nll",
+    "coverage_1sigma",
+    "coverage_2sigma",
+    "n_holdout",
+)
+
 PRESETS: dict[str, tuple[int, ...]] = {
     "paper": (1000, 900, 800, 700),
     "fast": (200, 200, 200, 200),
@@ -245,6 +259,7 @@ class DynamicsModel(torch.nn.Module):
             *self.first_step_data(train), *self.first_step_data(val), self.config, g
         )
         stats = {f"model_first_{k}": v for k, v in first.items()}
+        stats.update({f"model_{k}": float("nan") for k in MAIN_STAT_KEYS})  # same keys always
         try:
             main = self.main.fit(
                 *self.second_order_data(train), *self.second_order_data(val), self.config, g

@@ -1,0 +1,227 @@
+"""Model-Based Policy Gradient Enrichment (paper sec. 3, Algorithm 2, eq. 16-17).
+
+PPO whose update batch U_PPO holds ``n_k`` real trajectories and ``ñ_k`` fictitious ones
+imagined on an anchored ensemble (next states sampled from its predictive Gaussian); the share of
+fictitious trajectories follows the ratio of real to fictitious mean return.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from mbpge.algorithms.base import (
+    Algorithm,
+    ConfigError,
+    check_config,
+    positive_int,
+    register_algorithm,
+    unit_interval,
+)
+from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner, return_stats
+from mbpge.collect import collect_real
+from mbpge.data import Trajectory, TransitionDataset
+from mbpge.imagine import imagine
+from mbpge.models import DynamicsConfig, DynamicsModel
+
+
+@dataclass
+class MBPGEConfig:
+    """MBPGE settings; defaults are the paper's Table 1."""
+
+    n_r: int = 15
+    """N_r: trajectories per PPO update (real + fictitious)."""
+    n_min: int = 1
+    """n_min: minimum real trajectories per update (eq. 17)."""
+    alpha: float = 1.0
+    """alpha in [0, 1]: cap on the fictitious share (eq. 16); the paper uses 0.8 for Walker2d."""
+    deterministic_model: bool = False
+    """True: MBPGE-Deterministic, imagined next state = the ensemble mean (paper's ablation)."""
+    state_bound_factor: float = 10.0
+    """Imagined trajectories leaving |s| <= factor * (max |s| seen in D) + 1 are dropped as
+    diverged (counted in the log)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
+    ``t_min`` is unused: MBPGE's batch is N_r trajectories."""
+    model: DynamicsConfig = field(default_factory=lambda: DynamicsConfig(max_steps=100))
+    """Dynamics model (anchored ensemble, K = 5, noise_var 1e-5; warm-started refits capped at
+    ``max_steps`` gradient steps)."""
+
+
+MBPGE_RULES = {
+    "n_r": (positive_int, "an integer >= 1"),
+    "n_min": (positive_int, "an integer >= 1"),
+    "alpha": (unit_interval, "a number in [0, 1]"),
+    "state_bound_factor": (lambda x: isinstance(x, int | float) and x > 0, "a number > 0"),
+}
+
+
+def return_ratio(r_real: float, r_fict: float) -> float:
+    """``min(|R/R~|, |R~/R|)`` of eq. 16 (read as the paper intends), with its edge cases defined:
+
+    * both returns zero: the model agrees exactly, ratio 1;
+    * exactly one return zero: ratio 0 (``min(0, inf)``);
+    * opposite signs: ratio 0. The absolute values let negative returns (costs) compare, but a
+      model that predicts a gain where the simulator shows a loss (or vice versa) is not to be
+      trusted however close the magnitudes are;
+    * a non-finite return (NaN or inf, e.g. diverged imagination): ratio 0.
+    The result always lies in [0, 1].
+    """
+    if not (math.isfinite(r_real) and math.isfinite(r_fict)):
+        return 0.0
+    if r_real == 0.0 and r_fict == 0.0:
+        return 1.0
+    if r_real == 0.0 or r_fict == 0.0 or (r_real > 0) != (r_fict > 0):
+        return 0.0
+    a, b = abs(r_real), abs(r_fict)
+    return min(a / b, b / a)
+
+
+def round_half_up(x: float) -> int:
+    """Integer rounding used for ñ: halves round up (7.5 -> 8), deterministic across platforms."""
+    return int(math.floor(x + 0.5))
+
+
+def schedule(r_real: float, r_fict: float, alpha: float, n_r: int, n_min: int) -> tuple[int, int]:
+    """(n_{k+1}, ñ_{k+1}) from this iteration's mean real and fictitious returns.
+
+    eq. 16: ``ñ = max(round(min(|R/R~|, |R~/R|) * alpha * N_r), 1)``;
+    eq. 17: ``n = max(N_r - ñ, n_min)``.
+    """
+    n_fict = max(round_half_up(return_ratio(r_real, r_fict) * alpha * n_r), 1)  # eq. 16
+    n_real = max(n_r - n_fict, n_min)  # eq. 17
+    return n_real, n_fict
+
+
+def mean_return(trajectories: list[Trajectory]) -> float:
+    if not trajectories:
+        return float("nan")
+    return float(np.mean([t.total_return for t in trajectories]))
+
+
+@register_algorithm
+class MBPGE(Algorithm):
+    """Algorithm 2. ``learn(total_steps)`` counts real steps only."""
+
+    name = "mbpge"
+    config_cls = MBPGEConfig
+
+    @classmethod
+    def validate_config(cls, config: MBPGEConfig) -> None:
+        check_config(config, MBPGE_RULES)
+        if config.n_min > config.n_r:
+            raise ConfigError(
+                f"MBPGEConfig.n_min = {config.n_min} is invalid; allowed: an integer in "
+                f"[1, n_r = {config.n_r}]"
+            )
+        check_config(config.ppo, PPO_RULES)
+        config.model.main_hidden()  # validates the preset name
+
+    def setup(self) -> None:
+        cfg = self.config
+        self.learner = PPOLearner(self.policy, self.value, cfg.ppo, self.torch_gen, self.device)
+        self.model = DynamicsModel(
+            self.task.obs_dim,
+            self.task.act_dim,
+            cfg.model,
+            self.task.position_dims,
+            self.torch_gen,
+            self.device,
+        )
+        self.dataset = TransitionDataset()
+        self.n_real, self.n_fict = cfg.n_r, 1  # Algorithm 2, lines 3-4: n_0 = N_r, ñ_0 = 1
+        self.state_abs_max = np.zeros(self.task.obs_dim)
+
+    def state_bound(self) -> np.ndarray:
+        return self.config.state_bound_factor * self.state_abs_max + 1.0
+
+    def iterate(self) -> dict[str, float]:
+        cfg = self.config
+        n_k, n_fict_k = self.n_real, self.n_fict
+        t0 = time.perf_counter()
+        # line 7: collect n_k real trajectories into U and D
+        real = collect_real(self.env, self.policy, self.np_rng, n_trajectories=n_k)
+        self.dataset.add(real, self.task.action_low, self.task.action_high)
+        for t in real:
+            self.state_abs_max = np.maximum(self.state_abs_max, np.abs(t.observations).max(0))
+        n_real_steps = sum(len(t) for t in real)
+        self.real_steps += n_real_steps
+        t1 = time.perf_counter()
+        # line 8: train the anchored ensemble on D (warm start)
+        model_stats = self.model.fit(self.dataset)
+        t2 = time.perf_counter()
+        # line 9: imagine ñ_k trajectories with the current policy into U
+        fict, info = imagine(
+            self.model,
+            self.task,
+            self.policy,
+            self.dataset.initial_states(),
+            n_fict_k,
+            self.task.horizon,
+            self.torch_gen,
+            deterministic=cfg.deterministic_model,
+            state_bound=self.state_bound(),
+            return_info=True,
+        )
+        t3 = time.perf_counter()
+        # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
+        r_real, r_fict = mean_return(real), mean_return(fict)
+        ratio = return_ratio(r_real, r_fict)
+        self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min)
+        # line 12: one PPO update on U = real + fictitious
+        U = real + fict
+        n_fict_steps = sum(len(t) for t in fict)
+        self.total_steps += n_real_steps + n_fict_steps
+        ppo_stats = self.learner.update(U)
+        t4 = time.perf_counter()
+        return {
+            "n_real_k": n_k,
+            "n_fict_k": n_fict_k,
+            "n_fict_used": len(fict),
+            "n_fict_diverged": info.n_diverged,
+            "n_real_next": self.n_real,
+            "n_fict_next": self.n_fict,
+            "return_real_mean": r_real,
+            "return_fict_mean": r_fict,
+            "return_ratio": ratio,
+            "real_steps_iter": n_real_steps,
+            "fict_steps_iter": n_fict_steps,
+            "upscale": self.total_steps / max(self.real_steps, 1),
+            **{k: v for k, v in return_stats(real, "real").items() if k != "return_real_mean"},
+            **model_stats,
+            **ppo_stats,
+            "time_collect_s": t1 - t0,
+            "time_model_fit_s": t2 - t1,
+            "time_imagine_s": t3 - t2,
+            "time_update_s": t4 - t3,
+        }
+
+    # --- persistence --------------------------------------------------------------------------
+    def extra_state(self) -> dict[str, Any]:
+        return {
+            "ppo": self.learner.state_dict(),
+            "model": self.model.state_dict(),  # weights, anchors (buffers) and normalisers
+            "model_extra": self.model.extra_state(),
+            "dataset": self.dataset.state_dict(),
+            "schedule": {"n_real": self.n_real, "n_fict": self.n_fict},
+            "state_abs_max": torch.from_numpy(self.state_abs_max.copy()),
+        }
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["ppo"])
+        self.model.load_state_dict(state["model"])
+        self.model.load_extra_state(state["model_extra"])
+        self.dataset.load_state_dict(state["dataset"])
+        self.n_real = int(state["schedule"]["n_real"])
+        self.n_fict = int(state["schedule"]["n_fict"])
+        self.state_abs_max = state["state_abs_max"].numpy().copy()
+
+
+def deterministic_config(**kwargs: Any) -> MBPGEConfig:
+    """MBPGE-Deterministic: the paper's ablation with the ensemble mean as the next state."""
+    return MBPGEConfig(deterministic_model=True, **kwargs)

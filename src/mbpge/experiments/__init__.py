@@ -1,0 +1,1 @@
+"""Experiment tooling: run folders, launchers, statistics and plots (imports the algorithms)."""
