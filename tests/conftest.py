@@ -2,8 +2,10 @@ import warnings
 
 import numpy as np
 import pytest
+import torch
 
 warnings.filterwarnings("ignore", message=".*settotalmass.*")
+torch.set_num_threads(1)  # small nets: threads only add overhead, and results stay comparable
 
 PAPER_TASKS = ["Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant"]
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
+import torch
 import yaml
 
 from mbpge.algorithms.base import ConfigError
@@ -23,7 +25,13 @@ def parse_set(items: list[str]) -> dict[str, Any]:
         parts = key.split(".")
         for p in parts[:-1]:
             node = node.setdefault(p, {})
-        node[parts[-1]] = yaml.safe_load(value)
+        parsed = yaml.safe_load(value)
+        if isinstance(parsed, str):  # YAML 1.1 reads 1e-4 as a string
+            try:
+                parsed = float(parsed)
+            except ValueError:
+                pass
+        node[parts[-1]] = parsed
     return out
 
 
@@ -46,9 +54,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     t.add_argument("--no-progress", action="store_true")
+    t.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch intra-op threads (1: runs side by side do not oversubscribe cores)",
+    )
+    pl = sub.add_parser("plot", help="learning curves (mean, 95%% bootstrap band) of run folders")
+    pl.add_argument("runs", nargs="+", help="run folders or folders that contain them")
+    pl.add_argument("--out", default="curves.png", help="PNG to write")
+    pl.add_argument("--table", help="also write a markdown summary table here")
+    pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
     args = p.parse_args(argv)
     try:
         if args.command == "train":
+            torch.set_num_threads(args.threads)
             overrides: dict[str, Any] = {}
             if args.config:
                 with open(args.config) as f:
@@ -65,6 +85,17 @@ def main(argv: list[str] | None = None) -> int:
                 progress=not args.no_progress,
             )
             print(f"run folder: {folder}")
+        elif args.command == "plot":
+            from mbpge.experiments.analysis import find_runs, plot_curves, summary_table
+
+            runs = find_runs(args.runs)
+            if not runs:
+                raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
+            print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
+            table = summary_table(runs, window=args.window)
+            print(table)
+            if args.table:
+                Path(args.table).write_text(table)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

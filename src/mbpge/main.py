@@ -1,25 +1,37 @@
-"""`make run`: the library's main job with embedded defaults (see README)."""
+"""`make run`: MBPGE on Hopper with a short budget, next to PPO on the same budget.
+
+Writes run folders under ``runs/main/`` and a learning-curve PNG; prints where they are. A run
+that already finished is not trained again (delete its folder to retrain).
+"""
 
 from __future__ import annotations
 
-import numpy as np
+import argparse
+import warnings
 
-import mbpge
+import torch
+
+from mbpge.experiments.analysis import find_runs, plot_curves, summary_table
+from mbpge.experiments.runs import train_run
 
 
-def main() -> None:
-    task = mbpge.make_task("Hopper")
-    env = task.make_env(seed=0)
-    returns, ret = [], 0.0
-    env.reset(seed=0)
-    while len(returns) < 10:
-        _, r, term, trunc, _ = env.step(env.action_space.sample())
-        ret += r
-        if term or trunc:
-            returns.append(ret)
-            ret = 0.0
-            env.reset()
-    print(f"Hopper random policy, 10 episodes: mean return {np.mean(returns):.2f}")
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--steps", type=int, default=25_000, help="real steps per run")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/main")
+    args = p.parse_args(argv)
+    warnings.filterwarnings("ignore", message=".*settotalmass.*")
+    torch.set_num_threads(1)
+    folders = []
+    for algo in ("mbpge", "ppo"):
+        print(f"training {algo} on Hopper for {args.steps} real steps (seed {args.seed})")
+        folders.append(train_run(algo, "Hopper", args.steps, args.seed, args.out))
+    png = plot_curves(find_runs(folders), f"{args.out}/curves.png")
+    print(summary_table(find_runs(folders), at=(args.steps // 2, args.steps)))
+    for f in folders:
+        print(f"results: {f}  (progress.csv, summary.json, checkpoints/final.pt)")
+    print(f"learning curves: {png}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,217 @@
+"""Learning curves and statistics across seeds from run folders (``progress.csv`` files).
+
+The curve of one run is the mean return of its last ``window`` real episodes as a function of
+real steps (per-iteration episode means weighted by their episode counts), interpolated on a
+common real-step grid; across seeds we report the mean and a 95% percentile-bootstrap band of
+the mean. Final-performance statistics (IQM, probability of improvement) use rliable.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+
+@dataclass
+class Run:
+    folder: Path
+    task: str
+    algo: str
+    seed: int
+    columns: dict[str, np.ndarray]
+    summary: dict = field(default_factory=dict)
+
+    def col(self, name: str) -> np.ndarray:
+        return self.columns.get(name, np.full(len(self.columns["real_steps"]), np.nan))
+
+
+def find_runs(paths: list[str | Path]) -> list[Run]:
+    """Every run folder (one holding ``config.yaml`` and ``progress.csv``) under ``paths``."""
+    folders = set()
+    for p in map(Path, paths):
+        if (p / "progress.csv").exists():
+            folders.add(p)
+        folders.update(f.parent for f in p.rglob("progress.csv"))
+    runs = []
+    for f in sorted(folders):
+        meta = yaml.safe_load((f / "config.yaml").read_text())
+        with open(f / "progress.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            continue
+        cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+        summary = (
+            json.loads((f / "summary.json").read_text()) if (f / "summary.json").exists() else {}
+        )
+        runs.append(Run(f, meta["task"], meta["algo"], int(meta["seed"]), cols, summary))
+    return runs
+
+
+def episode_curve(run: Run, window: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """(real steps, mean return of the last ``window`` real episodes) after every iteration."""
+    steps, means, counts = run.col("real_steps"), run.col("return_real_mean"), run.col("n_real")
+    counts = np.nan_to_num(counts, nan=1.0).astype(int).clip(min=1)
+    values, out = [], []
+    for m, c in zip(means, counts, strict=True):
+        values.extend([m] * c)
+        out.append(float(np.mean(values[-window:])))
+    return steps, np.array(out)
+
+
+def on_grid(run: Run, grid: np.ndarray, window: int = 10) -> np.ndarray:
+    x, y = episode_curve(run, window)
+    v = np.interp(grid, x, y)
+    v[(grid < x[0]) | (grid > x[-1])] = np.nan
+    return v
+
+
+def bootstrap_band(values: np.ndarray, n_boot: int = 2000, seed: int = 0, ci: float = 0.95):
+    """Mean over axis 0 and its percentile-bootstrap CI (rows are seeds)."""
+    rng = np.random.default_rng(seed)
+    values = np.asarray(values, dtype=float)
+    n = values.shape[0]
+    mean = np.nanmean(values, axis=0)
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    idx = rng.integers(0, n, size=(n_boot, n))
+    boots = np.nanmean(values[idx], axis=1)
+    lo, hi = np.nanpercentile(boots, [(1 - ci) / 2 * 100, (1 + ci) / 2 * 100], axis=0)
+    return mean, lo, hi
+
+
+def group(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
+    out: dict[tuple[str, str], list[Run]] = defaultdict(list)
+    for r in runs:
+        out[(r.task, r.algo)].append(r)
+    return dict(sorted(out.items()))
+
+
+def common_grid(runs: list[Run], n: int = 100) -> np.ndarray:
+    last = min(r.col("real_steps")[-1] for r in runs)
+    return np.linspace(0, last, n)
+
+
+def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
+    """Return vs real steps, mean and 95% bootstrap band over seeds, one panel per task; plus a
+    panel of total (real + fictitious) vs real samples when model-based runs are present."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = group(runs)
+    tasks = sorted({t for t, _ in groups})
+    has_total = any(np.nanmax(r.col("upscale")) > 1.0 for r in runs if "upscale" in r.columns)
+    n_panels = len(tasks) + int(has_total)
+    fig, axes = plt.subplots(1, n_panels, figsize=(5.2 * n_panels, 4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=False):
+        for (t, algo), rs in groups.items():
+            if t != task:
+                continue
+            grid = common_grid(rs)
+            mean, lo, hi = bootstrap_band(np.stack([on_grid(r, grid, window) for r in rs]))
+            ax.plot(grid, mean, label=f"{algo} (n={len(rs)})")
+            ax.fill_between(grid, lo, hi, alpha=0.25)
+        ax.set(title=task, xlabel="real environment steps", ylabel=f"return (last {window} ep.)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    if has_total:
+        ax = axes[0][-1]
+        for (task, algo), rs in groups.items():
+            if not any("upscale" in r.columns for r in rs):
+                continue
+            grid = common_grid(rs)
+            totals = np.stack(
+                [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
+            )
+            up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
+            ax.plot(grid, totals.mean(0), label=f"{task} {algo} (x{up:.2f})")
+        ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k--", lw=0.8, label="real only")
+        ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def summary_table(
+    runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
+) -> str:
+    """Markdown: return at given real steps (mean [95% CI] over seeds), upscale, s per 10k."""
+    head = (
+        "| task | algo | seeds | "
+        + " | ".join(f"return @ {a // 1000}k" for a in at)
+        + " | upscale total/real | s per 10k real steps |"
+    )
+    lines = [head, "|" + "---|" * (5 + len(at))]
+    for (task, algo), rs in group(runs).items():
+        grid = np.array(at, dtype=float)
+        vals = np.stack([on_grid(r, grid, window) for r in rs])
+        mean, lo, hi = bootstrap_band(vals)
+        cells = [
+            f"{m:.0f} [{a:.0f}, {b:.0f}]" if np.isfinite(m) else "n/a"
+            for m, a, b in zip(mean, lo, hi, strict=True)
+        ]
+        up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
+        wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
+        lines.append(
+            f"| {task} | {algo} | {len(rs)} | "
+            + " | ".join(cells)
+            + f" | {up:.2f} | {np.mean(wall):.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def final_scores(runs: list[Run], window: int = 10) -> dict[tuple[str, str], np.ndarray]:
+    """Per (task, algo): final return of each seed at the group's common last real step."""
+    out = {}
+    for key, rs in group(runs).items():
+        last = min(r.col("real_steps")[-1] for r in rs)
+        out[key] = np.array([on_grid(r, np.array([last]), window)[0] for r in rs])
+    return out
+
+
+def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> str:
+    """Final return: IQM with 95% stratified-bootstrap CI (rliable), and the probability that
+    each algorithm improves on ``baseline`` per task."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = final_scores(runs, window)
+    tasks = sorted({t for t, _ in scores})
+    algos = sorted({a for _, a in scores})
+    lines = [
+        "| task | algo | seeds | mean final return | IQM [95% CI] | P(algo > " + baseline + ") |",
+        "|---|---|---|---|---|---|",
+    ]
+    for task in tasks:
+        for algo in algos:
+            if (task, algo) not in scores:
+                continue
+            s = scores[(task, algo)][:, None]
+            point, ci = rly.get_interval_estimates(
+                {algo: s},
+                lambda x: np.array([metrics.aggregate_iqm(x)]),
+                reps=2000,
+                random_state=np.random.RandomState(0),
+            )
+            p_imp = "n/a"
+            if algo != baseline and (task, baseline) in scores:
+                b = scores[(task, baseline)][:, None]
+                p_imp = f"{float(metrics.probability_of_improvement(s, b)):.2f}"
+            lines.append(
+                f"| {task} | {algo} | {len(s)} | {s.mean():.1f} | "
+                f"{float(point[algo][0]):.1f} [{ci[algo][0][0]:.1f}, {ci[algo][1][0]:.1f}] "
+                f"| {p_imp} |"
+            )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,128 @@
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from mbpge.cli import main, parse_set
+from mbpge.experiments.analysis import find_runs, rliable_table, summary_table
+from mbpge.experiments.runs import resolve_config
+
+TINY_PPO = ["t_min=128", "hidden=[16]", "n_epochs=1"]
+TINY_TRPO = ["t_min=128", "hidden=[16]", "value_epochs=1"]
+TINY_MB = [
+    "n_r=3",
+    "ppo.hidden=[16]",
+    "ppo.n_epochs=1",
+    "model.hidden=[16]",
+    "model.first_hidden=[8]",
+    "model.max_epochs=2",
+    "model.max_steps=3",
+]
+
+
+def test_parse_set_nested_yaml_values():
+    assert parse_set(["alpha=0.8", "ppo.lr=1e-4", "model.hidden=[32, 32]"]) == {
+        "alpha": 0.8,
+        "ppo": {"lr": 1e-4},
+        "model": {"hidden": [32, 32]},
+    }
+
+
+@pytest.mark.parametrize(
+    "algo,sets",
+    [("ppo", TINY_PPO), ("trpo", TINY_TRPO), ("mbpge", TINY_MB), ("mbpge-det", TINY_MB)],
+)
+def test_train_every_algo_tiny(tmp_path, algo, sets):
+    rc = main(
+        [
+            "train",
+            "--algo",
+            algo,
+            "--steps",
+            "200",
+            "--seed",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            "--set",
+            *sets,
+        ]
+    )
+    assert rc == 0
+    folder = tmp_path / "Hopper" / algo / "seed1"
+    meta = yaml.safe_load((folder / "config.yaml").read_text())
+    assert meta["algo"] == algo and meta["steps"] == 200
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["real_steps"] >= 200
+    assert (folder / "checkpoints" / "final.pt").exists()
+    if algo == "mbpge-det":
+        assert meta["config"]["deterministic_model"] is True
+    lines = (folder / "progress.csv").read_text().splitlines()
+    assert len(lines) >= 2 and "return_real_mean" in lines[0]
+
+
+def test_plot_and_tables(tmp_path):
+    for algo, sets in (("ppo", TINY_PPO), ("mbpge", TINY_MB)):
+        for seed in (0, 1):
+            assert (
+                main(
+                    [
+                        "train",
+                        "--algo",
+                        algo,
+                        "--steps",
+                        "300",
+                        "--seed",
+                        str(seed),
+                        "--out",
+                        str(tmp_path),
+                        "--no-progress",
+                        "--set",
+                        *sets,
+                    ]
+                )
+                == 0
+            )
+    png, md = tmp_path / "c.png", tmp_path / "t.md"
+    assert main(["plot", str(tmp_path), "--out", str(png), "--table", str(md)]) == 0
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    runs = find_runs([tmp_path])
+    assert len(runs) == 4
+    assert "| Hopper | mbpge | 2 |" in md.read_text()
+    assert "| Hopper | ppo | 2 |" in summary_table(runs, at=(100, 200))
+    assert "P(algo > ppo)" in rliable_table(runs)
+
+
+def test_invalid_configs_fail_before_training(tmp_path, capsys):
+    cases = [
+        (["--algo", "mbpge", "--set", "alpha=1.5"], "alpha"),
+        (["--algo", "mbpge", "--set", "n_r=0"], "n_r"),
+        (["--algo", "mbpge", "--set", "n_r=3", "n_min=5"], "n_min"),
+        (["--algo", "ppo", "--set", "bogus=1"], "unknown PPOConfig keys"),
+        (["--algo", "ppo", "--steps", "-5"], "steps"),
+        (["--task", "Hoppper"], "unknown task"),
+    ]
+    for extra, msg in cases:
+        assert main(["train", "--out", str(tmp_path), "--no-progress", *extra]) == 2
+        assert msg in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # nothing was written
+
+
+def test_walker_default_alpha():
+    _, cfg = resolve_config("mbpge", task="Walker2d")
+    assert cfg.alpha == 0.8
+    _, cfg = resolve_config("mbpge", {"alpha": 0.6}, task="Walker2d")
+    assert cfg.alpha == 0.6
+
+
+def test_console_script_help():
+    out = subprocess.run(
+        [sys.executable, "-m", "mbpge.cli", "train", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "--algo" in out and "mbpge-det" in out
