@@ -57,7 +57,7 @@ def test_train_every_algo_tiny(tmp_path, algo, sets):
     assert meta["algo"] == algo and meta["steps"] == 200
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["real_steps"] >= 200
-    assert (folder / "checkpoints" / "final.pt").exists()
+    assert (folder / "checkpoints" / "latest.pt").exists()
     if algo == "mbpge-det":
         assert meta["config"]["deterministic_model"] is True
     lines = (folder / "progress.csv").read_text().splitlines()

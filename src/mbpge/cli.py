@@ -1,8 +1,9 @@
-"""The ``mbpge`` command line."""
+"""The ``mbpge`` command line: train, evaluate, plot (reproduce: see experiments.launch)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -10,8 +11,8 @@ from typing import Any
 import torch
 import yaml
 
-from mbpge.algorithms.base import ConfigError
-from mbpge.experiments.runs import ALGO_VARIANTS, train_run
+from mbpge.algorithms.base import CheckpointError, ConfigError
+from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -35,7 +36,7 @@ def parse_set(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train one run into OUT/<task>/<algo>/seed<seed>")
@@ -45,60 +46,75 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs")
     t.add_argument("--config", help="YAML file of config overrides")
-    t.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config overrides, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper",
-    )
+    t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="config overrides, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper")
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    t.add_argument("--resume", action="store_true",
+                   help="continue the run in its folder from checkpoints/latest.pt")
+    t.add_argument("--checkpoint-every", type=int, default=10, help="iterations per checkpoint")
     t.add_argument("--no-progress", action="store_true")
-    t.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch intra-op threads (1: runs side by side do not oversubscribe cores)",
-    )
+    t.add_argument("--threads", type=int, default=1,
+                   help="torch intra-op threads (1: runs side by side do not oversubscribe)")
+    e = sub.add_parser("evaluate", help="evaluate the latest checkpoint of a run folder")
+    e.add_argument("run", help="a run folder")
+    e.add_argument("--episodes", type=int, default=10)
+    e.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     pl = sub.add_parser("plot", help="learning curves (mean, 95%% bootstrap band) of run folders")
     pl.add_argument("runs", nargs="+", help="run folders or folders that contain them")
     pl.add_argument("--out", default="curves.png", help="PNG to write")
     pl.add_argument("--table", help="also write a markdown summary table here")
     pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
-    args = p.parse_args(argv)
-    try:
-        if args.command == "train":
-            torch.set_num_threads(args.threads)
-            overrides: dict[str, Any] = {}
-            if args.config:
-                with open(args.config) as f:
-                    overrides = yaml.safe_load(f) or {}
-            overrides.update(parse_set(args.set))
-            folder = train_run(
-                args.algo,
-                args.task,
-                args.steps,
-                args.seed,
-                args.out,
-                overrides,
-                args.device,
-                progress=not args.no_progress,
-            )
-            print(f"run folder: {folder}")
-        elif args.command == "plot":
-            from mbpge.experiments.analysis import find_runs, plot_curves, summary_table
+    return p
 
-            runs = find_runs(args.runs)
-            if not runs:
-                raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
-            print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
-            table = summary_table(runs, window=args.window)
-            print(table)
-            if args.table:
-                Path(args.table).write_text(table)
-    except ConfigError as e:
+
+def cmd_train(args: argparse.Namespace) -> None:
+    torch.set_num_threads(args.threads)
+    overrides: dict[str, Any] = {}
+    if args.config:
+        with open(args.config) as f:
+            overrides = yaml.safe_load(f) or {}
+    overrides.update(parse_set(args.set))
+    folder = train_run(args.algo, args.task, args.steps, args.seed, args.out, overrides,
+                       args.device, progress=not args.no_progress, resume=args.resume,
+                       checkpoint_every=args.checkpoint_every)
+    print(f"run folder: {folder}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from mbpge.algorithms import Algorithm
+
+    ckpt = Path(args.run) / "checkpoints" / "latest.pt"
+    agent = Algorithm.load(ckpt)
+    result = agent.evaluate(args.episodes, deterministic=not args.stochastic)
+    print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
+
+
+def cmd_plot(args: argparse.Namespace) -> None:
+    from mbpge.experiments.analysis import find_runs, plot_curves, summary_table
+
+    runs = find_runs(args.runs)
+    if not runs:
+        raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
+    print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
+    table = summary_table(runs, window=args.window)
+    print(table)
+    if args.table:
+        Path(args.table).write_text(table)
+
+
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        COMMANDS[args.command](args)
+    except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except RunInterrupted as e:
+        print(str(e), file=sys.stderr)
+        return 128 + e.signum
     return 0
 
 

@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> None:
     png = plot_curves(find_runs(folders), f"{args.out}/curves.png")
     print(summary_table(find_runs(folders), at=(args.steps // 2, args.steps)))
     for f in folders:
-        print(f"results: {f}  (progress.csv, summary.json, checkpoints/final.pt)")
+        print(f"results: {f}  (progress.csv, summary.json, checkpoints/latest.pt, tensorboard/)")
     print(f"learning curves: {png}")
 
 

@@ -9,6 +9,8 @@ import csv
 import dataclasses
 import json
 import math
+import os
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -16,7 +18,7 @@ from typing import Any
 import yaml
 
 from mbpge.algorithms import ALGORITHMS
-from mbpge.algorithms.base import Algorithm, ConfigError, config_from_dict
+from mbpge.algorithms.base import Algorithm, ConfigError, atomic_torch_save, config_from_dict
 from mbpge.tasks import available_tasks, make_task
 
 # CLI names -> (registered algorithm, config overrides that define the variant)
@@ -83,6 +85,45 @@ class ProgressWriter:
             w.writerow({k: to_float(v) for k, v in row.items()})
 
 
+class RunInterrupted(Exception):
+    """Training stopped by SIGTERM/SIGINT after a checkpoint was written; resume with --resume."""
+
+    def __init__(self, folder: Path, signum: int) -> None:
+        super().__init__(
+            f"run {folder} interrupted by signal {signum}; checkpoint saved, continue with --resume"
+        )
+        self.folder, self.signum = folder, signum
+
+
+def save_checkpoint(agent: Algorithm, folder: Path) -> Path:
+    """``checkpoints/latest.pt`` written atomically; the one it replaces is kept as
+    ``previous.pt`` until the new one is complete on disk."""
+    ckpt_dir = folder / "checkpoints"
+    latest, previous = ckpt_dir / "latest.pt", ckpt_dir / "previous.pt"
+    tmp = ckpt_dir / "latest.pt.new"
+    atomic_torch_save(agent.state_dict(), tmp)  # complete before anything is replaced
+    if latest.exists():
+        os.replace(latest, previous)
+    os.replace(tmp, latest)
+    return latest
+
+
+def _truncate_progress(path: Path, iteration: int) -> float:
+    """Drop rows written after the checkpoint (they are recomputed); returns the last wall_s."""
+    if not path.exists():
+        return 0.0
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return 0.0
+    keep = [r for r in rows if float(r["iteration"]) <= iteration]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(keep)
+    return float(keep[-1]["wall_s"]) if keep else 0.0
+
+
 def train_run(
     algo: str,
     task: str,
@@ -93,39 +134,94 @@ def train_run(
     device: str = "cpu",
     progress: bool = True,
     eval_episodes: int = 10,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    tensorboard: bool = True,
 ) -> Path:
-    """Train one run into its folder; returns the folder. Validates everything first."""
+    """Train one run into its folder and return the folder. Everything is validated first;
+    a finished run (``summary.json`` present) is skipped. Checkpoints every
+    ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`)."""
     if task not in available_tasks():
         raise ConfigError(f"unknown task {task!r}; allowed: {', '.join(available_tasks())}")
     if not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"steps must be a positive integer, got {steps!r}")
     if not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
+        raise ConfigError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     cls, config = resolve_config(algo, overrides, task)
     folder = run_dir(out, task, algo, seed)
     if (folder / "summary.json").exists():
         return folder  # finished run: nothing to do
-    folder.mkdir(parents=True, exist_ok=True)
-    agent: Algorithm = cls(make_task(task), config, seed=seed, device=device)
     meta = {
         "algo": algo,
         "task": task,
         "seed": seed,
-        "steps": steps,
         "device": device,
-        "horizon": agent.task.horizon,
+        "horizon": make_task(task).horizon,
         "config": dataclasses.asdict(config),
     }
-    (folder / "config.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
-    (folder / "progress.csv").unlink(missing_ok=True)
-    writer = ProgressWriter(folder / "progress.csv")
+    meta = json.loads(json.dumps(meta))  # plain YAML types (tuples become lists)
+    latest = folder / "checkpoints" / "latest.pt"
+    progress_csv = folder / "progress.csv"
+    if resume:
+        if not latest.exists():
+            raise ConfigError(f"--resume: no checkpoint at {latest}")
+        stored = yaml.safe_load((folder / "config.yaml").read_text())
+        stored.pop("steps", None)
+        if stored != meta:
+            raise ConfigError(
+                f"--resume: the resolved config differs from {folder}/config.yaml; "
+                "resume with the same --algo/--task/--seed/--set as the original"
+            )
+        agent: Algorithm = cls.load(latest, device=device)  # CheckpointError if unreadable
+        wall0 = _truncate_progress(progress_csv, agent.iteration)
+    else:
+        if progress_csv.exists() or latest.exists():
+            raise ConfigError(
+                f"{folder} holds an unfinished run; pass --resume to continue it "
+                "or choose another --out (nothing was overwritten)"
+            )
+        folder.mkdir(parents=True, exist_ok=True)
+        agent = cls(make_task(task), config, seed=seed, device=device)
+        wall0 = 0.0
+    (folder / "config.yaml").write_text(yaml.safe_dump({**meta, "steps": steps}, sort_keys=False))
+    writer = ProgressWriter(progress_csv)
+    tb = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        tb = SummaryWriter(log_dir=str(folder / "tensorboard"))
+    stop: list[int] = []
+
+    def on_signal(signum, frame):  # finish the iteration, checkpoint, then stop
+        stop.append(signum)
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     t0 = time.perf_counter()
 
-    def log(a: Algorithm, stats: dict[str, float]) -> None:
-        writer.write({"wall_s": time.perf_counter() - t0, **stats})
+    def log(a: Algorithm, stats: dict[str, float]) -> bool:
+        row = {"wall_s": wall0 + time.perf_counter() - t0, **stats}
+        writer.write(row)
+        if tb is not None:
+            for k, v in row.items():
+                if isinstance(v, int | float) and math.isfinite(v):
+                    tb.add_scalar(k, v, global_step=int(stats["real_steps"]))
+        if stop or a.iteration % checkpoint_every == 0:
+            save_checkpoint(a, folder)
+        return not stop
 
-    agent.learn(steps, callback=log, progress=progress)
-    wall = time.perf_counter() - t0
+    try:
+        agent.learn(steps, callback=log, progress=progress)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if tb is not None:
+            tb.close()
+    if stop:
+        raise RunInterrupted(folder, stop[0])
+    wall = wall0 + time.perf_counter() - t0
+    save_checkpoint(agent, folder)
     ev = agent.evaluate(eval_episodes)
     last = agent.history[-1] if agent.history else {}
     summary = {
@@ -142,6 +238,5 @@ def train_run(
         "eval_return_std": ev["return_std"],
         "upscale": agent.total_steps / max(agent.real_steps, 1),
     }
-    agent.save(folder / "checkpoints" / "final.pt")
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
     return folder

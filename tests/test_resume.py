@@ -1,0 +1,187 @@
+"""Exact resume after a real SIGTERM, and checkpoints that are safe to open."""
+
+import csv
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+import mbpge
+from mbpge.algorithms.base import CheckpointError, load_checkpoint
+from mbpge.cli import main
+from mbpge.experiments.runs import save_checkpoint
+
+TINY = {
+    "ppo": ["t_min=256", "hidden=[16]", "n_epochs=2"],
+    "mbpge": [
+        "n_r=4",
+        "ppo.hidden=[16]",
+        "ppo.n_epochs=2",
+        "model.hidden=[32]",
+        "model.first_hidden=[8]",
+        "model.max_epochs=3",
+        "model.max_steps=5",
+    ],
+}
+STEPS = {"ppo": 20_000, "mbpge": 2_500}
+
+
+def train_args(algo, out, *extra):
+    return [
+        "train",
+        "--algo",
+        algo,
+        "--task",
+        "Hopper",
+        "--steps",
+        str(STEPS[algo]),
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--checkpoint-every",
+        "1000",
+        *extra,
+        "--set",
+        *TINY[algo],
+    ]
+
+
+def progress_rows(folder: Path) -> list[dict]:
+    with open(folder / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [
+        {k: v for k, v in r.items() if k != "wall_s" and not k.startswith("time_")} for r in rows
+    ]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "mbpge"])
+def test_sigterm_then_resume_is_exact(tmp_path, algo):
+    # one go
+    assert main(train_args(algo, tmp_path / "once")) == 0
+    # a real process, killed with SIGTERM mid-run, then resumed
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mbpge.cli", *train_args(algo, tmp_path / "b")],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    folder_b = tmp_path / "b" / "Hopper" / algo / "seed3"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        csv_path = folder_b / "progress.csv"
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 4:
+            break
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, err.decode()[-2000:]
+    assert not (folder_b / "summary.json").exists()
+    killed_at = len(progress_rows(folder_b))
+    assert 3 <= killed_at
+    assert main(train_args(algo, tmp_path / "b", "--resume")) == 0
+    folder_a = tmp_path / "once" / "Hopper" / algo / "seed3"
+    rows_a, rows_b = progress_rows(folder_a), progress_rows(folder_b)
+    assert len(rows_a) > killed_at  # the kill really was mid-run
+    assert rows_a == rows_b
+    a = load_checkpoint(folder_a / "checkpoints" / "latest.pt")
+    b = load_checkpoint(folder_b / "checkpoints" / "latest.pt")
+    for k in a["policy"]:
+        torch.testing.assert_close(a["policy"][k], b["policy"][k], rtol=0, atol=0)
+    for k in a["value"]:
+        torch.testing.assert_close(a["value"][k], b["value"][k], rtol=0, atol=0)
+    if algo == "mbpge":
+        for k, v in a["extra"]["model"].items():
+            torch.testing.assert_close(v, b["extra"]["model"][k], rtol=0, atol=0)
+
+
+def test_resume_refuses_other_config_and_rerun_keeps_data(tmp_path):
+    args = train_args("ppo", tmp_path)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mbpge.cli",
+            *args[: -len(TINY["ppo"]) - 1],
+            "--steps",
+            "100",
+            "--set",
+            *TINY["ppo"],
+        ],
+        capture_output=True,
+    )
+    assert proc.returncode == 0
+    folder = tmp_path / "Hopper" / "ppo" / "seed3"
+    (folder / "summary.json").unlink()  # make it look unfinished
+    before = (folder / "progress.csv").read_text()
+    assert main(train_args("ppo", tmp_path)) == 2  # no --resume: refused, nothing overwritten
+    assert (folder / "progress.csv").read_text() == before
+    other = [
+        "train",
+        "--algo",
+        "ppo",
+        "--steps",
+        "300",
+        "--seed",
+        "3",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        "--resume",
+        "--set",
+        "t_min=512",
+        "hidden=[16]",
+        "n_epochs=2",
+    ]
+    assert main(other) == 2
+    assert (folder / "progress.csv").read_text() == before
+
+
+def test_corrupted_checkpoint_clear_error_previous_survives(tmp_path):
+    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=64, hidden=(8,)), seed=0).learn(64)
+    save_checkpoint(agent, tmp_path)
+    agent.learn(200)
+    latest = save_checkpoint(agent, tmp_path)
+    previous = tmp_path / "checkpoints" / "previous.pt"
+    good_previous = previous.read_bytes()
+    data = latest.read_bytes()
+    latest.write_bytes(data[: len(data) // 2])  # truncated, as by a crash mid-copy
+    with pytest.raises(CheckpointError, match="truncated, corrupted"):
+        mbpge.PPO.load(latest)
+    latest.write_bytes(b"\x00garbage" * 100)
+    with pytest.raises(CheckpointError, match="cannot be read safely"):
+        mbpge.PPO.load(latest)
+    assert previous.read_bytes() == good_previous
+    assert mbpge.PPO.load(previous).real_steps == agent.history[0]["real_steps"]
+    with pytest.raises(CheckpointError, match="does not exist"):
+        mbpge.PPO.load(tmp_path / "nope.pt")
+
+
+class Evil:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_crafted_checkpoint_does_not_run_code(tmp_path):
+    marker = tmp_path / "pwned"
+    path = tmp_path / "evil.pt"
+    torch.save({"format": 1, "algo": "ppo", "payload": Evil(marker)}, path)
+    with pytest.raises(CheckpointError):
+        load_checkpoint(path)
+    plain = tmp_path / "evil.pkl"
+    plain.write_bytes(pickle.dumps(Evil(marker)))
+    with pytest.raises(CheckpointError):
+        load_checkpoint(plain)
+    assert not marker.exists()
