@@ -46,15 +46,27 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs")
     t.add_argument("--config", help="YAML file of config overrides")
-    t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="config overrides, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper")
+    t.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config overrides, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper",
+    )
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    t.add_argument("--resume", action="store_true",
-                   help="continue the run in its folder from checkpoints/latest.pt")
+    t.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in its folder from checkpoints/latest.pt",
+    )
     t.add_argument("--checkpoint-every", type=int, default=10, help="iterations per checkpoint")
     t.add_argument("--no-progress", action="store_true")
-    t.add_argument("--threads", type=int, default=1,
-                   help="torch intra-op threads (1: runs side by side do not oversubscribe)")
+    t.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch intra-op threads (1: runs side by side do not oversubscribe)",
+    )
     e = sub.add_parser("evaluate", help="evaluate the latest checkpoint of a run folder")
     e.add_argument("run", help="a run folder")
     e.add_argument("--episodes", type=int, default=10)
@@ -64,7 +76,55 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default="curves.png", help="PNG to write")
     pl.add_argument("--table", help="also write a markdown summary table here")
     pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
+    r = sub.add_parser("reproduce", help="the paper's experiments, multi-seed, then plots")
+    r.add_argument("experiment", choices=["figure1", "figure2"])
+    r.add_argument("--seeds", type=int, default=5)
+    r.add_argument("--steps", type=int, default=400_000, help="real steps per run (paper: 4e5)")
+    r.add_argument(
+        "--tasks",
+        nargs="*",
+        help="default: Hopper Walker2d HalfCheetah Swimmer (figure1) or Hopper (figure2)",
+    )
+    r.add_argument("--out", default="runs/reproduce")
+    r.add_argument("--launcher", choices=["local", "ray"], default="local")
+    r.add_argument("--workers", type=int, default=1, help="local launcher: parallel processes")
+    r.add_argument("--address", help="ray launcher: cluster address, e.g. auto")
+    r.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config overrides applied to every run",
+    )
     return p
+
+
+def cmd_reproduce(args: argparse.Namespace) -> None:
+    from mbpge.experiments.analysis import find_runs, plot_curves, rliable_table, summary_table
+    from mbpge.experiments.launch import launch_local, launch_ray, plan
+
+    specs, notes = plan(
+        args.experiment,
+        args.seeds,
+        args.steps,
+        args.out,
+        tuple(args.tasks) if args.tasks else None,
+        parse_set(args.set),
+    )
+    for n in notes:
+        print(f"note: {n}")
+    print(f"{len(specs)} runs with the {args.launcher} launcher into {args.out}")
+    if args.launcher == "ray":
+        folders = launch_ray(specs, address=args.address)
+    else:
+        folders = launch_local(specs, workers=args.workers)
+    runs = find_runs(folders)
+    out = Path(args.out)
+    png = plot_curves(runs, out / f"{args.experiment}.png")
+    table = summary_table(runs) + "\n" + rliable_table(runs)
+    (out / f"{args.experiment}.md").write_text(table)
+    print(table)
+    print(f"figure: {png}\ntables: {out / (args.experiment + '.md')}")
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -74,9 +134,18 @@ def cmd_train(args: argparse.Namespace) -> None:
         with open(args.config) as f:
             overrides = yaml.safe_load(f) or {}
     overrides.update(parse_set(args.set))
-    folder = train_run(args.algo, args.task, args.steps, args.seed, args.out, overrides,
-                       args.device, progress=not args.no_progress, resume=args.resume,
-                       checkpoint_every=args.checkpoint_every)
+    folder = train_run(
+        args.algo,
+        args.task,
+        args.steps,
+        args.seed,
+        args.out,
+        overrides,
+        args.device,
+        progress=not args.no_progress,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+    )
     print(f"run folder: {folder}")
 
 
@@ -102,7 +171,12 @@ def cmd_plot(args: argparse.Namespace) -> None:
         Path(args.table).write_text(table)
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot}
+COMMANDS = {
+    "train": cmd_train,
+    "evaluate": cmd_evaluate,
+    "plot": cmd_plot,
+    "reproduce": cmd_reproduce,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -49,7 +49,8 @@ def find_runs(paths: list[str | Path]) -> list[Run]:
         summary = (
             json.loads((f / "summary.json").read_text()) if (f / "summary.json").exists() else {}
         )
-        runs.append(Run(f, meta["task"], meta["algo"], int(meta["seed"]), cols, summary))
+        label = meta.get("label", meta["algo"])
+        runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary))
     return runs
 
 

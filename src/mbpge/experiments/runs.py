@@ -11,7 +11,9 @@ import json
 import math
 import os
 import signal
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -137,10 +139,14 @@ def train_run(
     resume: bool = False,
     checkpoint_every: int = 10,
     tensorboard: bool = True,
+    label: str | None = None,
+    on_iteration: Callable[[dict[str, float]], None] | None = None,
 ) -> Path:
     """Train one run into its folder and return the folder. Everything is validated first;
     a finished run (``summary.json`` present) is skipped. Checkpoints every
-    ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`)."""
+    ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`).
+    ``label`` names the run's folder (default: ``algo``); ``on_iteration(stats)`` is called after
+    every iteration (the Ray launcher reports from it)."""
     if task not in available_tasks():
         raise ConfigError(f"unknown task {task!r}; allowed: {', '.join(available_tasks())}")
     if not isinstance(steps, int) or steps < 1:
@@ -150,11 +156,13 @@ def train_run(
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ConfigError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     cls, config = resolve_config(algo, overrides, task)
-    folder = run_dir(out, task, algo, seed)
+    label = label or algo
+    folder = run_dir(out, task, label, seed)
     if (folder / "summary.json").exists():
         return folder  # finished run: nothing to do
     meta = {
         "algo": algo,
+        "label": label,
         "task": task,
         "seed": seed,
         "device": device,
@@ -197,7 +205,11 @@ def train_run(
     def on_signal(signum, frame):  # finish the iteration, checkpoint, then stop
         stop.append(signum)
 
-    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    # handlers can only be set from the main thread (Ray runs function trainables in a thread;
+    # there Ray's own stop mechanism applies and checkpoints stay periodic)
+    in_main = threading.current_thread() is threading.main_thread()
+    sigs = (signal.SIGTERM, signal.SIGINT) if in_main else ()
+    old = {sig: signal.signal(sig, on_signal) for sig in sigs}
     t0 = time.perf_counter()
 
     def log(a: Algorithm, stats: dict[str, float]) -> bool:
@@ -209,6 +221,8 @@ def train_run(
                     tb.add_scalar(k, v, global_step=int(stats["real_steps"]))
         if stop or a.iteration % checkpoint_every == 0:
             save_checkpoint(a, folder)
+        if on_iteration is not None:
+            on_iteration(stats)
         return not stop
 
     try:

@@ -1,0 +1,179 @@
+"""Reproduction plans (paper Fig. 1 and Fig. 2) and the launchers that run them.
+
+* ``local`` (default): runs one after another, or in a process pool (``workers > 1``), one torch
+  thread per run;
+* ``ray``: Ray Tune (optional extra ``mbpge[ray]``): ``tune.Tuner`` over a grid of run specs,
+  ``tune.with_resources`` (1 CPU per run by default), ``tune.report`` after every iteration;
+  ``address="auto"`` joins an existing cluster.
+
+Both launchers call :func:`~mbpge.experiments.runs.train_run` with the same arguments, so they
+write identical run folders; a finished run is skipped when a plan is launched again.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mbpge.algorithms.base import ConfigError
+from mbpge.experiments.runs import ALGO_VARIANTS, resolve_config, train_run
+
+FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")
+FIGURE1_ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det")
+FIGURE2_ALPHAS = (1.0, 0.8, 0.6)
+PAPER_STEPS = 400_000
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a plan: ``label`` names its folder (``OUT/task/label/seed<seed>``)."""
+
+    algo: str
+    task: str
+    seed: int
+    steps: int
+    out: str
+    label: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def __hash__(self) -> int:
+        return hash((self.algo, self.task, self.seed, self.label))
+
+
+def plan(
+    experiment: str,
+    seeds: int,
+    steps: int,
+    out: str | Path,
+    tasks: tuple[str, ...] | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> tuple[list[RunSpec], list[str]]:
+    """The runs of ``figure1`` or ``figure2``; returns (specs, notes about what was left out)."""
+    if experiment not in ("figure1", "figure2"):
+        raise ConfigError(f"unknown experiment {experiment!r}; allowed: figure1, figure2")
+    if not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"seeds must be an integer >= 1, got {seeds!r}")
+    if not isinstance(steps, int) or steps < 1:
+        raise ConfigError(f"steps must be a positive integer, got {steps!r}")
+    out = str(Path(out).resolve())
+    notes: list[str] = []
+    specs: list[RunSpec] = []
+    if experiment == "figure1":
+        tasks = tasks or FIGURE1_TASKS
+        for algo in FIGURE1_ALGOS:
+            if algo not in ALGO_VARIANTS:
+                notes.append(f"{algo} is not implemented in this version; left out")
+                continue
+            for task in tasks:
+                resolve_config(algo, overrides, task)  # fail before any training
+                specs += [
+                    RunSpec(algo, task, s, steps, out, algo, dict(overrides or {}))
+                    for s in range(seeds)
+                ]
+    else:
+        tasks = tasks or ("Hopper",)
+        for alpha in FIGURE2_ALPHAS:
+            o = {**(overrides or {}), "alpha": alpha}
+            for task in tasks:
+                resolve_config("mbpge", o, task)
+                specs += [
+                    RunSpec("mbpge", task, s, steps, out, f"mbpge-alpha{alpha:g}", o)
+                    for s in range(seeds)
+                ]
+    return specs, notes
+
+
+def run_spec(spec: RunSpec, on_iteration=None) -> str:
+    import torch
+
+    torch.set_num_threads(1)  # one thread per run: runs side by side do not oversubscribe cores
+    folder = train_run(
+        spec.algo,
+        spec.task,
+        spec.steps,
+        spec.seed,
+        spec.out,
+        spec.overrides,
+        progress=False,
+        label=spec.label,
+        resume=_resumable(spec),
+        on_iteration=on_iteration,
+    )
+    return str(folder)
+
+
+def _resumable(spec: RunSpec) -> bool:
+    """A plan relaunched after a crash continues unfinished runs from their checkpoints."""
+    folder = Path(spec.out) / spec.task / spec.label / f"seed{spec.seed}"
+    return (folder / "checkpoints" / "latest.pt").exists() and not (
+        folder / "summary.json"
+    ).exists()
+
+
+def launch_local(specs: list[RunSpec], workers: int = 1) -> list[str]:
+    if workers <= 1:
+        return [run_spec(s) for s in specs]
+    with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(run_spec, specs))
+
+
+def _ray_trainable(config: dict[str, Any]) -> None:
+    from ray import tune
+
+    spec = RunSpec(**config["spec"])
+
+    def report(stats: dict[str, float]) -> None:
+        tune.report(
+            {
+                "real_steps": stats["real_steps"],
+                "return_real_mean": stats.get("return_real_mean", float("nan")),
+            }
+        )
+
+    folder = run_spec(spec, on_iteration=report)
+    tune.report({"done_folder": folder, "real_steps": spec.steps})
+
+
+def launch_ray(
+    specs: list[RunSpec],
+    address: str | None = None,
+    cpus_per_run: float = 1.0,
+    num_cpus: int | None = None,
+) -> list[str]:
+    """Run every spec as a Ray Tune trial; run folders are written by the trials themselves at
+    the spec's absolute ``out`` path (a shared file system on a multi-node cluster)."""
+    try:
+        import ray
+        from ray import tune
+    except ImportError as e:
+        raise ConfigError(
+            "the ray launcher needs the optional extra: pip install 'mbpge[ray]'"
+        ) from e
+    started = False
+    if not ray.is_initialized():
+        ray.init(
+            address=address,
+            num_cpus=None if address else num_cpus,
+            include_dashboard=False,
+            log_to_driver=False,
+        )
+        started = True
+    try:
+        storage = Path(specs[0].out) / "_ray"
+        tuner = tune.Tuner(
+            tune.with_resources(_ray_trainable, {"cpu": cpus_per_run}),
+            param_space={"spec": tune.grid_search([asdict(s) for s in specs])},
+            tune_config=tune.TuneConfig(reuse_actors=False),
+            run_config=tune.RunConfig(name="reproduce", storage_path=str(storage), verbose=0),
+        )
+        results = tuner.fit()
+        errors = [r.error for r in results if r.error is not None]
+        if errors:
+            raise RuntimeError(f"{len(errors)} Ray trials failed; first: {errors[0]}")
+    finally:
+        if started:
+            ray.shutdown()
+    return [str(Path(s.out) / s.task / s.label / f"seed{s.seed}") for s in specs]

@@ -1,0 +1,94 @@
+import csv
+import importlib.util
+
+import pytest
+import yaml
+
+from mbpge.cli import main
+from mbpge.experiments.launch import RunSpec, launch_local, launch_ray, plan
+
+TINY = {"t_min": 128, "hidden": [16], "n_epochs": 1}
+
+
+def rows(folder):
+    with open(folder / "progress.csv", newline="") as f:
+        return [
+            {k: v for k, v in r.items() if k != "wall_s" and not k.startswith("time_")}
+            for r in csv.DictReader(f)
+        ]
+
+
+def tiny_specs(out):
+    return [RunSpec("ppo", "Hopper", seed, 300, str(out), "ppo", TINY) for seed in (0, 1)]
+
+
+def test_plans():
+    specs, notes = plan("figure1", 2, 1000, "/tmp/x")
+    assert {s.task for s in specs} == {"Hopper", "Walker2d", "HalfCheetah", "Swimmer"}
+    assert {s.label for s in specs} >= {"ppo", "trpo", "mbpge", "mbpge-det"}
+    assert len({(s.task, s.label, s.seed) for s in specs}) == len(specs)
+    assert any("mbmpo" in n for n in notes) or any(s.algo == "mbmpo" for s in specs)
+    walker = [s for s in specs if s.task == "Walker2d" and s.algo == "mbpge"]
+    assert walker  # Walker2d MBPGE gets the paper's alpha = 0.8 when resolved
+    specs2, _ = plan("figure2", 3, 1000, "/tmp/x")
+    assert sorted({s.label for s in specs2}) == ["mbpge-alpha0.6", "mbpge-alpha0.8", "mbpge-alpha1"]
+    with pytest.raises(ValueError, match="seeds"):
+        plan("figure1", 0, 1000, "/tmp/x")
+    with pytest.raises(ValueError, match="alpha"):
+        plan("figure1", 1, 1000, "/tmp/x", overrides={"alpha": 2.0})
+
+
+def test_local_pool_equals_sequential_and_skips_finished(tmp_path):
+    seq = launch_local(tiny_specs(tmp_path / "seq"))
+    pool = launch_local(tiny_specs(tmp_path / "pool"), workers=2)
+    for a, b in zip(seq, pool, strict=True):
+        assert rows(tmp_path / a) == rows(tmp_path / b)
+    before = (tmp_path / seq[0] / "summary.json").read_text()
+    launch_local(tiny_specs(tmp_path / "seq"))  # finished runs are skipped, not retrained
+    assert (tmp_path / seq[0] / "summary.json").read_text() == before
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray extra not installed")
+def test_ray_launcher_writes_the_same_run_folders(tmp_path):
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        ray_folders = launch_ray(tiny_specs(tmp_path / "ray"))
+    finally:
+        ray.shutdown()
+    local_folders = launch_local(tiny_specs(tmp_path / "local"))
+    assert len(ray_folders) == 2
+    for a, b in zip(ray_folders, local_folders, strict=True):
+        assert rows(tmp_path / a) == rows(tmp_path / b)
+        meta_a = yaml.safe_load((tmp_path / a / "config.yaml").read_text())
+        meta_b = yaml.safe_load((tmp_path / b / "config.yaml").read_text())
+        assert meta_a == meta_b
+        assert (tmp_path / a / "summary.json").exists()
+
+
+def test_reproduce_cli_tiny(tmp_path, capsys):
+    rc = main(
+        [
+            "reproduce",
+            "figure2",
+            "--seeds",
+            "1",
+            "--steps",
+            "150",
+            "--out",
+            str(tmp_path),
+            "--set",
+            "n_r=3",
+            "ppo.hidden=[16]",
+            "ppo.n_epochs=1",
+            "model.hidden=[16]",
+            "model.first_hidden=[8]",
+            "model.max_epochs=2",
+            "model.max_steps=3",
+        ]
+    )
+    assert rc == 0
+    assert (tmp_path / "figure2.png").stat().st_size > 10_000
+    text = (tmp_path / "figure2.md").read_text()
+    assert "mbpge-alpha0.6" in text and "IQM" in text
