@@ -126,3 +126,28 @@ def test_console_script_help():
         check=True,
     ).stdout
     assert "--algo" in out and "mbpge-det" in out
+
+
+def test_evaluate_command(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "train",
+                "--algo",
+                "ppo",
+                "--steps",
+                "200",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+                "--set",
+                *TINY_PPO,
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["evaluate", str(tmp_path / "Hopper" / "ppo" / "seed0"), "--episodes", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["real_steps"] >= 200 and "return_mean" in out
+    assert main(["evaluate", str(tmp_path / "nope")]) == 2
