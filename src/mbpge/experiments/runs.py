@@ -29,6 +29,7 @@ ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "trpo": ("trpo", {}),
     "mbpge": ("mbpge", {}),
     "mbpge-det": ("mbpge", {"deterministic_model": True}),
+    "mbmpo": ("mbmpo", {}),
 }
 
 

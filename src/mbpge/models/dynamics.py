@@ -80,6 +80,10 @@ class DynamicsConfig:
     are still predicted. Dynamics do not depend on where the robot stands."""
     bf16: bool = False
     """Run ensemble matmuls under bfloat16 autocast (faster on AMX CPUs; see benchmarks)."""
+    anchored: bool = True
+    """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
+    weight_decay: float = 0.0
+    """L2 weight decay when ``anchored=False`` (MB-MPO: 1e-4, Appendix A.2)."""
 
     def main_hidden(self) -> tuple[int, ...]:
         if self.hidden is not None:
@@ -127,6 +131,8 @@ class _Head(torch.nn.Module):
             device,
             bf16=cfg.bf16,
         )
+        if not cfg.anchored:
+            self.ens.unanchor(cfg.weight_decay)
         self.x_norm, self.y_norm = Normalizer(in_dim).to(device), Normalizer(out_dim).to(device)
         self.optimizer = self.ens.make_optimizer(cfg.lr)
         self.n_fits = 0
@@ -173,6 +179,11 @@ class _Head(torch.nn.Module):
                 p.copy_(b)
         self.n_fits += 1
         return {"epochs": epochs_run, "steps": steps, "holdout_mse": float(best.mean())}
+
+    def member_delta(self, x: torch.Tensor) -> torch.Tensor:
+        """Each member's own prediction for its own batch: ``x [K, B, in] -> [K, B, out]``."""
+        with torch.no_grad():
+            return self.y_norm.inverse(self.ens(self.x_norm(x)))
 
     def predict_delta(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
         xn = self.x_norm(x)
@@ -291,6 +302,21 @@ class DynamicsModel(torch.nn.Module):
             else:
                 x = self._in_main(state, action, prev_state, prev_action)
                 delta = self.main.predict_delta(x, sample, generator)
+        return state + delta
+
+    def step_members(
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        prev_state: torch.Tensor | None = None,
+        prev_action: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Every member as its own deterministic model: ``state [K, B, obs] -> [K, B, obs]``,
+        member k stepping batch k (MB-MPO treats each member as one task)."""
+        if prev_state is None:
+            delta = self.first.member_delta(self._in_first(state, action))
+        else:
+            delta = self.main.member_delta(self._in_main(state, action, prev_state, prev_action))
         return state + delta
 
     # --- calibration -----------------------------------------------------------------------

@@ -70,6 +70,7 @@ class AnchoredEnsemble(nn.Module):
             self.biases.append(nn.Parameter(b0))
             gammas.append(self.noise_var / prior_var)  # Gamma = noise_var * Sigma_prior^{-1}
         self.gammas = gammas
+        self.weight_decay = 0.0
         self.to(device)
 
     @property
@@ -147,7 +148,16 @@ class AnchoredEnsemble(nn.Module):
 
     def make_optimizer(self, lr: float) -> torch.optim.Optimizer:
         fused = self.device.type in ("cpu", "cuda")
-        return torch.optim.Adam(self.parameters(), lr=lr, fused=fused)
+        return torch.optim.Adam(
+            self.parameters(), lr=lr, fused=fused, weight_decay=self.weight_decay
+        )
+
+    def unanchor(self, weight_decay: float) -> AnchoredEnsemble:
+        """Turn the members into plain point estimates with L2 weight decay (no anchors; the
+        random initialisation stays): the deterministic ensemble of ME-TRPO / MB-MPO."""
+        self.gammas = [0.0] * len(self.gammas)
+        self.weight_decay = float(weight_decay)
+        return self
 
     def fit(
         self,

@@ -1,0 +1,436 @@
+"""Model-Based Meta-Policy Optimisation (Clavera et al. 2018), the paper's model-based baseline.
+
+Each member of a deterministic dynamics ensemble is one task of a MAML problem (Finn et al.
+2017). Per iteration (Clavera et al., Algorithm 1; settings of the paper's Table 3):
+
+1. collect 20 real trajectories with the current *adapted* policies (4 per member for K = 5),
+   add them to D and fit the ensemble (point estimates, weight decay 1e-4, own data order);
+2. 5 meta-optimisation steps, each: for every member k imagine 40 trajectories with the
+   pre-update policy on member k alone, take one inner vanilla-policy-gradient step
+   ``theta'_k = theta + alpha grad J_k(theta)`` (alpha = 0.001), imagine 40 trajectories with
+   ``theta'_k`` and improve ``theta`` on the post-update objective
+   ``1/K sum_k J_k(theta'_k(theta))``; the meta-gradient goes through the inner step
+   (``torch.func``). The outer optimiser is TRPO, as in the original paper.
+
+Advantages are GAE (gamma 0.99, lambda 0.95) on a per-member linear feature baseline
+(features ``[s, s^2, t, t^2, t^3, 1]``, ridge regression, the baseline of the original code),
+normalised per member. The outer trust region is measured exactly (mean KL between the adapted
+policies before and after the step, checked in the line search); its Fisher-vector product uses
+the pre-update policy's Fisher on the post-update states, which differs from the adapted
+policies' Fisher only through the 0.001-sized inner step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch.func import functional_call, grad, jvp, vmap
+
+from mbpge.algorithms.base import (
+    Algorithm,
+    check_config,
+    positive,
+    positive_int,
+    register_algorithm,
+    unit_interval,
+)
+from mbpge.algorithms.ppo import return_stats
+from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
+from mbpge.collect import collect_real
+from mbpge.data import TransitionDataset, gae
+from mbpge.models import DynamicsConfig, DynamicsModel
+from mbpge.nets import INITS, GaussianPolicy, NumpyPolicy, gaussian_log_prob
+
+Params = dict[str, torch.Tensor]
+
+
+@dataclass
+class MBMPOConfig:
+    """MB-MPO settings; defaults are the paper's Table 3 and Clavera et al. 2018."""
+
+    n_real_trajectories: int = 20
+    """Real trajectories per iteration, split evenly over the members' adapted policies."""
+    meta_steps: int = 5
+    """Meta-optimisation steps per iteration."""
+    n_imagined: int = 40
+    """Imagined trajectories per member for the inner step and for the meta objective."""
+    inner_lr: float = 0.001
+    """alpha: step size of the inner vanilla policy-gradient step."""
+    max_kl: float = 0.01
+    """Outer TRPO trust region (mean KL of the adapted policies)."""
+    cg_iters: int = 10
+    """Conjugate-gradient iterations of the outer step."""
+    cg_damping: float = 0.1
+    """Damping of the Fisher-vector product."""
+    line_search_steps: int = 10
+    """Maximum backtracking steps."""
+    line_search_shrink: float = 0.8
+    """Step fraction multiplier per backtracking step."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """lambda of GAE."""
+    state_bound_factor: float = 10.0
+    """Imagined trajectories leaving |s| <= factor * max|s in D| + 1 get zero weight."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Policy hidden layers (2 x 128 tanh, Appendix A.2)."""
+    init_std: float = 1.0
+    """Initial standard deviation of the Gaussian policy."""
+    policy_output_scale: float = 0.01
+    """Factor on the Xavier init of the policy mean's last layer (see PPOConfig)."""
+    init: str = "xavier"
+    """Weight init of the policy: 'xavier' or 'orthogonal'."""
+    model: DynamicsConfig = field(
+        default_factory=lambda: DynamicsConfig(anchored=False, weight_decay=1e-4, max_steps=100)
+    )
+    """Dynamics ensemble: same sizes as MBPGE's, point estimates with weight decay 1e-4."""
+
+
+MBMPO_RULES = {
+    "n_real_trajectories": (positive_int, "an integer >= 1"),
+    "meta_steps": (positive_int, "an integer >= 1"),
+    "n_imagined": (positive_int, "an integer >= 1"),
+    "inner_lr": (lambda x: isinstance(x, int | float) and x >= 0, "a number >= 0"),
+    "max_kl": (positive, "a number > 0"),
+    "cg_iters": (positive_int, "an integer >= 1"),
+    "line_search_steps": (positive_int, "an integer >= 1"),
+    "gamma": (unit_interval, "a number in [0, 1]"),
+    "gae_lambda": (unit_interval, "a number in [0, 1]"),
+    "init": (lambda x: x in INITS, f"one of {INITS}"),
+}
+
+
+# --- functional pieces (shared by the algorithm and the tests) ---------------------------------
+def policy_log_prob(policy: GaussianPolicy, params: Params, obs, act) -> torch.Tensor:
+    mean, log_std = functional_call(policy, params, (obs,))
+    return gaussian_log_prob(act, mean, log_std)
+
+
+def inner_objective(policy, params: Params, obs, act, adv, w) -> torch.Tensor:
+    """Vanilla policy-gradient surrogate J_k = weighted mean of log pi(a|s) A (one member)."""
+    return (w * policy_log_prob(policy, params, obs, act) * adv).sum() / w.sum().clamp_min(1.0)
+
+
+def adapt(policy, params: Params, pre: dict[str, torch.Tensor], inner_lr: float) -> Params:
+    """One inner step per member: ``theta'_k = theta + alpha grad J_k(theta)``; ``pre`` holds
+    ``[K, M, ...]`` tensors. Differentiable in ``params`` (torch.func composes)."""
+    g = vmap(
+        grad(lambda p, o, a, adv, w: inner_objective(policy, p, o, a, adv, w)),
+        in_dims=(None, 0, 0, 0, 0),
+    )(params, pre["obs"], pre["act"], pre["adv"], pre["w"])
+    return {k: params[k] + inner_lr * g[k] for k in params}
+
+
+def post_logp(policy, adapted: Params, post: dict[str, torch.Tensor]) -> torch.Tensor:
+    return vmap(lambda p, o, a: policy_log_prob(policy, p, o, a))(adapted, post["obs"], post["act"])
+
+
+def meta_objective(policy, params: Params, pre, post, inner_lr: float) -> torch.Tensor:
+    """``1/K sum_k J_k(theta'_k(theta))`` with the importance ratio to the sampling policies."""
+    adapted = adapt(policy, params, pre, inner_lr)
+    ratio = torch.exp(post_logp(policy, adapted, post) - post["logp_old"])
+    per_member = (post["w"] * ratio * post["adv"]).sum(-1) / post["w"].sum(-1).clamp_min(1.0)
+    return per_member.mean()
+
+
+def flat(params: Params) -> torch.Tensor:
+    return torch.cat([p.reshape(-1) for p in params.values()])
+
+
+def unflat(vec: torch.Tensor, like: Params) -> Params:
+    out, i = {}, 0
+    for k, p in like.items():
+        out[k] = vec[i : i + p.numel()].view_as(p)
+        i += p.numel()
+    return out
+
+
+def numpy_policy(params: Params) -> NumpyPolicy:
+    """A numpy acting copy of a GaussianPolicy parameter dict (``mu.<i>.weight`` ...)."""
+    idx = sorted({int(k.split(".")[1]) for k in params if k.startswith("mu.")})
+    return NumpyPolicy(
+        [params[f"mu.{i}.weight"].detach().cpu().double().numpy().T.copy() for i in idx],
+        [params[f"mu.{i}.bias"].detach().cpu().double().numpy().copy() for i in idx],
+        params["log_std"].detach().cpu().double().numpy().copy(),
+    )
+
+
+def linear_baseline_values(obs, mask, returns, horizon: int, reg: float = 1e-5):
+    """Per-member ridge regression of returns-to-go on ``[s, s^2, t, t^2, t^3, 1]``; returns the
+    fitted values at every ``s_t``, ``t = 0..T`` (``obs [K, n, T + 1, d]``)."""
+    K, n, T1, _ = obs.shape
+    t = (torch.arange(T1, dtype=obs.dtype, device=obs.device) / horizon).expand(K, n, T1)
+    feats = torch.cat(
+        [
+            obs,
+            obs**2,
+            t[..., None],
+            t[..., None] ** 2,
+            t[..., None] ** 3,
+            torch.ones_like(t)[..., None],
+        ],
+        -1,
+    )
+    f = feats[:, :, :-1].reshape(K, n * (T1 - 1), -1)
+    w = mask.reshape(K, -1, 1).to(obs.dtype)
+    A = (f * w).transpose(1, 2) @ f + reg * torch.eye(
+        f.shape[-1], dtype=obs.dtype, device=obs.device
+    )
+    b = (f * w).transpose(1, 2) @ returns.reshape(K, -1, 1)
+    coef = torch.linalg.solve(A, b)
+    return (feats @ coef[:, None]).squeeze(-1)  # [K, n, T + 1]
+
+
+@register_algorithm
+class MBMPO(Algorithm):
+    """MB-MPO with TRPO as the outer optimiser; ``learn(total_steps)`` counts real steps."""
+
+    name = "mbmpo"
+    config_cls = MBMPOConfig
+
+    @classmethod
+    def validate_config(cls, config: MBMPOConfig) -> None:
+        check_config(config, MBMPO_RULES)
+        config.model.main_hidden()
+
+    def setup(self) -> None:
+        cfg = self.config
+        self.model = DynamicsModel(
+            self.task.obs_dim,
+            self.task.act_dim,
+            cfg.model,
+            self.task.position_dims,
+            self.torch_gen,
+            self.device,
+        )
+        self.dataset = TransitionDataset()
+        self.state_abs_max = np.zeros(self.task.obs_dim)
+        self.K = cfg.model.ensemble_size
+
+    def params(self) -> Params:
+        return {k: p.detach() for k, p in self.policy.named_parameters()}
+
+    # --- imagination on every member at once -------------------------------------------------
+    def rollout(self, params: Params, stacked: bool) -> dict[str, torch.Tensor]:
+        """``n_imagined`` trajectories on each member k (member k steps its own batch) with
+        ``params`` (``stacked``: one parameter set per member, leading dim K)."""
+        cfg, task, K, n, T = (
+            self.config,
+            self.task,
+            self.K,
+            self.config.n_imagined,
+            self.task.horizon,
+        )
+        dev = self.device
+        starts = torch.as_tensor(self.dataset.initial_states(), dtype=torch.float32, device=dev)
+        s = starts[torch.randint(0, len(starts), (K, n), generator=self.torch_gen)]
+        low = torch.as_tensor(task.action_low, dtype=torch.float32, device=dev)
+        high = torch.as_tensor(task.action_high, dtype=torch.float32, device=dev)
+        bound = torch.as_tensor(
+            cfg.state_bound_factor * self.state_abs_max + 1.0, dtype=torch.float32, device=dev
+        )
+        obs = torch.zeros(K, n, T + 1, task.obs_dim, device=dev)
+        acts = torch.zeros(K, n, T, task.act_dim, device=dev)
+        rews = torch.zeros(K, n, T, device=dev)
+        alive = torch.ones(K, n, dtype=torch.bool, device=dev)
+        diverged = torch.zeros(K, n, dtype=torch.bool, device=dev)
+        lengths = torch.full((K, n), T, dtype=torch.long, device=dev)
+        obs[:, :, 0] = s
+        forward = (
+            vmap(lambda p, o: functional_call(self.policy, p, (o,)))
+            if stacked
+            else (lambda p, o: functional_call(self.policy, p, (o,)))
+        )
+        s_prev = a_prev = None
+        with torch.no_grad():
+            for t in range(T):
+                mean, log_std = forward(params, s)
+                log_std = log_std[:, None, :] if stacked else log_std
+                eps = torch.randn(mean.shape, generator=self.torch_gen, device=dev)
+                a = mean + log_std.exp() * eps
+                a_env = torch.minimum(torch.maximum(a, low), high)
+                s_next = self.model.step_members(s, a_env, s_prev, a_prev)
+                bad = ~torch.isfinite(s_next).all(-1) | (s_next.abs() > bound).any(-1)
+                diverged |= alive & bad
+                s_next = torch.where(bad[..., None], s, s_next)
+                done = task.termination_fn(s_next)
+                obs[:, :, t + 1], acts[:, :, t] = s_next, a
+                rews[:, :, t] = task.reward_fn(s, a_env, s_next)
+                ends = alive & done
+                lengths = torch.where(ends, torch.full_like(lengths, t + 1), lengths)
+                alive &= ~done
+                if not bool((alive & ~diverged).any()):
+                    break
+                s_prev, a_prev, s = s, a_env, s_next
+        mask = (torch.arange(T, device=dev) < lengths[..., None]) & ~diverged[..., None]
+        terminated = lengths < T
+        return self._advantages(obs, acts, rews, mask, lengths, terminated, diverged)
+
+    def _advantages(self, obs, acts, rews, mask, lengths, terminated, diverged):
+        cfg, K, n, T = self.config, *rews.shape
+        maskf = mask.to(rews.dtype)
+        ret = torch.zeros_like(rews)
+        run = torch.zeros(K, n, device=rews.device)
+        for t in range(T - 1, -1, -1):  # discounted returns-to-go inside each trajectory
+            run = rews[:, :, t] * maskf[:, :, t] + cfg.gamma * run * maskf[:, :, t]
+            ret[:, :, t] = run
+        values = linear_baseline_values(obs, mask, ret, self.task.horizon)
+        adv, _ = gae(
+            rews.reshape(K * n, T),
+            values.reshape(K * n, T + 1),
+            mask.reshape(K * n, T),
+            lengths.reshape(-1),
+            ~terminated.reshape(-1),
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        adv = adv.reshape(K, n * T)
+        w = maskf.reshape(K, n * T)
+        count = w.sum(-1, keepdim=True).clamp_min(1.0)
+        mu = (adv * w).sum(-1, keepdim=True) / count
+        sd = (((adv - mu) ** 2 * w).sum(-1, keepdim=True) / count).sqrt()
+        adv = (adv - mu) / (sd + 1e-8) * w
+        real_ret = (rews * maskf).sum(-1)
+        keep = ~diverged
+        return {
+            "obs": obs[:, :, :-1].reshape(K, n * T, -1),
+            "act": acts.reshape(K, n * T, -1),
+            "adv": adv,
+            "w": w,
+            "n_steps": int(w.sum()),
+            "n_diverged": int(diverged.sum()),
+            "return_mean": float(real_ret[keep].mean()) if keep.any() else float("nan"),
+        }
+
+    # --- one meta-optimisation step ------------------------------------------------------------
+    def meta_step(self) -> dict[str, float]:
+        cfg, policy = self.config, self.policy
+        theta = self.params()
+        pre = self.rollout(theta, stacked=False)
+        adapted_old = {k: v.detach() for k, v in adapt(policy, theta, pre, cfg.inner_lr).items()}
+        post = self.rollout(adapted_old, stacked=True)
+        with torch.no_grad():
+            post["logp_old"] = post_logp(policy, adapted_old, post)
+
+        def objective(p):
+            return meta_objective(policy, p, pre, post, cfg.inner_lr)
+
+        g = flat(grad(objective)(theta))  # meta-gradient through the inner step
+        # Fisher of the pre-update policy on the post-update states (see module docstring)
+        w = post["w"].reshape(-1)
+        obs_pool = post["obs"].reshape(-1, post["obs"].shape[-1])[w > 0]
+        with torch.no_grad():
+            mean_old, log_std_old = functional_call(policy, theta, (obs_pool,))
+
+        def kl_pre(p):
+            mean, log_std = functional_call(policy, p, (obs_pool,))
+            return gaussian_kl(mean_old, log_std_old, mean, log_std).mean()
+
+        kl_grad = grad(kl_pre)
+
+        def fvp(v: torch.Tensor) -> torch.Tensor:
+            _, hv = jvp(kl_grad, (theta,), (unflat(v, theta),))
+            return flat(hv) + cfg.cg_damping * v
+
+        step = conjugate_gradient(fvp, g, cfg.cg_iters)
+        sfs = step @ fvp(step)
+        full = step * torch.sqrt(2 * cfg.max_kl / sfs.clamp_min(1e-12))
+        with torch.no_grad():
+            base = float(objective(theta))
+            mean_a, logstd_a = vmap(lambda p, o: functional_call(policy, p, (o,)))(
+                adapted_old, post["obs"]
+            )
+        old_vec = flat(theta)
+        accepted, kl, improve, frac = False, 0.0, 0.0, 0.0
+        for i in range(cfg.line_search_steps):
+            frac = cfg.line_search_shrink**i
+            cand = unflat(old_vec + frac * full, theta)
+            adapted_new = adapt(policy, cand, pre, cfg.inner_lr)
+            with torch.no_grad():
+                ratio = torch.exp(post_logp(policy, adapted_new, post) - post["logp_old"])
+                obj = float(
+                    (
+                        (post["w"] * ratio * post["adv"]).sum(-1) / post["w"].sum(-1).clamp_min(1.0)
+                    ).mean()
+                )
+                mean_n, logstd_n = vmap(lambda p, o: functional_call(policy, p, (o,)))(
+                    adapted_new, post["obs"]
+                )
+                kls = gaussian_kl(mean_a, logstd_a[:, None], mean_n, logstd_n[:, None])
+                kl = float(((kls * post["w"]).sum(-1) / post["w"].sum(-1).clamp_min(1)).mean())
+            improve = obj - base
+            if kl <= cfg.max_kl and improve > 0:
+                accepted = True
+                break
+        if accepted:
+            with torch.no_grad():
+                for k, p in policy.named_parameters():
+                    p.copy_(cand[k])
+        self.total_steps += pre["n_steps"] + post["n_steps"]
+        return {
+            "meta_kl": kl if accepted else 0.0,
+            "meta_improvement": improve if accepted else 0.0,
+            "meta_accepted": float(accepted),
+            "meta_step_fraction": frac if accepted else 0.0,
+            "return_pre_mean": pre["return_mean"],
+            "return_post_mean": post["return_mean"],
+            "n_fict_diverged": pre["n_diverged"] + post["n_diverged"],
+        }
+
+    # --- Algorithm 1 of Clavera et al. -----------------------------------------------------------
+    def adapted_policies(self) -> list[NumpyPolicy]:
+        theta = self.params()
+        pre = self.rollout(theta, stacked=False)
+        adapted = adapt(self.policy, theta, pre, self.config.inner_lr)
+        return [numpy_policy({k: v[j] for k, v in adapted.items()}) for j in range(self.K)]
+
+    def iterate(self) -> dict[str, float]:
+        cfg = self.config
+        t0 = time.perf_counter()
+        policies = self.adapted_policies() if self.model.trained else [self.policy]
+        per = [cfg.n_real_trajectories // len(policies)] * len(policies)
+        for j in range(cfg.n_real_trajectories - sum(per)):
+            per[j] += 1
+        real = []
+        for pol, n in zip(policies, per, strict=True):
+            if n:
+                real += collect_real(self.env, pol, self.np_rng, n_trajectories=n)
+        self.dataset.add(real, self.task.action_low, self.task.action_high)
+        for t in real:
+            self.state_abs_max = np.maximum(self.state_abs_max, np.abs(t.observations).max(0))
+        n_real = sum(len(t) for t in real)
+        self.real_steps += n_real
+        self.total_steps += n_real
+        t1 = time.perf_counter()
+        model_stats = self.model.fit(self.dataset)
+        t2 = time.perf_counter()
+        meta = [self.meta_step() for _ in range(cfg.meta_steps)]
+        t3 = time.perf_counter()
+        mean = {k: float(np.mean([m[k] for m in meta])) for k in meta[0]}
+        return {
+            **return_stats(real, "real"),
+            **mean,
+            "upscale": self.total_steps / max(self.real_steps, 1),
+            **model_stats,
+            "time_collect_s": t1 - t0,
+            "time_model_fit_s": t2 - t1,
+            "time_meta_s": t3 - t2,
+        }
+
+    def extra_state(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "model_extra": self.model.extra_state(),
+            "dataset": self.dataset.state_dict(),
+            "state_abs_max": torch.from_numpy(self.state_abs_max.copy()),
+        }
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.model.load_extra_state(state["model_extra"])
+        self.dataset.load_state_dict(state["dataset"])
+        self.state_abs_max = state["state_abs_max"].numpy().copy()
