@@ -50,6 +50,20 @@ def unit_interval(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
 
 
+def _hidden_ok(h: Any) -> bool:
+    return isinstance(h, tuple | list) and len(h) >= 1 and all(positive_int(x) for x in h)
+
+
+# fields every policy-gradient config has (policy/value nets, returns, advantages)
+POLICY_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "gamma": (unit_interval, "a number in [0, 1]"),
+    "gae_lambda": (unit_interval, "a number in [0, 1]"),
+    "init_std": (positive, "a number > 0"),
+    "init": (lambda x: x in ("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')"),
+    "hidden": (_hidden_ok, "a non-empty list of positive integers"),
+}
+
+
 def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
     """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name."""
     fields = {f.name: f for f in dataclasses.fields(cls)}

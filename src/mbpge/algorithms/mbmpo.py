@@ -31,19 +31,19 @@ import torch
 from torch.func import functional_call, grad, jvp, vmap
 
 from mbpge.algorithms.base import (
-    Algorithm,
+    POLICY_RULES,
     check_config,
     positive,
     positive_int,
     register_algorithm,
-    unit_interval,
 )
+from mbpge.algorithms.model_based import ModelBasedAlgorithm
 from mbpge.algorithms.ppo import return_stats
 from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
 from mbpge.collect import collect_real
-from mbpge.data import TransitionDataset, gae
-from mbpge.models import DynamicsConfig, DynamicsModel
-from mbpge.nets import INITS, GaussianPolicy, NumpyPolicy, gaussian_log_prob
+from mbpge.data import gae
+from mbpge.models import DynamicsConfig
+from mbpge.nets import GaussianPolicy, NumpyPolicy, gaussian_log_prob
 
 Params = dict[str, torch.Tensor]
 
@@ -91,6 +91,7 @@ class MBMPOConfig:
 
 
 MBMPO_RULES = {
+    **POLICY_RULES,
     "n_real_trajectories": (positive_int, "an integer >= 1"),
     "meta_steps": (positive_int, "an integer >= 1"),
     "n_imagined": (positive_int, "an integer >= 1"),
@@ -98,9 +99,6 @@ MBMPO_RULES = {
     "max_kl": (positive, "a number > 0"),
     "cg_iters": (positive_int, "an integer >= 1"),
     "line_search_steps": (positive_int, "an integer >= 1"),
-    "gamma": (unit_interval, "a number in [0, 1]"),
-    "gae_lambda": (unit_interval, "a number in [0, 1]"),
-    "init": (lambda x: x in INITS, f"one of {INITS}"),
 }
 
 
@@ -186,7 +184,7 @@ def linear_baseline_values(obs, mask, returns, horizon: int, reg: float = 1e-5):
 
 
 @register_algorithm
-class MBMPO(Algorithm):
+class MBMPO(ModelBasedAlgorithm):
     """MB-MPO with TRPO as the outer optimiser; ``learn(total_steps)`` counts real steps."""
 
     name = "mbmpo"
@@ -199,16 +197,7 @@ class MBMPO(Algorithm):
 
     def setup(self) -> None:
         cfg = self.config
-        self.model = DynamicsModel(
-            self.task.obs_dim,
-            self.task.act_dim,
-            cfg.model,
-            self.task.position_dims,
-            self.torch_gen,
-            self.device,
-        )
-        self.dataset = TransitionDataset()
-        self.state_abs_max = np.zeros(self.task.obs_dim)
+        self.setup_model(cfg.model)
         self.K = cfg.model.ensemble_size
 
     def params(self) -> Params:
@@ -218,21 +207,13 @@ class MBMPO(Algorithm):
     def rollout(self, params: Params, stacked: bool) -> dict[str, torch.Tensor]:
         """``n_imagined`` trajectories on each member k (member k steps its own batch) with
         ``params`` (``stacked``: one parameter set per member, leading dim K)."""
-        cfg, task, K, n, T = (
-            self.config,
-            self.task,
-            self.K,
-            self.config.n_imagined,
-            self.task.horizon,
-        )
+        task, K, n, T = self.task, self.K, self.config.n_imagined, self.task.horizon
         dev = self.device
         starts = torch.as_tensor(self.dataset.initial_states(), dtype=torch.float32, device=dev)
         s = starts[torch.randint(0, len(starts), (K, n), generator=self.torch_gen)]
         low = torch.as_tensor(task.action_low, dtype=torch.float32, device=dev)
         high = torch.as_tensor(task.action_high, dtype=torch.float32, device=dev)
-        bound = torch.as_tensor(
-            cfg.state_bound_factor * self.state_abs_max + 1.0, dtype=torch.float32, device=dev
-        )
+        bound = torch.as_tensor(self.state_bound(), dtype=torch.float32, device=dev)
         obs = torch.zeros(K, n, T + 1, task.obs_dim, device=dev)
         acts = torch.zeros(K, n, T, task.act_dim, device=dev)
         rews = torch.zeros(K, n, T, device=dev)
@@ -399,11 +380,7 @@ class MBMPO(Algorithm):
         for pol, n in zip(policies, per, strict=True):
             if n:
                 real += collect_real(self.env, pol, self.np_rng, n_trajectories=n)
-        self.dataset.add(real, self.task.action_low, self.task.action_high)
-        for t in real:
-            self.state_abs_max = np.maximum(self.state_abs_max, np.abs(t.observations).max(0))
-        n_real = sum(len(t) for t in real)
-        self.real_steps += n_real
+        n_real = self.add_real(real)
         self.total_steps += n_real
         t1 = time.perf_counter()
         model_stats = self.model.fit(self.dataset)
@@ -422,15 +399,7 @@ class MBMPO(Algorithm):
         }
 
     def extra_state(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "model_extra": self.model.extra_state(),
-            "dataset": self.dataset.state_dict(),
-            "state_abs_max": torch.from_numpy(self.state_abs_max.copy()),
-        }
+        return self.model_state()
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
-        self.model.load_state_dict(state["model"])
-        self.model.load_extra_state(state["model_extra"])
-        self.dataset.load_state_dict(state["dataset"])
-        self.state_abs_max = state["state_abs_max"].numpy().copy()
+        self.load_model_state(state)

@@ -13,21 +13,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import torch
 
 from mbpge.algorithms.base import (
-    Algorithm,
     ConfigError,
     check_config,
     positive_int,
     register_algorithm,
     unit_interval,
 )
+from mbpge.algorithms.model_based import ModelBasedAlgorithm
 from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner, return_stats
 from mbpge.collect import collect_real
-from mbpge.data import Trajectory, TransitionDataset
+from mbpge.data import Trajectory
 from mbpge.imagine import imagine
-from mbpge.models import DynamicsConfig, DynamicsModel
+from mbpge.models import DynamicsConfig
 
 
 @dataclass
@@ -105,7 +104,7 @@ def mean_return(trajectories: list[Trajectory]) -> float:
 
 
 @register_algorithm
-class MBPGE(Algorithm):
+class MBPGE(ModelBasedAlgorithm):
     """Algorithm 2. ``learn(total_steps)`` counts real steps only."""
 
     name = "mbpge"
@@ -125,20 +124,8 @@ class MBPGE(Algorithm):
     def setup(self) -> None:
         cfg = self.config
         self.learner = PPOLearner(self.policy, self.value, cfg.ppo, self.torch_gen, self.device)
-        self.model = DynamicsModel(
-            self.task.obs_dim,
-            self.task.act_dim,
-            cfg.model,
-            self.task.position_dims,
-            self.torch_gen,
-            self.device,
-        )
-        self.dataset = TransitionDataset()
+        self.setup_model(cfg.model)
         self.n_real, self.n_fict = cfg.n_r, 1  # Algorithm 2, lines 3-4: n_0 = N_r, ñ_0 = 1
-        self.state_abs_max = np.zeros(self.task.obs_dim)
-
-    def state_bound(self) -> np.ndarray:
-        return self.config.state_bound_factor * self.state_abs_max + 1.0
 
     def iterate(self) -> dict[str, float]:
         cfg = self.config
@@ -146,11 +133,7 @@ class MBPGE(Algorithm):
         t0 = time.perf_counter()
         # line 7: collect n_k real trajectories into U and D
         real = collect_real(self.env, self.policy, self.np_rng, n_trajectories=n_k)
-        self.dataset.add(real, self.task.action_low, self.task.action_high)
-        for t in real:
-            self.state_abs_max = np.maximum(self.state_abs_max, np.abs(t.observations).max(0))
-        n_real_steps = sum(len(t) for t in real)
-        self.real_steps += n_real_steps
+        n_real_steps = self.add_real(real)
         t1 = time.perf_counter()
         # line 8: train the anchored ensemble on D (warm start)
         model_stats = self.model.fit(self.dataset)
@@ -205,21 +188,15 @@ class MBPGE(Algorithm):
     def extra_state(self) -> dict[str, Any]:
         return {
             "ppo": self.learner.state_dict(),
-            "model": self.model.state_dict(),  # weights, anchors (buffers) and normalisers
-            "model_extra": self.model.extra_state(),
-            "dataset": self.dataset.state_dict(),
+            **self.model_state(),
             "schedule": {"n_real": self.n_real, "n_fict": self.n_fict},
-            "state_abs_max": torch.from_numpy(self.state_abs_max.copy()),
         }
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
         self.learner.load_state_dict(state["ppo"])
-        self.model.load_state_dict(state["model"])
-        self.model.load_extra_state(state["model_extra"])
-        self.dataset.load_state_dict(state["dataset"])
+        self.load_model_state(state)
         self.n_real = int(state["schedule"]["n_real"])
         self.n_fict = int(state["schedule"]["n_fict"])
-        self.state_abs_max = state["state_abs_max"].numpy().copy()
 
 
 def deterministic_config(**kwargs: Any) -> MBPGEConfig:

@@ -13,16 +13,15 @@ from typing import Any
 import torch
 
 from mbpge.algorithms.base import (
+    POLICY_RULES,
     Algorithm,
     check_config,
     positive,
     positive_int,
     register_algorithm,
-    unit_interval,
 )
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
-from mbpge.nets import INITS
 
 
 @dataclass
@@ -65,16 +64,12 @@ class PPOConfig:
 
 
 PPO_RULES = {
+    **POLICY_RULES,
     "t_min": (positive_int, "an integer >= 1"),
     "n_epochs": (positive_int, "an integer >= 1"),
     "minibatch_size": (positive_int, "an integer >= 1"),
     "lr": (positive, "a number > 0"),
     "clip_eps": (positive, "a number > 0"),
-    "gamma": (unit_interval, "a number in [0, 1]"),
-    "gae_lambda": (unit_interval, "a number in [0, 1]"),
-    "init_std": (positive, "a number > 0"),
-    "init": (lambda x: x in INITS, f"one of {INITS}"),
-    "hidden": (lambda h: len(h) >= 1 and all(positive_int(x) for x in h), "positive integers"),
 }
 
 

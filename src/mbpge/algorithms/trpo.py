@@ -16,17 +16,17 @@ import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from mbpge.algorithms.base import (
+    POLICY_RULES,
     Algorithm,
     check_config,
     positive,
     positive_int,
     register_algorithm,
-    unit_interval,
 )
 from mbpge.algorithms.ppo import return_stats
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
-from mbpge.nets import INITS, gaussian_log_prob
+from mbpge.nets import gaussian_log_prob
 
 
 @dataclass
@@ -69,18 +69,15 @@ class TRPOConfig:
 
 
 TRPO_RULES = {
+    **POLICY_RULES,
     "t_min": (positive_int, "an integer >= 1"),
     "max_kl": (positive, "a number > 0"),
-    "gamma": (unit_interval, "a number in [0, 1]"),
-    "gae_lambda": (unit_interval, "a number in [0, 1]"),
     "cg_iters": (positive_int, "an integer >= 1"),
     "line_search_steps": (positive_int, "an integer >= 1"),
     "line_search_shrink": (lambda x: 0 < x < 1, "a number in (0, 1)"),
     "value_lr": (positive, "a number > 0"),
     "value_epochs": (positive_int, "an integer >= 1"),
     "value_minibatch_size": (positive_int, "an integer >= 1"),
-    "init_std": (positive, "a number > 0"),
-    "init": (lambda x: x in INITS, f"one of {INITS}"),
 }
 
 

@@ -1,0 +1,56 @@
+"""What the model-based algorithms (MBPGE, MB-MPO) share: the dataset D of real trajectories,
+the dynamics model fitted on it, and the state bound that marks diverged imagination."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from mbpge.algorithms.base import Algorithm
+from mbpge.data import Trajectory, TransitionDataset
+from mbpge.models import DynamicsConfig, DynamicsModel
+
+
+class ModelBasedAlgorithm(Algorithm):
+    """An :class:`Algorithm` with ``self.model``, ``self.dataset`` and ``self.state_abs_max``."""
+
+    def setup_model(self, config: DynamicsConfig) -> None:
+        self.model = DynamicsModel(
+            self.task.obs_dim,
+            self.task.act_dim,
+            config,
+            self.task.position_dims,
+            self.torch_gen,
+            self.device,
+        )
+        self.dataset = TransitionDataset()
+        self.state_abs_max = np.zeros(self.task.obs_dim)
+
+    def add_real(self, real: list[Trajectory]) -> int:
+        """Add real trajectories to D, widen the state bound, count the real steps."""
+        self.dataset.add(real, self.task.action_low, self.task.action_high)
+        for t in real:
+            self.state_abs_max = np.maximum(self.state_abs_max, np.abs(t.observations).max(0))
+        n = sum(len(t) for t in real)
+        self.real_steps += n
+        return n
+
+    def state_bound(self) -> np.ndarray:
+        """``|s| <= factor * max|s in D| + 1``: beyond it an imagined state counts as diverged."""
+        return self.config.state_bound_factor * self.state_abs_max + 1.0
+
+    def model_state(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),  # weights, anchors (buffers) and normalisers
+            "model_extra": self.model.extra_state(),
+            "dataset": self.dataset.state_dict(),
+            "state_abs_max": torch.from_numpy(self.state_abs_max.copy()),
+        }
+
+    def load_model_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.model.load_extra_state(state["model_extra"])
+        self.dataset.load_state_dict(state["dataset"])
+        self.state_abs_max = state["state_abs_max"].numpy().copy()
