@@ -159,13 +159,13 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from mbpge.experiments.analysis import find_runs, plot_curves, summary_table
+    from mbpge.experiments.analysis import find_runs, plot_curves, rliable_table, summary_table
 
     runs = find_runs(args.runs)
     if not runs:
         raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
     print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
-    table = summary_table(runs, window=args.window)
+    table = summary_table(runs, window=args.window) + "\n" + rliable_table(runs, window=args.window)
     print(table)
     if args.table:
         Path(args.table).write_text(table)

@@ -108,7 +108,9 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
 
     groups = group(runs)
     tasks = sorted({t for t, _ in groups})
-    has_total = any(np.nanmax(r.col("upscale")) > 1.0 for r in runs if "upscale" in r.columns)
+    # Fig. 1e: MBPGE's real vs total samples (MB-MPO's imagined counts dwarf it: see the table)
+    enriched = [r for r in runs if r.algo.startswith("mbpge") and "upscale" in r.columns]
+    has_total = bool(enriched)
     n_panels = len(tasks) + int(has_total)
     fig, axes = plt.subplots(1, n_panels, figsize=(5.2 * n_panels, 4), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=False):
@@ -124,9 +126,7 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
         ax.legend()
     if has_total:
         ax = axes[0][-1]
-        for (task, algo), rs in groups.items():
-            if not any("upscale" in r.columns for r in rs):
-                continue
+        for (task, algo), rs in group(enriched).items():
             grid = common_grid(rs)
             totals = np.stack(
                 [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
