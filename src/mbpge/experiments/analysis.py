@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,12 +78,14 @@ def bootstrap_band(values: np.ndarray, n_boot: int = 2000, seed: int = 0, ci: fl
     rng = np.random.default_rng(seed)
     values = np.asarray(values, dtype=float)
     n = values.shape[0]
-    mean = np.nanmean(values, axis=0)
-    if n < 2:
-        return mean, mean.copy(), mean.copy()
-    idx = rng.integers(0, n, size=(n_boot, n))
-    boots = np.nanmean(values[idx], axis=1)
-    lo, hi = np.nanpercentile(boots, [(1 - ci) / 2 * 100, (1 + ci) / 2 * 100], axis=0)
+    with warnings.catch_warnings():  # grid points no seed has reached yet are NaN, by design
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(values, axis=0)
+        if n < 2:
+            return mean, mean.copy(), mean.copy()
+        idx = rng.integers(0, n, size=(n_boot, n))
+        boots = np.nanmean(values[idx], axis=1)
+        lo, hi = np.nanpercentile(boots, [(1 - ci) / 2 * 100, (1 + ci) / 2 * 100], axis=0)
     return mean, lo, hi
 
 
