@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 import yaml
 
 from mbpge.cli import main, parse_set
@@ -105,6 +106,8 @@ def test_invalid_configs_fail_before_training(tmp_path, capsys):
         (["--algo", "ppo", "--steps", "-5"], "steps"),
         (["--task", "Hoppper"], "unknown task"),
     ]
+    if not torch.cuda.is_available():
+        cases.append((["--device", "cuda"], "device"))
     for extra, msg in cases:
         assert main(["train", "--out", str(tmp_path), "--no-progress", *extra]) == 2
         assert msg in capsys.readouterr().err

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import torch
 import yaml
 
 from mbpge.algorithms import ALGORITHMS
@@ -156,6 +157,11 @@ def train_run(
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ConfigError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
+    if device not in ("cpu", "cuda") or (device == "cuda" and not torch.cuda.is_available()):
+        raise ConfigError(
+            f"device {device!r} is not available here; allowed: cpu"
+            + (", cuda" if torch.cuda.is_available() else "")
+        )
     cls, config = resolve_config(algo, overrides, task)
     label = label or algo
     folder = run_dir(out, task, label, seed)
