@@ -162,9 +162,12 @@ def summary_table(
         grid = np.array(at, dtype=float)
         vals = np.stack([on_grid(r, grid, window) for r in rs])
         mean, lo, hi = bootstrap_band(vals)
+        reached = np.isfinite(vals).sum(0)
         cells = [
-            f"{m:.0f} [{a:.0f}, {b:.0f}]" if np.isfinite(m) else "n/a"
-            for m, a, b in zip(mean, lo, hi, strict=True)
+            (f"{m:.0f} [{a:.0f}, {b:.0f}]" + (f" (n={c})" if c < len(rs) else ""))
+            if np.isfinite(m)
+            else "n/a"
+            for m, a, b, c in zip(mean, lo, hi, reached, strict=True)
         ]
         up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
         wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
@@ -176,12 +179,17 @@ def summary_table(
     return "\n".join(lines) + "\n"
 
 
+def final_step(runs: list[Run], task: str) -> float:
+    """The last real step every run of ``task`` has reached: where final returns compare."""
+    return min(r.col("real_steps")[-1] for r in runs if r.task == task)
+
+
 def final_scores(runs: list[Run], window: int = 10) -> dict[tuple[str, str], np.ndarray]:
-    """Per (task, algo): final return of each seed at the group's common last real step."""
+    """Per (task, algo): each seed's return at the task's common final real step."""
     out = {}
-    for key, rs in group(runs).items():
-        last = min(r.col("real_steps")[-1] for r in rs)
-        out[key] = np.array([on_grid(r, np.array([last]), window)[0] for r in rs])
+    for (task, algo), rs in group(runs).items():
+        last = np.array([final_step(runs, task)])
+        out[(task, algo)] = np.array([on_grid(r, last, window)[0] for r in rs])
     return out
 
 
@@ -195,8 +203,9 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
     tasks = sorted({t for t, _ in scores})
     algos = sorted({a for _, a in scores})
     lines = [
-        "| task | algo | seeds | mean final return | IQM [95% CI] | P(algo > " + baseline + ") |",
-        "|---|---|---|---|---|---|",
+        "| task | algo | seeds | at real step | mean final return | IQM [95% CI] "
+        f"| P(algo > {baseline}) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for task in tasks:
         for algo in algos:
@@ -214,7 +223,7 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
                 b = scores[(task, baseline)][:, None]
                 p_imp = f"{float(metrics.probability_of_improvement(s, b)):.2f}"
             lines.append(
-                f"| {task} | {algo} | {len(s)} | {s.mean():.1f} | "
+                f"| {task} | {algo} | {len(s)} | {final_step(runs, task):.0f} | {s.mean():.1f} | "
                 f"{float(point[algo][0]):.1f} [{ci[algo][0][0]:.1f}, {ci[algo][1][0]:.1f}] "
                 f"| {p_imp} |"
             )
