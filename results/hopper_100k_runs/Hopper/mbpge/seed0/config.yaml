@@ -1,0 +1,49 @@
+algo: mbpge
+task: Hopper
+seed: 0
+steps: 100000
+device: cpu
+horizon: 200
+config:
+  n_r: 15
+  n_min: 1
+  alpha: 1.0
+  deterministic_model: false
+  state_bound_factor: 10.0
+  ppo:
+    t_min: 2048
+    n_epochs: 10
+    minibatch_size: 64
+    lr: 0.0003
+    clip_eps: 0.2
+    gamma: 0.99
+    gae_lambda: 0.95
+    value_coef: 0.5
+    entropy_coef: 0.0
+    max_grad_norm: 0.5
+    normalize_advantages: true
+    target_kl: null
+    hidden:
+    - 128
+    - 128
+    init_std: 1.0
+    init: xavier
+    policy_output_scale: 0.01
+  model:
+    preset: fast
+    hidden: null
+    first_hidden:
+    - 50
+    - 50
+    - 50
+    ensemble_size: 5
+    noise_var: 1.0e-05
+    lr: 0.001
+    batch_size: 256
+    max_epochs: 100
+    max_steps: 100
+    gl_threshold: 5.0
+    gl_strips: 3
+    holdout_every: 10
+    exclude_position_inputs: true
+    bf16: false
