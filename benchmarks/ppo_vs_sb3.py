@@ -108,9 +108,9 @@ def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
     }
 
 
-def run_ours(algo: str, task, seed: int, steps: int) -> dict:
-    cls = mbpge.PPO if algo == "ppo" else mbpge.TRPO
-    agent = cls(task, seed=seed)
+def run_ours(algo: str, task, seed: int, steps: int, init: str = "xavier") -> dict:
+    cls, cfg = (mbpge.PPO, mbpge.PPOConfig) if algo == "ppo" else (mbpge.TRPO, mbpge.TRPOConfig)
+    agent = cls(task, cfg(init=init), seed=seed)
     episode_returns: list[float] = []
 
     def keep(a, stats):
@@ -134,13 +134,22 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--task", default="Hopper")
     p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument(
+        "--init",
+        choices=["xavier", "orthogonal"],
+        default="xavier",
+        help="our weight init: xavier (paper, our default) or orthogonal (SB3's)",
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     task = mbpge.make_task(args.task)
     rows = []
     for seed in args.seeds:
-        for lib, fn in (("mbpge", run_ours), ("sb3", run_sb3)):
-            r = fn(args.algo, task, seed, args.steps)
+        for lib in ("mbpge", "sb3"):
+            if lib == "mbpge":
+                r = run_ours(args.algo, task, seed, args.steps, args.init)
+            else:
+                r = run_sb3(args.algo, task, seed, args.steps)
             r.update(lib=lib, seed=seed, s_per_10k=r["wall_s"] / r["steps"] * 1e4)
             rows.append(r)
             print(f"{lib:6s} seed {seed}: {r}", flush=True)
@@ -153,7 +162,8 @@ def main() -> None:
         f"# {args.algo.upper()}: mbpge vs {peer} on {args.task}",
         "",
         f"Command: `python benchmarks/ppo_vs_sb3.py --algo {args.algo} --seeds "
-        f"{' '.join(map(str, args.seeds))} --steps {args.steps}`  ",
+        f"{' '.join(map(str, args.seeds))} --steps {args.steps} --init {args.init}`  ",
+        f"Our weight init: {args.init} (SB3's is orthogonal; the paper's, our default, xavier).  ",
         f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
         f"1 torch thread, Python {sys.version.split()[0]}, runs interleaved in one process.",
         "",
