@@ -65,7 +65,10 @@ def test_linear_members_equal_closed_form_map():
         noise_var=noise_var,
         generator=torch.Generator().manual_seed(1),
     )
-    ens.fit(X, Y, epochs=2500, batch_size=len(X), lr=0.03)
+    # lr 0.01: Adam settles to ~1e-6 of the optimum whatever the (full-batch) sample order
+    ens.fit(
+        X, Y, epochs=3000, batch_size=len(X), lr=0.01, generator=torch.Generator().manual_seed(0)
+    )
     prior_var = 2.0 / (3 + 2)
     got, anchors = member_params(ens), anchor_params(ens)
     least_squares = closed_form_map(X, Y, torch.zeros(4, 2), 1e-12, prior_var)
@@ -87,7 +90,9 @@ def test_linear_ensemble_mean_approaches_posterior_mean():
         noise_var=noise_var,
         generator=torch.Generator().manual_seed(3),
     )
-    ens.fit(X, Y, epochs=2500, batch_size=len(X), lr=0.03)
+    ens.fit(
+        X, Y, epochs=2500, batch_size=len(X), lr=0.03, generator=torch.Generator().manual_seed(0)
+    )
     prior_var = 2.0 / 5
     posterior_mean = closed_form_map(X, Y, torch.zeros(4, 2), noise_var, prior_var)
     theta = member_params(ens)

@@ -50,6 +50,25 @@ def unit_interval(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
 
 
+@dataclasses.dataclass
+class PolicyConfig:
+    """Fields every policy-gradient config shares: returns, advantages and the networks."""
+
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """lambda of GAE."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layers of the policy mean and the value net (2 x 128 tanh, Appendix A.2)."""
+    init_std: float = 1.0
+    """Initial standard deviation of the Gaussian policy (Appendix A.2: 1)."""
+    init: str = "xavier"
+    """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
+    policy_output_scale: float = 0.01
+    """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
+    0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
+
+
 def _hidden_ok(h: Any) -> bool:
     return isinstance(h, tuple | list) and len(h) >= 1 and all(positive_int(x) for x in h)
 

@@ -32,6 +32,7 @@ from torch.func import functional_call, grad, jvp, vmap
 
 from mbpge.algorithms.base import (
     POLICY_RULES,
+    PolicyConfig,
     check_config,
     positive,
     positive_int,
@@ -49,7 +50,7 @@ Params = dict[str, torch.Tensor]
 
 
 @dataclass
-class MBMPOConfig:
+class MBMPOConfig(PolicyConfig):
     """MB-MPO settings; defaults are the paper's Table 3 and Clavera et al. 2018."""
 
     n_real_trajectories: int = 20
@@ -70,20 +71,8 @@ class MBMPOConfig:
     """Maximum backtracking steps."""
     line_search_shrink: float = 0.8
     """Step fraction multiplier per backtracking step."""
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """lambda of GAE."""
     state_bound_factor: float = 10.0
     """Imagined trajectories leaving |s| <= factor * max|s in D| + 1 get zero weight."""
-    hidden: tuple[int, ...] = (128, 128)
-    """Policy hidden layers (2 x 128 tanh, Appendix A.2)."""
-    init_std: float = 1.0
-    """Initial standard deviation of the Gaussian policy."""
-    policy_output_scale: float = 0.01
-    """Factor on the Xavier init of the policy mean's last layer (see PPOConfig)."""
-    init: str = "xavier"
-    """Weight init of the policy: 'xavier' or 'orthogonal'."""
     model: DynamicsConfig = field(
         default_factory=lambda: DynamicsConfig(anchored=False, weight_decay=1e-4, max_steps=100)
     )

@@ -15,6 +15,7 @@ import torch
 from mbpge.algorithms.base import (
     POLICY_RULES,
     Algorithm,
+    PolicyConfig,
     check_config,
     positive,
     positive_int,
@@ -25,7 +26,7 @@ from mbpge.data import Trajectory, TrajectoryBatch, gae
 
 
 @dataclass
-class PPOConfig:
+class PPOConfig(PolicyConfig):
     """PPO settings; defaults are the paper's Table 2 (and SB3's where the paper is silent)."""
 
     t_min: int = 2048
@@ -38,10 +39,6 @@ class PPOConfig:
     """Adam step size (policy and value)."""
     clip_eps: float = 0.2
     """epsilon of the clipped objective (eq. 5)."""
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """lambda of GAE."""
     value_coef: float = 0.5
     """Weight of the value loss."""
     entropy_coef: float = 0.0
@@ -52,15 +49,6 @@ class PPOConfig:
     """Normalise advantages over the whole batch to zero mean and unit std."""
     target_kl: float | None = None
     """Stop the epochs early when the approximate KL exceeds this (None: never)."""
-    hidden: tuple[int, ...] = (128, 128)
-    """Hidden layers of the policy mean and the value net (2 x 128 tanh, Appendix A.2)."""
-    init_std: float = 1.0
-    """Initial standard deviation of the Gaussian policy."""
-    init: str = "xavier"
-    """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
-    policy_output_scale: float = 0.01
-    """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
-    0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
 
 
 PPO_RULES = {

@@ -18,6 +18,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from mbpge.algorithms.base import (
     POLICY_RULES,
     Algorithm,
+    PolicyConfig,
     check_config,
     positive,
     positive_int,
@@ -30,17 +31,13 @@ from mbpge.nets import gaussian_log_prob
 
 
 @dataclass
-class TRPOConfig:
+class TRPOConfig(PolicyConfig):
     """TRPO settings; defaults are the paper's Table 2 (sb3-contrib's where the paper is silent)."""
 
     t_min: int = 2048
     """T_min: collect whole real trajectories until the batch has at least this many steps."""
     max_kl: float = 0.01
     """delta of eq. 4: the mean-KL trust region."""
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """lambda of GAE."""
     cg_iters: int = 15
     """Conjugate-gradient iterations."""
     cg_damping: float = 0.1
@@ -57,15 +54,6 @@ class TRPOConfig:
     """Minibatch size of the value fit."""
     normalize_advantages: bool = True
     """Normalise advantages to zero mean and unit std."""
-    hidden: tuple[int, ...] = (128, 128)
-    """Hidden layers of the policy mean and the value net."""
-    init_std: float = 1.0
-    """Initial standard deviation of the Gaussian policy."""
-    init: str = "xavier"
-    """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
-    policy_output_scale: float = 0.01
-    """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
-    0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
 
 
 TRPO_RULES = {
