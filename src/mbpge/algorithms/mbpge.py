@@ -198,7 +198,3 @@ class MBPGE(ModelBasedAlgorithm):
         self.n_real = int(state["schedule"]["n_real"])
         self.n_fict = int(state["schedule"]["n_fict"])
 
-
-def deterministic_config(**kwargs: Any) -> MBPGEConfig:
-    """MBPGE-Deterministic: the paper's ablation with the ensemble mean as the next state."""
-    return MBPGEConfig(deterministic_model=True, **kwargs)
