@@ -129,6 +129,10 @@ def test_console_script_help():
         check=True,
     ).stdout
     assert "--algo" in out and "mbpge-det" in out
+    # every config key is listed with its default and the docstring of its dataclass field
+    assert "alpha = 1.0: alpha in [0, 1]" in out
+    assert "model.noise_var = 1e-05: sigma_epsilon^2" in out
+    assert "inner_lr = 0.001" in out and "clip_eps = 0.2: epsilon of the clipped" in out
 
 
 def test_evaluate_command(tmp_path, capsys):

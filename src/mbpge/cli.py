@@ -36,10 +36,27 @@ def parse_set(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def train_epilog() -> str:
+    """Every config key ``--set`` accepts, per algorithm, with its default and docstring."""
+    from mbpge.algorithms import ALGORITHMS
+    from mbpge.experiments.configdoc import config_help
+
+    parts = ["config keys for --set KEY=VALUE (defaults: the paper's Appendix A.2):"]
+    for name, cls in ALGORITHMS.items():
+        parts.append(f"\n{name} ({cls.config_cls.__name__}):")
+        parts += config_help(cls.config_cls)
+    return "\n".join(parts)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
-    t = sub.add_parser("train", help="train one run into OUT/<task>/<algo>/seed<seed>")
+    t = sub.add_parser(
+        "train",
+        help="train one run into OUT/<task>/<algo>/seed<seed>",
+        epilog=train_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     t.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
     t.add_argument("--task", default="Hopper")
     t.add_argument("--steps", type=int, default=100_000, help="real environment steps")

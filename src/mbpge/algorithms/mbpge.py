@@ -197,4 +197,3 @@ class MBPGE(ModelBasedAlgorithm):
         self.load_model_state(state)
         self.n_real = int(state["schedule"]["n_real"])
         self.n_fict = int(state["schedule"]["n_fict"])
-
