@@ -111,6 +111,7 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
 
     groups = group(runs)
     tasks = sorted({t for t, _ in groups})
+    color = {a: f"C{i}" for i, a in enumerate(sorted({a for _, a in groups}))}  # same in panels
     # Fig. 1e: MBPGE's real vs total samples (MB-MPO's imagined counts dwarf it: see the table)
     enriched = [r for r in runs if r.algo.startswith("mbpge") and "upscale" in r.columns]
     has_total = bool(enriched)
@@ -122,8 +123,8 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
                 continue
             grid = common_grid(rs)
             mean, lo, hi = bootstrap_band(np.stack([on_grid(r, grid, window) for r in rs]))
-            ax.plot(grid, mean, label=f"{algo} (n={len(rs)})")
-            ax.fill_between(grid, lo, hi, alpha=0.25)
+            ax.plot(grid, mean, color=color[algo], label=f"{algo} (n={len(rs)})")
+            ax.fill_between(grid, lo, hi, color=color[algo], alpha=0.25)
         ax.set(title=task, xlabel="real environment steps", ylabel=f"return (last {window} ep.)")
         ax.grid(alpha=0.3)
         ax.legend()
@@ -135,7 +136,7 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
                 [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
             )
             up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
-            ax.plot(grid, totals.mean(0), label=f"{task} {algo} (x{up:.2f})")
+            ax.plot(grid, totals.mean(0), color=color[algo], label=f"{task} {algo} (x{up:.2f})")
         ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k--", lw=0.8, label="real only")
         ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
         ax.grid(alpha=0.3)

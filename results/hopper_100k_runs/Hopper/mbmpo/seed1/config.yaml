@@ -1,0 +1,46 @@
+algo: mbmpo
+label: mbmpo
+task: Hopper
+seed: 1
+device: cpu
+horizon: 200
+config:
+  n_real_trajectories: 20
+  meta_steps: 5
+  n_imagined: 40
+  inner_lr: 0.001
+  max_kl: 0.01
+  cg_iters: 10
+  cg_damping: 0.1
+  line_search_steps: 10
+  line_search_shrink: 0.8
+  gamma: 0.99
+  gae_lambda: 0.95
+  state_bound_factor: 10.0
+  hidden:
+  - 128
+  - 128
+  init_std: 1.0
+  policy_output_scale: 0.01
+  init: xavier
+  model:
+    preset: fast
+    hidden: null
+    first_hidden:
+    - 50
+    - 50
+    - 50
+    ensemble_size: 5
+    noise_var: 1.0e-05
+    lr: 0.001
+    batch_size: 256
+    max_epochs: 100
+    max_steps: 100
+    gl_threshold: 5.0
+    gl_strips: 3
+    holdout_every: 10
+    exclude_position_inputs: true
+    bf16: false
+    anchored: false
+    weight_decay: 0.0001
+steps: 100000
