@@ -7,6 +7,19 @@ import torch
 warnings.filterwarnings("ignore", message=".*settotalmass.*")
 torch.set_num_threads(1)  # small nets: threads only add overhead, and results stay comparable
 
+# tiny --set overrides for end-to-end CLI runs that finish in seconds
+TINY_PPO = ["t_min=128", "hidden=[16]", "n_epochs=1"]
+TINY_TRPO = ["t_min=128", "hidden=[16]", "value_epochs=1"]
+TINY_MB = [
+    "n_r=3",
+    "ppo.hidden=[16]",
+    "ppo.n_epochs=1",
+    "model.hidden=[16]",
+    "model.first_hidden=[8]",
+    "model.max_epochs=2",
+    "model.max_steps=3",
+]
+
 PAPER_TASKS = ["Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant"]
 
 

@@ -6,21 +6,10 @@ import pytest
 import torch
 import yaml
 
+from conftest import TINY_MB, TINY_PPO, TINY_TRPO
 from mbpge.cli import main, parse_set
 from mbpge.experiments.analysis import find_runs, rliable_table, summary_table
 from mbpge.experiments.runs import resolve_config
-
-TINY_PPO = ["t_min=128", "hidden=[16]", "n_epochs=1"]
-TINY_TRPO = ["t_min=128", "hidden=[16]", "value_epochs=1"]
-TINY_MB = [
-    "n_r=3",
-    "ppo.hidden=[16]",
-    "ppo.n_epochs=1",
-    "model.hidden=[16]",
-    "model.first_hidden=[8]",
-    "model.max_epochs=2",
-    "model.max_steps=3",
-]
 
 
 def test_parse_set_nested_yaml_values():

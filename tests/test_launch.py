@@ -4,6 +4,7 @@ import importlib.util
 import pytest
 import yaml
 
+from conftest import TINY_MB
 from mbpge.cli import main
 from mbpge.experiments.launch import RunSpec, launch_local, launch_ray, plan
 
@@ -79,13 +80,7 @@ def test_reproduce_cli_tiny(tmp_path, capsys):
             "--out",
             str(tmp_path),
             "--set",
-            "n_r=3",
-            "ppo.hidden=[16]",
-            "ppo.n_epochs=1",
-            "model.hidden=[16]",
-            "model.first_hidden=[8]",
-            "model.max_epochs=2",
-            "model.max_steps=3",
+            *TINY_MB,
         ]
     )
     assert rc == 0

@@ -18,6 +18,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from mbpge.collect import collect_real
+from mbpge.data import Trajectory
 from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
 
@@ -356,6 +358,38 @@ class Algorithm:
         agent = klass(task, config, seed=int(state["seed"]), device=device)
         agent.load_state_dict(state)
         return agent
+
+
+class OnPolicyAlgorithm(Algorithm):
+    """Model-free iteration: collect at least ``config.t_min`` real steps of whole episodes
+    with the current policy, then one ``update`` on them (PPO, TRPO)."""
+
+    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
+        raise NotImplementedError
+
+    def iterate(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        trajs = collect_real(self.env, self.policy, self.np_rng, min_steps=self.config.t_min)
+        t1 = time.perf_counter()
+        n = sum(len(t) for t in trajs)
+        self.real_steps += n
+        self.total_steps += n
+        stats = self.update(trajs)
+        return {
+            **return_stats(trajs, "real"),
+            **stats,
+            "time_collect_s": t1 - t0,
+            "time_update_s": time.perf_counter() - t1,
+        }
+
+
+def return_stats(trajectories: list[Trajectory], prefix: str) -> dict[str, float]:
+    rets = [t.total_return for t in trajectories]
+    return {
+        f"return_{prefix}_mean": sum(rets) / len(rets),
+        f"n_{prefix}": len(trajectories),
+        f"length_{prefix}_mean": sum(len(t) for t in trajectories) / len(trajectories),
+    }
 
 
 ALGORITHMS: dict[str, type[Algorithm]] = {}

@@ -37,9 +37,9 @@ from mbpge.algorithms.base import (
     positive,
     positive_int,
     register_algorithm,
+    return_stats,
 )
 from mbpge.algorithms.model_based import ModelBasedAlgorithm
-from mbpge.algorithms.ppo import return_stats
 from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
 from mbpge.collect import collect_real
 from mbpge.data import gae

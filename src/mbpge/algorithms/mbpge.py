@@ -19,10 +19,11 @@ from mbpge.algorithms.base import (
     check_config,
     positive_int,
     register_algorithm,
+    return_stats,
     unit_interval,
 )
 from mbpge.algorithms.model_based import ModelBasedAlgorithm
-from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner, return_stats
+from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory
 from mbpge.imagine import imagine

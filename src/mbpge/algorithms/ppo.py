@@ -6,7 +6,6 @@ imagined); MBPGE calls it with its enriched batch U_PPO.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -14,14 +13,13 @@ import torch
 
 from mbpge.algorithms.base import (
     POLICY_RULES,
-    Algorithm,
+    OnPolicyAlgorithm,
     PolicyConfig,
     check_config,
     positive,
     positive_int,
     register_algorithm,
 )
-from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
 
 
@@ -169,17 +167,8 @@ class PPOLearner:
         self.optimizer.load_state_dict(state["optimizer"])
 
 
-def return_stats(trajectories: list[Trajectory], prefix: str) -> dict[str, float]:
-    rets = [t.total_return for t in trajectories]
-    return {
-        f"return_{prefix}_mean": sum(rets) / len(rets),
-        f"n_{prefix}": len(trajectories),
-        f"length_{prefix}_mean": sum(len(t) for t in trajectories) / len(trajectories),
-    }
-
-
 @register_algorithm
-class PPO(Algorithm):
+class PPO(OnPolicyAlgorithm):
     """PPO on real trajectories only: the model-free baseline of the paper."""
 
     name = "ppo"
@@ -195,21 +184,6 @@ class PPO(Algorithm):
     def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
         """One PPO update on ``trajectories`` (any mix of real and imagined)."""
         return self.learner.update(trajectories)
-
-    def iterate(self) -> dict[str, float]:
-        t0 = time.perf_counter()
-        trajs = collect_real(self.env, self.policy, self.np_rng, min_steps=self.config.t_min)
-        t1 = time.perf_counter()
-        n = sum(len(t) for t in trajs)
-        self.real_steps += n
-        self.total_steps += n
-        stats = self.update(trajs)
-        return {
-            **return_stats(trajs, "real"),
-            **stats,
-            "time_collect_s": t1 - t0,
-            "time_update_s": time.perf_counter() - t1,
-        }
 
     def extra_state(self) -> dict[str, Any]:
         return self.learner.state_dict()

@@ -7,7 +7,6 @@ measured KL is within the limit and the surrogate improves. The value net is fit
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -17,15 +16,13 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from mbpge.algorithms.base import (
     POLICY_RULES,
-    Algorithm,
+    OnPolicyAlgorithm,
     PolicyConfig,
     check_config,
     positive,
     positive_int,
     register_algorithm,
 )
-from mbpge.algorithms.ppo import return_stats
-from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
 from mbpge.nets import gaussian_log_prob
 
@@ -98,7 +95,7 @@ def gaussian_kl(
 
 
 @register_algorithm
-class TRPO(Algorithm):
+class TRPO(OnPolicyAlgorithm):
     """TRPO on real trajectories: the paper's second model-free baseline."""
 
     name = "trpo"
@@ -197,21 +194,6 @@ class TRPO(Algorithm):
             "value_loss": sum(losses) / len(losses),
             "policy_std": float(self.policy.log_std.detach().exp().mean()),
             "update_samples": n,
-        }
-
-    def iterate(self) -> dict[str, float]:
-        t0 = time.perf_counter()
-        trajs = collect_real(self.env, self.policy, self.np_rng, min_steps=self.config.t_min)
-        t1 = time.perf_counter()
-        n = sum(len(t) for t in trajs)
-        self.real_steps += n
-        self.total_steps += n
-        stats = self.update(trajs)
-        return {
-            **return_stats(trajs, "real"),
-            **stats,
-            "time_collect_s": t1 - t0,
-            "time_update_s": time.perf_counter() - t1,
         }
 
     def extra_state(self) -> dict[str, Any]:
