@@ -153,8 +153,8 @@ def test_trpo_step_respects_kl_limit():
     trajs = collect_real(agent.env, agent.policy, agent.np_rng, min_steps=600)
     batch = TrajectoryBatch.from_trajectories(trajs)
     obs = batch.obs[:, :-1][batch.mask]
-    with torch.no_grad():
-        mean_old, log_std_old = agent.policy(obs)
+    with torch.no_grad():  # clone: forward returns the log-std Parameter itself, not a copy
+        mean_old, log_std_old = (t.clone() for t in agent.policy(obs))
     stats = agent.update(trajs)
     with torch.no_grad():
         mean, log_std = agent.policy(obs)
@@ -163,6 +163,7 @@ def test_trpo_step_respects_kl_limit():
     assert 0 < kl <= agent.config.max_kl * (1 + 1e-5)
     assert kl == pytest.approx(stats["kl"], rel=1e-4)
     assert stats["improvement"] > 0
+    assert not torch.equal(log_std, log_std_old)  # the step moved the std too, inside the limit
 
 
 @pytest.mark.parametrize("algo", ["PPO", "TRPO"])

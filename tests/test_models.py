@@ -130,6 +130,40 @@ def test_predict_and_sample_follow_eq14_eq15():
     torch.testing.assert_close(a, ens.sample(x, torch.Generator().manual_seed(5)), rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("activation", ["relu", "tanh", "silu"])
+def test_batched_members_match_per_member_reference(activation):
+    """The stacked, chunked, in-place forward equals a plain per-member MLP, values and grads."""
+    from mbpge.models.ensemble import ACTIVATIONS, PREDICT_CHUNK
+
+    ens = AnchoredEnsemble(
+        3,
+        2,
+        hidden=(8, 6),
+        ensemble_size=3,
+        activation=activation,
+        generator=torch.Generator().manual_seed(0),
+    )
+    act = ACTIVATIONS[activation]
+
+    def reference(k, x):
+        h = x
+        for i, (w, b) in enumerate(zip(ens.weights, ens.biases, strict=True)):
+            h = h @ w[k] + b[k, 0]
+            h = act(h) if i < len(ens.weights) - 1 else h
+        return h
+
+    x = torch.randn(PREDICT_CHUNK * 2 + 17, 3, generator=torch.Generator().manual_seed(1))
+    ref = torch.stack([reference(k, x) for k in range(3)])
+    torch.testing.assert_close(ens.members(x), ref, rtol=1e-5, atol=1e-6)
+    xk = x[:40].expand(3, 40, 3)  # one batch per member, with gradients through the forward
+    ens(xk).pow(2).sum().backward()
+    got = [p.grad.clone() for p in ens.parameters()]
+    ens.zero_grad()
+    sum(reference(k, x[:40]).pow(2).sum() for k in range(3)).backward()
+    for a, b in zip(got, [p.grad for p in ens.parameters()], strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
 def test_toy_gap_uncertainty():
     g = torch.Generator().manual_seed(0)
     x = torch.cat(

@@ -116,6 +116,9 @@ class TRPO(OnPolicyAlgorithm):
         params = list(self.policy.parameters())
         with torch.no_grad():
             mean_old, log_std_old = self.policy(obs)
+            # forward returns the log-std Parameter itself: without a copy the "old" log-std
+            # would follow every trial step, dropping the std from the KL and the Fisher
+            log_std_old = log_std_old.clone()
             logp_old = gaussian_log_prob(act, mean_old, log_std_old)
 
         def surrogate() -> torch.Tensor:  # eq. 4 objective

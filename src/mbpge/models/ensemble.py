@@ -27,6 +27,12 @@ import torch
 from torch import nn
 
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.functional.silu}
+# in-place versions where autograd allows it (the backward of relu and tanh needs only their
+# output): saves one [K, B, width] allocation and memory pass per layer; silu needs its input
+INPLACE_ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_}
+PREDICT_CHUNK = 1024
+"""Rows per chunk in ``members``/``predict``: keeps each layer's [K, chunk, width] activations
+cache-resident (measured in benchmarks/ensemble_speed.py; 4096 rows at once was slower)."""
 
 
 class AnchoredEnsemble(nn.Module):
@@ -54,7 +60,7 @@ class AnchoredEnsemble(nn.Module):
         self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
         self.K, self.noise_var, self.activation = ensemble_size, float(noise_var), activation
         self.bf16 = bf16
-        self._act = ACTIVATIONS[activation]
+        self._act = INPLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
         dims = (in_dim, *self.hidden, out_dim)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -102,9 +108,12 @@ class AnchoredEnsemble(nn.Module):
         return h.float()
 
     def members(self, x: torch.Tensor) -> torch.Tensor:
-        """Every member's prediction ``[K, B, out]`` (no gradient)."""
+        """Every member's prediction ``[K, B, out]`` (no gradient), in row chunks of
+        :data:`PREDICT_CHUNK`."""
         with torch.no_grad():
-            return self(x)
+            if x.dim() != 2 or x.shape[0] <= PREDICT_CHUNK:
+                return self(x)
+            return torch.cat([self(c) for c in x.split(PREDICT_CHUNK)], dim=1)
 
     def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Predictive mean (eq. 14) and per-dimension variance (eq. 15, diagonal):
