@@ -9,10 +9,18 @@ per update (episodes cut and bootstrapped), ours collects whole episodes until >
 (T_min of the paper); SB3 initialises with orthogonal weights, ours with Xavier (Appendix A.2);
 SB3 normalises advantages per minibatch, ours over the batch.
 
+TRPO's trust region is not the same by default: sb3-contrib averages the KL of its diagonal
+Gaussian over the action dimensions as well as the states (torch's Normal gives one KL per
+dimension), so its ``target_kl = 0.01`` bounds KL / act_dim, i.e. the true mean KL at
+``0.01 * act_dim``, and its CG damping acts like ``0.1 * act_dim`` on the true Fisher. Ours bounds
+the true KL at 0.01 (eq. 4). ``--match-sb3-kl`` runs ours with ``max_kl = 0.01 * act_dim`` and
+``cg_damping = 0.1 * act_dim``, which makes one update identical to sb3-contrib's on the same
+batch and weights (``benchmarks/trpo_step_vs_sb3.py``).
+
 Run (needs the bench extra: pip install -e .[bench]):
     python benchmarks/ppo_vs_sb3.py --algo ppo --seeds 0 1 2 --steps 100000
-    python benchmarks/ppo_vs_sb3.py --algo trpo --seeds 0 1 2 --steps 100000
-Writes results/{algo}_vs_sb3.md and .csv and prints the table.
+    python benchmarks/ppo_vs_sb3.py --algo trpo --seeds 0 1 2 --steps 100000 [--match-sb3-kl]
+Writes results/{algo}_vs_sb3[_matched_kl].md and .csv and prints the table.
 """
 
 from __future__ import annotations
@@ -108,9 +116,14 @@ def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
     }
 
 
-def run_ours(algo: str, task, seed: int, steps: int, init: str = "xavier") -> dict:
-    cls, cfg = (mbpge.PPO, mbpge.PPOConfig) if algo == "ppo" else (mbpge.TRPO, mbpge.TRPOConfig)
-    agent = cls(task, cfg(init=init), seed=seed)
+def run_ours(
+    algo: str, task, seed: int, steps: int, init: str = "xavier", match_sb3_kl: bool = False
+) -> dict:
+    if algo == "ppo":
+        agent = mbpge.PPO(task, mbpge.PPOConfig(init=init), seed=seed)
+    else:
+        kw = dict(max_kl=0.01 * task.act_dim, cg_damping=0.1 * task.act_dim) if match_sb3_kl else {}
+        agent = mbpge.TRPO(task, mbpge.TRPOConfig(init=init, **kw), seed=seed)
     episode_returns: list[float] = []
 
     def keep(a, stats):
@@ -140,14 +153,21 @@ def main() -> None:
         default="xavier",
         help="our weight init: xavier (paper, our default) or orthogonal (SB3's)",
     )
+    p.add_argument(
+        "--match-sb3-kl",
+        action="store_true",
+        help="TRPO: bound the true KL at 0.01 * act_dim as sb3-contrib's target_kl=0.01 does",
+    )
     args = p.parse_args()
+    if args.match_sb3_kl and args.algo != "trpo":
+        p.error("--match-sb3-kl applies to --algo trpo only")
     torch.set_num_threads(1)
     task = mbpge.make_task(args.task)
     rows = []
     for seed in args.seeds:
         for lib in ("mbpge", "sb3"):
             if lib == "mbpge":
-                r = run_ours(args.algo, task, seed, args.steps, args.init)
+                r = run_ours(args.algo, task, seed, args.steps, args.init, args.match_sb3_kl)
             else:
                 r = run_sb3(args.algo, task, seed, args.steps)
             r.update(lib=lib, seed=seed, s_per_10k=r["wall_s"] / r["steps"] * 1e4)
@@ -162,8 +182,17 @@ def main() -> None:
         f"# {args.algo.upper()}: mbpge vs {peer} on {args.task}",
         "",
         f"Command: `python benchmarks/ppo_vs_sb3.py --algo {args.algo} --seeds "
-        f"{' '.join(map(str, args.seeds))} --steps {args.steps} --init {args.init}`  ",
+        f"{' '.join(map(str, args.seeds))} --steps {args.steps} --init {args.init}"
+        f"{' --match-sb3-kl' if args.match_sb3_kl else ''}`  ",
         f"Our weight init: {args.init} (SB3's is orthogonal; the paper's, our default, xavier).  ",
+        *(
+            [
+                f"Our trust region: max_kl = {0.01 * task.act_dim:g}, cg_damping = "
+                f"{0.1 * task.act_dim:g} (sb3-contrib's effective values, see the docstring).  "
+            ]
+            if args.match_sb3_kl
+            else []
+        ),
         f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
         f"1 torch thread, Python {sys.version.split()[0]}, runs interleaved in one process.",
         "",
@@ -194,8 +223,9 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"{args.algo}_vs_sb3.md").write_text(text)
-    with open(args.out / f"{args.algo}_vs_sb3.csv", "w", newline="") as f:
+    stem = f"{args.algo}_vs_sb3" + ("_matched_kl" if args.match_sb3_kl else "")
+    (args.out / f"{stem}.md").write_text(text)
+    with open(args.out / f"{stem}.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
