@@ -12,7 +12,13 @@ minibatch 256 per member, fused Adam everywhere:
   front: the practical limit of the batched formulation.
 
 Training: member-rows/s (rows x members per second). Prediction: states/s through all K members
-(mean and variance), batch 4096. Also times ours under bf16 autocast.
+(mean and variance), batch 4096. Every implementation also runs under bf16 autocast (AMX), each
+compared with the per-member loop and bare loop of its own precision and with the fp32 loop.
+
+GFLOP/s is counted from the layer shapes (forward 2*sum(fan_in*fan_out) per row and member,
+training ~3x that less the unneeded input gradient of the first layer) and set against the
+throughput of one large single-thread GEMM measured in the same run: the ceiling of any
+implementation at these shapes.
 
 Run: python benchmarks/ensemble_speed.py [--reps 3] [--steps 30]
 Writes results/ensemble_speed.md.
@@ -45,12 +51,18 @@ def per_member_models(hidden, g):
     return models, anchors, opts
 
 
-def train_loop(models, anchors, opts, X, Y, steps, g):
+def autocast(bf16: bool):
+    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16)
+
+
+def train_loop(models, anchors, opts, X, Y, steps, g, bf16=False):
     N = X.shape[0]
     for _ in range(steps):
         for m, anc, opt in zip(models, anchors, opts, strict=True):
             idx = torch.randint(0, N, (BATCH,), generator=g)
-            loss = (m(X[idx]) - Y[idx]).pow(2).sum(-1).mean()
+            with autocast(bf16):
+                pred = m(X[idx]).float()
+            loss = (pred - Y[idx]).pow(2).sum(-1).mean()
             loss = (
                 loss
                 + 1e-5
@@ -62,9 +74,9 @@ def train_loop(models, anchors, opts, X, Y, steps, g):
             opt.step()
 
 
-def predict_loop(models, x):
-    with torch.no_grad():
-        f = torch.stack([m(x) for m in models])
+def predict_loop(models, x, bf16=False):
+    with torch.no_grad(), autocast(bf16):
+        f = torch.stack([m(x).float() for m in models])
         return f.mean(0), 1e-5 + f.var(0, unbiased=False)
 
 
@@ -86,19 +98,21 @@ def bare_forward(ws, bs, h):
     return h
 
 
-def train_bare(ws, bs, opt, X, Y, steps, g):
+def train_bare(ws, bs, opt, X, Y, steps, g, bf16=False):
     idx_all = torch.randint(0, X.shape[0], (steps, K, BATCH), generator=g)
     for s in range(steps):
         idx = idx_all[s]
-        loss = (bare_forward(ws, bs, X[idx]) - Y[idx]).pow(2).sum(-1).mean(-1).sum()
+        with autocast(bf16):
+            pred = bare_forward(ws, bs, X[idx]).float()
+        loss = (pred - Y[idx]).pow(2).sum(-1).mean(-1).sum()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
 
 
-def predict_bare(ws, bs, x):
-    with torch.no_grad():
-        f = bare_forward(ws, bs, x)
+def predict_bare(ws, bs, x, bf16=False):
+    with torch.no_grad(), autocast(bf16):
+        f = bare_forward(ws, bs, x).float()
         return f.mean(0), 1e-5 + f.var(0, unbiased=False)
 
 
@@ -108,34 +122,53 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def flops(hidden) -> tuple[float, float]:
+    """(training FLOPs per member-row, prediction FLOPs per state through all K members)."""
+    dims = (IN, *hidden, OUT)
+    fwd = [2 * a * b for a, b in zip(dims[:-1], dims[1:], strict=True)]
+    # forward + weight gradients + input gradients (not needed for the first layer)
+    return 3 * sum(fwd) - fwd[0], K * sum(fwd)
+
+
+def gemm_peak(bf16: bool, reps: int = 5) -> float:
+    """GFLOP/s of one large single-thread GEMM: the ceiling at this precision."""
+    n = 1024
+    a, b = torch.randn(4 * n, n), torch.randn(n, n)
+    if bf16:
+        a, b = a.bfloat16(), b.bfloat16()
+    torch.mm(a, b)
+    best = min(timed(lambda: torch.mm(a, b)) for _ in range(reps))
+    return 2 * 4 * n * n * n / best / 1e9
+
+
 def bench(preset: str, steps: int, reps: int, g) -> dict[str, tuple[float, float]]:
     hidden = PRESETS[preset]
     N = steps * BATCH
     X, Y = torch.randn(N, IN, generator=g), torch.randn(N, OUT, generator=g)
     xp = torch.randn(PRED_BATCH, IN, generator=g)
-    ours = AnchoredEnsemble(IN, OUT, hidden, K, generator=g)
-    ours16 = AnchoredEnsemble(IN, OUT, hidden, K, generator=g, bf16=True)
-    opt, opt16 = ours.make_optimizer(1e-3), ours16.make_optimizer(1e-3)
-    loop = per_member_models(hidden, g)
-    ws, bs, bopt = bare_params(hidden, g)
-    runners = {
-        "ours": (
-            lambda: ours.fit(X, Y, epochs=1, batch_size=BATCH, generator=g, optimizer=opt),
-            lambda: ours.predict(xp),
-        ),
-        "ours bf16": (
-            lambda: ours16.fit(X, Y, epochs=1, batch_size=BATCH, generator=g, optimizer=opt16),
-            lambda: ours16.predict(xp),
-        ),
-        "per-member loop": (
-            lambda: train_loop(*loop, X, Y, steps, g),
-            lambda: predict_loop(loop[0], xp),
-        ),
-        "bare batched": (
-            lambda: train_bare(ws, bs, bopt, X, Y, steps, g),
-            lambda: predict_bare(ws, bs, xp),
-        ),
-    }
+    runners = {}
+    for bf16 in (False, True):
+        tag = " bf16" if bf16 else ""
+        ours = AnchoredEnsemble(IN, OUT, hidden, K, generator=g, bf16=bf16)
+        opt = ours.make_optimizer(1e-3)
+        loop = per_member_models(hidden, g)
+        ws, bs, bopt = bare_params(hidden, g)
+        runners["ours" + tag] = (
+            lambda ours=ours, opt=opt: ours.fit(
+                X, Y, epochs=1, batch_size=BATCH, generator=g, optimizer=opt
+            ),
+            lambda ours=ours: ours.predict(xp),
+        )
+        runners["per-member loop" + tag] = (
+            lambda loop=loop, bf16=bf16: train_loop(*loop, X, Y, steps, g, bf16),
+            lambda loop=loop, bf16=bf16: predict_loop(loop[0], xp, bf16),
+        )
+        runners["bare batched" + tag] = (
+            lambda ws=ws, bs=bs, bopt=bopt, bf16=bf16: train_bare(
+                ws, bs, bopt, X, Y, steps, g, bf16
+            ),
+            lambda ws=ws, bs=bs, bf16=bf16: predict_bare(ws, bs, xp, bf16),
+        )
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in runners}
     for tr, pr in runners.values():  # warm-up
         tr(), pr()
@@ -158,25 +191,42 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     g = torch.Generator().manual_seed(0)
+    peak = {False: gemm_peak(False), True: gemm_peak(True)}
     lines = [
         "# Anchored ensemble speed (K = 5, in 28, out 12, batch 256/member, 1 thread)",
         "",
         f"Command: `python benchmarks/ensemble_speed.py --reps {args.reps} --steps {args.steps}`",
         "",
-        "| preset | implementation | train member-rows/s | predict states/s (4096) "
-        "| train vs bare | train vs loop | predict vs bare | predict vs loop |",
-        "|---|---|---|---|---|---|---|---|",
+        f"Ceiling, one large single-thread GEMM ([4096, 1024] x [1024, 1024]) in this run: "
+        f"fp32 {peak[False]:.0f} GFLOP/s, bf16 {peak[True]:.0f} GFLOP/s.",
+        "",
+        "Ratios: *vs bare* and *vs loop* compare with the bare batched loop and the per-member "
+        "loop "
+        "of the same precision; *vs fp32 loop* with the fp32 per-member loop. "
+        "*% ceiling*: GFLOP/s over the GEMM ceiling of that precision.",
+        "",
+        "| preset | implementation | train member-rows/s | train GFLOP/s (% ceiling) "
+        "| train vs bare | train vs loop | train vs fp32 loop "
+        "| predict states/s (4096) | predict GFLOP/s | predict vs bare | predict vs loop "
+        "| predict vs fp32 loop |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for preset in ("fast", "paper"):
         res = bench(
             preset, args.steps if preset == "fast" else max(args.steps // 3, 5), args.reps, g
         )
-        bare, loop = res["bare batched"], res["per-member loop"]
+        f_train, f_pred = flops(PRESETS[preset])
+        loop32 = res["per-member loop"]
         for name, (tr, pr) in res.items():
+            tag = " bf16" if name.endswith("bf16") else ""
+            bare, loop = res["bare batched" + tag], res["per-member loop" + tag]
+            gf_tr, gf_pr = tr * f_train / 1e9, pr * f_pred / 1e9
+            ceil = peak[bool(tag)]
             lines.append(
-                f"| {preset} {PRESETS[preset]} | {name} | {tr:,.0f} | {pr:,.0f} | "
-                f"{tr / bare[0]:.2f}x | {tr / loop[0]:.2f}x | {pr / bare[1]:.2f}x | "
-                f"{pr / loop[1]:.2f}x |"
+                f"| {preset} {PRESETS[preset]} | {name} | {tr:,.0f} | {gf_tr:.0f} "
+                f"({100 * gf_tr / ceil:.0f}%) | {tr / bare[0]:.2f}x | {tr / loop[0]:.2f}x "
+                f"| {tr / loop32[0]:.2f}x | {pr:,.0f} | {gf_pr:.0f} | {pr / bare[1]:.2f}x "
+                f"| {pr / loop[1]:.2f}x | {pr / loop32[1]:.2f}x |"
             )
             print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"

@@ -140,6 +140,44 @@ def run_ours(
     }
 
 
+def _sd(x: np.ndarray) -> str:
+    return f" (sd {x.std(ddof=1):.1f})" if len(x) > 1 else ""
+
+
+def summary(rows: list[dict]) -> list[str]:
+    """Markdown summary: speed ratio and returns, mean (sd) [min, max] over seeds per library."""
+
+    def col(lib, key):
+        return np.array([float(r[key]) for r in rows if r["lib"] == lib])
+
+    ours_t, sb3_t = col("mbpge", "s_per_10k").mean(), col("sb3", "s_per_10k").mean()
+    lines = [
+        f"| summary ({len(col('mbpge', 'seed'))} seeds) | mbpge | peer |",
+        "|---|---|---|",
+        f"| mean s per 10k real steps | {ours_t:.2f} | {sb3_t:.2f} |",
+        f"| speed-up (peer time / our time) | {sb3_t / ours_t:.2f}x | |",
+    ]
+    for key, label in (("eval_return", "eval return"), ("train_return_last10", "train return")):
+        o, s = col("mbpge", key), col("sb3", key)
+        verdict = "within or above peer's seed range" if o.mean() >= s.min() else "BELOW peer range"
+        lines.append(
+            f"| {label}: mean [min, max] | {o.mean():.1f}{_sd(o)} "
+            f"[{o.min():.1f}, {o.max():.1f}] | {s.mean():.1f}{_sd(s)} [{s.min():.1f}, "
+            f"{s.max():.1f}] ({verdict}) |"
+        )
+    return lines
+
+
+def combine(paths: list[Path]) -> None:
+    """Print the summary over the rows of several CSVs written by earlier runs."""
+    rows = []
+    for path in paths:
+        with open(path, newline="") as f:
+            rows += list(csv.DictReader(f))
+    print(f"Command: `python benchmarks/ppo_vs_sb3.py --combine {' '.join(map(str, paths))}`\n")
+    print("\n".join(summary(rows)))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--algo", choices=["ppo", "trpo"], default="ppo")
@@ -158,7 +196,17 @@ def main() -> None:
         action="store_true",
         help="TRPO: bound the true KL at 0.01 * act_dim as sb3-contrib's target_kl=0.01 does",
     )
+    p.add_argument(
+        "--combine",
+        type=Path,
+        nargs="+",
+        metavar="CSV",
+        help="only print the summary over the rows of these CSVs (earlier runs) and exit",
+    )
     args = p.parse_args()
+    if args.combine:
+        combine(args.combine)
+        return
     if args.match_sb3_kl and args.algo != "trpo":
         p.error("--match-sb3-kl applies to --algo trpo only")
     torch.set_num_threads(1)
@@ -173,9 +221,6 @@ def main() -> None:
             r.update(lib=lib, seed=seed, s_per_10k=r["wall_s"] / r["steps"] * 1e4)
             rows.append(r)
             print(f"{lib:6s} seed {seed}: {r}", flush=True)
-
-    def col(lib, key):
-        return np.array([r[key] for r in rows if r["lib"] == lib])
 
     peer = "Stable-Baselines3 PPO" if args.algo == "ppo" else "sb3-contrib TRPO"
     lines = [
@@ -205,21 +250,7 @@ def main() -> None:
             f"| {r['lib']} | {r['seed']} | {r['steps']} | {r['wall_s']:.1f} | {r['s_per_10k']:.2f} "
             f"| {r['train_return_last10']:.1f} | {r['eval_return']:.1f} |"
         )
-    ours_t, sb3_t = col("mbpge", "s_per_10k").mean(), col("sb3", "s_per_10k").mean()
-    lines += [
-        "",
-        "| summary | mbpge | peer |",
-        "|---|---|---|",
-        f"| mean s per 10k real steps | {ours_t:.2f} | {sb3_t:.2f} |",
-        f"| speed-up (peer time / our time) | {sb3_t / ours_t:.2f}x | |",
-    ]
-    for key, label in (("eval_return", "eval return"), ("train_return_last10", "train return")):
-        o, s = col("mbpge", key), col("sb3", key)
-        verdict = "within or above peer's seed range" if o.mean() >= s.min() else "BELOW peer range"
-        lines.append(
-            f"| {label}: mean [min, max] | {o.mean():.1f} [{o.min():.1f}, {o.max():.1f}] "
-            f"| {s.mean():.1f} [{s.min():.1f}, {s.max():.1f}] ({verdict}) |"
-        )
+    lines += [""] + summary(rows)
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,11 @@ What still differs is tried here, each variant on the same seeds, 100k real step
 * ``episodes``: our TRPO as shipped (whole episodes until >= 2048 steps per batch; paper's T_min);
 * ``cut2048``: SB3's batching: exactly 2048 steps per batch, an episode cut at the batch end is
   bootstrapped with V(s) (``truncated``) and continues in the next batch under the new policy;
-* ``adam_eps``: SB3's Adam eps = 1e-5 for the critic (torch's default is 1e-8).
+* ``adam_eps``: SB3's Adam eps = 1e-5 for the critic (torch's default is 1e-8);
+* ``matched_kl``: sb3-contrib's effective trust region, ``max_kl = 0.01 * act_dim`` and
+  ``cg_damping = 0.1 * act_dim`` (it averages the KL over action dimensions);
+* ``matched_kl_eps``: matched_kl + adam_eps;
+* ``sb3_like``: all three: cut2048 + adam_eps + matched_kl.
 
 Train return = mean of the last 10 completed episodes (as SB3's Monitor reports);
 eval = 10 deterministic episodes on a separate env. All variants use SB3's orthogonal init.
@@ -29,7 +33,7 @@ import torch
 import mbpge
 from mbpge.data import Trajectory
 
-VARIANTS = ("episodes", "cut2048", "adam_eps")
+VARIANTS = ("episodes", "cut2048", "adam_eps", "matched_kl", "matched_kl_eps", "sb3_like")
 
 
 class CutBatchTRPO(mbpge.TRPO):
@@ -79,11 +83,13 @@ class CutBatchTRPO(mbpge.TRPO):
 
 
 def make_agent(variant: str, task, seed: int):
-    cfg = mbpge.TRPOConfig(init="orthogonal")
-    if variant == "cut2048":
-        return CutBatchTRPO(task, cfg, seed=seed)
-    agent = mbpge.TRPO(task, cfg, seed=seed)
-    if variant == "adam_eps":
+    kw = {}
+    if variant in ("matched_kl", "matched_kl_eps", "sb3_like"):
+        kw = dict(max_kl=0.01 * task.act_dim, cg_damping=0.1 * task.act_dim)
+    cfg = mbpge.TRPOConfig(init="orthogonal", **kw)
+    cls = CutBatchTRPO if variant in ("cut2048", "sb3_like") else mbpge.TRPO
+    agent = cls(task, cfg, seed=seed)
+    if variant in ("adam_eps", "matched_kl_eps", "sb3_like"):
         agent.value_optimizer = torch.optim.Adam(
             agent.value.parameters(), lr=cfg.value_lr, eps=1e-5
         )
@@ -95,13 +101,13 @@ def run(variant: str, task, seed: int, steps: int) -> dict:
     episodes: list[float] = []
 
     def keep(a, stats):
-        if variant != "cut2048":
+        if not isinstance(a, CutBatchTRPO):
             episodes.extend([stats["return_real_mean"]] * int(stats["n_real"]))
 
     t0 = time.perf_counter()
     agent.learn(steps, callback=keep)
     wall = time.perf_counter() - t0
-    train = agent.completed[-10:] if variant == "cut2048" else episodes[-10:]
+    train = agent.completed[-10:] if isinstance(agent, CutBatchTRPO) else episodes[-10:]
     return {
         "variant": variant,
         "seed": seed,
@@ -113,13 +119,70 @@ def run(variant: str, task, seed: int, steps: int) -> dict:
     }
 
 
+def read_rows(label: str, paths: list[str]) -> list[dict]:
+    """Rows of earlier runs: this script's CSVs, or ``ppo_vs_sb3.py`` CSVs (its mbpge rows,
+    whose ``train_return_last10`` is the last batch's mean), all labelled ``label``."""
+    rows = []
+    for path in paths:
+        with open(path, newline="") as f:
+            for r in csv.DictReader(f):
+                if r.get("lib", "mbpge") != "mbpge":
+                    continue
+                rows.append(
+                    {
+                        "variant": label,
+                        "seed": int(r["seed"]),
+                        "iterations": float(r.get("iterations", "nan")),
+                        "train_return": float(r.get("train_return", r.get("train_return_last10"))),
+                        "eval_return": float(r["eval_return"]),
+                    }
+                )
+    return rows
+
+
+def summary(rows: list[dict], variants: list[str]) -> list[str]:
+    lines = [
+        "| variant | seeds | iterations | train return mean (sd) [min, max] "
+        "| eval return mean (sd) [min, max] |",
+        "|---|---|---|---|---|",
+    ]
+    for v in variants:
+        rs = [r for r in rows if r["variant"] == v]
+        tr, ev = np.array([r["train_return"] for r in rs]), np.array([r["eval_return"] for r in rs])
+        sd = (lambda x: x.std(ddof=1)) if len(rs) > 1 else (lambda x: 0.0)  # noqa: E731
+        its = [r["iterations"] for r in rs if not np.isnan(r["iterations"])]
+        lines.append(
+            f"| {v} | {len(rs)} | {f'{np.mean(its):.1f}' if its else '-'} "
+            f"| {tr.mean():.1f} ({sd(tr):.1f}) [{tr.min():.1f}, {tr.max():.1f}] "
+            f"| {ev.mean():.1f} ({sd(ev):.1f}) [{ev.min():.1f}, {ev.max():.1f}] |"
+        )
+    return lines
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
     p.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument(
+        "--combine",
+        nargs="+",
+        metavar="LABEL=CSV[,CSV...]",
+        help="only summarise earlier runs' CSVs (this script's or ppo_vs_sb3.py's) and exit",
+    )
     args = p.parse_args()
+    if args.combine:
+        rows, labels = [], []
+        for item in args.combine:
+            label, _, paths = item.partition("=")
+            if not paths:
+                p.error(f"--combine takes LABEL=CSV[,CSV...], got {item!r}")
+            rows += read_rows(label, paths.split(","))
+            labels.append(label)
+        print(f"Command: `python benchmarks/trpo_ablation.py --combine {' '.join(args.combine)}`\n")
+        print("\n".join(summary(rows, labels)))
+        return
     torch.set_num_threads(1)
     task = mbpge.make_task("Hopper")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -142,20 +205,8 @@ def main() -> None:
         f"Command: `python benchmarks/trpo_ablation.py --variants {' '.join(args.variants)} "
         f"--seeds {' '.join(map(str, args.seeds))} --steps {args.steps}`",
         "",
-        "| variant | seeds | iterations | train return mean (sd) [min, max] "
-        "| eval return mean (sd) [min, max] |",
-        "|---|---|---|---|---|",
+        *summary(rows, args.variants),
     ]
-    for v in args.variants:
-        rs = [r for r in rows if r["variant"] == v]
-        tr, ev = np.array([r["train_return"] for r in rs]), np.array([r["eval_return"] for r in rs])
-        lines.append(
-            f"| {v} | {len(rs)} | {np.mean([r['iterations'] for r in rs]):.1f} "
-            f"| {tr.mean():.1f} ({tr.std(ddof=1) if len(rs) > 1 else 0:.1f}) "
-            f"[{tr.min():.1f}, {tr.max():.1f}] "
-            f"| {ev.mean():.1f} ({ev.std(ddof=1) if len(rs) > 1 else 0:.1f}) "
-            f"[{ev.min():.1f}, {ev.max():.1f}] |"
-        )
     text = "\n".join(lines) + "\n"
     print(text)
     (args.out / "trpo_ablation.md").write_text(text)
