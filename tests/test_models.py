@@ -54,7 +54,10 @@ def test_prior_and_anchors():
     assert torch.equal(ens.anchor_w0, a0) and not torch.equal(ens.weights[0], a0)
 
 
-def test_linear_members_equal_closed_form_map():
+@pytest.mark.parametrize("anchor_path", ["fused into Adam", "explicit gradient"])
+def test_linear_members_equal_closed_form_map(anchor_path):
+    """Both ways of adding the anchor gradient reach the closed-form MAP: make_optimizer's
+    per-layer Adam (anchor in weight_decay) and any other optimiser (added to the gradient)."""
     X, Y = linear_problem()
     noise_var = 0.5  # large enough that the anchor visibly pulls each member
     ens = AnchoredEnsemble(
@@ -66,8 +69,20 @@ def test_linear_members_equal_closed_form_map():
         generator=torch.Generator().manual_seed(1),
     )
     # lr 0.01: Adam settles to ~1e-6 of the optimum whatever the (full-batch) sample order
+    # any layout but one [w, b] group per layer takes the explicit path; here: [b, w]
+    other = torch.optim.Adam(list(ens.parameters())[::-1], lr=0.01)
+    opt = None if anchor_path == "fused into Adam" else other
+    assert (ens._fuse_anchor_into(opt or ens.make_optimizer(0.01), len(X)) is None) == (
+        opt is not None
+    )
     ens.fit(
-        X, Y, epochs=3000, batch_size=len(X), lr=0.01, generator=torch.Generator().manual_seed(0)
+        X,
+        Y,
+        epochs=3000,
+        batch_size=len(X),
+        lr=0.01,
+        generator=torch.Generator().manual_seed(0),
+        optimizer=opt,
     )
     prior_var = 2.0 / (3 + 2)
     got, anchors = member_params(ens), anchor_params(ens)

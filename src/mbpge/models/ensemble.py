@@ -140,15 +140,42 @@ class AnchoredEnsemble(nn.Module):
 
     @torch.no_grad()
     def _add_anchor_grad(self, n_total: int) -> None:
-        """Add the gradient of eq. 13's anchor term, ``2 Gamma (theta - theta_0) / N``, in place.
-
-        Analytic instead of through autograd: the same gradient, one fused pass over the weights
-        instead of building and differentiating a graph over ~2M parameters per step."""
+        """Add the gradient of eq. 13's anchor term, ``2 Gamma (theta - theta_0) / N``, in place
+        (the general path, for optimisers that are not :meth:`make_optimizer`'s)."""
         for (w, b), (w0, b0), g in zip(
             zip(self.weights, self.biases, strict=True), self.anchors(), self.gammas, strict=True
         ):
             c = 2.0 * g / n_total
             torch._foreach_add_([w.grad, b.grad], torch._foreach_sub([w, b], [w0, b0]), alpha=c)
+
+    @torch.no_grad()
+    def _fuse_anchor_into(self, opt: torch.optim.Optimizer, n_total: int) -> list | None:
+        """Put the anchor gradient ``2 Gamma (theta - theta_0) / N`` into Adam's own L2 term.
+
+        With :meth:`make_optimizer`'s one parameter group per layer, ``c theta`` (``c = 2 Gamma /
+        N``) becomes that group's ``weight_decay``, applied inside the fused Adam kernel, and only
+        the constant ``-c theta_0`` is left to add per step: one pass over the weights instead of
+        two plus a temporary (the anchor term cost ~23% of a bf16 step at the paper sizes).
+        Returns those constants, or None when ``opt`` is not laid out that way (then the caller
+        adds the whole gradient with :meth:`_add_anchor_grad`)."""
+        layers = list(zip(self.weights, self.biases, strict=True))
+        groups = opt.param_groups
+        if not (
+            isinstance(opt, torch.optim.Adam)
+            and not opt.defaults.get("decoupled_weight_decay", False)
+            and len(groups) == len(layers)
+            and all(
+                len(g["params"]) == 2 and g["params"][0] is w and g["params"][1] is b
+                for g, (w, b) in zip(groups, layers, strict=True)
+            )
+        ):
+            return None
+        constants: list[torch.Tensor] = []
+        for group, (w0, b0), gamma in zip(groups, self.anchors(), self.gammas, strict=True):
+            c = 2.0 * gamma / n_total
+            group["weight_decay"] = self.weight_decay + c
+            constants += [w0 * -c, b0 * -c]
+        return constants
 
     def loss(self, x: torch.Tensor, y: torch.Tensor, n_total: int) -> torch.Tensor:
         """eq. 13 per member ``[K]``: ``x`` ``[K, B, in]``, ``y`` ``[K, B, out]``."""
@@ -156,10 +183,14 @@ class AnchoredEnsemble(nn.Module):
         return data + self.anchor_penalty() / n_total
 
     def make_optimizer(self, lr: float) -> torch.optim.Optimizer:
+        """Fused Adam with one parameter group per layer, so that :meth:`fit` can fold each
+        layer's anchor term into that group's L2 ``weight_decay``."""
         fused = self.device.type in ("cpu", "cuda")
-        return torch.optim.Adam(
-            self.parameters(), lr=lr, fused=fused, weight_decay=self.weight_decay
-        )
+        groups = [
+            {"params": [w, b], "weight_decay": self.weight_decay}
+            for w, b in zip(self.weights, self.biases, strict=True)
+        ]
+        return torch.optim.Adam(groups, lr=lr, fused=fused)
 
     def unanchor(self, weight_decay: float) -> AnchoredEnsemble:
         """Turn the members into plain point estimates with L2 weight decay (no anchors; the
@@ -195,6 +226,8 @@ class AnchoredEnsemble(nn.Module):
         if N == 0:
             raise ValueError("cannot fit on an empty dataset")
         opt = optimizer or self.make_optimizer(lr)
+        anchor_consts = self._fuse_anchor_into(opt, N)
+        grads = [p for layer in zip(self.weights, self.biases, strict=True) for p in layer]
         X, Y = X.to(self.device), Y.to(self.device)
         history: dict[str, list] = {"train": [], "val": []}
         steps = 0
@@ -209,7 +242,11 @@ class AnchoredEnsemble(nn.Module):
                 data = (self(X[idx]) - Y[idx]).pow(2).sum(-1).mean(-1).sum()
                 opt.zero_grad(set_to_none=True)
                 data.backward()
-                self._add_anchor_grad(N)
+                if anchor_consts is None:
+                    self._add_anchor_grad(N)
+                else:  # Adam's weight_decay adds c theta; the constant -c theta_0 goes here
+                    with torch.no_grad():
+                        torch._foreach_add_([p.grad for p in grads], anchor_consts)
                 opt.step()
                 total += data.detach()
                 n_batches += 1
