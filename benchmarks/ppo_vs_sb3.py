@@ -57,10 +57,8 @@ def eval_sb3(model, task, seed: int) -> float:
     return float(np.mean(returns))
 
 
-def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
-    from stable_baselines3.common.monitor import Monitor
-
-    env = Monitor(task.make_env(seed=seed))
+def make_sb3(algo: str, env, seed: int):
+    """The peer model with this benchmark's settings (same as ours, see the module docstring)."""
     policy_kwargs = dict(
         net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=torch.nn.Tanh, log_std_init=0.0
     )
@@ -76,7 +74,7 @@ def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
     if algo == "ppo":
         from stable_baselines3 import PPO
 
-        model = PPO(
+        return PPO(
             "MlpPolicy",
             env,
             learning_rate=3e-4,
@@ -88,22 +86,28 @@ def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
             max_grad_norm=0.5,
             **common,
         )
-    else:
-        from sb3_contrib import TRPO
+    from sb3_contrib import TRPO
 
-        model = TRPO(
-            "MlpPolicy",
-            env,
-            learning_rate=1e-3,
-            batch_size=128,
-            target_kl=0.01,
-            cg_max_steps=15,
-            cg_damping=0.1,
-            line_search_shrinking_factor=0.8,
-            line_search_max_iter=10,
-            n_critic_updates=10,
-            **common,
-        )
+    return TRPO(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        batch_size=128,
+        target_kl=0.01,
+        cg_max_steps=15,
+        cg_damping=0.1,
+        line_search_shrinking_factor=0.8,
+        line_search_max_iter=10,
+        n_critic_updates=10,
+        **common,
+    )
+
+
+def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(task.make_env(seed=seed))
+    model = make_sb3(algo, env, seed)
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     wall = time.perf_counter() - t0

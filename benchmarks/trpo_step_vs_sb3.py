@@ -32,32 +32,11 @@ VALUE = ["mlp_extractor.value_net.0", "mlp_extractor.value_net.2", "value_net"]
 
 def sb3_one_update(task, seed: int):
     """Weights before/after one sb3-contrib TRPO update and the buffer it was computed on."""
-    from sb3_contrib import TRPO
     from stable_baselines3.common.monitor import Monitor
 
-    model = TRPO(
-        "MlpPolicy",
-        Monitor(task.make_env(seed=seed)),
-        learning_rate=1e-3,
-        batch_size=128,
-        target_kl=0.01,
-        cg_max_steps=15,
-        cg_damping=0.1,
-        line_search_shrinking_factor=0.8,
-        line_search_max_iter=10,
-        n_critic_updates=10,
-        gamma=0.99,
-        gae_lambda=0.95,
-        n_steps=2048,
-        seed=seed,
-        device="cpu",
-        policy_kwargs=dict(
-            net_arch=dict(pi=[128, 128], vf=[128, 128]),
-            activation_fn=torch.nn.Tanh,
-            log_std_init=0.0,
-        ),
-        verbose=0,
-    )
+    from ppo_vs_sb3 import make_sb3  # this folder is on sys.path when run as a script
+
+    model = make_sb3("trpo", Monitor(task.make_env(seed=seed)), seed)
     snap: dict = {}
     train = model.train
 
