@@ -1,8 +1,8 @@
 """Anchored-ensemble throughput vs a per-member Python loop and a bare batched-matmul loop.
 
-Side by side in one process, interleaved repetitions (median reported), one torch thread, K = 5,
-Hopper's second-order model shapes (in 28 = 2 x (11 state inputs + 3 actions), out 12),
-minibatch 256 per member, fused Adam everywhere:
+Side by side in one process, interleaved repetitions (median reported), one torch thread
+(``--threads`` for more), K = 5, Hopper's second-order model shapes (in 28 = 2 x (11 state
+inputs + 3 actions), out 12), minibatch 256 per member, fused Adam everywhere:
 
 * ours: ``AnchoredEnsemble.fit`` / ``.predict`` (eq. 13 loss with the anchor term, per-member
   shuffles, eq. 14-15 predictive mean and variance);
@@ -17,10 +17,10 @@ compared with the per-member loop and bare loop of its own precision and with th
 
 GFLOP/s is counted from the layer shapes (forward 2*sum(fan_in*fan_out) per row and member,
 training ~3x that less the unneeded input gradient of the first layer) and set against the
-throughput of one large single-thread GEMM measured in the same run: the ceiling of any
+throughput of one large GEMM (same thread count) measured in the same run: the ceiling of any
 implementation at these shapes.
 
-Run: python benchmarks/ensemble_speed.py [--reps 3] [--steps 30]
+Run: python benchmarks/ensemble_speed.py [--reps 3] [--steps 30] [--threads 1] [--out PATH]
 Writes results/ensemble_speed.md.
 """
 
@@ -131,7 +131,7 @@ def flops(hidden) -> tuple[float, float]:
 
 
 def gemm_peak(bf16: bool, reps: int = 5) -> float:
-    """GFLOP/s of one large single-thread GEMM: the ceiling at this precision."""
+    """GFLOP/s of one large GEMM (same threads): the ceiling at this precision."""
     n = 1024
     a, b = torch.randn(4 * n, n), torch.randn(n, n)
     if bf16:
@@ -188,16 +188,19 @@ def main() -> None:
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--steps", type=int, default=30, help="minibatch steps per timed training run")
     p.add_argument("--out", type=Path, default=Path("results/ensemble_speed.md"))
+    p.add_argument("--threads", type=int, default=1, help="torch threads for every implementation")
     args = p.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     g = torch.Generator().manual_seed(0)
     peak = {False: gemm_peak(False), True: gemm_peak(True)}
     lines = [
-        "# Anchored ensemble speed (K = 5, in 28, out 12, batch 256/member, 1 thread)",
+        f"# Anchored ensemble speed (K = 5, in 28, out 12, batch 256/member, "
+        f"{args.threads} thread{'s' if args.threads > 1 else ''})",
         "",
-        f"Command: `python benchmarks/ensemble_speed.py --reps {args.reps} --steps {args.steps}`",
+        f"Command: `python benchmarks/ensemble_speed.py --reps {args.reps} --steps {args.steps}"
+        f"{f' --threads {args.threads}' if args.threads != 1 else ''}`",
         "",
-        f"Ceiling, one large single-thread GEMM ([4096, 1024] x [1024, 1024]) in this run: "
+        f"Ceiling, one large GEMM ([4096, 1024] x [1024, 1024]) in this run: "
         f"fp32 {peak[False]:.0f} GFLOP/s, bf16 {peak[True]:.0f} GFLOP/s.",
         "",
         "Ratios: *vs bare* and *vs loop* compare with the bare batched loop and the per-member "
