@@ -130,15 +130,16 @@ def flops(hidden) -> tuple[float, float]:
     return 3 * sum(fwd) - fwd[0], K * sum(fwd)
 
 
-def gemm_peak(bf16: bool, reps: int = 5) -> float:
-    """GFLOP/s of one large GEMM (same threads): the ceiling at this precision."""
-    n = 1024
-    a, b = torch.randn(4 * n, n), torch.randn(n, n)
+GEMM_N = 1024
+GEMM_FLOP = 2 * 4 * GEMM_N**3  # [4n, n] x [n, n]
+
+
+def gemm_runner(bf16: bool):
+    """One large GEMM at this precision: its GFLOP/s is the ceiling at these thread counts."""
+    a, b = torch.randn(4 * GEMM_N, GEMM_N), torch.randn(GEMM_N, GEMM_N)
     if bf16:
         a, b = a.bfloat16(), b.bfloat16()
-    torch.mm(a, b)
-    best = min(timed(lambda: torch.mm(a, b)) for _ in range(reps))
-    return 2 * 4 * n * n * n / best / 1e9
+    return lambda: torch.mm(a, b)
 
 
 def bench(preset: str, steps: int, reps: int, g) -> dict[str, tuple[float, float]]:
@@ -169,17 +170,23 @@ def bench(preset: str, steps: int, reps: int, g) -> dict[str, tuple[float, float
             ),
             lambda ws=ws, bs=bs, bf16=bf16: predict_bare(ws, bs, xp, bf16),
         )
+    gemms = {bf16: gemm_runner(bf16) for bf16 in (False, True)}
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in runners}
+    gemm_times: dict[bool, list[float]] = {False: [], True: []}
     for tr, pr in runners.values():  # warm-up
         tr(), pr()
-    for _ in range(reps):
+    for _ in range(reps):  # the ceiling is timed in the same interleaved loop, median as well
         for name, (tr, pr) in runners.items():
             times[name].append((timed(tr), timed(pr)))
+        for bf16, mm in gemms.items():
+            gemm_times[bf16].append(min(timed(mm) for _ in range(3)))
     out = {}
     for name, ts in times.items():
         t_train = statistics.median(t for t, _ in ts)
         t_pred = statistics.median(p for _, p in ts)
         out[name] = (steps * BATCH * K / t_train, PRED_BATCH / t_pred)
+    for bf16, ts in gemm_times.items():
+        out["ceiling bf16" if bf16 else "ceiling"] = (GEMM_FLOP / statistics.median(ts) / 1e9, 0.0)
     return out
 
 
@@ -192,7 +199,6 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     g = torch.Generator().manual_seed(0)
-    peak = {False: gemm_peak(False), True: gemm_peak(True)}
     lines = [
         f"# Anchored ensemble speed (K = 5, in 28, out 12, batch 256/member, "
         f"{args.threads} thread{'s' if args.threads > 1 else ''})",
@@ -200,8 +206,8 @@ def main() -> None:
         f"Command: `python benchmarks/ensemble_speed.py --reps {args.reps} --steps {args.steps}"
         f"{f' --threads {args.threads}' if args.threads != 1 else ''}`",
         "",
-        f"Ceiling, one large GEMM ([4096, 1024] x [1024, 1024]) in this run: "
-        f"fp32 {peak[False]:.0f} GFLOP/s, bf16 {peak[True]:.0f} GFLOP/s.",
+        "Ceiling: one large GEMM ([4096, 1024] x [1024, 1024]) at the same precision and "
+        "thread count, timed in the same interleaved loop (median), GFLOP/s given per preset.",
         "",
         "Ratios: *vs bare* and *vs loop* compare with the bare batched loop and the per-member "
         "loop "
@@ -214,11 +220,14 @@ def main() -> None:
         "| predict vs fp32 loop |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    ceilings: list[str] = []
     for preset in ("fast", "paper"):
         res = bench(
             preset, args.steps if preset == "fast" else max(args.steps // 3, 5), args.reps, g
         )
         f_train, f_pred = flops(PRESETS[preset])
+        peak = {False: res.pop("ceiling")[0], True: res.pop("ceiling bf16")[0]}
+        ceilings.append(f"{preset}: fp32 {peak[False]:.0f}, bf16 {peak[True]:.0f} GFLOP/s")
         loop32 = res["per-member loop"]
         for name, (tr, pr) in res.items():
             tag = " bf16" if name.endswith("bf16") else ""
@@ -232,6 +241,7 @@ def main() -> None:
                 f"| {pr / loop[1]:.2f}x | {pr / loop32[1]:.2f}x |"
             )
             print(lines[-1], flush=True)
+    lines += ["", "GEMM ceilings measured: " + "; ".join(ceilings) + "."]
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
