@@ -4,7 +4,7 @@ import torch
 
 import mbpge
 from conftest import random_transitions
-from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
+from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl, line_search
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
 from mbpge.nets import GaussianPolicy
@@ -71,6 +71,19 @@ def test_gae_random_batch_matches_reference():
     for i, n in enumerate(lengths):
         np.testing.assert_allclose(adv[i, :n].numpy(), refs[i], rtol=1e-10)
         assert (adv[i, n:] == 0).all()
+
+
+def test_line_search_takes_first_fraction_inside_the_trust_region():
+    tried = []
+
+    def try_fraction(f):  # KL grows as f^2, improvement positive only below f = 0.7
+        tried.append(f)
+        return 0.02 * f * f, 0.7 - f
+
+    accepted, frac, kl, improve = line_search(try_fraction, 0.01, 10, 0.8)
+    assert accepted and frac == pytest.approx(0.8**2) and tried == pytest.approx([1, 0.8, 0.64])
+    assert kl == pytest.approx(0.02 * 0.64**2) and improve == pytest.approx(0.7 - 0.64)
+    assert line_search(lambda f: (1.0, 1.0), 0.01, 3, 0.5) == (False, 0.0, 0.0, 0.0)
 
 
 def test_conjugate_gradient_solves_spd():

@@ -7,6 +7,7 @@ losses run vectorised over trajectories of different lengths.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -111,6 +112,15 @@ class TrajectoryBatch:
     @property
     def n_steps(self) -> int:
         return int(self.lengths.sum())
+
+    def advantages(
+        self, value: Callable[[torch.Tensor], torch.Tensor], gamma: float, lam: float
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:func:`gae` advantages and value targets ``[N, T_max]``, with ``V(s_t)`` from
+        ``value`` evaluated on every padded observation (no gradient)."""
+        with torch.no_grad():
+            values = value(self.obs)
+        return gae(self.rewards, values, self.mask, self.lengths, self.bootstrap, gamma, lam)
 
 
 def gae(

@@ -40,7 +40,7 @@ from mbpge.algorithms.base import (
     return_stats,
 )
 from mbpge.algorithms.model_based import ModelBasedAlgorithm
-from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl
+from mbpge.algorithms.trpo import gaussian_kl, line_search, natural_step
 from mbpge.collect import collect_real
 from mbpge.data import gae
 from mbpge.models import DynamicsConfig
@@ -306,19 +306,17 @@ class MBMPO(ModelBasedAlgorithm):
             _, hv = jvp(kl_grad, (theta,), (unflat(v, theta),))
             return flat(hv) + cfg.cg_damping * v
 
-        step = conjugate_gradient(fvp, g, cfg.cg_iters)
-        sfs = step @ fvp(step)
-        full = step * torch.sqrt(2 * cfg.max_kl / sfs.clamp_min(1e-12))
+        full = natural_step(fvp, g, cfg.max_kl, cfg.cg_iters)
         with torch.no_grad():
             base = float(objective(theta))
             mean_a, logstd_a = vmap(lambda p, o: functional_call(policy, p, (o,)))(
                 adapted_old, post["obs"]
             )
         old_vec = flat(theta)
-        accepted, kl, improve, frac = False, 0.0, 0.0, 0.0
-        for i in range(cfg.line_search_steps):
-            frac = cfg.line_search_shrink**i
-            cand = unflat(old_vec + frac * full, theta)
+        trial: dict[str, Params] = {}
+
+        def try_fraction(frac: float) -> tuple[float, float]:
+            cand = trial["cand"] = unflat(old_vec + frac * full, theta)
             adapted_new = adapt(policy, cand, pre, cfg.inner_lr)
             with torch.no_grad():
                 ratio = torch.exp(post_logp(policy, adapted_new, post) - post["logp_old"])
@@ -332,20 +330,21 @@ class MBMPO(ModelBasedAlgorithm):
                 )
                 kls = gaussian_kl(mean_a, logstd_a[:, None], mean_n, logstd_n[:, None])
                 kl = float(((kls * post["w"]).sum(-1) / post["w"].sum(-1).clamp_min(1)).mean())
-            improve = obj - base
-            if kl <= cfg.max_kl and improve > 0:
-                accepted = True
-                break
+            return kl, obj - base
+
+        accepted, frac, kl, improve = line_search(
+            try_fraction, cfg.max_kl, cfg.line_search_steps, cfg.line_search_shrink
+        )
         if accepted:
             with torch.no_grad():
                 for k, p in policy.named_parameters():
-                    p.copy_(cand[k])
+                    p.copy_(trial["cand"][k])
         self.total_steps += pre["n_steps"] + post["n_steps"]
         return {
-            "meta_kl": kl if accepted else 0.0,
-            "meta_improvement": improve if accepted else 0.0,
+            "meta_kl": kl,
+            "meta_improvement": improve,
             "meta_accepted": float(accepted),
-            "meta_step_fraction": frac if accepted else 0.0,
+            "meta_step_fraction": frac,
             "return_pre_mean": pre["return_mean"],
             "return_post_mean": post["return_mean"],
             "n_fict_diverged": pre["n_diverged"] + post["n_diverged"],

@@ -20,7 +20,7 @@ from mbpge.algorithms.base import (
     positive_int,
     register_algorithm,
 )
-from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.data import Trajectory, TrajectoryBatch
 
 
 @dataclass
@@ -75,22 +75,9 @@ class PPOLearner:
         # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
         self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
 
-    def advantages(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        with torch.no_grad():
-            values = self.value(batch.obs)
-        return gae(
-            batch.rewards,
-            values,
-            batch.mask,
-            batch.lengths,
-            batch.bootstrap,
-            self.config.gamma,
-            self.config.gae_lambda,
-        )
-
     def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
         batch = TrajectoryBatch.from_trajectories(trajectories, self.device)
-        adv, ret = self.advantages(batch)
+        adv, ret = batch.advantages(self.value, self.config.gamma, self.config.gae_lambda)
         m = batch.mask
         obs, act = batch.obs[:, :-1][m], batch.actions[m]
         logp_old, adv, ret = batch.log_probs[m], adv[m], ret[m]

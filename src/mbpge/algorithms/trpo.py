@@ -23,7 +23,7 @@ from mbpge.algorithms.base import (
     positive_int,
     register_algorithm,
 )
-from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.nets import gaussian_log_prob
 
 
@@ -86,6 +86,31 @@ def conjugate_gradient(
     return x
 
 
+def natural_step(
+    fvp: Callable[[torch.Tensor], torch.Tensor], g: torch.Tensor, max_kl: float, cg_iters: int
+) -> torch.Tensor:
+    """The full TRPO step: CG direction ``s ~ F^-1 g``, scaled so that the quadratic KL model
+    ``0.5 b^2 s^T F s`` reaches ``max_kl``, i.e. ``b = sqrt(2 max_kl / s^T F s)``."""
+    step_dir = conjugate_gradient(fvp, g, cg_iters)
+    sfs = step_dir @ fvp(step_dir)
+    return step_dir * torch.sqrt(2 * max_kl / sfs.clamp_min(1e-12))
+
+
+def line_search(
+    try_fraction: Callable[[float], tuple[float, float]], max_kl: float, steps: int, shrink: float
+) -> tuple[bool, float, float, float]:
+    """Backtrack over step fractions ``1, shrink, shrink^2, ...``; ``try_fraction(f)`` applies
+    that fraction of the full step and returns ``(kl, improvement)``. The first fraction with
+    ``kl <= max_kl`` and a positive improvement is accepted. Returns ``(accepted, fraction, kl,
+    improvement)``, with zeros when nothing was accepted."""
+    for i in range(steps):
+        frac = shrink**i
+        kl, improve = try_fraction(frac)
+        if kl <= max_kl and improve > 0:
+            return True, frac, kl, improve
+    return False, 0.0, 0.0, 0.0
+
+
 def gaussian_kl(
     mean_old: torch.Tensor, log_std_old: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
 ) -> torch.Tensor:
@@ -137,45 +162,32 @@ class TRPO(OnPolicyAlgorithm):
             hv = torch.autograd.grad(kl_grad @ v, params, retain_graph=True)
             return parameters_to_vector(hv) + cfg.cg_damping * v
 
-        step_dir = conjugate_gradient(fvp, g, cfg.cg_iters)
-        # the quadratic KL model 0.5 b^2 s^T F s reaches max_kl at b = sqrt(2 max_kl / s^T F s)
-        sfs = step_dir @ fvp(step_dir)
-        full_step = step_dir * torch.sqrt(2 * cfg.max_kl / sfs.clamp_min(1e-12))
+        full_step = natural_step(fvp, g, cfg.max_kl, cfg.cg_iters)
         old = parameters_to_vector(params).detach()
         surr_old = surr.item()
-        accepted, frac, kl, improve = False, 1.0, 0.0, 0.0
-        with torch.no_grad():
-            for i in range(cfg.line_search_steps):
-                frac = cfg.line_search_shrink**i
-                vector_to_parameters(old + frac * full_step, params)
-                kl, improve = mean_kl().item(), surrogate().item() - surr_old
-                if kl <= cfg.max_kl and improve > 0:
-                    accepted = True
-                    break
-            if not accepted:
+
+        @torch.no_grad()
+        def try_fraction(frac: float) -> tuple[float, float]:
+            vector_to_parameters(old + frac * full_step, params)
+            return mean_kl().item(), surrogate().item() - surr_old
+
+        accepted, frac, kl, improve = line_search(
+            try_fraction, cfg.max_kl, cfg.line_search_steps, cfg.line_search_shrink
+        )
+        if not accepted:
+            with torch.no_grad():
                 vector_to_parameters(old, params)
-                kl, improve = 0.0, 0.0
         return {
             "kl": kl,
             "improvement": improve,
-            "step_fraction": frac if accepted else 0.0,
+            "step_fraction": frac,
             "line_search_accepted": float(accepted),
         }
 
     def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
         cfg = self.config
         batch = TrajectoryBatch.from_trajectories(trajectories, self.device)
-        with torch.no_grad():
-            values = self.value(batch.obs)
-        adv, ret = gae(
-            batch.rewards,
-            values,
-            batch.mask,
-            batch.lengths,
-            batch.bootstrap,
-            cfg.gamma,
-            cfg.gae_lambda,
-        )
+        adv, ret = batch.advantages(self.value, cfg.gamma, cfg.gae_lambda)
         m = batch.mask
         obs, act, adv, ret = batch.obs[:, :-1][m], batch.actions[m], adv[m], ret[m]
         if cfg.normalize_advantages and adv.numel() > 1:
