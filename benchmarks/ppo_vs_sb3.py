@@ -169,6 +169,11 @@ def summary(rows: list[dict]) -> list[str]:
             f"[{o.min():.1f}, {o.max():.1f}] | {s.mean():.1f}{_sd(s)} [{s.min():.1f}, "
             f"{s.max():.1f}] ({verdict}) |"
         )
+        if len(o) > 1 and len(s) > 1:
+            se = np.sqrt(o.var(ddof=1) / len(o) + s.var(ddof=1) / len(s))
+            lines.append(
+                f"| {label}: ours - peer (Welch se) | {o.mean() - s.mean():+.1f} ({se:.1f}) | |"
+            )
     return lines
 
 

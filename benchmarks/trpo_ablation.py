@@ -140,6 +140,10 @@ def read_rows(label: str, paths: list[str]) -> list[dict]:
     return rows
 
 
+def sd(x: np.ndarray) -> float:
+    return float(x.std(ddof=1)) if len(x) > 1 else 0.0
+
+
 def summary(rows: list[dict], variants: list[str]) -> list[str]:
     lines = [
         "| variant | seeds | iterations | train return mean (sd) [min, max] "
@@ -149,7 +153,6 @@ def summary(rows: list[dict], variants: list[str]) -> list[str]:
     for v in variants:
         rs = [r for r in rows if r["variant"] == v]
         tr, ev = np.array([r["train_return"] for r in rs]), np.array([r["eval_return"] for r in rs])
-        sd = (lambda x: x.std(ddof=1)) if len(rs) > 1 else (lambda x: 0.0)  # noqa: E731
         its = [r["iterations"] for r in rs if not np.isnan(r["iterations"])]
         lines.append(
             f"| {v} | {len(rs)} | {f'{np.mean(its):.1f}' if its else '-'} "
