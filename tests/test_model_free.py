@@ -4,6 +4,7 @@ import torch
 
 import mbpge
 from conftest import random_transitions
+from mbpge.algorithms.base import ConfigError
 from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl, line_search
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory, TrajectoryBatch, gae
@@ -242,3 +243,14 @@ def test_trajectory_validation():
         Trajectory(np.zeros((3, 2)), np.zeros((3, 1)), np.zeros(3), np.zeros(3), True, False)
     with pytest.raises(ValueError, match="source"):
         Trajectory(np.zeros((4, 2)), np.zeros((3, 1)), np.zeros(3), np.zeros(3), True, False, "x")
+
+
+@pytest.mark.parametrize("algo", ["TRPO", "MBMPO"])
+@pytest.mark.parametrize(
+    "field, value", [("cg_damping", -0.1), ("line_search_shrink", 1.0), ("max_kl", 0)]
+)
+def test_trust_region_settings_are_checked(algo, field, value):
+    """TRPO and MB-MPO's outer step share one trust-region config and its checks."""
+    cfg = getattr(mbpge, algo + "Config")(**{field: value})
+    with pytest.raises(ConfigError, match=field):
+        getattr(mbpge, algo)("Hopper", cfg)

@@ -31,16 +31,19 @@ import torch
 from torch.func import functional_call, grad, jvp, vmap
 
 from mbpge.algorithms.base import (
-    POLICY_RULES,
-    PolicyConfig,
     check_config,
-    positive,
     positive_int,
     register_algorithm,
     return_stats,
 )
 from mbpge.algorithms.model_based import ModelBasedAlgorithm
-from mbpge.algorithms.trpo import gaussian_kl, line_search, natural_step
+from mbpge.algorithms.trpo import (
+    TRUST_REGION_RULES,
+    TrustRegionConfig,
+    gaussian_kl,
+    line_search,
+    natural_step,
+)
 from mbpge.collect import collect_real
 from mbpge.data import gae
 from mbpge.models import DynamicsConfig
@@ -50,7 +53,7 @@ Params = dict[str, torch.Tensor]
 
 
 @dataclass
-class MBMPOConfig(PolicyConfig):
+class MBMPOConfig(TrustRegionConfig):
     """MB-MPO settings; defaults are the paper's Table 3 and Clavera et al. 2018."""
 
     n_real_trajectories: int = 20
@@ -61,16 +64,9 @@ class MBMPOConfig(PolicyConfig):
     """Imagined trajectories per member for the inner step and for the meta objective."""
     inner_lr: float = 0.001
     """alpha: step size of the inner vanilla policy-gradient step."""
-    max_kl: float = 0.01
-    """Outer TRPO trust region (mean KL of the adapted policies)."""
     cg_iters: int = 10
-    """Conjugate-gradient iterations of the outer step."""
-    cg_damping: float = 0.1
-    """Damping of the Fisher-vector product."""
-    line_search_steps: int = 10
-    """Maximum backtracking steps."""
-    line_search_shrink: float = 0.8
-    """Step fraction multiplier per backtracking step."""
+    """Conjugate-gradient iterations of the outer step (the KL it bounds is that of the
+    adapted policies)."""
     state_bound_factor: float = 10.0
     """Imagined trajectories leaving |s| <= factor * max|s in D| + 1 get zero weight."""
     model: DynamicsConfig = field(
@@ -80,14 +76,11 @@ class MBMPOConfig(PolicyConfig):
 
 
 MBMPO_RULES = {
-    **POLICY_RULES,
+    **TRUST_REGION_RULES,
     "n_real_trajectories": (positive_int, "an integer >= 1"),
     "meta_steps": (positive_int, "an integer >= 1"),
     "n_imagined": (positive_int, "an integer >= 1"),
     "inner_lr": (lambda x: isinstance(x, int | float) and x >= 0, "a number >= 0"),
-    "max_kl": (positive, "a number > 0"),
-    "cg_iters": (positive_int, "an integer >= 1"),
-    "line_search_steps": (positive_int, "an integer >= 1"),
 }
 
 

@@ -28,13 +28,12 @@ from mbpge.nets import gaussian_log_prob
 
 
 @dataclass
-class TRPOConfig(PolicyConfig):
-    """TRPO settings; defaults are the paper's Table 2 (sb3-contrib's where the paper is silent)."""
+class TrustRegionConfig(PolicyConfig):
+    """The trust-region step of eq. 4, shared by TRPO and MB-MPO's outer step."""
 
-    t_min: int = 2048
-    """T_min: collect whole real trajectories until the batch has at least this many steps."""
     max_kl: float = 0.01
-    """delta of eq. 4: the mean-KL trust region."""
+    """delta of eq. 4: bound on the mean KL of the joint action Gaussian (not sb3-contrib's
+    per-dimension average: its target_kl is a true-KL bound of target_kl * act_dim)."""
     cg_iters: int = 15
     """Conjugate-gradient iterations."""
     cg_damping: float = 0.1
@@ -43,6 +42,24 @@ class TRPOConfig(PolicyConfig):
     """Maximum backtracking steps."""
     line_search_shrink: float = 0.8
     """Step fraction multiplier per backtracking step."""
+
+
+TRUST_REGION_RULES = {
+    **POLICY_RULES,
+    "max_kl": (positive, "a number > 0"),
+    "cg_iters": (positive_int, "an integer >= 1"),
+    "cg_damping": (lambda x: isinstance(x, int | float) and x >= 0, "a number >= 0"),
+    "line_search_steps": (positive_int, "an integer >= 1"),
+    "line_search_shrink": (lambda x: 0 < x < 1, "a number in (0, 1)"),
+}
+
+
+@dataclass
+class TRPOConfig(TrustRegionConfig):
+    """TRPO settings; defaults are the paper's Table 2 (sb3-contrib's where the paper is silent)."""
+
+    t_min: int = 2048
+    """T_min: collect whole real trajectories until the batch has at least this many steps."""
     value_lr: float = 1e-3
     """Adam step size of the value net."""
     value_epochs: int = 10
@@ -54,12 +71,8 @@ class TRPOConfig(PolicyConfig):
 
 
 TRPO_RULES = {
-    **POLICY_RULES,
+    **TRUST_REGION_RULES,
     "t_min": (positive_int, "an integer >= 1"),
-    "max_kl": (positive, "a number > 0"),
-    "cg_iters": (positive_int, "an integer >= 1"),
-    "line_search_steps": (positive_int, "an integer >= 1"),
-    "line_search_shrink": (lambda x: 0 < x < 1, "a number in (0, 1)"),
     "value_lr": (positive, "a number > 0"),
     "value_epochs": (positive_int, "an integer >= 1"),
     "value_minibatch_size": (positive_int, "an integer >= 1"),
