@@ -227,7 +227,7 @@ class AnchoredEnsemble(nn.Module):
             raise ValueError("cannot fit on an empty dataset")
         opt = optimizer or self.make_optimizer(lr)
         anchor_consts = self._fuse_anchor_into(opt, N)
-        grads = [p for layer in zip(self.weights, self.biases, strict=True) for p in layer]
+        layer_params = [p for layer in zip(self.weights, self.biases, strict=True) for p in layer]
         X, Y = X.to(self.device), Y.to(self.device)
         history: dict[str, list] = {"train": [], "val": []}
         steps = 0
@@ -246,7 +246,7 @@ class AnchoredEnsemble(nn.Module):
                     self._add_anchor_grad(N)
                 else:  # Adam's weight_decay adds c theta; the constant -c theta_0 goes here
                     with torch.no_grad():
-                        torch._foreach_add_([p.grad for p in grads], anchor_consts)
+                        torch._foreach_add_([p.grad for p in layer_params], anchor_consts)
                 opt.step()
                 total += data.detach()
                 n_batches += 1
