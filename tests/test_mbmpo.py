@@ -101,3 +101,32 @@ def test_tiny_mbmpo_learn_and_round_trip(tmp_path):
     back.learn(300)
     for p, q in zip(agent.policy.parameters(), back.policy.parameters(), strict=True):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_analytic_fisher_vector_product_equals_kl_hessian():
+    """gaussian_fvp (J^T diag(sigma^-2) J and 2 for the log-std) is the Hessian of the mean KL at
+    the old policy, computed here by differentiating the KL's gradient (the old formulation)."""
+    from torch.func import jvp
+
+    from mbpge.algorithms.mbmpo import gaussian_fvp
+    from mbpge.algorithms.trpo import gaussian_kl
+
+    g = torch.Generator().manual_seed(3)
+    policy = GaussianPolicy(5, 3, hidden=(7, 6), generator=g, init_std=0.7).double()
+    with torch.no_grad():
+        policy.log_std.copy_(torch.tensor([-0.3, 0.1, 0.4]))
+    theta = {k: p.detach() for k, p in policy.named_parameters()}
+    obs = torch.randn(40, 5, generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        mean_old, log_std_old = torch.func.functional_call(policy, theta, (obs,))
+
+    def kl(p):
+        mean, log_std = torch.func.functional_call(policy, p, (obs,))
+        return gaussian_kl(mean_old, log_std_old, mean, log_std).mean()
+
+    kl_grad = grad(kl)
+    fvp = gaussian_fvp(policy, theta, obs, damping=0.1)
+    for _ in range(3):
+        v = torch.randn(flat(theta).shape, generator=g, dtype=torch.float64)
+        _, hv = jvp(kl_grad, (theta,), (unflat(v, theta),))
+        torch.testing.assert_close(fvp(v), flat(hv) + 0.1 * v, rtol=1e-9, atol=1e-12)

@@ -72,7 +72,7 @@ def test_imagine_masks_after_termination():
     drift[0] = 0.01
     trajs = imagine(
         DriftModel(drift), task, policy_for(task), start, 30, 200, torch.Generator().manual_seed(0)
-    )
+    ).to_trajectories()
     assert len(trajs) == 30
     for t in trajs:
         assert t.source == "model" and t.terminated and not t.truncated
@@ -94,7 +94,7 @@ def test_imagine_truncates_at_horizon_and_is_reproducible():
     def run(seed):
         return imagine(
             model, task, policy_for(task), starts, 7, 25, torch.Generator().manual_seed(seed)
-        )
+        ).to_trajectories()
 
     a, b, c = run(1), run(1), run(2)
     assert all(len(t) == 25 and t.truncated and not t.terminated for t in a)
@@ -119,7 +119,8 @@ def test_imagine_drops_diverged_trajectories():
         torch.Generator().manual_seed(0),
         return_info=True,
     )
-    assert info.n_diverged == 5 and len(trajs) == 5
+    assert info.n_diverged == 5 and trajs.n_trajectories == 5
+    trajs = trajs.to_trajectories()
     assert all(np.isfinite(t.observations).all() and np.isfinite(t.rewards).all() for t in trajs)
     _, info = imagine(
         DriftModel(torch.full((18,), 5.0)),
@@ -166,7 +167,7 @@ def test_imagine_on_real_model_deterministic_replay(small_model):
         40,
         torch.Generator().manual_seed(0),
         deterministic=True,
-    )
+    ).to_trajectories()
     for t in trajs:
         # identical actions give identical trajectories: replay them through the mean model
         s = torch.tensor(t.observations[:1], dtype=torch.float32)
@@ -178,8 +179,7 @@ def test_imagine_on_real_model_deterministic_replay(small_model):
             prev_s, prev_a, s = s, a[k : k + 1], nxt
     stoch = imagine(model, task, pol, D.initial_states(), 6, 40, torch.Generator().manual_seed(0))
     again = imagine(model, task, pol, D.initial_states(), 6, 40, torch.Generator().manual_seed(0))
-    for x, y in zip(stoch, again, strict=True):
-        np.testing.assert_array_equal(x.observations, y.observations)
+    torch.testing.assert_close(stoch.obs, again.obs, rtol=0, atol=0)
 
 
 def tiny_config(**kw):

@@ -54,10 +54,10 @@ def test_prior_and_anchors():
     assert torch.equal(ens.anchor_w0, a0) and not torch.equal(ens.weights[0], a0)
 
 
-@pytest.mark.parametrize("anchor_path", ["fused into Adam", "explicit gradient"])
+@pytest.mark.parametrize("anchor_path", ["fused into Adam", "eq. 13 by autograd"])
 def test_linear_members_equal_closed_form_map(anchor_path):
-    """Both ways of adding the anchor gradient reach the closed-form MAP: make_optimizer's
-    per-layer Adam (anchor in weight_decay) and any other optimiser (added to the gradient)."""
+    """Both ways of taking eq. 13's step reach the closed-form MAP: make_optimizer's per-layer
+    Adam (anchor in weight_decay) and any other optimiser (the loss differentiated as written)."""
     X, Y = linear_problem()
     noise_var = 0.5  # large enough that the anchor visibly pulls each member
     ens = AnchoredEnsemble(
@@ -92,6 +92,61 @@ def test_linear_members_equal_closed_form_map(anchor_path):
         torch.testing.assert_close(got[k], ref, rtol=0, atol=1e-5)
         assert (ref - least_squares).abs().max() > 1e-2  # the anchor term matters here
     assert (got[0] - got[1]).abs().max() > 1e-2  # members differ through their anchors
+
+
+@pytest.mark.parametrize("anchored", [True, False])
+def test_fused_step_equals_eq13_loss_and_gradient(anchored):
+    """The fast path (data term by autograd, anchor gradient folded into Adam's weight_decay)
+    takes the same steps as differentiating eq. 13 (``AnchoredEnsemble.loss``) as written, and
+    the gradient it hands Adam is eq. 13's gradient."""
+    g = torch.Generator().manual_seed(0)
+    X, Y = torch.randn(300, 6, generator=g), torch.randn(300, 4, generator=g)
+
+    def make():
+        ens = AnchoredEnsemble(
+            6,
+            4,
+            hidden=(16, 16),
+            ensemble_size=3,
+            noise_var=0.3,
+            generator=torch.Generator().manual_seed(1),
+        )
+        if not anchored:
+            ens.unanchor(1e-2)
+        g_move = torch.Generator().manual_seed(3)
+        with torch.no_grad():  # move off the anchors so the anchor term has a gradient
+            for p in ens.parameters():
+                p.add_(0.1 * torch.randn(p.shape, generator=g_move))
+        return ens
+
+    # the gradient: loss() by autograd == data-term gradient + 2 Gamma (theta - theta_0) / N
+    ens = make()
+    xb, yb = X[:64].expand(3, 64, 6), Y[:64].expand(3, 64, 4)
+    params = [p for layer in zip(ens.weights, ens.biases, strict=True) for p in layer]
+    ref = torch.autograd.grad(ens.loss(xb, yb, 300).sum(), params)
+    data = torch.autograd.grad(ens.data_loss(xb, yb).sum(), params)
+    anchors = [t for pair in ens.anchors() for t in pair]
+    gammas = [gm for gm in ens.gammas for _ in range(2)]
+    for r, d, p, p0, gm in zip(ref, data, params, anchors, gammas, strict=True):
+        torch.testing.assert_close(r, d + 2 * gm * (p - p0).detach() / 300, rtol=1e-5, atol=1e-7)
+    # the steps: 20 Adam steps of each path from the same start and data order
+    runs = []
+    for fused in (True, False):
+        ens = make()
+        h = ens.fit(
+            X,
+            Y,
+            epochs=4,
+            batch_size=64,
+            lr=1e-2,
+            generator=torch.Generator().manual_seed(2),
+            fused=fused,
+        )
+        runs.append((ens, h))
+    (a, ha), (b, hb) = runs
+    for p, q in zip(a.parameters(), b.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+    assert (ha["steps"], hb["steps"]) == (20, 20)
 
 
 def test_linear_ensemble_mean_approaches_posterior_mean():

@@ -109,9 +109,95 @@ class TrajectoryBatch:
             is_real=as_t(np.array([t.source == "real" for t in trajectories]), torch.bool),
         )
 
+    @classmethod
+    def of(
+        cls, x: TrajectoryBatch | list[Trajectory], device: torch.device | str = "cpu"
+    ) -> TrajectoryBatch:
+        """``x`` itself when it is a batch, else the batch of the trajectory list ``x``."""
+        return x if isinstance(x, TrajectoryBatch) else cls.from_trajectories(x, device)
+
+    @classmethod
+    def cat(cls, batches: list[TrajectoryBatch]) -> TrajectoryBatch:
+        """One batch of the trajectories of ``batches``, in order, padded to the longest."""
+        batches = [b for b in batches if b.n_trajectories]
+        if not batches:
+            raise ValueError("cannot concatenate batches that hold no trajectory")
+        if len(batches) == 1:
+            return batches[0]
+        T = max(b.max_length for b in batches)
+
+        def pad(x: torch.Tensor, length: int) -> torch.Tensor:
+            x = x[:, :length]
+            extra = length - x.shape[1]
+            if extra == 0:
+                return x
+            return torch.cat([x, x.new_zeros((x.shape[0], extra, *x.shape[2:]))], 1)
+
+        return cls(
+            obs=torch.cat([pad(b.obs, T + 1) for b in batches]),
+            actions=torch.cat([pad(b.actions, T) for b in batches]),
+            rewards=torch.cat([pad(b.rewards, T) for b in batches]),
+            log_probs=torch.cat([pad(b.log_probs, T) for b in batches]),
+            mask=torch.cat([pad(b.mask, T) for b in batches]),
+            lengths=torch.cat([b.lengths for b in batches]),
+            bootstrap=torch.cat([b.bootstrap for b in batches]),
+            is_real=torch.cat([b.is_real for b in batches]),
+        )
+
+    def select(self, keep: torch.Tensor) -> TrajectoryBatch:
+        """The trajectories where ``keep`` (bool ``[N]``) is True, trimmed to the longest."""
+        T = int(self.lengths[keep].max()) if bool(keep.any()) else 0
+        return TrajectoryBatch(
+            obs=self.obs[keep, : T + 1],
+            actions=self.actions[keep, :T],
+            rewards=self.rewards[keep, :T],
+            log_probs=self.log_probs[keep, :T],
+            mask=self.mask[keep, :T],
+            lengths=self.lengths[keep],
+            bootstrap=self.bootstrap[keep],
+            is_real=self.is_real[keep],
+        )
+
+    @property
+    def n_trajectories(self) -> int:
+        return int(self.lengths.shape[0])
+
+    @property
+    def max_length(self) -> int:
+        return int(self.mask.shape[1])
+
     @property
     def n_steps(self) -> int:
         return int(self.lengths.sum())
+
+    @property
+    def terminated(self) -> torch.Tensor:
+        """True where ``s_T`` is terminal (bool ``[N]``)."""
+        return ~self.bootstrap
+
+    def returns(self) -> torch.Tensor:
+        """Undiscounted return ``R(tau) = sum_t r_t`` of every trajectory (eq. 16), ``[N]``,
+        summed in float64."""
+        return (self.rewards.double() * self.mask).sum(-1)
+
+    def to_trajectories(self, source: Source = "model") -> list[Trajectory]:
+        """The batch as a list of :class:`Trajectory` (float64 numpy; for inspection and tests)."""
+        L = self.lengths.cpu().numpy()
+        obs, act = self.obs.cpu().double().numpy(), self.actions.cpu().double().numpy()
+        rew, logp = self.rewards.cpu().double().numpy(), self.log_probs.cpu().double().numpy()
+        term = self.terminated.cpu().numpy()
+        return [
+            Trajectory(
+                observations=obs[i, : L[i] + 1],
+                actions=act[i, : L[i]],
+                rewards=rew[i, : L[i]],
+                log_probs=logp[i, : L[i]],
+                terminated=bool(term[i]),
+                truncated=not bool(term[i]),
+                source=source,
+            )
+            for i in range(len(L))
+        ]
 
     def advantages(
         self, value: Callable[[torch.Tensor], torch.Tensor], gamma: float, lam: float
@@ -191,6 +277,10 @@ class TransitionDataset:
         a0 = np.stack([a[0] for _, a in self.trajectories])
         s1 = np.stack([o[1] for o, _ in self.trajectories])
         return s0, a0, s1
+
+    def has_second_order(self) -> bool:
+        """True when some trajectory has two steps (a row for the second-order model)."""
+        return any(len(a) >= 2 for _, a in self.trajectories)
 
     def second_order(self) -> tuple[np.ndarray, ...]:
         """(s_t, a_t, s_{t-1}, a_{t-1}, s_{t+1}) for every t >= 1 of every trajectory."""

@@ -1,19 +1,29 @@
-"""Imagined (fictitious) trajectories on a learned dynamics model; never touches the simulator.
+"""The imagination engine: fictitious trajectories on a learned dynamics model, never the simulator.
 
-All trajectories of an iteration are rolled out together as one batch: the only Python loop is
-over time steps. (Real collection is :func:`mbpge.collect.collect_real`.)
+One function serves every model-based algorithm:
+
+* MBPGE: next states *sampled* from the whole ensemble's predictive Gaussian (eq. 14-15);
+* MBPGE-Deterministic: the predictive mean;
+* MB-MPO: each chosen member as its own deterministic model, optionally with one policy
+  parameter set per member (the adapted policies of MAML's inner step).
+
+All trajectories are rolled out together: the only Python loop is over time steps, and the
+result is a :class:`~mbpge.data.TrajectoryBatch` (padded, masked) that the PPO, TRPO and
+MB-MPO updates consume as it is. (Real collection is :func:`mbpge.collect.collect_real`.)
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch.func import functional_call, vmap
 
-from mbpge.data import Trajectory
+from mbpge.data import TrajectoryBatch
 from mbpge.models import DynamicsModel
-from mbpge.nets import GaussianPolicy
+from mbpge.nets import LOG_2PI, GaussianPolicy
 from mbpge.tasks import Task
 
 
@@ -23,9 +33,12 @@ class ImagineInfo:
 
     n_requested: int
     n_diverged: int
-    """Trajectories dropped because a state left ``state_bound`` or became non-finite."""
+    """Trajectories whose state became non-finite or left ``state_bound`` (the model diverged);
+    dropped from the batch, or kept with an empty mask when ``drop_diverged=False``."""
     n_terminated: int
+    """Kept trajectories that ended at a predicted termination."""
     steps: int
+    """Imagined steps in the kept trajectories."""
 
 
 def imagine(
@@ -39,31 +52,56 @@ def imagine(
     deterministic: bool = False,
     state_bound: np.ndarray | torch.Tensor | float | None = None,
     return_info: bool = False,
-) -> list[Trajectory] | tuple[list[Trajectory], ImagineInfo]:
-    """Roll out ``n_trajectories`` fictitious trajectories of up to ``horizon`` steps at once.
+    *,
+    members: Sequence[int] | None = None,
+    policy_params: dict[str, torch.Tensor] | None = None,
+    drop_diverged: bool = True,
+) -> TrajectoryBatch | tuple[TrajectoryBatch, ImagineInfo]:
+    """Roll out fictitious trajectories of up to ``horizon`` steps, all at once.
 
     Start states are drawn (with replacement, by ``generator``) from ``start_states``: initial
     states observed in real episodes. Step 0 uses the first-step model f0, later steps the
-    second-order model; the next state is sampled from the predictive Gaussian, or its mean when
-    ``deterministic`` (MBPGE-Deterministic). Actions come from ``policy`` (stored unclipped with
-    their log-probabilities; the model and the reward see them clipped to the action box, as the
-    simulator would). A trajectory stops at its first predicted termination
-    (``task.termination_fn``); later steps are masked out. Trajectories that reach ``horizon``
-    are truncated. A trajectory whose state becomes non-finite or leaves ``|s| <= state_bound``
-    is dropped (the model diverged there) and counted in the returned info.
+    second-order model.
+
+    * ``members=None``: ``n_trajectories`` trajectories whose next state is sampled from the
+      ensemble's predictive Gaussian, or is its mean when ``deterministic``.
+    * ``members=[k, ...]``: ``n_trajectories`` trajectories on *each* listed member, member k
+      stepping its own group with its own prediction (MB-MPO's tasks); the batch is member-major
+      (row ``j * n_trajectories + i`` is trajectory i of ``members[j]``).
+    * ``policy_params``: one parameter set of ``policy`` per member group (leading dimension
+      ``len(members)``, e.g. adapted policies); None acts with ``policy`` itself.
+
+    Actions are stored unclipped with their log-probabilities; the model and the reward see them
+    clipped to the action box, as the simulator would. A trajectory stops at its first predicted
+    termination (``task.termination_fn``); later steps are masked out. Trajectories that reach
+    ``horizon`` are truncated (bootstrapped). A trajectory whose state becomes non-finite or
+    leaves ``|s| <= state_bound`` has diverged: it is dropped, or with ``drop_diverged=False``
+    kept with length 0 and an empty mask (so the batch keeps its member-major layout).
     """
     if n_trajectories < 1 or horizon < 1:
         raise ValueError(
             f"n_trajectories and horizon must be >= 1, got {n_trajectories}, {horizon}"
         )
     device = model.device
+    if generator.device.type != device.type:
+        raise ValueError(
+            f"generator is on {generator.device}, the model on {device}: imagine needs a "
+            "generator on the model's device (Algorithm.device_gen)"
+        )
+    if policy_params is not None and members is None:
+        raise ValueError("policy_params (one policy per member) needs members")
     starts = torch.as_tensor(np.asarray(start_states), dtype=torch.float32)
     if starts.ndim != 2 or starts.shape[1] != task.obs_dim or len(starts) == 0:
         raise ValueError(
             f"start_states must be [M >= 1, {task.obs_dim}], got {tuple(starts.shape)}"
         )
-    idx = torch.randint(0, len(starts), (n_trajectories,), generator=generator)
-    s = starts[idx].to(device)
+    groups = 1 if members is None else len(members)
+    n, T = groups * n_trajectories, horizon
+    # start indices are drawn on the CPU generator's stream when the model is on the CPU
+    idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
+    s = starts.to(device)[idx]
+    act = _actor(policy, policy_params, groups)
+    step = _stepper(model, members, deterministic, generator)
     low = torch.as_tensor(task.action_low, dtype=torch.float32, device=device)
     high = torch.as_tensor(task.action_high, dtype=torch.float32, device=device)
     bound = (
@@ -71,7 +109,6 @@ def imagine(
         if state_bound is None
         else torch.as_tensor(state_bound, dtype=torch.float32, device=device)
     )
-    n, T = n_trajectories, horizon
     obs = torch.zeros(n, T + 1, task.obs_dim, device=device)
     acts = torch.zeros(n, T, task.act_dim, device=device)
     rews = torch.zeros(n, T, device=device)
@@ -82,14 +119,11 @@ def imagine(
     lengths = torch.full((n,), T, dtype=torch.long, device=device)
     terminated = torch.zeros(n, dtype=torch.bool, device=device)
     s_prev = a_prev = None
-    steps = 0
     with torch.no_grad():
         for t in range(T):
-            a, logp = policy.sample(s, generator)
+            a, logp = act(s, generator)
             a_env = torch.minimum(torch.maximum(a, low), high)
-            s_next = model.step(
-                s, a_env, s_prev, a_prev, sample=not deterministic, generator=generator
-            )
+            s_next = step(s, a_env, s_prev, a_prev)
             bad = ~torch.isfinite(s_next).all(-1)
             if bound is not None:
                 bad |= (s_next.abs() > bound).any(-1)
@@ -98,7 +132,6 @@ def imagine(
             r = task.reward_fn(s, a_env, s_next)
             done = task.termination_fn(s_next)
             obs[:, t + 1], acts[:, t], rews[:, t], logps[:, t] = s_next, a, r, logp
-            steps += int(alive.sum())
             ends = alive & done
             lengths = torch.where(ends, torch.full_like(lengths, t + 1), lengths)
             terminated |= ends
@@ -106,25 +139,74 @@ def imagine(
             if not bool((alive & ~diverged).any()):
                 break
             s_prev, a_prev, s = s, a_env, s_next
-    keep = (~diverged).cpu().numpy()
-    L = lengths.cpu().numpy()
-    obs_np, acts_np = obs.cpu().double().numpy(), acts.cpu().double().numpy()
-    rews_np, logps_np = rews.cpu().double().numpy(), logps.cpu().double().numpy()
-    term_np = terminated.cpu().numpy()
-    trajectories = [
-        Trajectory(
-            observations=obs_np[i, : L[i] + 1],
-            actions=acts_np[i, : L[i]],
-            rewards=rews_np[i, : L[i]],
-            log_probs=logps_np[i, : L[i]],
-            terminated=bool(term_np[i]),
-            truncated=not bool(term_np[i]),
-            source="model",
-        )
-        for i in range(n)
-        if keep[i]
-    ]
+    lengths = torch.where(diverged, torch.zeros_like(lengths), lengths)
+    mask = torch.arange(T, device=device)[None, :] < lengths[:, None]
+    obs_mask = torch.arange(T + 1, device=device)[None, :] <= lengths[:, None]
+    obs_mask &= ~diverged[:, None]
+    batch = TrajectoryBatch(
+        obs=obs * obs_mask[..., None],  # padding is zeros, as in a batch of whole trajectories
+        actions=acts * mask[..., None],
+        rewards=rews * mask,
+        log_probs=logps * mask,
+        mask=mask,
+        lengths=lengths,
+        bootstrap=~terminated,
+        is_real=torch.zeros(n, dtype=torch.bool, device=device),
+    )
+    keep = ~diverged
+    batch = batch.select(keep) if drop_diverged else batch.select(torch.ones_like(keep))
     if not return_info:
-        return trajectories
-    info = ImagineInfo(n, int((~keep).sum()), int(term_np[keep].sum()), steps)
-    return trajectories, info
+        return batch
+    info = ImagineInfo(
+        n_requested=n,
+        n_diverged=int(diverged.sum()),
+        n_terminated=int((terminated & keep).sum()),
+        steps=int(lengths.sum()),
+    )
+    return batch, info
+
+
+def _actor(policy: GaussianPolicy, params: dict[str, torch.Tensor] | None, groups: int):
+    """``(s [N, obs], generator) -> (a, log pi(a|s))``: the policy itself, or one parameter set
+    per member group (rows member-major) through ``torch.func``."""
+    if params is None:
+        return policy.sample
+
+    def forward(p, o):
+        return functional_call(policy, p, (o,))
+
+    batched = vmap(forward)
+
+    def act(s: torch.Tensor, generator: torch.Generator):
+        obs = s.reshape(groups, -1, s.shape[-1])
+        mean, log_std = batched(params, obs)
+        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        a = mean + log_std.exp()[:, None] * eps
+        logp = (
+            -0.5 * (eps * eps).sum(-1) - log_std.sum(-1)[:, None] - 0.5 * policy.act_dim * LOG_2PI
+        )
+        return a.reshape(s.shape[0], -1), logp.reshape(-1)
+
+    return act
+
+
+def _stepper(model, members: Sequence[int] | None, deterministic: bool, generator):
+    """``(s, a, s_prev, a_prev) -> s_next`` for ``[N, obs]`` states: the predictive Gaussian (or
+    its mean) of the whole ensemble, or each listed member stepping its own row group."""
+    if members is None:
+
+        def step(s, a, s_prev, a_prev):
+            return model.step(s, a, s_prev, a_prev, sample=not deterministic, generator=generator)
+
+        return step
+    members = list(members)
+    G = len(members)
+
+    def step_members(s, a, s_prev, a_prev):
+        def grouped(x):
+            return None if x is None else x.reshape(G, -1, x.shape[-1])
+
+        out = model.step_members(grouped(s), grouped(a), grouped(s_prev), grouped(a_prev), members)
+        return out.reshape(s.shape)
+
+    return step_members

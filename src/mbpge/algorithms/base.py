@@ -7,6 +7,7 @@ The user API follows Stable-Baselines3: ``Algo(task, config, seed).learn(total_s
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 import tempfile
@@ -20,14 +21,11 @@ import torch
 
 from mbpge.collect import collect_real
 from mbpge.data import Trajectory
+from mbpge.errors import ConfigError
 from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
 
 CHECKPOINT_FORMAT = 1
-
-
-class ConfigError(ValueError):
-    """An invalid configuration value; the message names the field and what is allowed."""
 
 
 def check_config(config: Any, rules: dict[str, tuple[Callable[[Any], bool], str]]) -> None:
@@ -161,7 +159,9 @@ class Algorithm:
     """Base class: owns the task, the env, the policy, the value net and all randomness.
 
     Randomness is explicit: ``np_rng`` (actions in the simulator), ``torch_gen`` (network
-    initialisation, minibatch order, imagined rollouts) and the env's own seeded generator.
+    initialisation, minibatch order; a CPU generator), ``device_gen`` (imagined actions and next
+    states, on ``device``; the same object as ``torch_gen`` on the CPU) and the env's own seeded
+    generator.
     """
 
     name: ClassVar[str] = "algorithm"
@@ -175,7 +175,8 @@ class Algorithm:
         device: str | torch.device = "cpu",
     ) -> None:
         self.task = make_task(task) if isinstance(task, str) else task
-        self.config = self.config_cls() if config is None else config
+        # a private copy: a run resolves hardware-dependent values (model.bf16 = 'auto') in it
+        self.config = self.config_cls() if config is None else copy.deepcopy(config)
         if not isinstance(self.config, self.config_cls):
             raise ConfigError(
                 f"{type(self).__name__} needs a {self.config_cls.__name__}, "
@@ -190,6 +191,13 @@ class Algorithm:
         self.seed = seed
         self.np_rng = np.random.default_rng(seed)
         self.torch_gen = torch.Generator().manual_seed(seed)
+        # draws made on the device (imagined actions and next states) need a generator there;
+        # on the CPU it is the same generator, so CPU runs keep one random stream
+        self.device_gen = (
+            self.torch_gen
+            if self.device.type == "cpu"
+            else torch.Generator(self.device).manual_seed(seed)
+        )
         self.env = self.task.make_env(seed=seed)
         net = getattr(self.config, "ppo", self.config)  # model-based configs nest their PPO
         hidden = tuple(net.hidden)
@@ -323,6 +331,9 @@ class Algorithm:
             "history": self.history,
             "np_rng": _rng_state(self.np_rng),
             "torch_gen": self.torch_gen.get_state(),
+            "device_gen": (
+                None if self.device_gen is self.torch_gen else self.device_gen.get_state()
+            ),
             "env_rng": _rng_state(env_rng),
             "env_action_rng": _rng_state(self.env.action_space.np_random),
             "extra": self.extra_state(),
@@ -337,6 +348,8 @@ class Algorithm:
         self.history = list(state["history"])
         _set_rng_state(self.np_rng, state["np_rng"])
         self.torch_gen.set_state(state["torch_gen"])
+        if self.device_gen is not self.torch_gen and state.get("device_gen") is not None:
+            self.device_gen.set_state(state["device_gen"])
         _set_rng_state(self.env.unwrapped.np_random, state["env_rng"])
         _set_rng_state(self.env.action_space.np_random, state["env_action_rng"])
         self.load_extra_state(state["extra"])

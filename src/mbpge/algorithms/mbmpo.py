@@ -23,12 +23,13 @@ policies' Fisher only through the 0.001-sized inner step.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
-from torch.func import functional_call, grad, jvp, vmap
+from torch.func import functional_call, grad, jvp, vjp, vmap
 
 from mbpge.algorithms.base import (
     check_config,
@@ -45,7 +46,8 @@ from mbpge.algorithms.trpo import (
     natural_step,
 )
 from mbpge.collect import collect_real
-from mbpge.data import gae
+from mbpge.data import TrajectoryBatch, gae
+from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy, NumpyPolicy, gaussian_log_prob
 
@@ -117,6 +119,36 @@ def meta_objective(policy, params: Params, pre, post, inner_lr: float) -> torch.
     return per_member.mean()
 
 
+def gaussian_fvp(
+    policy: GaussianPolicy, theta: Params, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``v -> (F + damping I) v`` for the mean KL of ``policy`` at ``theta`` over ``obs``.
+
+    For a Gaussian with state-independent log-std the Hessian of the mean KL at the old policy
+    is exactly the Fisher ``(1/N) sum_s J_mu(s)^T diag(sigma^-2) J_mu(s)`` for the mean's
+    parameters and ``2 I`` for the log-std (the cross terms vanish where the means agree). So
+    ``F v`` is one forward-mode product ``J v`` and one reverse-mode ``J^T u`` (its graph built
+    once per step), instead of differentiating the KL's gradient (``tests/test_mbmpo.py``
+    checks both agree)."""
+    mean_params = {k: p for k, p in theta.items() if k != "log_std"}
+    log_std = theta["log_std"]
+
+    def mean_fn(p: Params) -> torch.Tensor:
+        return functional_call(policy, {**p, "log_std": log_std}, (obs,))[0]
+
+    _, mean_vjp = vjp(mean_fn, mean_params)
+    scale = torch.exp(-2.0 * log_std) / obs.shape[0]
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        vs = unflat(v, theta)
+        _, jv = jvp(mean_fn, (mean_params,), ({k: vs[k] for k in mean_params},))
+        (jtu,) = mean_vjp(jv * scale)
+        out = {**jtu, "log_std": 2.0 * vs["log_std"]}
+        return flat({k: out[k] for k in theta}) + damping * v
+
+    return fvp
+
+
 def flat(params: Params) -> torch.Tensor:
     return torch.cat([p.reshape(-1) for p in params.values()])
 
@@ -155,14 +187,16 @@ def linear_baseline_values(obs, mask, returns, horizon: int, reg: float = 1e-5):
         ],
         -1,
     )
-    f = feats[:, :, :-1].reshape(K, n * (T1 - 1), -1)
-    w = mask.reshape(K, -1, 1).to(obs.dtype)
+    # the normal equations in float64: [s, s^2, t^3] features make them ill-conditioned, and in
+    # float32 the solution moved with the summation order (e.g. how much padding a batch has)
+    f = feats[:, :, :-1].reshape(K, n * (T1 - 1), -1).double()
+    w = mask.reshape(K, -1, 1).double()
     A = (f * w).transpose(1, 2) @ f + reg * torch.eye(
-        f.shape[-1], dtype=obs.dtype, device=obs.device
+        f.shape[-1], dtype=torch.float64, device=obs.device
     )
-    b = (f * w).transpose(1, 2) @ returns.reshape(K, -1, 1)
+    b = (f * w).transpose(1, 2) @ returns.reshape(K, -1, 1).double()
     coef = torch.linalg.solve(A, b)
-    return (feats @ coef[:, None]).squeeze(-1)  # [K, n, T + 1]
+    return (feats.double() @ coef[:, None]).squeeze(-1).to(obs.dtype)  # [K, n, T + 1]
 
 
 @register_algorithm
@@ -175,7 +209,7 @@ class MBMPO(ModelBasedAlgorithm):
     @classmethod
     def validate_config(cls, config: MBMPOConfig) -> None:
         check_config(config, MBMPO_RULES)
-        config.model.main_hidden()
+        config.model.validate()
 
     def setup(self) -> None:
         cfg = self.config
@@ -186,68 +220,49 @@ class MBMPO(ModelBasedAlgorithm):
         return {k: p.detach() for k, p in self.policy.named_parameters()}
 
     # --- imagination on every member at once -------------------------------------------------
-    def rollout(self, params: Params, stacked: bool) -> dict[str, torch.Tensor]:
-        """``n_imagined`` trajectories on each member k (member k steps its own batch) with
-        ``params`` (``stacked``: one parameter set per member, leading dim K)."""
-        task, K, n, T = self.task, self.K, self.config.n_imagined, self.task.horizon
-        dev = self.device
-        starts = torch.as_tensor(self.dataset.initial_states(), dtype=torch.float32, device=dev)
-        s = starts[torch.randint(0, len(starts), (K, n), generator=self.torch_gen)]
-        low = torch.as_tensor(task.action_low, dtype=torch.float32, device=dev)
-        high = torch.as_tensor(task.action_high, dtype=torch.float32, device=dev)
-        bound = torch.as_tensor(self.state_bound(), dtype=torch.float32, device=dev)
-        obs = torch.zeros(K, n, T + 1, task.obs_dim, device=dev)
-        acts = torch.zeros(K, n, T, task.act_dim, device=dev)
-        rews = torch.zeros(K, n, T, device=dev)
-        alive = torch.ones(K, n, dtype=torch.bool, device=dev)
-        diverged = torch.zeros(K, n, dtype=torch.bool, device=dev)
-        lengths = torch.full((K, n), T, dtype=torch.long, device=dev)
-        obs[:, :, 0] = s
-        forward = (
-            vmap(lambda p, o: functional_call(self.policy, p, (o,)))
-            if stacked
-            else (lambda p, o: functional_call(self.policy, p, (o,)))
+    def imagine_members(self, params: Params | None) -> dict[str, torch.Tensor]:
+        """``n_imagined`` trajectories on each member k (member k steps its own group) through
+        the one imagination engine, with the current policy (``params=None``) or one adapted
+        parameter set per member (leading dim K); returns the inner/meta objectives' inputs."""
+        batch, info = imagine(
+            self.model,
+            self.task,
+            self.policy,
+            self.dataset.initial_states(),
+            self.config.n_imagined,
+            self.task.horizon,
+            self.device_gen,
+            state_bound=self.state_bound(),
+            return_info=True,
+            members=list(range(self.K)),
+            policy_params=params,
+            drop_diverged=False,  # keep the [K, n] layout; diverged rows have an empty mask
         )
-        s_prev = a_prev = None
-        with torch.no_grad():
-            for t in range(T):
-                mean, log_std = forward(params, s)
-                log_std = log_std[:, None, :] if stacked else log_std
-                eps = torch.randn(mean.shape, generator=self.torch_gen, device=dev)
-                a = mean + log_std.exp() * eps
-                a_env = torch.minimum(torch.maximum(a, low), high)
-                s_next = self.model.step_members(s, a_env, s_prev, a_prev)
-                bad = ~torch.isfinite(s_next).all(-1) | (s_next.abs() > bound).any(-1)
-                diverged |= alive & bad
-                s_next = torch.where(bad[..., None], s, s_next)
-                done = task.termination_fn(s_next)
-                obs[:, :, t + 1], acts[:, :, t] = s_next, a
-                rews[:, :, t] = task.reward_fn(s, a_env, s_next)
-                ends = alive & done
-                lengths = torch.where(ends, torch.full_like(lengths, t + 1), lengths)
-                alive &= ~done
-                if not bool((alive & ~diverged).any()):
-                    break
-                s_prev, a_prev, s = s, a_env, s_next
-        mask = (torch.arange(T, device=dev) < lengths[..., None]) & ~diverged[..., None]
-        terminated = lengths < T
-        return self._advantages(obs, acts, rews, mask, lengths, terminated, diverged)
+        return self._advantages(batch, info.n_diverged)
 
-    def _advantages(self, obs, acts, rews, mask, lengths, terminated, diverged):
-        cfg, K, n, T = self.config, *rews.shape
+    def _advantages(self, batch: TrajectoryBatch, n_diverged: int) -> dict[str, torch.Tensor]:
+        """GAE on the per-member linear baseline, normalised per member, as ``[K, n * T]``."""
+        cfg, K = self.config, self.K
+        n, T = batch.n_trajectories // K, batch.max_length
+        rews, mask = batch.rewards, batch.mask
         maskf = mask.to(rews.dtype)
         ret = torch.zeros_like(rews)
-        run = torch.zeros(K, n, device=rews.device)
+        run = torch.zeros(K * n, device=rews.device)
         for t in range(T - 1, -1, -1):  # discounted returns-to-go inside each trajectory
-            run = rews[:, :, t] * maskf[:, :, t] + cfg.gamma * run * maskf[:, :, t]
-            ret[:, :, t] = run
-        values = linear_baseline_values(obs, mask, ret, self.task.horizon)
+            run = rews[:, t] * maskf[:, t] + cfg.gamma * run * maskf[:, t]
+            ret[:, t] = run
+        values = linear_baseline_values(
+            batch.obs.reshape(K, n, T + 1, -1),
+            mask.reshape(K, n, T),
+            ret.reshape(K, n, T),
+            self.task.horizon,
+        )
         adv, _ = gae(
-            rews.reshape(K * n, T),
+            rews,
             values.reshape(K * n, T + 1),
-            mask.reshape(K * n, T),
-            lengths.reshape(-1),
-            ~terminated.reshape(-1),
+            mask,
+            batch.lengths,
+            batch.bootstrap,
             cfg.gamma,
             cfg.gae_lambda,
         )
@@ -257,25 +272,25 @@ class MBMPO(ModelBasedAlgorithm):
         mu = (adv * w).sum(-1, keepdim=True) / count
         sd = (((adv - mu) ** 2 * w).sum(-1, keepdim=True) / count).sqrt()
         adv = (adv - mu) / (sd + 1e-8) * w
-        real_ret = (rews * maskf).sum(-1)
-        keep = ~diverged
+        kept = batch.lengths > 0
+        returns = batch.returns()
         return {
-            "obs": obs[:, :, :-1].reshape(K, n * T, -1),
-            "act": acts.reshape(K, n * T, -1),
+            "obs": batch.obs[:, :-1].reshape(K, n * T, -1),
+            "act": batch.actions.reshape(K, n * T, -1),
             "adv": adv,
             "w": w,
             "n_steps": int(w.sum()),
-            "n_diverged": int(diverged.sum()),
-            "return_mean": float(real_ret[keep].mean()) if keep.any() else float("nan"),
+            "n_diverged": n_diverged,
+            "return_mean": float(returns[kept].mean()) if bool(kept.any()) else float("nan"),
         }
 
     # --- one meta-optimisation step ------------------------------------------------------------
     def meta_step(self) -> dict[str, float]:
         cfg, policy = self.config, self.policy
         theta = self.params()
-        pre = self.rollout(theta, stacked=False)
+        pre = self.imagine_members(None)
         adapted_old = {k: v.detach() for k, v in adapt(policy, theta, pre, cfg.inner_lr).items()}
-        post = self.rollout(adapted_old, stacked=True)
+        post = self.imagine_members(adapted_old)
         with torch.no_grad():
             post["logp_old"] = post_logp(policy, adapted_old, post)
 
@@ -286,19 +301,7 @@ class MBMPO(ModelBasedAlgorithm):
         # Fisher of the pre-update policy on the post-update states (see module docstring)
         w = post["w"].reshape(-1)
         obs_pool = post["obs"].reshape(-1, post["obs"].shape[-1])[w > 0]
-        with torch.no_grad():
-            mean_old, log_std_old = functional_call(policy, theta, (obs_pool,))
-
-        def kl_pre(p):
-            mean, log_std = functional_call(policy, p, (obs_pool,))
-            return gaussian_kl(mean_old, log_std_old, mean, log_std).mean()
-
-        kl_grad = grad(kl_pre)
-
-        def fvp(v: torch.Tensor) -> torch.Tensor:
-            _, hv = jvp(kl_grad, (theta,), (unflat(v, theta),))
-            return flat(hv) + cfg.cg_damping * v
-
+        fvp = gaussian_fvp(policy, theta, obs_pool, cfg.cg_damping)
         full = natural_step(fvp, g, cfg.max_kl, cfg.cg_iters)
         with torch.no_grad():
             base = float(objective(theta))
@@ -346,7 +349,7 @@ class MBMPO(ModelBasedAlgorithm):
     # --- Algorithm 1 of Clavera et al. -----------------------------------------------------------
     def adapted_policies(self) -> list[NumpyPolicy]:
         theta = self.params()
-        pre = self.rollout(theta, stacked=False)
+        pre = self.imagine_members(None)
         adapted = adapt(self.policy, theta, pre, self.config.inner_lr)
         return [numpy_policy({k: v[j] for k, v in adapted.items()}) for j in range(self.K)]
 

@@ -25,7 +25,7 @@ from mbpge.algorithms.base import (
 from mbpge.algorithms.model_based import ModelBasedAlgorithm
 from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner
 from mbpge.collect import collect_real
-from mbpge.data import Trajectory
+from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
 
@@ -98,7 +98,12 @@ def schedule(r_real: float, r_fict: float, alpha: float, n_r: int, n_min: int) -
     return n_real, n_fict
 
 
-def mean_return(trajectories: list[Trajectory]) -> float:
+def mean_return(trajectories: list[Trajectory] | TrajectoryBatch) -> float:
+    """Mean undiscounted return ``R(tau)`` of eq. 16 (NaN for no trajectory)."""
+    if isinstance(trajectories, TrajectoryBatch):
+        if trajectories.n_trajectories == 0:
+            return float("nan")
+        return float(trajectories.returns().double().mean())
     if not trajectories:
         return float("nan")
     return float(np.mean([t.total_return for t in trajectories]))
@@ -120,7 +125,7 @@ class MBPGE(ModelBasedAlgorithm):
                 f"[1, n_r = {config.n_r}]"
             )
         check_config(config.ppo, PPO_RULES)
-        config.model.main_hidden()  # validates the preset name
+        config.model.validate()
 
     def setup(self) -> None:
         cfg = self.config
@@ -147,7 +152,7 @@ class MBPGE(ModelBasedAlgorithm):
             self.dataset.initial_states(),
             n_fict_k,
             self.task.horizon,
-            self.torch_gen,
+            self.device_gen,
             deterministic=cfg.deterministic_model,
             state_bound=self.state_bound(),
             return_info=True,
@@ -158,15 +163,15 @@ class MBPGE(ModelBasedAlgorithm):
         ratio = return_ratio(r_real, r_fict)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min)
         # line 12: one PPO update on U = real + fictitious
-        U = real + fict
-        n_fict_steps = sum(len(t) for t in fict)
+        U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
+        n_fict_steps = fict.n_steps
         self.total_steps += n_real_steps + n_fict_steps
         ppo_stats = self.learner.update(U)
         t4 = time.perf_counter()
         return {
             "n_real_k": n_k,
             "n_fict_k": n_fict_k,
-            "n_fict_used": len(fict),
+            "n_fict_used": fict.n_trajectories,
             "n_fict_diverged": info.n_diverged,
             "n_real_next": self.n_real,
             "n_fict_next": self.n_fict,

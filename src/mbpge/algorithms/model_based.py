@@ -10,6 +10,7 @@ import torch
 
 from mbpge.algorithms.base import Algorithm
 from mbpge.data import Trajectory, TransitionDataset
+from mbpge.hardware import resolve_bf16
 from mbpge.models import DynamicsConfig, DynamicsModel
 
 
@@ -17,6 +18,9 @@ class ModelBasedAlgorithm(Algorithm):
     """An :class:`Algorithm` with ``self.model``, ``self.dataset`` and ``self.state_abs_max``."""
 
     def setup_model(self, config: DynamicsConfig) -> None:
+        # 'auto' precision becomes this machine's choice, kept in the config (and so in
+        # config.yaml and the checkpoint: a resumed run keeps its numerics)
+        config.bf16 = resolve_bf16(config.bf16, self.device)
         self.model = DynamicsModel(
             self.task.obs_dim,
             self.task.act_dim,

@@ -75,8 +75,9 @@ class PPOLearner:
         # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
         self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
 
-    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
-        batch = TrajectoryBatch.from_trajectories(trajectories, self.device)
+    def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
+        """One update on whole trajectories of any source (a batch, or a list of them)."""
+        batch = TrajectoryBatch.of(trajectories, self.device)
         adv, ret = batch.advantages(self.value, self.config.gamma, self.config.gae_lambda)
         m = batch.mask
         obs, act = batch.obs[:, :-1][m], batch.actions[m]
@@ -168,7 +169,7 @@ class PPO(OnPolicyAlgorithm):
     def setup(self) -> None:
         self.learner = PPOLearner(self.policy, self.value, self.config, self.torch_gen, self.device)
 
-    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
+    def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
         """One PPO update on ``trajectories`` (any mix of real and imagined)."""
         return self.learner.update(trajectories)
 

@@ -197,9 +197,10 @@ class TRPO(OnPolicyAlgorithm):
             "line_search_accepted": float(accepted),
         }
 
-    def update(self, trajectories: list[Trajectory]) -> dict[str, float]:
+    def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
+        """One TRPO update on whole trajectories of any source (a batch, or a list of them)."""
         cfg = self.config
-        batch = TrajectoryBatch.from_trajectories(trajectories, self.device)
+        batch = TrajectoryBatch.of(trajectories, self.device)
         adv, ret = batch.advantages(self.value, cfg.gamma, cfg.gae_lambda)
         m = batch.mask
         obs, act, adv, ret = batch.obs[:, :-1][m], batch.actions[m], adv[m], ret[m]

@@ -22,6 +22,7 @@ import yaml
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, ConfigError, atomic_torch_save, config_from_dict
+from mbpge.hardware import describe, resolve_bf16
 from mbpge.tasks import available_tasks, make_task
 
 # CLI names -> (registered algorithm, config overrides that define the variant)
@@ -47,9 +48,15 @@ def _deep_update(base: dict, override: dict) -> dict:
     return out
 
 
-def resolve_config(algo: str, overrides: dict[str, Any] | None = None, task: str | None = None):
+def resolve_config(
+    algo: str,
+    overrides: dict[str, Any] | None = None,
+    task: str | None = None,
+    device: str | None = None,
+):
     """The algorithm class and its fully resolved config (defaults, variant, paper per-task
-    settings, user overrides), validated before any work starts."""
+    settings, user overrides), validated before any work starts. With ``device``, values that
+    depend on the hardware (``model.bf16 = 'auto'``) are resolved for it, as a run does."""
     if algo not in ALGO_VARIANTS:
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
     name, variant = ALGO_VARIANTS[algo]
@@ -61,6 +68,8 @@ def resolve_config(algo: str, overrides: dict[str, Any] | None = None, task: str
     values = _deep_update(values, overrides or {})
     config = config_from_dict(cls.config_cls, values)
     cls.validate_config(config)
+    if device is not None and hasattr(config, "model"):
+        config.model.bf16 = resolve_bf16(config.model.bf16, device)
     return cls, config
 
 
@@ -162,7 +171,7 @@ def train_run(
             f"device {device!r} is not available here; allowed: cpu"
             + (", cuda" if torch.cuda.is_available() else "")
         )
-    cls, config = resolve_config(algo, overrides, task)
+    cls, config = resolve_config(algo, overrides, task, device)
     label = label or algo
     folder = run_dir(out, task, label, seed)
     if (folder / "summary.json").exists():
@@ -173,6 +182,7 @@ def train_run(
         "task": task,
         "seed": seed,
         "device": device,
+        "hardware": describe(device),
         "horizon": make_task(task).horizon,
         "config": dataclasses.asdict(config),
     }
@@ -184,10 +194,12 @@ def train_run(
             raise ConfigError(f"--resume: no checkpoint at {latest}")
         stored = yaml.safe_load((folder / "config.yaml").read_text())
         stored.pop("steps", None)
-        if stored != meta:
+        stored.pop("hardware", None)  # a run may resume on another machine
+        if stored != {k: v for k, v in meta.items() if k != "hardware"}:
             raise ConfigError(
                 f"--resume: the resolved config differs from {folder}/config.yaml; "
-                "resume with the same --algo/--task/--seed/--set as the original"
+                "resume with the same --algo/--task/--seed/--set as the original (model.bf16 "
+                "'auto' resolves per machine: --set model.bf16=true or false to match it)"
             )
         agent: Algorithm = cls.load(latest, device=device)  # CheckpointError if unreadable
         wall0 = _truncate_progress(progress_csv, agent.iteration)

@@ -24,7 +24,9 @@ import numpy as np
 import torch
 
 from mbpge.data import TransitionDataset
-from mbpge.models.ensemble import AnchoredEnsemble
+from mbpge.errors import ConfigError
+from mbpge.hardware import resolve_bf16
+from mbpge.models.ensemble import AnchoredEnsemble, EarlyStopping
 
 MAIN_STAT_KEYS = (
     "epochs",
@@ -78,12 +80,48 @@ class DynamicsConfig:
     exclude_position_inputs: bool = True
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
-    bf16: bool = False
-    """Run ensemble matmuls under bfloat16 autocast (faster on AMX CPUs; see benchmarks)."""
+    bf16: bool | str = "auto"
+    """Run ensemble matmuls under bfloat16 autocast: true, false, or 'auto' = true exactly on
+    CPUs with AMX, where it is ~2x faster at the same accuracy (on AVX2-only CPUs bf16 is 12x
+    slower). A run resolves 'auto' when it starts and records the choice in config.yaml."""
     anchored: bool = True
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
     weight_decay: float = 0.0
     """L2 weight decay when ``anchored=False`` (MB-MPO: 1e-4, Appendix A.2)."""
+
+    def validate(self) -> None:
+        """Raise :class:`~mbpge.errors.ConfigError` naming the first invalid field."""
+
+        def bad(name: str, allowed: str) -> ConfigError:
+            value = getattr(self, name)
+            return ConfigError(f"DynamicsConfig.{name} = {value!r} is invalid; allowed: {allowed}")
+
+        def pos_int(x) -> bool:
+            return isinstance(x, int) and not isinstance(x, bool) and x >= 1
+
+        if self.hidden is None and self.preset not in PRESETS:
+            raise bad("preset", f"one of {sorted(PRESETS)}")
+        for name in ("hidden", "first_hidden"):
+            h = getattr(self, name)
+            if h is not None and not (
+                isinstance(h, tuple | list) and len(h) >= 1 and all(pos_int(x) for x in h)
+            ):
+                raise bad(name, "a non-empty list of positive integers")
+        for name in ("ensemble_size", "batch_size", "max_epochs", "holdout_every", "gl_strips"):
+            if not pos_int(getattr(self, name)):
+                raise bad(name, "an integer >= 1")
+        if self.max_steps is not None and not pos_int(self.max_steps):
+            raise bad("max_steps", "an integer >= 1, or null (no cap)")
+        for name in ("noise_var", "lr"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise bad(name, "a number > 0")
+        for name in ("gl_threshold", "weight_decay"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
+                raise bad(name, "a number >= 0")
+        if self.bf16 not in (True, False, "auto"):
+            raise bad("bf16", "true, false or 'auto'")
 
     def main_hidden(self) -> tuple[int, ...]:
         if self.hidden is not None:
@@ -129,7 +167,7 @@ class _Head(torch.nn.Module):
             "relu",
             generator,
             device,
-            bf16=cfg.bf16,
+            bf16=resolve_bf16(cfg.bf16, device),
         )
         if not cfg.anchored:
             self.ens.unanchor(cfg.weight_decay)
@@ -138,52 +176,34 @@ class _Head(torch.nn.Module):
         self.n_fits = 0
 
     def fit(self, X, Y, Xv, Yv, cfg: DynamicsConfig, generator) -> dict[str, float]:
+        """Normalise from the training data, then the one trainer (:meth:`AnchoredEnsemble.fit`):
+        epochs up to ``max_epochs``, GL early stopping, and after the first fit at most
+        ``max_steps`` gradient steps (warm start: weights and Adam state carry over)."""
         self.x_norm.update(X)
         self.y_norm.update(Y)
-        Xn, Yn = self.x_norm(X), self.y_norm(Y)
-        Xvn, Yvn = self.x_norm(Xv), self.y_norm(Yv)
-        ens = self.ens
-        best = ens.member_mse(Xvn, Yvn)
-        best_state = [p.detach().clone() for p in ens.parameters()]
-        max_steps = cfg.max_steps if self.n_fits > 0 else None
-        steps_per_epoch = math.ceil(X.shape[0] / cfg.batch_size)
-        epochs_run, steps = 0, 0
-        over = torch.zeros(ens.K, dtype=torch.long, device=ens.device)
-        for _ in range(cfg.max_epochs):
-            budget = None if max_steps is None else max_steps - steps
-            if budget is not None and budget <= 0:
-                break
-            ens.fit(
-                Xn,
-                Yn,
-                epochs=1,
-                batch_size=cfg.batch_size,
-                generator=generator,
-                optimizer=self.optimizer,
-                max_steps=budget,
-            )
-            steps += min(steps_per_epoch, budget or steps_per_epoch)
-            epochs_run += 1
-            val = ens.member_mse(Xvn, Yvn)
-            improved = val < best
-            best = torch.where(improved, val, best)
-            with torch.no_grad():
-                for p, b in zip(ens.parameters(), best_state, strict=True):
-                    b[improved] = p[improved]
-            gl = 100.0 * (val / best - 1.0)  # Prechelt's generalisation loss, per member
-            over = torch.where(gl > cfg.gl_threshold, over + 1, torch.zeros_like(over))
-            if bool((over >= cfg.gl_strips).all()):
-                break
-        with torch.no_grad():  # restore every member's best weights
-            for p, b in zip(ens.parameters(), best_state, strict=True):
-                p.copy_(b)
+        h = self.ens.fit(
+            self.x_norm(X),
+            self.y_norm(Y),
+            epochs=cfg.max_epochs,
+            batch_size=cfg.batch_size,
+            validation=(self.x_norm(Xv), self.y_norm(Yv)),
+            generator=generator,
+            optimizer=self.optimizer,
+            max_steps=cfg.max_steps if self.n_fits > 0 else None,
+            early_stopping=EarlyStopping(cfg.gl_threshold, cfg.gl_strips),
+        )
         self.n_fits += 1
-        return {"epochs": epochs_run, "steps": steps, "holdout_mse": float(best.mean())}
+        return {
+            "epochs": h["epochs"],
+            "steps": h["steps"],
+            "holdout_mse": float(h["best_val"].mean()),
+        }
 
-    def member_delta(self, x: torch.Tensor) -> torch.Tensor:
-        """Each member's own prediction for its own batch: ``x [K, B, in] -> [K, B, out]``."""
+    def member_delta(self, x: torch.Tensor, members: list[int] | None = None) -> torch.Tensor:
+        """Each member's own prediction for its own batch: ``x [M, B, in] -> [M, B, out]`` for
+        ``members`` (all K when None)."""
         with torch.no_grad():
-            return self.y_norm.inverse(self.ens(self.x_norm(x)))
+            return self.y_norm.inverse(self.ens(self.x_norm(x), members))
 
     def predict_delta(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
         xn = self.x_norm(x)
@@ -218,6 +238,7 @@ class DynamicsModel(torch.nn.Module):
         self.first = _Head(ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device)
         self.generator = generator
         self.trained = False
+        self.main_trained = False
         self.last_fit: dict[str, float] = {}
 
     @property
@@ -271,14 +292,14 @@ class DynamicsModel(torch.nn.Module):
         )
         stats = {f"model_first_{k}": v for k, v in first.items()}
         stats.update({f"model_{k}": float("nan") for k in MAIN_STAT_KEYS})  # same keys always
-        try:
+        if train.has_second_order() and val.has_second_order():
             main = self.main.fit(
                 *self.second_order_data(train), *self.second_order_data(val), self.config, g
             )
             stats.update({f"model_{k}": v for k, v in main.items()})
             stats.update({f"model_{k}": v for k, v in self.calibration(val).items()})
-        except ValueError:  # only one-step trajectories so far: nothing second-order to learn
-            pass
+            self.main_trained = True
+        # else: every trajectory so far has one step; the second-order model has nothing to learn
         self.trained = True
         self.last_fit = stats
         return stats
@@ -310,13 +331,15 @@ class DynamicsModel(torch.nn.Module):
         action: torch.Tensor,
         prev_state: torch.Tensor | None = None,
         prev_action: torch.Tensor | None = None,
+        members: list[int] | None = None,
     ) -> torch.Tensor:
-        """Every member as its own deterministic model: ``state [K, B, obs] -> [K, B, obs]``,
-        member k stepping batch k (MB-MPO treats each member as one task)."""
+        """Every member as its own deterministic model: ``state [M, B, obs] -> [M, B, obs]``,
+        member ``members[j]`` (all K when None) stepping batch j (MB-MPO's tasks)."""
         if prev_state is None:
-            delta = self.first.member_delta(self._in_first(state, action))
+            delta = self.first.member_delta(self._in_first(state, action), members)
         else:
-            delta = self.main.member_delta(self._in_main(state, action, prev_state, prev_action))
+            x = self._in_main(state, action, prev_state, prev_action)
+            delta = self.main.member_delta(x, members)
         return state + delta
 
     # --- calibration -----------------------------------------------------------------------
@@ -355,6 +378,7 @@ class DynamicsModel(torch.nn.Module):
             "first_optimizer": self.first.optimizer.state_dict(),
             "n_fits": [self.main.n_fits, self.first.n_fits],
             "trained": self.trained,
+            "main_trained": self.main_trained,
         }
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
@@ -362,3 +386,4 @@ class DynamicsModel(torch.nn.Module):
         self.first.optimizer.load_state_dict(state["first_optimizer"])
         self.main.n_fits, self.first.n_fits = state["n_fits"]
         self.trained = bool(state["trained"])
+        self.main_trained = bool(state.get("main_trained", self.trained))

@@ -22,6 +22,8 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -92,15 +94,21 @@ class AnchoredEnsemble(nn.Module):
             return torch.autocast(self.device.type, dtype=torch.bfloat16)
         return contextlib.nullcontext()
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, members: list[int] | None = None) -> torch.Tensor:
         """``x`` is ``[B, in]`` (shared by all members) or ``[K, B, in]`` (one batch per member);
-        returns ``[K, B, out]``."""
+        returns ``[K, B, out]``. With ``members`` (indices), only those members run, member
+        ``members[j]`` on ``x[j]`` when ``x`` is ``[len(members), B, in]``."""
         if x.shape[-1] != self.in_dim:
             raise ValueError(f"input must have shape [..., {self.in_dim}], got {tuple(x.shape)}")
+        weights, biases = list(self.weights), list(self.biases)
+        if members is not None and list(members) != list(range(self.K)):
+            sel = torch.as_tensor(members, dtype=torch.long, device=self.device)
+            weights = [w.index_select(0, sel) for w in weights]
+            biases = [b.index_select(0, sel) for b in biases]
         h = x
-        last = len(self.weights) - 1
+        last = len(weights) - 1
         with self._autocast():
-            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
                 # [B, in] @ [K, in, out] broadcasts to [K, B, out]; [K, B, in] is a bmm
                 h = torch.baddbmm(b, h, w) if h.dim() == 3 else torch.matmul(h, w) + b
                 if i < last:
@@ -129,6 +137,12 @@ class AnchoredEnsemble(nn.Module):
         eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         return mean + var.sqrt() * eps
 
+    # --- eq. 13 -------------------------------------------------------------------------------
+    def data_loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """eq. 13's data term per member ``[K]``: ``(1/B) sum_n ||y_n - f(x_n)||^2`` on a
+        minibatch (``x`` ``[K, B, in]`` or ``[B, in]``, ``y`` ``[K, B, out]``)."""
+        return (self(x) - y).pow(2).sum(-1).mean(-1)
+
     def anchor_penalty(self) -> torch.Tensor:
         """``sum_i Gamma_i (theta_i - theta_{0,i})^2`` per member, shape ``[K]``."""
         total = torch.zeros(self.K, device=self.device)
@@ -138,15 +152,11 @@ class AnchoredEnsemble(nn.Module):
             total = total + g * ((w - w0).pow(2).sum((1, 2)) + (b - b0).pow(2).sum((1, 2)))
         return total
 
-    @torch.no_grad()
-    def _add_anchor_grad(self, n_total: int) -> None:
-        """Add the gradient of eq. 13's anchor term, ``2 Gamma (theta - theta_0) / N``, in place
-        (the general path, for optimisers that are not :meth:`make_optimizer`'s)."""
-        for (w, b), (w0, b0), g in zip(
-            zip(self.weights, self.biases, strict=True), self.anchors(), self.gammas, strict=True
-        ):
-            c = 2.0 * g / n_total
-            torch._foreach_add_([w.grad, b.grad], torch._foreach_sub([w, b], [w0, b0]), alpha=c)
+    def loss(self, x: torch.Tensor, y: torch.Tensor, n_total: int) -> torch.Tensor:
+        """eq. 13 per member ``[K]``: data term + ``(1/N) sum_i Gamma_i (theta_i - theta_0i)^2``
+        with ``N = n_total`` training points (plus ``weight_decay`` L2 when unanchored, which
+        :meth:`make_optimizer`'s Adam applies)."""
+        return self.data_loss(x, y) + self.anchor_penalty() / n_total
 
     @torch.no_grad()
     def _fuse_anchor_into(self, opt: torch.optim.Optimizer, n_total: int) -> list | None:
@@ -156,11 +166,25 @@ class AnchoredEnsemble(nn.Module):
         N``) becomes that group's ``weight_decay``, applied inside the fused Adam kernel, and only
         the constant ``-c theta_0`` is left to add per step: one pass over the weights instead of
         two plus a temporary (the anchor term cost ~23% of a bf16 step at the paper sizes).
-        Returns those constants, or None when ``opt`` is not laid out that way (then the caller
-        adds the whole gradient with :meth:`_add_anchor_grad`)."""
+        Returns those constants, or None when ``opt`` is not laid out that way (then the step
+        differentiates :meth:`loss` itself). ``tests/test_models.py`` checks that both paths take
+        the same steps."""
+        if not self._layered(opt):
+            return None
+        constants: list[torch.Tensor] = []
+        for group, (w0, b0), gamma in zip(
+            opt.param_groups, self.anchors(), self.gammas, strict=True
+        ):
+            c = 2.0 * gamma / n_total
+            group["weight_decay"] = self.weight_decay + c
+            constants += [w0 * -c, b0 * -c]
+        return constants
+
+    def _layered(self, opt: torch.optim.Optimizer) -> bool:
+        """``opt`` is an L2 (not decoupled) Adam with one group ``[w_i, b_i]`` per layer."""
         layers = list(zip(self.weights, self.biases, strict=True))
         groups = opt.param_groups
-        if not (
+        return (
             isinstance(opt, torch.optim.Adam)
             and not opt.defaults.get("decoupled_weight_decay", False)
             and len(groups) == len(layers)
@@ -168,19 +192,7 @@ class AnchoredEnsemble(nn.Module):
                 len(g["params"]) == 2 and g["params"][0] is w and g["params"][1] is b
                 for g, (w, b) in zip(groups, layers, strict=True)
             )
-        ):
-            return None
-        constants: list[torch.Tensor] = []
-        for group, (w0, b0), gamma in zip(groups, self.anchors(), self.gammas, strict=True):
-            c = 2.0 * gamma / n_total
-            group["weight_decay"] = self.weight_decay + c
-            constants += [w0 * -c, b0 * -c]
-        return constants
-
-    def loss(self, x: torch.Tensor, y: torch.Tensor, n_total: int) -> torch.Tensor:
-        """eq. 13 per member ``[K]``: ``x`` ``[K, B, in]``, ``y`` ``[K, B, out]``."""
-        data = (self(x) - y).pow(2).sum(-1).mean(-1)
-        return data + self.anchor_penalty() / n_total
+        )
 
     def make_optimizer(self, lr: float) -> torch.optim.Optimizer:
         """Fused Adam with one parameter group per layer, so that :meth:`fit` can fold each
@@ -199,6 +211,7 @@ class AnchoredEnsemble(nn.Module):
         self.weight_decay = float(weight_decay)
         return self
 
+    # --- the one trainer ---------------------------------------------------------------------
     def fit(
         self,
         X: torch.Tensor,
@@ -211,11 +224,18 @@ class AnchoredEnsemble(nn.Module):
         generator: torch.Generator | None = None,
         optimizer: torch.optim.Optimizer | None = None,
         max_steps: int | None = None,
-    ) -> dict[str, list]:
+        early_stopping: EarlyStopping | None = None,
+        fused: bool = True,
+    ) -> dict[str, Any]:
         """Minimise eq. 13 for every member with Adam; each member sees its own shuffle.
 
-        Returns the history: ``train`` (mean data term per epoch, averaged over members) and, with
-        ``validation=(Xv, Yv)``, ``val`` (per-member mean squared error per epoch, ``[K]``).
+        Runs at most ``epochs`` epochs and ``max_steps`` gradient steps. With ``validation=(Xv,
+        Yv)`` each epoch ends with every member's validation MSE; with ``early_stopping`` too,
+        Prechelt's GL criterion ends the fit and every member gets back its best weights.
+        ``fused=False`` differentiates :meth:`loss` as written (the reference the fast path is
+        tested against). Returns ``train`` (mean data term per epoch, averaged over members),
+        ``val`` (per-member validation MSE per epoch), ``epochs``, ``steps`` and, with
+        validation, ``best_val`` (``[K]``, the restored weights' error under early stopping).
         """
         N = X.shape[0]
         if X.shape != (N, self.in_dim) or Y.shape != (N, self.out_dim):
@@ -225,12 +245,19 @@ class AnchoredEnsemble(nn.Module):
             )
         if N == 0:
             raise ValueError("cannot fit on an empty dataset")
+        if early_stopping is not None and validation is None:
+            raise ValueError("early_stopping needs validation data")
         opt = optimizer or self.make_optimizer(lr)
-        anchor_consts = self._fuse_anchor_into(opt, N)
-        layer_params = [p for layer in zip(self.weights, self.biases, strict=True) for p in layer]
+        anchor_consts = self._fuse_anchor_into(opt, N) if fused else None
+        if anchor_consts is None and self._layered(opt):
+            for group in opt.param_groups:  # the reference path: eq. 13 by autograd
+                group["weight_decay"] = self.weight_decay
+        params = [p for layer in zip(self.weights, self.biases, strict=True) for p in layer]
         X, Y = X.to(self.device), Y.to(self.device)
-        history: dict[str, list] = {"train": [], "val": []}
-        steps = 0
+        stop = early_stopping.start(self, *validation) if early_stopping is not None else None
+        history: dict[str, Any] = {"train": [], "val": []}
+        steps = epochs_run = 0
+        budget_left = True
         for _ in range(epochs):
             # one permutation per member, drawn outside any compiled region (PERF-NOTES)
             perm = torch.argsort(torch.rand(self.K, N, generator=generator), dim=1).to(self.device)
@@ -238,26 +265,38 @@ class AnchoredEnsemble(nn.Module):
             n_batches = 0
             for start in range(0, N, batch_size):
                 idx = perm[:, start : start + batch_size]
-                # members are independent, so their losses are summed into one backward pass
-                data = (self(X[idx]) - Y[idx]).pow(2).sum(-1).mean(-1).sum()
+                xb, yb = X[idx], Y[idx]
                 opt.zero_grad(set_to_none=True)
-                data.backward()
                 if anchor_consts is None:
-                    self._add_anchor_grad(N)
-                else:  # Adam's weight_decay adds c theta; the constant -c theta_0 goes here
+                    loss = self.loss(xb, yb, N).sum()  # eq. 13; members are independent
+                    loss.backward()
+                    data = loss
+                else:  # the same eq. 13 step: Adam's weight_decay adds c theta, -c theta_0 here
+                    data = self.data_loss(xb, yb).sum()
+                    data.backward()
                     with torch.no_grad():
-                        torch._foreach_add_([p.grad for p in layer_params], anchor_consts)
+                        torch._foreach_add_([p.grad for p in params], anchor_consts)
                 opt.step()
                 total += data.detach()
                 n_batches += 1
                 steps += 1
                 if max_steps is not None and steps >= max_steps:
+                    budget_left = False
                     break
+            epochs_run += 1
             history["train"].append(float(total) / n_batches / self.K)
             if validation is not None:
-                history["val"].append(self.member_mse(*validation))
-            if max_steps is not None and steps >= max_steps:
+                val = self.member_mse(*validation)
+                history["val"].append(val)
+                if stop is not None and stop.update(val):
+                    break
+            if not budget_left:
                 break
+        if stop is not None:
+            history["best_val"] = stop.restore()
+        elif validation is not None:
+            history["best_val"] = history["val"][-1] if history["val"] else None
+        history["epochs"], history["steps"] = epochs_run, steps
         return history
 
     def member_mse(self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192) -> torch.Tensor:
@@ -268,3 +307,47 @@ class AnchoredEnsemble(nn.Module):
             f = self.members(X[s : s + chunk])
             total += (f - Y[s : s + chunk]).pow(2).sum((1, 2))
         return total / max(X.shape[0], 1)
+
+
+@dataclass(frozen=True)
+class EarlyStopping:
+    """Prechelt's (1998) GL criterion per member, ``GL(t) = 100 (E_va(t) / E_opt(t) - 1)``:
+    stop once every member's GL has exceeded ``threshold`` (percent) for ``strips`` consecutive
+    epochs (one noisy epoch does not end a fit); every member then gets back its best weights."""
+
+    threshold: float = 5.0
+    strips: int = 3
+
+    def start(self, ens: AnchoredEnsemble, Xv: torch.Tensor, Yv: torch.Tensor) -> _GLRun:
+        """The tracker of one fit of ``ens``, starting from its current weights."""
+        return _GLRun(self, ens, Xv, Yv)
+
+
+class _GLRun:
+    """One fit's early-stopping state: each member's best validation error and weights."""
+
+    def __init__(self, rule: EarlyStopping, ens: AnchoredEnsemble, Xv, Yv) -> None:
+        self.rule = rule
+        self.params = list(ens.parameters())
+        self.best = ens.member_mse(Xv, Yv)
+        self.best_state = [p.detach().clone() for p in self.params]
+        self.over = torch.zeros(ens.K, dtype=torch.long, device=ens.device)
+
+    @torch.no_grad()
+    def update(self, val: torch.Tensor) -> bool:
+        """Record one epoch's per-member validation error; True when the fit should stop."""
+        improved = val < self.best
+        self.best = torch.where(improved, val, self.best)
+        for p, b in zip(self.params, self.best_state, strict=True):
+            b.copy_(torch.where(improved.view(-1, *([1] * (p.dim() - 1))), p, b))
+        gl = 100.0 * (val / self.best - 1.0)
+        exceeded = gl > self.rule.threshold
+        self.over = torch.where(exceeded, self.over + 1, torch.zeros_like(self.over))
+        return bool((self.over >= self.rule.strips).all())
+
+    @torch.no_grad()
+    def restore(self) -> torch.Tensor:
+        """Copy every member's best weights back; returns their validation errors ``[K]``."""
+        for p, b in zip(self.params, self.best_state, strict=True):
+            p.copy_(b)
+        return self.best

@@ -1,0 +1,63 @@
+"""What this machine computes with: the CPU's vector extensions, the GPU, and the precision the
+dynamics ensemble should use on them.
+
+bf16 is only a speed-up where the hardware runs it natively: on a CPU with AMX (Intel Sapphire
+Rapids and later) the ensemble trains ~2x faster in bf16 with the same accuracy
+(``results/ensemble_speed.md``, ``results/dynamics_quality.md``), while on an AVX2-only CPU
+(AMD EPYC Zen 2) bf16 autocast was 12x *slower* than fp32 (``PERF-NOTES``). So ``"auto"``
+means bf16 exactly where AMX is present, fp32 everywhere else (CUDA included, until a GPU
+benchmark says otherwise).
+"""
+
+from __future__ import annotations
+
+import platform
+from pathlib import Path
+
+import torch
+
+
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or what :mod:`platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def cpu_features() -> dict[str, bool]:
+    """The vector extensions torch's CPU kernels can use here."""
+    cpu = torch.cpu
+    return {
+        "AVX2": bool(cpu._is_avx2_supported()),
+        "AVX-512": bool(cpu._is_avx512_supported()),
+        "AVX512-BF16": bool(cpu._is_avx512_bf16_supported()),
+        "AMX": bool(cpu._is_amx_tile_supported()),
+    }
+
+
+def describe(device: str | torch.device = "cpu") -> str:
+    """One line naming the hardware a result was measured on."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return f"{torch.cuda.get_device_name(device)} (CUDA {torch.version.cuda})"
+    feats = [k for k, v in cpu_features().items() if v] or ["no AVX2"]
+    return f"{cpu_name()} ({', '.join(feats)}; torch {torch.__version__})"
+
+
+def native_bf16(device: str | torch.device = "cpu") -> bool:
+    """True where bf16 matmuls are native and measured faster than fp32: a CPU with AMX."""
+    device = torch.device(device)
+    return device.type == "cpu" and bool(torch.cpu._is_amx_tile_supported())
+
+
+def resolve_bf16(value: bool | str, device: str | torch.device = "cpu") -> bool:
+    """``True``/``False`` as given; ``"auto"``: :func:`native_bf16`."""
+    if value == "auto":
+        return native_bf16(device)
+    if isinstance(value, bool):
+        return value
+    raise ValueError(f"bf16 must be true, false or 'auto', got {value!r}")
