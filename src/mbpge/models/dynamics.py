@@ -81,9 +81,10 @@ class DynamicsConfig:
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
     bf16: bool | str = "auto"
-    """Run ensemble matmuls under bfloat16 autocast: true, false, or 'auto' = true exactly on
-    CPUs with AMX, where it is ~2x faster at the same accuracy (on AVX2-only CPUs bf16 is 12x
-    slower). A run resolves 'auto' when it starts and records the choice in config.yaml."""
+    """Run the main ensemble's matmuls under bfloat16 autocast (f0 stays fp32): true, false,
+    or 'auto' = true exactly on CPUs with AMX, where it is ~2x faster at the same accuracy (on
+    AVX2-only CPUs bf16 is 12x slower). A run resolves 'auto' when it starts and records the
+    choice in config.yaml."""
     anchored: bool = True
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
     weight_decay: float = 0.0
@@ -156,7 +157,9 @@ class Normalizer(torch.nn.Module):
 class _Head(torch.nn.Module):
     """One ensemble with its input and target normalisers and its optimiser."""
 
-    def __init__(self, in_dim: int, out_dim: int, hidden, cfg: DynamicsConfig, generator, device):
+    def __init__(
+        self, in_dim: int, out_dim: int, hidden, cfg: DynamicsConfig, generator, device, bf16: bool
+    ):
         super().__init__()
         self.ens = AnchoredEnsemble(
             in_dim,
@@ -167,7 +170,7 @@ class _Head(torch.nn.Module):
             "relu",
             generator,
             device,
-            bf16=resolve_bf16(cfg.bf16, device),
+            bf16=bf16,
         )
         if not cfg.anchored:
             self.ens.unanchor(cfg.weight_decay)
@@ -234,8 +237,15 @@ class DynamicsModel(torch.nn.Module):
         self.state_inputs = [i for i in range(obs_dim) if i not in excluded]
         ns = len(self.state_inputs)
         self.register_buffer("_state_idx", torch.tensor(self.state_inputs, dtype=torch.long))
-        self.main = _Head(2 * (ns + act_dim), obs_dim, cfg.main_hidden(), cfg, generator, device)
-        self.first = _Head(ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device)
+        bf16 = resolve_bf16(cfg.bf16, device)
+        self.main = _Head(
+            2 * (ns + act_dim), obs_dim, cfg.main_hidden(), cfg, generator, device, bf16
+        )
+        # f0 stays fp32: at 3 x 50 its matmuls are too small for bf16 to pay for the casts
+        # (measured slower in bf16 on an AMX CPU)
+        self.first = _Head(
+            ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device, False
+        )
         self.generator = generator
         self.trained = False
         self.main_trained = False
