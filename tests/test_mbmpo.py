@@ -11,6 +11,7 @@ from mbpge.algorithms.mbmpo import (
     adapt,
     flat,
     inner_objective,
+    meta_gradient,
     meta_objective,
     post_logp,
     unflat,
@@ -62,6 +63,10 @@ def test_meta_gradient_matches_finite_differences():
     # the gradient through the inner step differs from the one that treats it as constant
     g_first_order = flat(grad(lambda p: meta_objective(policy, p, pre, post, 0.0))(params))
     assert (g - g_first_order).norm() > 1e-4 * g.norm()
+    # the chain-rule form the algorithm runs equals differentiating the meta objective
+    torch.testing.assert_close(
+        flat(meta_gradient(policy, params, pre, post, inner_lr)), g, rtol=1e-9, atol=1e-12
+    )
     base = flat(params)
     gen = torch.Generator().manual_seed(1)
     for _ in range(3):

@@ -119,6 +119,32 @@ def meta_objective(policy, params: Params, pre, post, inner_lr: float) -> torch.
     return per_member.mean()
 
 
+def post_objective(policy, params: Params, obs, act, adv, w, logp_old) -> torch.Tensor:
+    """One member's post-update surrogate ``J_k(theta'_k)``: importance-weighted mean of
+    ``ratio * A`` over its post-update samples."""
+    ratio = torch.exp(policy_log_prob(policy, params, obs, act) - logp_old)
+    return (w * ratio * adv).sum() / w.sum().clamp_min(1.0)
+
+
+def meta_gradient(policy, params: Params, pre, post, inner_lr: float) -> Params:
+    """``grad_theta`` of :func:`meta_objective` by the chain rule through the inner step:
+    ``1/K sum_k (I + alpha H_k) g_k`` with ``g_k = grad J_k^post(theta'_k)`` and ``H_k`` the
+    Hessian of member k's inner objective at ``theta`` (a Hessian-vector product, batched over
+    members). The same quantity as differentiating :func:`meta_objective` (tested), without
+    back-propagating through a vmapped gradient, which was ~3/4 of its cost."""
+    adapted = {k: v.detach() for k, v in adapt(policy, params, pre, inner_lr).items()}
+    g = vmap(grad(lambda p, *b: post_objective(policy, p, *b)))(
+        adapted, post["obs"], post["act"], post["adv"], post["w"], post["logp_old"]
+    )
+
+    def hvp(o, a, adv, w, v):
+        inner = grad(lambda p: inner_objective(policy, p, o, a, adv, w))
+        return jvp(inner, (params,), (v,))[1]
+
+    hg = vmap(hvp)(pre["obs"], pre["act"], pre["adv"], pre["w"], g)
+    return {k: (g[k] + inner_lr * hg[k]).mean(0) for k in params}
+
+
 def gaussian_fvp(
     policy: GaussianPolicy, theta: Params, obs: torch.Tensor, damping: float
 ) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -297,7 +323,7 @@ class MBMPO(ModelBasedAlgorithm):
         def objective(p):
             return meta_objective(policy, p, pre, post, cfg.inner_lr)
 
-        g = flat(grad(objective)(theta))  # meta-gradient through the inner step
+        g = flat(meta_gradient(policy, theta, pre, post, cfg.inner_lr))  # through the inner step
         # Fisher of the pre-update policy on the post-update states (see module docstring)
         w = post["w"].reshape(-1)
         obs_pool = post["obs"].reshape(-1, post["obs"].shape[-1])[w > 0]
