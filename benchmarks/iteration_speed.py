@@ -37,7 +37,6 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.hardware import describe, native_bf16
-from mbpge.models import DynamicsConfig
 
 warnings.filterwarnings("ignore")
 
