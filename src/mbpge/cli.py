@@ -62,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=100_000, help="real environment steps")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs")
+    t.add_argument(
+        "--label",
+        help="name of the run's folder and curve (OUT/TASK/LABEL/seedN; default: the algo), "
+        "e.g. to tell settings of one algo apart",
+    )
     t.add_argument("--config", help="YAML file of config overrides")
     t.add_argument(
         "--set",
@@ -162,6 +167,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         progress=not args.no_progress,
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
+        label=args.label,
     )
     print(f"run folder: {folder}")
 
