@@ -52,6 +52,16 @@ def test_train_every_algo_tiny(tmp_path, algo, sets):
         assert meta["config"]["deterministic_model"] is True
     lines = (folder / "progress.csv").read_text().splitlines()
     assert len(lines) >= 2 and "return_real_mean" in lines[0]
+    # provenance: the code's commit, versions, hardware and threads, in both files
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True)
+    prov = meta["provenance"]
+    if head.returncode == 0:
+        assert prov["commit"] == head.stdout.strip() and isinstance(prov["dirty"], bool)
+    assert set(prov["versions"]) >= {"mbpge", "torch", "gymnasium", "mujoco"}
+    assert prov["threads"] == 1 and prov["device"] == "cpu" and prov["hardware"]
+    assert summary["provenance"] == prov
+    if algo == "mbpge":  # 'auto' precision is resolved into the recorded config
+        assert isinstance(meta["config"]["model"]["bf16"], bool)
 
 
 def test_plot_and_tables(tmp_path):
@@ -94,6 +104,12 @@ def test_invalid_configs_fail_before_training(tmp_path, capsys):
         (["--algo", "ppo", "--set", "bogus=1"], "unknown PPOConfig keys"),
         (["--algo", "ppo", "--steps", "-5"], "steps"),
         (["--task", "Hoppper"], "unknown task"),
+        (["--algo", "mbpge", "--set", "model.preset=huge"], "DynamicsConfig.preset"),
+        (["--algo", "mbpge", "--set", "model.holdout_every=0"], "holdout_every"),
+        (["--algo", "mbpge", "--set", "model.noise_var=-1"], "noise_var"),
+        (["--algo", "mbpge", "--set", "model.ensemble_size=0"], "ensemble_size"),
+        (["--algo", "mbpge", "--set", "model.bf16=maybe"], "bf16"),
+        (["--algo", "mbmpo", "--set", "model.max_steps=0"], "max_steps"),
     ]
     if not torch.cuda.is_available():
         cases.append((["--device", "cuda"], "device"))

@@ -22,7 +22,8 @@ import yaml
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, ConfigError, atomic_torch_save, config_from_dict
-from mbpge.hardware import describe, resolve_bf16
+from mbpge.experiments.provenance import provenance
+from mbpge.hardware import resolve_bf16
 from mbpge.tasks import available_tasks, make_task
 
 # CLI names -> (registered algorithm, config overrides that define the variant)
@@ -182,20 +183,20 @@ def train_run(
         "task": task,
         "seed": seed,
         "device": device,
-        "hardware": describe(device),
         "horizon": make_task(task).horizon,
         "config": dataclasses.asdict(config),
     }
     meta = json.loads(json.dumps(meta))  # plain YAML types (tuples become lists)
     latest = folder / "checkpoints" / "latest.pt"
     progress_csv = folder / "progress.csv"
+    resumed_from = None
     if resume:
         if not latest.exists():
             raise ConfigError(f"--resume: no checkpoint at {latest}")
         stored = yaml.safe_load((folder / "config.yaml").read_text())
         stored.pop("steps", None)
-        stored.pop("hardware", None)  # a run may resume on another machine
-        if stored != {k: v for k, v in meta.items() if k != "hardware"}:
+        resumed_from = stored.pop("provenance", None)  # a run may resume on another machine
+        if stored != meta:
             raise ConfigError(
                 f"--resume: the resolved config differs from {folder}/config.yaml; "
                 "resume with the same --algo/--task/--seed/--set as the original (model.bf16 "
@@ -212,7 +213,11 @@ def train_run(
         folder.mkdir(parents=True, exist_ok=True)
         agent = cls(make_task(task), config, seed=seed, device=device)
         wall0 = 0.0
-    (folder / "config.yaml").write_text(yaml.safe_dump({**meta, "steps": steps}, sort_keys=False))
+    prov = provenance(device)
+    if resume and resumed_from is not None:
+        prov["resumed_from"] = resumed_from  # the code that made the first part of the run
+    record = {**meta, "steps": steps, "provenance": prov}
+    (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
     writer = ProgressWriter(progress_csv)
     tb = None
     if tensorboard:
@@ -270,6 +275,7 @@ def train_run(
         "eval_return_mean": ev["return_mean"],
         "eval_return_std": ev["return_std"],
         "upscale": agent.total_steps / max(agent.real_steps, 1),
+        "provenance": prov,
     }
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
     return folder
