@@ -318,3 +318,16 @@ def test_dynamics_step_shapes_and_determinism(hopper_dataset):
     torch.testing.assert_close(
         model.step(s1 + shift, a, s + shift, a, sample=False), mean1 + shift, rtol=0, atol=1e-5
     )
+
+
+def test_bf16_auto_is_resolved_for_the_machine():
+    from mbpge.hardware import native_bf16, resolve_bf16
+
+    assert resolve_bf16("auto") == native_bf16() and resolve_bf16(True) is True
+    cfg = mbpge.MBPGEConfig(model=DynamicsConfig(hidden=(8,), first_hidden=(4,), bf16="auto"))
+    agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    assert agent.config.model.bf16 is native_bf16()  # recorded as the choice made
+    assert agent.model.main.ens.bf16 is native_bf16() and agent.model.first.ens.bf16 is False
+    assert cfg.model.bf16 == "auto"  # the caller's config is not modified
+    with pytest.raises(ValueError, match="bf16"):
+        resolve_bf16("maybe")

@@ -80,11 +80,13 @@ class DynamicsConfig:
     exclude_position_inputs: bool = True
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
-    bf16: bool | str = "auto"
-    """Run the main ensemble's matmuls under bfloat16 autocast (f0 stays fp32): true, false,
-    or 'auto' = true exactly on CPUs with AMX, where it is ~2x faster at the same accuracy (on
-    AVX2-only CPUs bf16 is 12x slower). A run resolves 'auto' when it starts and records the
-    choice in config.yaml."""
+    bf16: bool | str = False
+    """Run the main ensemble's matmuls under bfloat16 autocast (f0 stays fp32): false, true, or
+    'auto' = true exactly on CPUs with AMX, where a fit step is ~2x faster at the same held-out
+    accuracy (on AVX2-only CPUs bf16 is 12x slower). Default false: on Hopper, bf16 MBPGE runs
+    stayed at a ~430 plateau in 3 of 3 seeds to 50k real steps, which fp32 seeds left
+    (results/hopper_noregress.md). A run resolves 'auto' when it starts and records the choice
+    in config.yaml."""
     anchored: bool = True
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
     weight_decay: float = 0.0
