@@ -92,7 +92,11 @@ def test_plot_and_tables(tmp_path):
     runs = find_runs([tmp_path])
     assert len(runs) == 4
     assert "| Hopper | mbpge | 2 |" in md.read_text()
-    assert "| Hopper | ppo | 2 |" in summary_table(runs, at=(100, 200))
+    table = summary_table(runs, at=(100, 200))
+    assert "| Hopper | ppo | 2 |" in table
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:  # the table names the commit that made the runs
+        assert head.stdout.strip()[:7] in table.splitlines()[2]
     assert "P(algo > ppo)" in rliable_table(runs)
 
 

@@ -27,6 +27,9 @@ class Run:
     seed: int
     columns: dict[str, np.ndarray]
     summary: dict = field(default_factory=dict)
+    commit: str = "unrecorded"
+    """Short commit of the code that made the run (``+dirty`` if the tree was), from its
+    config.yaml provenance; ``unrecorded`` for runs made before provenance was written."""
 
     def col(self, name: str) -> np.ndarray:
         return self.columns.get(name, np.full(len(self.columns["real_steps"]), np.nan))
@@ -51,7 +54,9 @@ def find_runs(paths: list[str | Path]) -> list[Run]:
             json.loads((f / "summary.json").read_text()) if (f / "summary.json").exists() else {}
         )
         label = meta.get("label", meta["algo"])
-        runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary))
+        prov = meta.get("provenance") or {}
+        commit = str(prov.get("commit", "unrecorded"))[:7] + ("+dirty" if prov.get("dirty") else "")
+        runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary, commit))
     return runs
 
 
@@ -156,9 +161,9 @@ def summary_table(
     head = (
         "| task | algo | seeds | "
         + " | ".join(f"return @ {a // 1000}k" for a in at)
-        + " | upscale total/real | s per 10k real steps |"
+        + " | upscale total/real | s per 10k real steps | commits |"
     )
-    lines = [head, "|" + "---|" * (5 + len(at))]
+    lines = [head, "|" + "---|" * (6 + len(at))]
     for (task, algo), rs in group(runs).items():
         grid = np.array(at, dtype=float)
         vals = np.stack([on_grid(r, grid, window) for r in rs])
@@ -175,7 +180,7 @@ def summary_table(
         lines.append(
             f"| {task} | {algo} | {len(rs)} | "
             + " | ".join(cells)
-            + f" | {up:.2f} | {np.mean(wall):.1f} |"
+            + f" | {up:.2f} | {np.mean(wall):.1f} | {', '.join(sorted({r.commit for r in rs}))} |"
         )
     return "\n".join(lines) + "\n"
 
