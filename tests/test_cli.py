@@ -123,7 +123,22 @@ def test_invalid_configs_fail_before_training(tmp_path, capsys):
     assert not any(tmp_path.iterdir())  # nothing was written
 
 
+def test_config_command_prints_the_resolved_config(capsys, tmp_path):
+    assert main(["config", "--algo", "mbpge", "--task", "Walker2d", "--set", "ppo.lr=1e-4"]) == 0
+    out = yaml.safe_load(capsys.readouterr().out)
+    cfg = out["config"]
+    assert out["task"] == "Walker2d" and cfg["alpha"] == 0.8 and cfg["ppo"]["lr"] == 1e-4
+    assert cfg["model"]["preset"] == "fast" and isinstance(cfg["model"]["bf16"], bool)
+    assert main(["config", "--algo", "mbpge", "--set", "model.ensemble_size=0"]) == 2
+    assert "ensemble_size" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
 def test_walker_default_alpha():
+    import mbpge
+
+    assert mbpge.MBPGE("Walker2d").config.alpha == 0.8  # the Python API agrees with the CLI
+    assert mbpge.MBPGE("Hopper").config.alpha == 1.0
     _, cfg = resolve_config("mbpge", task="Walker2d")
     assert cfg.alpha == 0.8
     _, cfg = resolve_config("mbpge", {"alpha": 0.6}, task="Walker2d")

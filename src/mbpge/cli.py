@@ -1,8 +1,9 @@
-"""The ``mbpge`` command line: train, evaluate, plot (reproduce: see experiments.launch)."""
+"""The ``mbpge`` command line: train, config, evaluate, plot (reproduce: see experiments.launch)."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ import yaml
 
 from mbpge.algorithms.base import CheckpointError, ConfigError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
+from mbpge.tasks import available_tasks
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -89,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="torch intra-op threads (1: runs side by side do not oversubscribe)",
     )
+    c = sub.add_parser(
+        "config", help="print the fully resolved config a run would get (YAML), without training"
+    )
+    c.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
+    c.add_argument("--task", default="Hopper")
+    c.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    c.add_argument("--config", help="YAML file of config overrides")
+    c.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
     e = sub.add_parser("evaluate", help="evaluate the latest checkpoint of a run folder")
     e.add_argument("run", help="a run folder")
     e.add_argument("--episodes", type=int, default=10)
@@ -151,11 +161,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
 def cmd_train(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
-    overrides: dict[str, Any] = {}
-    if args.config:
-        with open(args.config) as f:
-            overrides = yaml.safe_load(f) or {}
-    overrides.update(parse_set(args.set))
+    overrides = overrides_of(args)
     folder = train_run(
         args.algo,
         args.task,
@@ -170,6 +176,26 @@ def cmd_train(args: argparse.Namespace) -> None:
         label=args.label,
     )
     print(f"run folder: {folder}")
+
+
+def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
+    """``--config`` file values, then ``--set`` pairs on top."""
+    overrides: dict[str, Any] = {}
+    if args.config:
+        with open(args.config) as f:
+            overrides = yaml.safe_load(f) or {}
+    overrides.update(parse_set(args.set))
+    return overrides
+
+
+def cmd_config(args: argparse.Namespace) -> None:
+    from mbpge.experiments.runs import resolve_config
+
+    if args.task not in available_tasks():
+        raise ConfigError(f"unknown task {args.task!r}; allowed: {', '.join(available_tasks())}")
+    _, config = resolve_config(args.algo, overrides_of(args), args.task, args.device)
+    values = json.loads(json.dumps(dataclasses.asdict(config)))  # plain YAML types
+    print(yaml.safe_dump({"algo": args.algo, "task": args.task, "config": values}, sort_keys=False))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
@@ -196,6 +222,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 
 COMMANDS = {
     "train": cmd_train,
+    "config": cmd_config,
     "evaluate": cmd_evaluate,
     "plot": cmd_plot,
     "reproduce": cmd_reproduce,

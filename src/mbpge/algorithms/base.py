@@ -176,7 +176,9 @@ class Algorithm:
     ) -> None:
         self.task = make_task(task) if isinstance(task, str) else task
         # a private copy: a run resolves hardware-dependent values (model.bf16 = 'auto') in it
-        self.config = self.config_cls() if config is None else copy.deepcopy(config)
+        self.config = (
+            self.default_config(self.task.name) if config is None else copy.deepcopy(config)
+        )
         if not isinstance(self.config, self.config_cls):
             raise ConfigError(
                 f"{type(self).__name__} needs a {self.config_cls.__name__}, "
@@ -218,6 +220,12 @@ class Algorithm:
         self.setup()
 
     # --- hooks for subclasses ---------------------------------------------------------------
+    @classmethod
+    def default_config(cls, task: str | None = None) -> Any:
+        """The defaults for ``task``: the config class's own, plus the settings the paper gives
+        for that task (e.g. MBPGE's alpha 0.8 on Walker2d). Python and CLI both start here."""
+        return cls.config_cls()
+
     @classmethod
     def validate_config(cls, config: Any) -> None:
         """Raise :class:`ConfigError` before any work if ``config`` is invalid."""

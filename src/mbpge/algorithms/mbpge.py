@@ -53,6 +53,9 @@ class MBPGEConfig:
     ``max_steps`` gradient steps)."""
 
 
+PAPER_ALPHA = {"Walker2d": 0.8}
+"""Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""
+
 MBPGE_RULES = {
     "n_r": (positive_int, "an integer >= 1"),
     "n_min": (positive_int, "an integer >= 1"),
@@ -115,6 +118,11 @@ class MBPGE(ModelBasedAlgorithm):
 
     name = "mbpge"
     config_cls = MBPGEConfig
+
+    @classmethod
+    def default_config(cls, task: str | None = None) -> MBPGEConfig:
+        """Table 1: alpha = 0.8 on Walker2d, 1 elsewhere."""
+        return MBPGEConfig(alpha=PAPER_ALPHA.get(task or "", 1.0))
 
     @classmethod
     def validate_config(cls, config: MBPGEConfig) -> None:

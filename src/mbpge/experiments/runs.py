@@ -62,9 +62,7 @@ def resolve_config(
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
-    values = dataclasses.asdict(cls.config_cls())
-    if name == "mbpge" and task == "Walker2d":
-        values["alpha"] = 0.8  # Table 1
+    values = dataclasses.asdict(cls.default_config(task))  # incl. the paper's per-task values
     values = _deep_update(values, variant)
     values = _deep_update(values, overrides or {})
     config = config_from_dict(cls.config_cls, values)
