@@ -36,7 +36,7 @@ import torch
 
 import mbpge
 from mbpge.collect import collect_real
-from mbpge.hardware import describe, native_bf16
+from mbpge.hardware import describe, resolve_bf16
 
 warnings.filterwarnings("ignore")
 
@@ -85,6 +85,13 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--skip-paper-fp32", action="store_true", help="the slowest configuration")
+    p.add_argument(
+        "--budgets",
+        type=int,
+        nargs="*",
+        default=[25, 50, 200],
+        help="extra rows: the default MBPGE with these refit budgets (model.max_steps)",
+    )
     p.add_argument("--out", type=Path, default=Path("results/iteration_speed.md"))
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -99,7 +106,6 @@ def main() -> None:
     prefill = collect_real(ppo.env, ppo.policy, np.random.default_rng(1), min_steps=args.prefill)
     print(f"prefill: {sum(len(t) for t in prefill)} real transitions, {len(prefill)} episodes")
 
-    default_bf16 = native_bf16(dev)
     agents: dict[str, tuple[str, object]] = {"PPO (default)": ("ppo", ppo)}
     variants = [
         ("fast", False),
@@ -107,13 +113,20 @@ def main() -> None:
         ("paper", True),
         ("paper", False),
     ]
+    default_model = mbpge.MBPGE.default_config(args.task).model
+    default_bf16 = resolve_bf16(default_model.bf16, dev)
     for preset, bf16 in variants:
         if preset == "paper" and not bf16 and args.skip_paper_fp32:
             continue
-        cfg = mbpge.MBPGEConfig()
+        cfg = mbpge.MBPGE.default_config(args.task)
         cfg.model.preset, cfg.model.bf16 = preset, bf16
-        default = preset == "fast" and bf16 == default_bf16
+        default = preset == default_model.preset and bf16 == default_bf16
         name = f"MBPGE {preset} {'bf16' if bf16 else 'fp32'}" + (" (default)" if default else "")
+        agents[name] = ("mbpge", mbpge.MBPGE(task, cfg, seed=0, device=dev))
+    for budget in args.budgets:
+        cfg = mbpge.MBPGE.default_config(args.task)
+        cfg.model.max_steps = budget
+        name = f"MBPGE default, refit budget {budget}"
         agents[name] = ("mbpge", mbpge.MBPGE(task, cfg, seed=0, device=dev))
     agents["MB-MPO (default)"] = ("mbmpo", mbpge.MBMPO(task, seed=0, device=dev))
     for name, (kind, agent) in agents.items():

@@ -108,6 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default="curves.png", help="PNG to write")
     pl.add_argument("--table", help="also write a markdown summary table here")
     pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
+    pl.add_argument(
+        "--at",
+        type=int,
+        nargs="+",
+        default=[25_000, 50_000, 100_000],
+        help="real steps at which the table gives the return",
+    )
     r = sub.add_parser("reproduce", help="the paper's experiments, multi-seed, then plots")
     r.add_argument("experiment", choices=["figure1", "figure2"])
     r.add_argument("--seeds", type=int, default=5)
@@ -214,7 +221,10 @@ def cmd_plot(args: argparse.Namespace) -> None:
     if not runs:
         raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
     print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
-    table = summary_table(runs, window=args.window) + "\n" + rliable_table(runs, window=args.window)
+    at = tuple(args.at)
+    if not at or any(a <= 0 for a in at):
+        raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
+    table = summary_table(runs, at, args.window) + "\n" + rliable_table(runs, window=args.window)
     print(table)
     if args.table:
         Path(args.table).write_text(table)
