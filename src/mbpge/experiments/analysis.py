@@ -55,7 +55,10 @@ def find_runs(paths: list[str | Path]) -> list[Run]:
         )
         label = meta.get("label", meta["algo"])
         prov = meta.get("provenance") or {}
-        commit = str(prov.get("commit", "unrecorded"))[:7] + ("+dirty" if prov.get("dirty") else "")
+        commit = str(prov.get("commit", "unrecorded"))
+        commit = (commit[:7] if commit != "unrecorded" else commit) + (
+            "+dirty" if prov.get("dirty") else ""
+        )
         runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary, commit))
     return runs
 
