@@ -20,7 +20,8 @@ PACKAGES = ("mbpge", "torch", "gymnasium", "mujoco", "numpy")
 
 def git_state(root: Path | None = None) -> dict[str, Any]:
     """``{"commit": sha, "dirty": bool}`` of the checkout holding this package (tracked files
-    only for the dirty flag), or ``commit: "unknown"`` outside a git checkout."""
+    only for the dirty flag, which are then listed in ``dirty_files``), or ``commit:
+    "unknown"`` outside a git checkout."""
     root = root or Path(__file__).resolve().parents[3]
 
     def git(*args: str) -> str:
@@ -30,10 +31,13 @@ def git_state(root: Path | None = None) -> dict[str, Any]:
 
     try:
         commit = git("rev-parse", "HEAD")
-        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+        changed = git("status", "--porcelain", "--untracked-files=no").splitlines()
     except (OSError, subprocess.SubprocessError):
         return {"commit": "unknown", "dirty": None}
-    return {"commit": commit, "dirty": dirty}
+    out: dict[str, Any] = {"commit": commit, "dirty": bool(changed)}
+    if changed:  # which tracked files differed from the commit (documentation or code?)
+        out["dirty_files"] = sorted(line[3:] for line in changed)
+    return out
 
 
 def versions() -> dict[str, str]:
