@@ -27,10 +27,10 @@ def git_state(root: Path | None = None) -> dict[str, Any]:
     def git(*args: str) -> str:
         return subprocess.run(
             ["git", "-C", str(root), *args], capture_output=True, text=True, check=True, timeout=10
-        ).stdout.strip()
+        ).stdout.rstrip("\n")  # porcelain lines start with a status column that may be blank
 
     try:
-        commit = git("rev-parse", "HEAD")
+        commit = git("rev-parse", "HEAD").strip()
         changed = git("status", "--porcelain", "--untracked-files=no").splitlines()
     except (OSError, subprocess.SubprocessError):
         return {"commit": "unknown", "dirty": None}
