@@ -12,7 +12,8 @@ from typing import Any
 import torch
 import yaml
 
-from mbpge.algorithms.base import CheckpointError, ConfigError
+from mbpge.checkpoint import CheckpointError
+from mbpge.config import ConfigError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
 from mbpge.tasks import available_tasks
 

@@ -10,44 +10,45 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
-import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
+from mbpge.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CheckpointError,
+    _rng_state,
+    _set_rng_state,
+    atomic_torch_save,
+    load_checkpoint,
+)
 from mbpge.collect import collect_real
+from mbpge.config import (
+    ConfigError,
+    config_from_dict,
+    positive,
+    positive_int,
+    unit_interval,
+)
 from mbpge.data import Trajectory
-from mbpge.errors import ConfigError
 from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
 
-CHECKPOINT_FORMAT = 1
-
-
-def check_config(config: Any, rules: dict[str, tuple[Callable[[Any], bool], str]]) -> None:
-    """Raise :class:`ConfigError` for the first field of ``config`` that breaks its rule."""
-    for name, (ok, allowed) in rules.items():
-        value = getattr(config, name)
-        if not ok(value):
-            raise ConfigError(
-                f"{type(config).__name__}.{name} = {value!r} is invalid; allowed: {allowed}"
-            )
-
-
-def positive_int(x: Any) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool) and x >= 1
-
-
-def positive(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and x > 0
-
-
-def unit_interval(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
+__all__ = [  # the names this module has always offered; config and checkpoint I/O live apart
+    "ALGORITHMS",
+    "Algorithm",
+    "CheckpointError",
+    "ConfigError",
+    "OnPolicyAlgorithm",
+    "PolicyConfig",
+    "atomic_torch_save",
+    "load_checkpoint",
+    "register_algorithm",
+    "return_stats",
+]
 
 
 @dataclasses.dataclass
@@ -81,78 +82,6 @@ POLICY_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "init": (lambda x: x in ("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')"),
     "hidden": (_hidden_ok, "a non-empty list of positive integers"),
 }
-
-
-def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
-    """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ConfigError(
-            f"unknown {cls.__name__} keys {unknown}; allowed keys: {', '.join(sorted(fields))}"
-        )
-    defaults = cls()
-    kwargs = {}
-    for k, v in values.items():
-        default = getattr(defaults, k)
-        if dataclasses.is_dataclass(default) and isinstance(v, dict):
-            v = config_from_dict(type(default), v)
-        elif isinstance(default, tuple) and isinstance(v, list):
-            v = tuple(v)
-        elif isinstance(v, list) and k in ("hidden", "first_hidden"):
-            v = tuple(v)
-        kwargs[k] = v
-    return cls(**kwargs)
-
-
-def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
-    """Write ``obj`` to ``path`` via a temp file in the same folder and an atomic rename, so a
-    crash mid-write never leaves a truncated file where the previous checkpoint was."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint that cannot be read (truncated, corrupted, wrong format)."""
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a checkpoint with ``weights_only=True``: tensors and plain containers only, so opening
-    a file never runs code from it."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises several types for truncated or hostile files
-        raise CheckpointError(
-            f"checkpoint {str(path)!r} cannot be read safely ({type(e).__name__}: "
-            f"{str(e).splitlines()[0][:200]}); it is truncated, corrupted or not a checkpoint"
-        ) from e
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(
-            f"{str(path)!r} is not an mbpge checkpoint (format {CHECKPOINT_FORMAT})"
-        )
-    return state
-
-
-def _rng_state(gen: np.random.Generator) -> dict:
-    return gen.bit_generator.state
-
-
-def _set_rng_state(gen: np.random.Generator, state: dict) -> None:
-    gen.bit_generator.state = state
 
 
 class Algorithm:

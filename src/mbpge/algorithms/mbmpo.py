@@ -32,8 +32,6 @@ import torch
 from torch.func import functional_call, grad, jvp, vjp, vmap
 
 from mbpge.algorithms.base import (
-    check_config,
-    positive_int,
     register_algorithm,
     return_stats,
 )
@@ -46,6 +44,7 @@ from mbpge.algorithms.trpo import (
     natural_step,
 )
 from mbpge.collect import collect_real
+from mbpge.config import check_config, positive_int
 from mbpge.data import TrajectoryBatch, gae
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig

@@ -15,16 +15,13 @@ from typing import Any
 import numpy as np
 
 from mbpge.algorithms.base import (
-    ConfigError,
-    check_config,
-    positive_int,
     register_algorithm,
     return_stats,
-    unit_interval,
 )
 from mbpge.algorithms.model_based import ModelBasedAlgorithm
 from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner
 from mbpge.collect import collect_real
+from mbpge.config import ConfigError, check_config, positive_int, unit_interval
 from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig

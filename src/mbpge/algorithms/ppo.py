@@ -15,11 +15,9 @@ from mbpge.algorithms.base import (
     POLICY_RULES,
     OnPolicyAlgorithm,
     PolicyConfig,
-    check_config,
-    positive,
-    positive_int,
     register_algorithm,
 )
+from mbpge.config import check_config, positive, positive_int
 from mbpge.data import Trajectory, TrajectoryBatch
 
 

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mbpge.algorithms.base import ConfigError
+from mbpge.config import ConfigError
 from mbpge.experiments.runs import ALGO_VARIANTS, resolve_config, train_run
 
 FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")

@@ -21,7 +21,9 @@ import torch
 import yaml
 
 from mbpge.algorithms import ALGORITHMS
-from mbpge.algorithms.base import Algorithm, ConfigError, atomic_torch_save, config_from_dict
+from mbpge.algorithms.base import Algorithm
+from mbpge.checkpoint import atomic_torch_save
+from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.hardware import resolve_bf16
 from mbpge.tasks import available_tasks, make_task
