@@ -15,7 +15,6 @@ import yaml
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
-from mbpge.tasks import available_tasks
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -199,8 +198,6 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_config(args: argparse.Namespace) -> None:
     from mbpge.experiments.runs import resolve_config
 
-    if args.task not in available_tasks():
-        raise ConfigError(f"unknown task {args.task!r}; allowed: {', '.join(available_tasks())}")
     _, config = resolve_config(args.algo, overrides_of(args), args.task, args.device)
     values = json.loads(json.dumps(dataclasses.asdict(config)))  # plain YAML types
     print(yaml.safe_dump({"algo": args.algo, "task": args.task, "config": values}, sort_keys=False))

@@ -23,7 +23,7 @@ from torch.func import functional_call, vmap
 
 from mbpge.data import TrajectoryBatch
 from mbpge.models import DynamicsModel
-from mbpge.nets import LOG_2PI, GaussianPolicy
+from mbpge.nets import GaussianPolicy, gaussian_sample
 from mbpge.tasks import Task
 
 
@@ -154,7 +154,7 @@ def imagine(
         is_real=torch.zeros(n, dtype=torch.bool, device=device),
     )
     keep = ~diverged
-    batch = batch.select(keep) if drop_diverged else batch.select(torch.ones_like(keep))
+    batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding too
     if not return_info:
         return batch
     info = ImagineInfo(
@@ -178,13 +178,8 @@ def _actor(policy: GaussianPolicy, params: dict[str, torch.Tensor] | None, group
     batched = vmap(forward)
 
     def act(s: torch.Tensor, generator: torch.Generator):
-        obs = s.reshape(groups, -1, s.shape[-1])
-        mean, log_std = batched(params, obs)
-        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        a = mean + log_std.exp()[:, None] * eps
-        logp = (
-            -0.5 * (eps * eps).sum(-1) - log_std.sum(-1)[:, None] - 0.5 * policy.act_dim * LOG_2PI
-        )
+        mean, log_std = batched(params, s.reshape(groups, -1, s.shape[-1]))  # [G, n, act], [G, act]
+        a, logp = gaussian_sample(mean, log_std[:, None, :], generator)
         return a.reshape(s.shape[0], -1), logp.reshape(-1)
 
     return act

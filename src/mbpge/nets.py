@@ -78,11 +78,7 @@ class GaussianPolicy(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One action per observation and its log-probability (no gradient)."""
         with torch.no_grad():
-            mean, log_std = self(obs)
-            eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-            actions = mean + log_std.exp() * eps
-            logp = -0.5 * (eps * eps).sum(-1) - log_std.sum() - 0.5 * self.act_dim * LOG_2PI
-        return actions, logp
+            return gaussian_sample(*self(obs), generator)
 
     def entropy(self) -> torch.Tensor:
         return (self.log_std + 0.5 * (1.0 + LOG_2PI)).sum()
@@ -98,6 +94,17 @@ class GaussianPolicy(nn.Module):
 
 
 LOG_2PI = math.log(2.0 * math.pi)
+
+
+def gaussian_sample(
+    mean: torch.Tensor, log_std: torch.Tensor, generator: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``a = mean + exp(log_std) eps`` and ``log N(a; mean, exp(log_std)^2)`` (summed over the
+    action dimension); ``log_std`` broadcasts against ``mean`` (``[act]``, or ``[G, 1, act]`` for
+    one policy per group of rows)."""
+    eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    logp = -0.5 * (eps * eps).sum(-1) - log_std.sum(-1) - 0.5 * mean.shape[-1] * LOG_2PI
+    return mean + log_std.exp() * eps, logp
 
 
 def gaussian_log_prob(

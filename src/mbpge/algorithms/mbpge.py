@@ -103,7 +103,7 @@ def mean_return(trajectories: list[Trajectory] | TrajectoryBatch) -> float:
     if isinstance(trajectories, TrajectoryBatch):
         if trajectories.n_trajectories == 0:
             return float("nan")
-        return float(trajectories.returns().double().mean())
+        return float(trajectories.returns().mean())  # float64 sums
     if not trajectories:
         return float("nan")
     return float(np.mean([t.total_return for t in trajectories]))

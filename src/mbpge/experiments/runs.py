@@ -62,6 +62,8 @@ def resolve_config(
     depend on the hardware (``model.bf16 = 'auto'``) are resolved for it, as a run does."""
     if algo not in ALGO_VARIANTS:
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
+    if task is not None and task not in available_tasks():
+        raise ConfigError(f"unknown task {task!r}; allowed: {', '.join(available_tasks())}")
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
     values = dataclasses.asdict(cls.default_config(task))  # incl. the paper's per-task values
@@ -159,8 +161,6 @@ def train_run(
     ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`).
     ``label`` names the run's folder (default: ``algo``); ``on_iteration(stats)`` is called after
     every iteration (the Ray launcher reports from it)."""
-    if task not in available_tasks():
-        raise ConfigError(f"unknown task {task!r}; allowed: {', '.join(available_tasks())}")
     if not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"steps must be a positive integer, got {steps!r}")
     if not isinstance(seed, int) or seed < 0:
@@ -172,7 +172,7 @@ def train_run(
             f"device {device!r} is not available here; allowed: cpu"
             + (", cuda" if torch.cuda.is_available() else "")
         )
-    cls, config = resolve_config(algo, overrides, task, device)
+    cls, config = resolve_config(algo, overrides, task, device)  # also checks the task name
     label = label or algo
     folder = run_dir(out, task, label, seed)
     if (folder / "summary.json").exists():

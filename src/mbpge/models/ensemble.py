@@ -233,7 +233,8 @@ class AnchoredEnsemble(nn.Module):
         Yv)`` each epoch ends with every member's validation MSE; with ``early_stopping`` too,
         Prechelt's GL criterion ends the fit and every member gets back its best weights.
         ``fused=False`` differentiates :meth:`loss` as written (the reference the fast path is
-        tested against). Returns ``train`` (mean data term per epoch, averaged over members),
+        tested against). Returns ``train`` (mean minibatch loss per epoch, averaged over members:
+        the data term, or all of eq. 13 with ``fused=False``),
         ``val`` (per-member validation MSE per epoch), ``epochs``, ``steps`` and, with
         validation, ``best_val`` (``[K]``, the restored weights' error under early stopping).
         """
