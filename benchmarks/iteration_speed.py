@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
-import subprocess
 import time
 import warnings
 from pathlib import Path
@@ -36,6 +35,7 @@ import torch
 
 import mbpge
 from mbpge.collect import collect_real
+from mbpge.experiments.provenance import git_state
 from mbpge.hardware import describe, resolve_bf16
 
 warnings.filterwarnings("ignore")
@@ -48,30 +48,8 @@ PHASES = {
 
 
 def commit() -> str:
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True).stdout.strip()
-        return sha + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def pretrain(agent, steps: int) -> float:
-    """Fit the agent's ensembles on its D with a budget of ``steps`` gradient steps (as a
-    warm-started refit would), then leave the run's own refit budget in place."""
-    model = agent.model
-    cfg = model.config
-    budget = cfg.max_steps
-    cfg.max_steps = steps
-    model.main.n_fits = max(model.main.n_fits, 1)
-    model.first.n_fits = max(model.first.n_fits, 1)
-    t0 = time.perf_counter()
-    model.fit(agent.dataset)
-    cfg.max_steps = budget
-    return time.perf_counter() - t0
+    state = git_state()
+    return state["commit"][:7] + ("-dirty" if state["dirty"] else "")
 
 
 def main() -> None:
@@ -136,7 +114,9 @@ def main() -> None:
         agent.value.load_state_dict(ppo.value.state_dict())
         agent.add_real(copy.deepcopy(prefill))
         paper = agent.config.model.preset == "paper"
-        s = pretrain(agent, args.pretrain_steps_paper if paper else args.pretrain_steps)
+        t0 = time.perf_counter()
+        agent.model.fit(agent.dataset, args.pretrain_steps_paper if paper else args.pretrain_steps)
+        s = time.perf_counter() - t0
         fit = agent.model.last_fit
         print(f"{name}: pre-fit {s:.0f} s, hold-out rmse {fit['model_rmse']:.3f} "
               f"(no-change {fit['model_rmse_no_change']:.3f})")

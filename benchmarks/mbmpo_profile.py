@@ -42,11 +42,8 @@ def main() -> None:
     agent.policy.load_state_dict(ppo.policy.state_dict())
     agent.add_real(collect_real(agent.env, agent.policy, np.random.default_rng(1),
                                 min_steps=args.prefill))
-    model, cfg = agent.model, agent.config
-    budget, model.config.max_steps = model.config.max_steps, args.pretrain_steps
-    model.main.n_fits = model.first.n_fits = 1
-    model.fit(agent.dataset)
-    model.config.max_steps = budget
+    cfg = agent.config
+    agent.model.fit(agent.dataset, args.pretrain_steps)
     agent.meta_step()  # warm-up
     times: dict[str, list[float]] = {}
 

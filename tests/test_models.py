@@ -331,3 +331,15 @@ def test_bf16_auto_is_resolved_for_the_machine():
     assert cfg.model.bf16 == "auto"  # the caller's config is not modified
     with pytest.raises(ValueError, match="bf16"):
         resolve_bf16("maybe")
+
+
+def test_fit_max_steps_overrides_the_refit_rule(hopper_dataset):
+    """DynamicsModel.fit(D, max_steps) caps that one fit (the first included); later refits
+    follow the config again."""
+    task, D = hopper_dataset
+    cfg = DynamicsConfig(hidden=(16,), first_hidden=(8,), max_epochs=50, max_steps=2)
+    model = DynamicsModel(
+        task.obs_dim, task.act_dim, cfg, task.position_dims, torch.Generator().manual_seed(0)
+    )
+    assert model.fit(D, max_steps=7)["model_steps"] == 7  # a first fit is otherwise uncapped
+    assert model.fit(D)["model_steps"] == 2

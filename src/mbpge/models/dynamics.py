@@ -180,10 +180,15 @@ class _Head(torch.nn.Module):
         self.optimizer = self.ens.make_optimizer(cfg.lr)
         self.n_fits = 0
 
-    def fit(self, X, Y, Xv, Yv, cfg: DynamicsConfig, generator) -> dict[str, float]:
+    def fit(
+        self, X, Y, Xv, Yv, cfg: DynamicsConfig, generator, max_steps: int | None = None
+    ) -> dict[str, float]:
         """Normalise from the training data, then the one trainer (:meth:`AnchoredEnsemble.fit`):
         epochs up to ``max_epochs``, GL early stopping, and after the first fit at most
-        ``max_steps`` gradient steps (warm start: weights and Adam state carry over)."""
+        ``max_steps`` gradient steps (warm start: weights and Adam state carry over); a given
+        ``max_steps`` caps this fit instead, first or not."""
+        if max_steps is None:  # the first fit runs to early stopping; refits are capped
+            max_steps = cfg.max_steps if self.n_fits > 0 else None
         self.x_norm.update(X)
         self.y_norm.update(Y)
         h = self.ens.fit(
@@ -194,7 +199,7 @@ class _Head(torch.nn.Module):
             validation=(self.x_norm(Xv), self.y_norm(Yv)),
             generator=generator,
             optimizer=self.optimizer,
-            max_steps=cfg.max_steps if self.n_fits > 0 else None,
+            max_steps=max_steps,
             early_stopping=EarlyStopping(cfg.gl_threshold, cfg.gl_strips),
         )
         self.n_fits += 1
@@ -250,7 +255,6 @@ class DynamicsModel(torch.nn.Module):
         )
         self.generator = generator
         self.trained = False
-        self.main_trained = False
         self.last_fit: dict[str, float] = {}
 
     @property
@@ -293,24 +297,24 @@ class DynamicsModel(torch.nn.Module):
         return self._in_main(s, a, sp, ap), sn - s
 
     # --- training --------------------------------------------------------------------------
-    def fit(self, dataset: TransitionDataset) -> dict[str, float]:
-        """Fit (or warm-start refit) both ensembles on D; returns holdout losses and calibration."""
+    def fit(self, dataset: TransitionDataset, max_steps: int | None = None) -> dict[str, float]:
+        """Fit (or warm-start refit) both ensembles on D; returns holdout losses and calibration.
+        ``max_steps`` caps this one fit's gradient steps instead of the config's rule (e.g. to
+        pre-fit a model on a large D in benchmarks)."""
         if dataset.n_trajectories == 0:
             raise ValueError("cannot fit a dynamics model on an empty dataset")
         train, val = self._split(dataset)
         g = self.generator
         first = self.first.fit(
-            *self.first_step_data(train), *self.first_step_data(val), self.config, g
+            *self.first_step_data(train), *self.first_step_data(val), self.config, g, max_steps
         )
         stats = {f"model_first_{k}": v for k, v in first.items()}
         stats.update({f"model_{k}": float("nan") for k in MAIN_STAT_KEYS})  # same keys always
         if train.has_second_order() and val.has_second_order():
-            main = self.main.fit(
-                *self.second_order_data(train), *self.second_order_data(val), self.config, g
-            )
+            train_xy, val_xy = self.second_order_data(train), self.second_order_data(val)
+            main = self.main.fit(*train_xy, *val_xy, self.config, g, max_steps)
             stats.update({f"model_{k}": v for k, v in main.items()})
             stats.update({f"model_{k}": v for k, v in self.calibration(val).items()})
-            self.main_trained = True
         # else: every trajectory so far has one step; the second-order model has nothing to learn
         self.trained = True
         self.last_fit = stats
@@ -390,7 +394,6 @@ class DynamicsModel(torch.nn.Module):
             "first_optimizer": self.first.optimizer.state_dict(),
             "n_fits": [self.main.n_fits, self.first.n_fits],
             "trained": self.trained,
-            "main_trained": self.main_trained,
         }
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
@@ -398,4 +401,3 @@ class DynamicsModel(torch.nn.Module):
         self.first.optimizer.load_state_dict(state["first_optimizer"])
         self.main.n_fits, self.first.n_fits = state["n_fits"]
         self.trained = bool(state["trained"])
-        self.main_trained = bool(state.get("main_trained", self.trained))
