@@ -61,5 +61,3 @@ def _rng_state(gen: np.random.Generator) -> dict:
 
 def _set_rng_state(gen: np.random.Generator, state: dict) -> None:
     gen.bit_generator.state = state
-
-

@@ -50,6 +50,18 @@ def train_epilog() -> str:
     return "\n".join(parts)
 
 
+PROFILE_HELP = (
+    "settings profile: 'default' (this project's measured choices) or 'paper' (every setting "
+    "the paper states; see the README's deviations table)"
+)
+
+
+def add_profile(p: argparse.ArgumentParser) -> None:
+    from mbpge.tasks.base import PROFILES
+
+    p.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
@@ -61,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
     t.add_argument("--task", default="Hopper")
+    add_profile(t)
     t.add_argument("--steps", type=int, default=100_000, help="real environment steps")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs")
@@ -96,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
     c.add_argument("--task", default="Hopper")
+    add_profile(c)
     c.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     c.add_argument("--config", help="YAML file of config overrides")
     c.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
@@ -125,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="default: Hopper Walker2d HalfCheetah Swimmer (figure1) or Hopper (figure2)",
     )
     r.add_argument("--out", default="runs/reproduce")
+    add_profile(r)
     r.add_argument("--launcher", choices=["local", "ray"], default="local")
     r.add_argument("--workers", type=int, default=1, help="local launcher: parallel processes")
     r.add_argument("--address", help="ray launcher: cluster address, e.g. auto")
@@ -149,6 +164,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         args.out,
         tuple(args.tasks) if args.tasks else None,
         parse_set(args.set),
+        args.profile,
     )
     for n in notes:
         print(f"note: {n}")
@@ -181,6 +197,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
         label=args.label,
+        profile=args.profile,
     )
     print(f"run folder: {folder}")
 
@@ -197,10 +214,20 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 
 def cmd_config(args: argparse.Namespace) -> None:
     from mbpge.experiments.runs import resolve_config
+    from mbpge.tasks import make_task
 
-    _, config = resolve_config(args.algo, overrides_of(args), args.task, args.device)
+    _, config = resolve_config(args.algo, overrides_of(args), args.task, args.device, args.profile)
+    task = make_task(args.task, profile=args.profile)
     values = json.loads(json.dumps(dataclasses.asdict(config)))  # plain YAML types
-    print(yaml.safe_dump({"algo": args.algo, "task": args.task, "config": values}, sort_keys=False))
+    record = {
+        "algo": args.algo,
+        "task": args.task,
+        "profile": args.profile,
+        "obs_dim": task.obs_dim,
+        "horizon": task.horizon,
+        "config": values,
+    }
+    print(yaml.safe_dump(record, sort_keys=False))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:

@@ -42,7 +42,6 @@ def unit_interval(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
 
 
-
 def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
     """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -63,5 +62,3 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
             v = tuple(v)
         kwargs[k] = v
     return cls(**kwargs)
-
-

@@ -200,13 +200,32 @@ class TrajectoryBatch:
         ]
 
     def advantages(
-        self, value: Callable[[torch.Tensor], torch.Tensor], gamma: float, lam: float
+        self,
+        value: Callable[[torch.Tensor], torch.Tensor],
+        gamma: float,
+        lam: float,
+        bootstrap_at_horizon: bool = True,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """:func:`gae` advantages and value targets ``[N, T_max]``, with ``V(s_t)`` from
-        ``value`` evaluated on every padded observation (no gradient)."""
+        ``value`` evaluated on every padded observation (no gradient).
+        ``bootstrap_at_horizon=False`` is the paper's finite-horizon return (eq. 2): rewards
+        after the horizon T count as 0, so a truncated trajectory adds no ``V(s_T)`` either."""
         with torch.no_grad():
             values = value(self.obs)
-        return gae(self.rewards, values, self.mask, self.lengths, self.bootstrap, gamma, lam)
+        return gae(
+            self.rewards,
+            values,
+            self.mask,
+            self.lengths,
+            self.bootstraps(bootstrap_at_horizon),
+            gamma,
+            lam,
+        )
+
+    def bootstraps(self, at_horizon: bool = True) -> torch.Tensor:
+        """Per trajectory, whether GAE adds ``V(s_T)``: at truncation by the horizon when
+        ``at_horizon`` (the infinite-horizon view), never otherwise (eq. 2)."""
+        return self.bootstrap if at_horizon else torch.zeros_like(self.bootstrap)
 
 
 def gae(

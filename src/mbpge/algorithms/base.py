@@ -36,6 +36,7 @@ from mbpge.config import (
 from mbpge.data import Trajectory
 from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
+from mbpge.tasks.base import PROFILES
 
 __all__ = [  # the names this module has always offered; config and checkpoint I/O live apart
     "ALGORITHMS",
@@ -43,6 +44,8 @@ __all__ = [  # the names this module has always offered; config and checkpoint I
     "CheckpointError",
     "ConfigError",
     "OnPolicyAlgorithm",
+    "PAPER_POLICY",
+    "PROFILES",
     "PolicyConfig",
     "atomic_torch_save",
     "load_checkpoint",
@@ -68,10 +71,36 @@ class PolicyConfig:
     policy_output_scale: float = 0.01
     """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
     0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
+    bootstrap_at_horizon: bool = True
+    """True: a trajectory cut by the 200-step horizon adds V(s_T) to its returns (the
+    infinite-horizon view of GAE; SB3's). False: the paper's finite-horizon return (eq. 2),
+    rewards after T count as 0."""
 
 
 def _hidden_ok(h: Any) -> bool:
     return isinstance(h, tuple | list) and len(h) >= 1 and all(positive_int(x) for x in h)
+
+
+PAPER_POLICY: dict[str, Any] = {
+    "gamma": 0.99,  # Tables 1-2
+    "gae_lambda": 0.95,  # Tables 1-2
+    "hidden": (128, 128),  # Appendix A.2: 2 tanh layers of 128
+    "init": "xavier",  # Appendix A.2
+    "policy_output_scale": 1.0,  # plain Xavier, no down-scaled last layer
+    "init_std": 1.0,  # Appendix A.2: sigma_i = 1
+    "bootstrap_at_horizon": False,  # the finite-horizon return, eq. 2
+}
+"""What the paper states for every algorithm's policy, value and returns (the 'paper' profile)."""
+
+
+def deep_update(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` laid over it, nested dicts merged key by key."""
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = (
+            deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        )
+    return out
 
 
 # fields every policy-gradient config has (policy/value nets, returns, advantages)
@@ -81,11 +110,18 @@ POLICY_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "init_std": (positive, "a number > 0"),
     "init": (lambda x: x in ("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')"),
     "hidden": (_hidden_ok, "a non-empty list of positive integers"),
+    "policy_output_scale": (positive, "a number > 0"),
+    "bootstrap_at_horizon": (lambda x: isinstance(x, bool), "true or false"),
 }
 
 
 class Algorithm:
     """Base class: owns the task, the env, the policy, the value net and all randomness.
+
+    ``profile`` picks the defaults: 'default' (this project's measured choices) or 'paper'
+    (every setting the paper states, :meth:`paper_settings`); a task given by name is built in
+    that profile's variant (the paper's Swimmer and Ant observe x but not y). An explicit
+    ``config`` is used as given.
 
     Randomness is explicit: ``np_rng`` (actions in the simulator), ``torch_gen`` (network
     initialisation, minibatch order; a CPU generator), ``device_gen`` (imagined actions and next
@@ -102,11 +138,17 @@ class Algorithm:
         config: Any = None,
         seed: int = 0,
         device: str | torch.device = "cpu",
+        profile: str = "default",
     ) -> None:
-        self.task = make_task(task) if isinstance(task, str) else task
+        if profile not in PROFILES:
+            raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+        self.profile = profile
+        self.task = make_task(task, profile=profile) if isinstance(task, str) else task
         # a private copy: a run resolves hardware-dependent values (model.bf16 = 'auto') in it
         self.config = (
-            self.default_config(self.task.name) if config is None else copy.deepcopy(config)
+            self.default_config(self.task.name, profile)
+            if config is None
+            else copy.deepcopy(config)
         )
         if not isinstance(self.config, self.config_cls):
             raise ConfigError(
@@ -150,10 +192,27 @@ class Algorithm:
 
     # --- hooks for subclasses ---------------------------------------------------------------
     @classmethod
-    def default_config(cls, task: str | None = None) -> Any:
-        """The defaults for ``task``: the config class's own, plus the settings the paper gives
-        for that task (e.g. MBPGE's alpha 0.8 on Walker2d). Python and CLI both start here."""
-        return cls.config_cls()
+    def default_config(cls, task: str | None = None, profile: str = "default") -> Any:
+        """The config ``task`` starts from in ``profile``: the config class's defaults, the
+        per-task settings of the paper (:meth:`task_settings`, e.g. MBPGE's alpha 0.8 on
+        Walker2d; in both profiles), and with ``profile='paper'`` every other setting the paper
+        states (:meth:`paper_settings`). Python and CLI both start here."""
+        if profile not in PROFILES:
+            raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+        values = deep_update(dataclasses.asdict(cls.config_cls()), cls.task_settings(task))
+        if profile == "paper":
+            values = deep_update(values, cls.paper_settings(task))
+        return config_from_dict(cls.config_cls, values)
+
+    @classmethod
+    def task_settings(cls, task: str | None) -> dict[str, Any]:
+        """Per-task values from the paper's tables, used in every profile (nested dict)."""
+        return {}
+
+    @classmethod
+    def paper_settings(cls, task: str | None) -> dict[str, Any]:
+        """Every setting the paper states for this algorithm (nested dict over the config)."""
+        return dict(PAPER_POLICY)
 
     @classmethod
     def validate_config(cls, config: Any) -> None:
@@ -257,6 +316,7 @@ class Algorithm:
             "format": CHECKPOINT_FORMAT,
             "algo": self.name,
             "task": self.task.name,
+            "task_profile": self.task.profile,
             "horizon": self.task.horizon,
             "config": dataclasses.asdict(self.config),
             "seed": self.seed,
@@ -304,7 +364,11 @@ class Algorithm:
             )
         klass = cls if cls is not Algorithm else ALGORITHMS[state["algo"]]
         config = config_from_dict(klass.config_cls, state["config"])
-        task = make_task(state["task"], horizon=int(state["horizon"]))
+        task = make_task(
+            state["task"],
+            horizon=int(state["horizon"]),
+            profile=state.get("task_profile", "default"),  # checkpoints before profiles
+        )
         agent = klass(task, config, seed=int(state["seed"]), device=device)
         agent.load_state_dict(state)
         return agent

@@ -32,10 +32,11 @@ import torch
 from torch.func import functional_call, grad, jvp, vjp, vmap
 
 from mbpge.algorithms.base import (
+    PAPER_POLICY,
     register_algorithm,
     return_stats,
 )
-from mbpge.algorithms.model_based import ModelBasedAlgorithm
+from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
 from mbpge.algorithms.trpo import (
     TRUST_REGION_RULES,
     TrustRegionConfig,
@@ -232,6 +233,20 @@ class MBMPO(ModelBasedAlgorithm):
     config_cls = MBMPOConfig
 
     @classmethod
+    def paper_settings(cls, task: str | None) -> dict[str, Any]:
+        """Table 3 and Appendix A.2: the paper's model sizes as point estimates with weight
+        decay 1e-4 (its members step deterministically, so eq. 15's variance form is unused)."""
+        model = {k: v for k, v in PAPER_MODEL.items() if k != "variance"}
+        return {
+            **PAPER_POLICY,
+            "n_real_trajectories": 20,
+            "meta_steps": 5,
+            "n_imagined": 40,
+            "inner_lr": 0.001,
+            "model": {**model, "anchored": False, "weight_decay": 1e-4},
+        }
+
+    @classmethod
     def validate_config(cls, config: MBMPOConfig) -> None:
         check_config(config, MBMPO_RULES)
         config.model.validate()
@@ -287,7 +302,7 @@ class MBMPO(ModelBasedAlgorithm):
             values.reshape(K * n, T + 1),
             mask,
             batch.lengths,
-            batch.bootstrap,
+            batch.bootstraps(cfg.bootstrap_at_horizon),
             cfg.gamma,
             cfg.gae_lambda,
         )

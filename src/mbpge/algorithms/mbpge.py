@@ -15,11 +15,12 @@ from typing import Any
 import numpy as np
 
 from mbpge.algorithms.base import (
+    PAPER_POLICY,
     register_algorithm,
     return_stats,
 )
-from mbpge.algorithms.model_based import ModelBasedAlgorithm
-from mbpge.algorithms.ppo import PPO_RULES, PPOConfig, PPOLearner
+from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
+from mbpge.algorithms.ppo import PAPER_PPO, PPO_RULES, PPOConfig, PPOLearner
 from mbpge.collect import collect_real
 from mbpge.config import ConfigError, check_config, positive_int, unit_interval
 from mbpge.data import Trajectory, TrajectoryBatch
@@ -117,9 +118,21 @@ class MBPGE(ModelBasedAlgorithm):
     config_cls = MBPGEConfig
 
     @classmethod
-    def default_config(cls, task: str | None = None) -> MBPGEConfig:
+    def task_settings(cls, task: str | None) -> dict[str, Any]:
         """Table 1: alpha = 0.8 on Walker2d, 1 elsewhere."""
-        return MBPGEConfig(alpha=PAPER_ALPHA.get(task or "", 1.0))
+        return {"alpha": PAPER_ALPHA.get(task or "", 1.0)}
+
+    @classmethod
+    def paper_settings(cls, task: str | None) -> dict[str, Any]:
+        """Table 1 and Appendix A.2: the PPO update's settings, the paper's model, alpha."""
+        return {
+            "n_r": 15,
+            "n_min": 1,
+            "deterministic_model": False,
+            "ppo": {**PAPER_POLICY, **PAPER_PPO},
+            "model": dict(PAPER_MODEL),
+            **cls.task_settings(task),
+        }
 
     @classmethod
     def validate_config(cls, config: MBPGEConfig) -> None:

@@ -13,6 +13,18 @@ from mbpge.data import Trajectory, TransitionDataset
 from mbpge.hardware import resolve_bf16
 from mbpge.models import DynamicsConfig, DynamicsModel
 
+PAPER_MODEL: dict[str, Any] = {
+    "preset": "paper",  # Appendix A.2: 4 ReLU layers of 1000/900/800/700
+    "hidden": None,
+    "first_hidden": (50, 50, 50),  # f0: 3 ReLU layers of 50
+    "ensemble_size": 5,  # Table 1: K = 5
+    "noise_var": 1e-5,  # Table 1: sigma_eps^2
+    "exclude_position_inputs": False,  # x is part of the state the model sees
+    "max_steps": None,  # "early stopping with GL criterion": no step cap on refits
+    "variance": "isotropic",  # eq. 15 as printed
+}
+"""The paper's dynamics model, shared by MBPGE and MB-MPO (Appendix A.2, Table 1)."""
+
 
 class ModelBasedAlgorithm(Algorithm):
     """An :class:`Algorithm` with ``self.model``, ``self.dataset`` and ``self.state_abs_max``."""
@@ -28,6 +40,7 @@ class ModelBasedAlgorithm(Algorithm):
             self.task.position_dims,
             self.torch_gen,
             self.device,
+            obs_bounds=(self.task.obs_low, self.task.obs_high),
         )
         self.dataset = TransitionDataset()
         self.state_abs_max = np.zeros(self.task.obs_dim)

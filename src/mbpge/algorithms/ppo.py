@@ -12,6 +12,7 @@ from typing import Any
 import torch
 
 from mbpge.algorithms.base import (
+    PAPER_POLICY,
     POLICY_RULES,
     OnPolicyAlgorithm,
     PolicyConfig,
@@ -47,6 +48,13 @@ class PPOConfig(PolicyConfig):
     """Stop the epochs early when the approximate KL exceeds this (None: never)."""
 
 
+PAPER_PPO: dict[str, Any] = {
+    "minibatch_size": 64,  # Tables 1-2: M
+    "clip_eps": 0.2,  # Tables 1-2: epsilon
+    "lr": 3e-4,  # Tables 1-2: Adam step size
+}
+"""PPO settings of the paper's Tables 1-2 (PPO alone also has T_min = 2048)."""
+
 PPO_RULES = {
     **POLICY_RULES,
     "t_min": (positive_int, "an integer >= 1"),
@@ -76,7 +84,9 @@ class PPOLearner:
     def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
         """One update on whole trajectories of any source (a batch, or a list of them)."""
         batch = TrajectoryBatch.of(trajectories, self.device)
-        adv, ret = batch.advantages(self.value, self.config.gamma, self.config.gae_lambda)
+        adv, ret = batch.advantages(
+            self.value, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_at_horizon
+        )
         m = batch.mask
         obs, act = batch.obs[:, :-1][m], batch.actions[m]
         logp_old, adv, ret = batch.log_probs[m], adv[m], ret[m]
@@ -159,6 +169,11 @@ class PPO(OnPolicyAlgorithm):
 
     name = "ppo"
     config_cls = PPOConfig
+
+    @classmethod
+    def paper_settings(cls, task: str | None) -> dict[str, Any]:
+        """Table 2."""
+        return {**PAPER_POLICY, **PAPER_PPO, "t_min": 2048}
 
     @classmethod
     def validate_config(cls, config: PPOConfig) -> None:

@@ -15,6 +15,7 @@ import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from mbpge.algorithms.base import (
+    PAPER_POLICY,
     POLICY_RULES,
     OnPolicyAlgorithm,
     PolicyConfig,
@@ -138,6 +139,11 @@ class TRPO(OnPolicyAlgorithm):
     config_cls = TRPOConfig
 
     @classmethod
+    def paper_settings(cls, task: str | None) -> dict[str, Any]:
+        """Table 2: max KL 0.01, T_min 2048."""
+        return {**PAPER_POLICY, "max_kl": 0.01, "t_min": 2048}
+
+    @classmethod
     def validate_config(cls, config: TRPOConfig) -> None:
         check_config(config, TRPO_RULES)
 
@@ -199,7 +205,7 @@ class TRPO(OnPolicyAlgorithm):
         """One TRPO update on whole trajectories of any source (a batch, or a list of them)."""
         cfg = self.config
         batch = TrajectoryBatch.of(trajectories, self.device)
-        adv, ret = batch.advantages(self.value, cfg.gamma, cfg.gae_lambda)
+        adv, ret = batch.advantages(self.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
         m = batch.mask
         obs, act, adv, ret = batch.obs[:, :-1][m], batch.actions[m], adv[m], ret[m]
         if cfg.normalize_advantages and adv.numel() > 1:

@@ -38,6 +38,7 @@ class RunSpec:
     out: str
     label: str
     overrides: dict[str, Any] = field(default_factory=dict)
+    profile: str = "default"
 
     def __hash__(self) -> int:
         return hash((self.algo, self.task, self.seed, self.label))
@@ -50,8 +51,10 @@ def plan(
     out: str | Path,
     tasks: tuple[str, ...] | None = None,
     overrides: dict[str, Any] | None = None,
+    profile: str = "default",
 ) -> tuple[list[RunSpec], list[str]]:
-    """The runs of ``figure1`` or ``figure2``; returns (specs, notes about what was left out)."""
+    """The runs of ``figure1`` or ``figure2`` in ``profile``; returns (specs, notes about what
+    was left out)."""
     if experiment not in ("figure1", "figure2"):
         raise ConfigError(f"unknown experiment {experiment!r}; allowed: figure1, figure2")
     if not isinstance(seeds, int) or seeds < 1:
@@ -68,9 +71,9 @@ def plan(
                 notes.append(f"{algo} is not implemented in this version; left out")
                 continue
             for task in tasks:
-                resolve_config(algo, overrides, task)  # fail before any training
+                resolve_config(algo, overrides, task, profile=profile)  # fail before training
                 specs += [
-                    RunSpec(algo, task, s, steps, out, algo, dict(overrides or {}))
+                    RunSpec(algo, task, s, steps, out, algo, dict(overrides or {}), profile)
                     for s in range(seeds)
                 ]
     else:
@@ -78,9 +81,9 @@ def plan(
         for alpha in FIGURE2_ALPHAS:
             o = {**(overrides or {}), "alpha": alpha}
             for task in tasks:
-                resolve_config("mbpge", o, task)
+                resolve_config("mbpge", o, task, profile=profile)
                 specs += [
-                    RunSpec("mbpge", task, s, steps, out, f"mbpge-alpha{alpha:g}", o)
+                    RunSpec("mbpge", task, s, steps, out, f"mbpge-alpha{alpha:g}", o, profile)
                     for s in range(seeds)
                 ]
     return specs, notes
@@ -101,6 +104,7 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
         label=spec.label,
         resume=_resumable(spec),
         on_iteration=on_iteration,
+        profile=spec.profile,
     )
     return str(folder)
 

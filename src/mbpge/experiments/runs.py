@@ -21,12 +21,13 @@ import torch
 import yaml
 
 from mbpge.algorithms import ALGORITHMS
-from mbpge.algorithms.base import Algorithm
+from mbpge.algorithms.base import Algorithm, deep_update
 from mbpge.checkpoint import atomic_torch_save
 from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.hardware import resolve_bf16
 from mbpge.tasks import available_tasks, make_task
+from mbpge.tasks.base import PROFILES
 
 # CLI names -> (registered algorithm, config overrides that define the variant)
 ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -42,33 +43,28 @@ def run_dir(out: str | Path, task: str, algo: str, seed: int) -> Path:
     return Path(out) / task / algo / f"seed{seed}"
 
 
-def _deep_update(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for k, v in override.items():
-        out[k] = (
-            _deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-        )
-    return out
-
-
 def resolve_config(
     algo: str,
     overrides: dict[str, Any] | None = None,
     task: str | None = None,
     device: str | None = None,
+    profile: str = "default",
 ):
-    """The algorithm class and its fully resolved config (defaults, variant, paper per-task
-    settings, user overrides), validated before any work starts. With ``device``, values that
-    depend on the hardware (``model.bf16 = 'auto'``) are resolved for it, as a run does."""
+    """The algorithm class and its fully resolved config (the profile's defaults with the
+    paper's per-task settings, the variant, user overrides), validated before any work starts.
+    With ``device``, values that depend on the hardware (``model.bf16 = 'auto'``) are resolved
+    for it, as a run does."""
     if algo not in ALGO_VARIANTS:
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
+    if profile not in PROFILES:
+        raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
     if task is not None and task not in available_tasks():
         raise ConfigError(f"unknown task {task!r}; allowed: {', '.join(available_tasks())}")
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
-    values = dataclasses.asdict(cls.default_config(task))  # incl. the paper's per-task values
-    values = _deep_update(values, variant)
-    values = _deep_update(values, overrides or {})
+    values = dataclasses.asdict(cls.default_config(task, profile))
+    values = deep_update(values, variant)
+    values = deep_update(values, overrides or {})
     config = config_from_dict(cls.config_cls, values)
     cls.validate_config(config)
     if device is not None and hasattr(config, "model"):
@@ -155,12 +151,14 @@ def train_run(
     tensorboard: bool = True,
     label: str | None = None,
     on_iteration: Callable[[dict[str, float]], None] | None = None,
+    profile: str = "default",
 ) -> Path:
     """Train one run into its folder and return the folder. Everything is validated first;
     a finished run (``summary.json`` present) is skipped. Checkpoints every
     ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`).
     ``label`` names the run's folder (default: ``algo``); ``on_iteration(stats)`` is called after
-    every iteration (the Ray launcher reports from it)."""
+    every iteration (the Ray launcher reports from it). ``profile`` picks the defaults and the
+    task variant ('default' or 'paper')."""
     if not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"steps must be a positive integer, got {steps!r}")
     if not isinstance(seed, int) or seed < 0:
@@ -172,7 +170,9 @@ def train_run(
             f"device {device!r} is not available here; allowed: cpu"
             + (", cuda" if torch.cuda.is_available() else "")
         )
-    cls, config = resolve_config(algo, overrides, task, device)  # also checks the task name
+    # also checks the task and profile names
+    cls, config = resolve_config(algo, overrides, task, device, profile)
+    task_obj = make_task(task, profile=profile)
     label = label or algo
     folder = run_dir(out, task, label, seed)
     if (folder / "summary.json").exists():
@@ -181,9 +181,11 @@ def train_run(
         "algo": algo,
         "label": label,
         "task": task,
+        "profile": profile,
+        "obs_dim": task_obj.obs_dim,
         "seed": seed,
         "device": device,
-        "horizon": make_task(task).horizon,
+        "horizon": task_obj.horizon,
         "config": dataclasses.asdict(config),
     }
     meta = json.loads(json.dumps(meta))  # plain YAML types (tuples become lists)
@@ -196,10 +198,13 @@ def train_run(
         stored = yaml.safe_load((folder / "config.yaml").read_text())
         stored.pop("steps", None)
         resumed_from = stored.pop("provenance", None)  # a run may resume on another machine
+        stored.setdefault("profile", "default")  # folders made before profiles existed
+        stored.setdefault("obs_dim", meta["obs_dim"])
         if stored != meta:
             raise ConfigError(
                 f"--resume: the resolved config differs from {folder}/config.yaml; "
-                "resume with the same --algo/--task/--seed/--set as the original (model.bf16 "
+                "resume with the same --algo/--task/--profile/--seed/--set as the original "
+                "(model.bf16 "
                 "'auto' resolves per machine: --set model.bf16=true or false to match it)"
             )
         agent: Algorithm = cls.load(latest, device=device)  # CheckpointError if unreadable
@@ -211,7 +216,7 @@ def train_run(
                 "or choose another --out (nothing was overwritten)"
             )
         folder.mkdir(parents=True, exist_ok=True)
-        agent = cls(make_task(task), config, seed=seed, device=device)
+        agent = cls(task_obj, config, seed=seed, device=device, profile=profile)
         wall0 = 0.0
     prov = provenance(device)
     if resume and resumed_from is not None:
@@ -265,6 +270,7 @@ def train_run(
     summary = {
         "algo": algo,
         "task": task,
+        "profile": profile,
         "seed": seed,
         "real_steps": agent.real_steps,
         "total_steps": agent.total_steps,

@@ -26,7 +26,7 @@ import torch
 from mbpge.data import TransitionDataset
 from mbpge.errors import ConfigError
 from mbpge.hardware import resolve_bf16
-from mbpge.models.ensemble import AnchoredEnsemble, EarlyStopping
+from mbpge.models.ensemble import VARIANCES, AnchoredEnsemble, EarlyStopping
 
 MAIN_STAT_KEYS = (
     "epochs",
@@ -87,6 +87,14 @@ class DynamicsConfig:
     stayed at a ~430 plateau in 3 of 3 seeds to 50k real steps, which fp32 seeds left
     (results/hopper_noregress.md). A run resolves 'auto' when it starts and records the choice
     in config.yaml."""
+    variance: str = "per_dim"
+    """Predictive variance of both ensembles (eq. 15): 'per_dim' (each output dimension its
+    own member spread, Pearce et al. 2018) or 'isotropic' (eq. 15 as printed: the spread summed
+    over all dimensions, one scalar added to each)."""
+    clip_obs: bool = False
+    """Clip predicted next states to the bounds of the task's observation function (Hopper and
+    Walker2d observe velocities clipped to [-10, 10]), so imagined states stay where real ones
+    can be."""
     anchored: bool = True
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
     weight_decay: float = 0.0
@@ -125,6 +133,11 @@ class DynamicsConfig:
                 raise bad(name, "a number >= 0")
         if self.bf16 not in (True, False, "auto"):
             raise bad("bf16", "true, false or 'auto'")
+        if self.variance not in VARIANCES:
+            raise bad("variance", f"one of {VARIANCES}")
+        for name in ("exclude_position_inputs", "anchored", "clip_obs"):
+            if not isinstance(getattr(self, name), bool):
+                raise bad(name, "true or false")
 
     def main_hidden(self) -> tuple[int, ...]:
         if self.hidden is not None:
@@ -173,6 +186,7 @@ class _Head(torch.nn.Module):
             generator,
             device,
             bf16=bf16,
+            variance=cfg.variance,
         )
         if not cfg.anchored:
             self.ens.unanchor(cfg.weight_decay)
@@ -236,6 +250,7 @@ class DynamicsModel(torch.nn.Module):
         position_dims: tuple[int, ...] = (),
         generator: torch.Generator | None = None,
         device: str | torch.device = "cpu",
+        obs_bounds: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         super().__init__()
         self.config = cfg = config or DynamicsConfig()
@@ -253,6 +268,13 @@ class DynamicsModel(torch.nn.Module):
         self.first = _Head(
             ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device, False
         )
+        # (low, high) of the observation function; predictions are clipped to it with clip_obs
+        self._bounds = None
+        if cfg.clip_obs and obs_bounds is not None:
+            self._bounds = tuple(
+                torch.as_tensor(np.asarray(b), dtype=torch.float32, device=device)
+                for b in obs_bounds
+            )
         self.generator = generator
         self.trained = False
         self.last_fit: dict[str, float] = {}
@@ -339,7 +361,13 @@ class DynamicsModel(torch.nn.Module):
             else:
                 x = self._in_main(state, action, prev_state, prev_action)
                 delta = self.main.predict_delta(x, sample, generator)
-        return state + delta
+        return self._observe(state + delta)
+
+    def _observe(self, next_state: torch.Tensor) -> torch.Tensor:
+        """The predicted state as the task would observe it (clipped where it clips)."""
+        if self._bounds is None:
+            return next_state
+        return torch.clamp(next_state, *self._bounds)
 
     def step_members(
         self,
@@ -356,7 +384,7 @@ class DynamicsModel(torch.nn.Module):
         else:
             x = self._in_main(state, action, prev_state, prev_action)
             delta = self.main.member_delta(x, members)
-        return state + delta
+        return self._observe(state + delta)
 
     # --- calibration -----------------------------------------------------------------------
     def calibration(self, dataset: TransitionDataset) -> dict[str, float]:

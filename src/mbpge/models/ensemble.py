@@ -32,6 +32,8 @@ ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.function
 # in-place versions where autograd allows it (the backward of relu and tanh needs only their
 # output): saves one [K, B, width] allocation and memory pass per layer; silu needs its input
 INPLACE_ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_}
+VARIANCES = ("per_dim", "isotropic")
+"""Forms of the predictive variance (eq. 15), see :meth:`AnchoredEnsemble.predict`."""
 PREDICT_CHUNK = 1024
 """Rows per chunk in ``members``/``predict``: keeps each layer's [K, chunk, width] activations
 cache-resident (measured in benchmarks/ensemble_speed.py; 4096 rows at once was slower)."""
@@ -51,8 +53,11 @@ class AnchoredEnsemble(nn.Module):
         generator: torch.Generator | None = None,
         device: str | torch.device = "cpu",
         bf16: bool = False,
+        variance: str = "per_dim",
     ) -> None:
         super().__init__()
+        if variance not in VARIANCES:
+            raise ValueError(f"variance must be one of {VARIANCES}, got {variance!r}")
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         if not (isinstance(ensemble_size, int) and ensemble_size >= 1):
@@ -61,7 +66,7 @@ class AnchoredEnsemble(nn.Module):
             raise ValueError(f"noise_var must be > 0, got {noise_var!r}")
         self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
         self.K, self.noise_var, self.activation = ensemble_size, float(noise_var), activation
-        self.bf16 = bf16
+        self.bf16, self.variance = bf16, variance
         self._act = INPLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
         dims = (in_dim, *self.hidden, out_dim)
         self.weights = nn.ParameterList()
@@ -124,12 +129,18 @@ class AnchoredEnsemble(nn.Module):
             return torch.cat([self(c) for c in x.split(PREDICT_CHUNK)], dim=1)
 
     def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Predictive mean (eq. 14) and per-dimension variance (eq. 15, diagonal):
-        ``noise_var + mean_j (f_j - mean)^2``."""
+        """Predictive mean (eq. 14) and variance (eq. 15), ``[B, out]`` each.
+
+        ``variance='per_dim'`` (Pearce et al. 2018's reading): ``noise_var + mean_j (f_j -
+        mean)_d^2`` for each output dimension d. ``'isotropic'`` (eq. 15 as printed): ``I noise_var
+        + (1/K) sum_j (f_j - mean)^T (f_j - mean)``, one scalar, the spread summed over all output
+        dimensions, added to every dimension."""
         f = self.members(x)
         mean = f.mean(0)
-        var = self.noise_var + ((f - mean) ** 2).mean(0)
-        return mean, var
+        spread = ((f - mean) ** 2).mean(0)
+        if self.variance == "isotropic":
+            spread = spread.sum(-1, keepdim=True).expand_as(mean)
+        return mean, self.noise_var + spread
 
     def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """One draw from ``N(mean, var)`` of :meth:`predict` per input row."""

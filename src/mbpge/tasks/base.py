@@ -20,6 +20,16 @@ RewardFn = Callable[[Array, Array, Array], Array]
 TerminationFn = Callable[[Array], Array]
 
 DEFAULT_HORIZON = 200
+PROFILES = ("default", "paper")
+"""Setting profiles: 'default' (this project's measured choices) and 'paper' (every setting the
+paper states). A task may register a variant per profile (the paper's Swimmer and Ant observe
+x but not y); tasks without one are the same in both."""
+
+
+def check_profile(profile: Any) -> str:
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+    return profile
 
 
 def isfinite(x: Array) -> Array:
@@ -66,6 +76,18 @@ class Task:
     notes: str = ""
     position_dims: tuple[int, ...] = ()
     """Observation indices of absolute root positions (x, y) that dynamics do not depend on."""
+    obs_low: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    obs_high: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    """Bounds of the observation function (-inf/inf where it does not clip; Hopper and
+    Walker2d clip velocities to [-10, 10])."""
+    profile: str = "default"
+    """The profile whose variant of the task this is (see :data:`PROFILES`)."""
+
+    def __post_init__(self) -> None:
+        if self.obs_low is None:
+            self.obs_low = np.full(self.obs_dim, -np.inf)
+        if self.obs_high is None:
+            self.obs_high = np.full(self.obs_dim, np.inf)
 
     def make_env(self, seed: int | None = None) -> gym.Env:
         """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked."""
@@ -107,9 +129,11 @@ class TaskSpec:
     env_kwargs: dict[str, Any]
     notes: str = ""
     position_dims: tuple[int, ...] = ()
+    clipped_dims: tuple[int, ...] = ()
+    clip_value: float = np.inf
 
 
-_REGISTRY: dict[str, TaskSpec] = {}
+_REGISTRY: dict[tuple[str, str], TaskSpec] = {}  # (name, profile) -> spec
 
 
 def register_task(
@@ -121,17 +145,25 @@ def register_task(
     notes: str = "",
     overwrite: bool = False,
     position_dims: tuple[int, ...] = (),
+    clipped_dims: tuple[int, ...] = (),
+    clip_value: float = np.inf,
+    profile: str = "default",
 ) -> None:
     """Register a Gymnasium env (by its registered id) under ``name`` for :func:`make_task`.
 
     ``reward_fn(obs, action, next_obs)`` and ``termination_fn(next_obs)`` must be batched over
     leading dimensions and work for numpy and torch inputs; ``termination_fn=None`` means the
     task never terminates early (only the horizon truncates it). ``position_dims`` names the
-    observation indices of absolute positions a dynamics model may leave out of its inputs.
+    observation indices of absolute positions a dynamics model may leave out of its inputs;
+    ``clipped_dims`` those the env's observation clips to ``[-clip_value, clip_value]``.
+    ``profile='paper'`` registers the paper's variant of an already registered task.
     """
     if not isinstance(name, str) or not name:
         raise ValueError("task name must be a non-empty string")
-    if name in _REGISTRY and not overwrite:
+    check_profile(profile)
+    if profile != "default" and (name, "default") not in _REGISTRY:
+        raise ValueError(f"register the default variant of {name!r} before its {profile!r} one")
+    if (name, profile) in _REGISTRY and not overwrite:
         raise ValueError(f"task {name!r} is already registered; pass overwrite=True to replace it")
     if env_id not in gym.registry:
         raise ValueError(
@@ -142,8 +174,15 @@ def register_task(
         raise TypeError("reward_fn must be callable: reward_fn(obs, action, next_obs)")
     if termination_fn is None:
         termination_fn = never_terminates
-    _REGISTRY[name] = TaskSpec(
-        env_id, reward_fn, termination_fn, dict(env_kwargs or {}), notes, tuple(position_dims)
+    _REGISTRY[(name, profile)] = TaskSpec(
+        env_id,
+        reward_fn,
+        termination_fn,
+        dict(env_kwargs or {}),
+        notes,
+        tuple(position_dims),
+        tuple(clipped_dims),
+        float(clip_value),
     )
 
 
@@ -156,16 +195,18 @@ def never_terminates(next_obs: Array) -> Array:
 
 def available_tasks() -> list[str]:
     """Names accepted by :func:`make_task`."""
-    return sorted(_REGISTRY)
+    return sorted({name for name, _ in _REGISTRY})
 
 
-def make_task(name: str, horizon: int = DEFAULT_HORIZON) -> Task:
-    """Build the registered task ``name`` with episodes truncated at ``horizon`` steps."""
-    if name not in _REGISTRY:
+def make_task(name: str, horizon: int = DEFAULT_HORIZON, profile: str = "default") -> Task:
+    """Build the registered task ``name`` with episodes truncated at ``horizon`` steps, in the
+    variant of ``profile`` where the task has one (else its default variant)."""
+    if (name, "default") not in _REGISTRY:
         raise ValueError(f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}")
     if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-    spec = _REGISTRY[name]
+    check_profile(profile)
+    spec = _REGISTRY.get((name, profile), _REGISTRY[(name, "default")])
     env = gym.make(spec.env_id, **spec.env_kwargs)
     try:
         obs_space, act_space = env.observation_space, env.action_space
@@ -175,10 +216,14 @@ def make_task(name: str, horizon: int = DEFAULT_HORIZON) -> Task:
                 f"{obs_space} and {act_space}"
             )
         dt = float(getattr(env.unwrapped, "dt", 1.0))
+        obs_dim = int(np.prod(obs_space.shape))
+        low, high = np.full(obs_dim, -np.inf), np.full(obs_dim, np.inf)
+        clipped = list(spec.clipped_dims)
+        low[clipped], high[clipped] = -spec.clip_value, spec.clip_value
         return Task(
             name=name,
             env_id=spec.env_id,
-            obs_dim=int(np.prod(obs_space.shape)),
+            obs_dim=obs_dim,
             act_dim=int(np.prod(act_space.shape)),
             dt=dt,
             horizon=horizon,
@@ -189,6 +234,9 @@ def make_task(name: str, horizon: int = DEFAULT_HORIZON) -> Task:
             action_high=np.asarray(act_space.high, dtype=np.float64),
             notes=spec.notes,
             position_dims=spec.position_dims,
+            obs_low=low,
+            obs_high=high,
+            profile=profile,
         )
     finally:
         env.close()

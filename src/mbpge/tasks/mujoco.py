@@ -13,6 +13,9 @@ simulator's observation (Gymnasium clips Hopper and Walker2d velocities to [-10,
   upright and high) is invisible to :func:`hopper_termination`, and its healthy bonus is then
   counted as 1 instead of 0. This needs a velocity of 100 rad/s or m/s, which a Hopper does not
   reach before falling; the tests count such transitions (zero in 10k random steps).
+* Swimmer and Ant observe x and y in the default profile (Gymnasium's switch adds both); the
+  paper adds x only (9 and 28 dimensions), which the 'paper' profile's variants do
+  (``mbpge/PaperSwimmer-v5``, ``mbpge/PaperAnt-v5`` with ``include_y=False``).
 * Ant (our ``mbpge/PaperAnt-v5``): Gymnasium's Ant-v5 measures forward speed with the torso body's
   ``xpos``, which MuJoCo computes before the last integration substep, so it lags ``qpos[0]`` by one
   substep. The paper defines ``x = sim.data.qpos[0]``; our Ant subclass uses exactly that, has no
@@ -24,8 +27,11 @@ from __future__ import annotations
 from functools import partial
 
 import gymnasium as gym
+import numpy as np
 import torch
 from gymnasium.envs.mujoco.ant_v5 import AntEnv
+from gymnasium.envs.mujoco.swimmer_v5 import SwimmerEnv
+from gymnasium.spaces import Box
 
 from mbpge.tasks.base import Array, isfinite, never_terminates, register_task
 
@@ -115,28 +121,52 @@ SWIMMER = dict(dt=0.04, ctrl=1e-4)
 
 # --- Ant ---------------------------------------------------------------------------------------
 # obs = [x, y, z, quaternion (4), 8 joint angles, 14 velocities]; no contact forces
+# (the paper's variant has no y: z is obs[1])
 ANT = dict(dt=0.05, ctrl=0.5, healthy=1.0, z=(0.2, 1.0))
 
 
-def ant_healthy(next_obs: Array) -> Array:
-    z = next_obs[..., 2]
+def ant_healthy(next_obs: Array, z_index: int = 2) -> Array:
+    z = next_obs[..., z_index]
     return isfinite(next_obs).all(-1) & (ANT["z"][0] <= z) & (z <= ANT["z"][1])
 
 
-def ant_reward(obs: Array, action: Array, next_obs: Array) -> Array:
+def ant_reward(obs: Array, action: Array, next_obs: Array, z_index: int = 2) -> Array:
     """``dx/dt + 1[healthy] - 0.5 |a|^2``, x = qpos[0], no contact cost (Appendix A.1)."""
-    healthy = _as_float(ant_healthy(next_obs), next_obs) * ANT["healthy"]
+    healthy = _as_float(ant_healthy(next_obs, z_index), next_obs) * ANT["healthy"]
     return _forward_reward(obs, next_obs, ANT["dt"]) + healthy - _ctrl_cost(action, ANT["ctrl"])
 
 
-def ant_termination(next_obs: Array) -> Array:
-    return ~ant_healthy(next_obs)
+def ant_termination(next_obs: Array, z_index: int = 2) -> Array:
+    return ~ant_healthy(next_obs, z_index)
+
+
+class _WithoutY:
+    """Mixin for envs that observe ``qpos`` whole: drop y (``obs[1]``) from the observation, as
+    the paper's tasks add only x to the default observation (Appendix A.1)."""
+
+    def _drop_y_from_space(self) -> None:
+        n = self.observation_space.shape[0] - 1
+        self.observation_space = Box(low=-np.inf, high=np.inf, shape=(n,), dtype=np.float64)
+
+    def _get_obs(self):
+        return np.delete(super()._get_obs(), 1)
+
+
+class PaperSwimmerEnv(_WithoutY, SwimmerEnv):
+    """Swimmer-v5 observing x, the 3 angles and 5 velocities (9 dims; the paper's Swimmer)."""
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("exclude_current_positions_from_observation", False)
+        super().__init__(**kwargs)
+        self._drop_y_from_space()
 
 
 class PaperAntEnv(AntEnv):
-    """Ant-v5 as in the paper: forward speed from ``qpos[0]``, no contact cost or contact states."""
+    """Ant-v5 as in the paper: forward speed from ``qpos[0]``, no contact cost or contact states;
+    ``include_y=False`` also leaves y out of the observation (the paper's 28 dims)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, include_y: bool = True, **kwargs):
+        self._include_y = include_y
         kwargs.setdefault("exclude_current_positions_from_observation", False)
         kwargs.setdefault("include_cfrc_ext_in_observation", False)
         kwargs.setdefault("contact_cost_weight", 0.0)
@@ -144,6 +174,12 @@ class PaperAntEnv(AntEnv):
         kwargs.setdefault("healthy_reward", ANT["healthy"])
         kwargs.setdefault("healthy_z_range", ANT["z"])
         super().__init__(**kwargs)
+        if not include_y:
+            _WithoutY._drop_y_from_space(self)
+
+    def _get_obs(self):
+        obs = super()._get_obs()
+        return obs if self._include_y else np.delete(obs, 1)
 
     def step(self, action):
         x_before = self.data.qpos[0]
@@ -158,12 +194,16 @@ class PaperAntEnv(AntEnv):
 
 
 PAPER_ANT_ID = "mbpge/PaperAnt-v5"
+PAPER_SWIMMER_ID = "mbpge/PaperSwimmer-v5"
 
 
 def register_paper_tasks() -> None:
-    """Register Hopper, Walker2d, HalfCheetah, Swimmer and Ant (idempotent)."""
+    """Register Hopper, Walker2d, HalfCheetah, Swimmer and Ant (idempotent), with the paper's
+    variants of Swimmer and Ant (x but not y observed) for the 'paper' profile."""
     if PAPER_ANT_ID not in gym.registry:
         gym.register(PAPER_ANT_ID, entry_point=PaperAntEnv)
+    if PAPER_SWIMMER_ID not in gym.registry:
+        gym.register(PAPER_SWIMMER_ID, entry_point=PaperSwimmerEnv)
     keep_x = {"exclude_current_positions_from_observation": False}
     register_task(
         "Hopper",
@@ -181,6 +221,8 @@ def register_paper_tasks() -> None:
         },
         notes="termination from |qvel| >= 100 is invisible in the clipped observation",
         position_dims=(0,),
+        clipped_dims=tuple(range(6, 12)),  # qvel, clipped by Hopper-v5's observation
+        clip_value=10.0,
         overwrite=True,
     )
     register_task(
@@ -197,6 +239,8 @@ def register_paper_tasks() -> None:
             "terminate_when_unhealthy": True,
         },
         position_dims=(0,),
+        clipped_dims=tuple(range(9, 18)),  # qvel, clipped by Walker2d-v5's observation
+        clip_value=10.0,
         overwrite=True,
     )
     register_task(
@@ -219,6 +263,17 @@ def register_paper_tasks() -> None:
         overwrite=True,
     )
     register_task(
+        "Swimmer",
+        PAPER_SWIMMER_ID,
+        partial(forward_minus_ctrl_reward, **SWIMMER),
+        never_terminates,
+        env_kwargs={"ctrl_cost_weight": SWIMMER["ctrl"]},
+        notes="the paper's observation: x added, y not (9 dims)",
+        position_dims=(0,),
+        overwrite=True,
+        profile="paper",
+    )
+    register_task(
         "Ant",
         PAPER_ANT_ID,
         ant_reward,
@@ -226,4 +281,15 @@ def register_paper_tasks() -> None:
         notes="x = qpos[0]; observation holds x and y, no contact forces; no contact cost",
         position_dims=(0, 1),
         overwrite=True,
+    )
+    register_task(
+        "Ant",
+        PAPER_ANT_ID,
+        partial(ant_reward, z_index=1),
+        partial(ant_termination, z_index=1),
+        env_kwargs={"include_y": False},
+        notes="the paper's observation: x added, y not, no contact forces (28 dims)",
+        position_dims=(0,),
+        overwrite=True,
+        profile="paper",
     )
