@@ -6,7 +6,10 @@ Every configuration is fitted from scratch on the same D with the same held-out 
 (every 10th), GL early stopping, at most ``--epochs`` epochs, one torch thread.
 
 Compared: preset fast (4 x 200) vs paper (1000/900/800/700), absolute x position excluded from
-the inputs or not, fp32 vs bf16 autocast.
+the inputs or not, fp32 vs bf16 autocast; and for every fitted model both forms of the predictive
+variance (eq. 15): 'per_dim' (the default) and 'isotropic' (eq. 15 as printed, the 'paper'
+profile). The variance form changes only the predictive distribution, not the fit, so both are
+scored on the same weights.
 
 Run: python benchmarks/dynamics_quality.py [--ppo-steps 30000] [--steps 15000] [--epochs 20]
 Writes results/dynamics_quality.md.
@@ -25,7 +28,9 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
+from mbpge.hardware import describe
 from mbpge.models import DynamicsConfig, DynamicsModel
+from mbpge.models.ensemble import VARIANCES
 
 warnings.filterwarnings("ignore")
 
@@ -66,8 +71,8 @@ def main() -> None:
         ("fast", True, False),
         ("fast", False, False),
         ("fast", True, True),
-        ("paper", True, False),
-        ("paper", True, True),
+        ("paper", False, False),
+        ("paper", False, True),
     ]
     lines = [
         "# Dynamics model on Hopper: held-out accuracy and calibration",
@@ -77,11 +82,13 @@ def main() -> None:
         f"D: {len(D)} real transitions in {D.n_trajectories} trajectories (80% from a PPO policy "
         f"after {args.ppo_steps} steps, 20% random); every 10th trajectory held out. "
         "RMSE of the next state, normalised per target dimension; 'no change' predicts "
-        "s_{t+1} = s_t. A calibrated Gaussian covers 68.3% / 95.4%.",
+        "s_{t+1} = s_t. A calibrated Gaussian covers 68.3% / 95.4%. NLL per dimension in "
+        "normalised target units (lower is better).  ",
+        f"CPU: {describe()}, 1 torch thread (fit s measured while other runs shared the cores).",
         "",
-        "| preset | x excluded | bf16 | epochs | fit s | RMSE (norm.) | no-change RMSE (norm.) "
-        "| RMSE raw | NLL/dim | 1-sigma cover | 2-sigma cover |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| preset | x excluded | bf16 | variance (eq. 15) | epochs | fit s | RMSE (norm.) "
+        "| no-change RMSE (norm.) | RMSE raw | NLL/dim | 1-sigma cover | 2-sigma cover |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for preset, excl, bf16 in configs:
         cfg = DynamicsConfig(
@@ -97,13 +104,17 @@ def main() -> None:
         t0 = time.perf_counter()
         s = model.fit(D)
         fit_s = time.perf_counter() - t0
-        lines.append(
-            f"| {preset} | {excl} | {bf16} | {s['model_epochs']:.0f} | {fit_s:.0f} | "
-            f"{s['model_rmse_normalized']:.3f} | {s['model_rmse_no_change_normalized']:.3f} | "
-            f"{s['model_rmse']:.4f} | {s['model_nll']:.2f} | {s['model_coverage_1sigma']:.3f} | "
-            f"{s['model_coverage_2sigma']:.3f} |"
-        )
-        print(lines[-1], flush=True)
+        held_out = model._split(D)[1]
+        for variance in VARIANCES:
+            model.main.ens.variance = variance
+            c = model.calibration(held_out)
+            lines.append(
+                f"| {preset} | {excl} | {bf16} | {variance} | {s['model_epochs']:.0f} | "
+                f"{fit_s:.0f} | {c['rmse_normalized']:.3f} | {c['rmse_no_change_normalized']:.3f} "
+                f"| {c['rmse']:.4f} | {c['nll']:.2f} | {c['coverage_1sigma']:.3f} | "
+                f"{c['coverage_2sigma']:.3f} |"
+            )
+            print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
