@@ -8,6 +8,7 @@ import yaml
 
 from conftest import TINY_MB, TINY_PPO, TINY_TRPO
 from mbpge.cli import main, parse_set
+from mbpge.config import ConfigError
 from mbpge.experiments.analysis import find_runs, rliable_table, summary_table
 from mbpge.experiments.runs import resolve_config
 
@@ -18,6 +19,12 @@ def test_parse_set_nested_yaml_values():
         "ppo": {"lr": 1e-4},
         "model": {"hidden": [32, 32]},
     }
+    assert parse_set(["model.max_steps=null", "model.bf16=auto"]) == {
+        "model": {"max_steps": None, "bf16": "auto"}
+    }
+    for bad in (["alpha"], ["=1"], ["model..lr=1"]):
+        with pytest.raises(ConfigError, match="key=value"):
+            parse_set(bad)
 
 
 @pytest.mark.parametrize(
@@ -152,7 +159,7 @@ def test_console_script_help():
         text=True,
         check=True,
     ).stdout
-    assert "--algo" in out and "mbpge-det" in out
+    assert "--algo" in out and "mbpge-det" in out and "--profile {default,paper}" in out
     # every config key is listed with its default and the docstring of its dataclass field
     assert "alpha = 1.0: alpha in [0, 1]" in out
     assert "model.noise_var = 1e-05: sigma_epsilon^2" in out

@@ -18,24 +18,18 @@ from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
-    """``key=value`` pairs (dotted keys for nested configs, YAML values) -> nested dict."""
-    out: dict[str, Any] = {}
+    """``key=value`` pairs (dotted keys for nested configs, YAML values) -> nested dict, parsed
+    by OmegaConf's dot-list grammar (``1e-4`` is a float, ``null`` is None, ``[16, 16]`` a
+    list)."""
+    from omegaconf import OmegaConf
+
     for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set expects key=value, got {item!r}")
-        key, value = item.split("=", 1)
-        node = out
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        parsed = yaml.safe_load(value)
-        if isinstance(parsed, str):  # YAML 1.1 reads 1e-4 as a string
-            try:
-                parsed = float(parsed)
-            except ValueError:
-                pass
-        node[parts[-1]] = parsed
-    return out
+        key = item.split("=", 1)[0]
+        if "=" not in item or not key or any(not part for part in key.split(".")):
+            raise ConfigError(
+                f"--set expects key=value (dotted keys for nested ones), got {item!r}"
+            )
+    return OmegaConf.to_container(OmegaConf.from_dotlist(list(items)))
 
 
 def train_epilog() -> str:

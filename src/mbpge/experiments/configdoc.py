@@ -2,29 +2,19 @@
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
-import textwrap
+
+import docstring_parser
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """``{field: docstring}`` of a dataclass and its bases (the string literal under a field)."""
+    """``{field: docstring}`` of a dataclass and its bases: the string literal under each field,
+    read by ``docstring_parser.parse_from_object`` (one class at a time, so bases are walked)."""
     docs: dict[str, str] = {}
     for klass in reversed(cls.__mro__):
-        if not dataclasses.is_dataclass(klass):
-            continue
-        tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
-        body = tree.body[0].body  # type: ignore[attr-defined]
-        for node, nxt in zip(body, body[1:], strict=False):
-            if (
-                isinstance(node, ast.AnnAssign)
-                and isinstance(node.target, ast.Name)
-                and isinstance(nxt, ast.Expr)
-                and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)
-            ):
-                docs[node.target.id] = " ".join(nxt.value.value.split())
+        if dataclasses.is_dataclass(klass):
+            for p in docstring_parser.parse_from_object(klass).params:
+                docs[p.arg_name] = " ".join((p.description or "").split())
     return docs
 
 
