@@ -160,13 +160,15 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
 def summary_table(
     runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
 ) -> str:
-    """Markdown: return at given real steps (mean [95% CI] over seeds), upscale, s per 10k."""
+    """Markdown: return at given real steps (mean [95% CI] over seeds), upscale, s per 10k real
+    steps, the median seconds per iteration up to the last of ``at``, and the commits that made
+    the runs."""
     head = (
         "| task | algo | seeds | "
-        + " | ".join(f"return @ {a // 1000}k" for a in at)
-        + " | upscale total/real | s per 10k real steps | commits |"
+        + " | ".join(f"return @ {a / 1000:g}k" for a in at)
+        + " | upscale total/real | s per 10k real steps | s per iteration (median) | commits |"
     )
-    lines = [head, "|" + "---|" * (6 + len(at))]
+    lines = [head, "|" + "---|" * (7 + len(at))]
     for (task, algo), rs in group(runs).items():
         grid = np.array(at, dtype=float)
         vals = np.stack([on_grid(r, grid, window) for r in rs])
@@ -180,12 +182,21 @@ def summary_table(
         ]
         up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
         wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
+        per_it = np.median(np.concatenate([iteration_seconds(r, max(at)) for r in rs]))
         lines.append(
             f"| {task} | {algo} | {len(rs)} | "
             + " | ".join(cells)
-            + f" | {up:.2f} | {np.mean(wall):.1f} | {', '.join(sorted({r.commit for r in rs}))} |"
+            + f" | {up:.2f} | {np.mean(wall):.1f} | {per_it:.2f} | "
+            + f"{', '.join(sorted({r.commit for r in rs}))} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def iteration_seconds(run: Run, up_to: float) -> np.ndarray:
+    """Seconds of each iteration that ended at or before ``up_to`` real steps (all if none)."""
+    dt = np.diff(run.col("wall_s"), prepend=0.0)
+    keep = run.col("real_steps") <= up_to
+    return dt[keep] if keep.any() else dt
 
 
 def final_step(runs: list[Run], task: str) -> float:
