@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -262,62 +262,96 @@ def gae(
     return adv, (adv + values[:, :-1]) * mask
 
 
+class StoredTrajectory(NamedTuple):
+    """One real trajectory in D: observations ``[T+1, obs]``, actions as the env received them
+    ``[T, act]``, the simulator's rewards ``[T]`` and whether ``s_T`` is terminal."""
+
+    obs: np.ndarray
+    acts: np.ndarray
+    rewards: np.ndarray
+    terminated: bool
+
+
 class TransitionDataset:
     """Dataset D of real trajectories kept whole, for fitting dynamics models.
 
     Stores what a second-order model needs: ``(s_{t-1}, a_{t-1}, s_t, a_t, s_{t+1})`` rows for
-    ``t >= 1`` and the first transitions ``(s_0, a_0, s_1)`` separately, plus the initial states.
+    ``t >= 1`` and the first transitions ``(s_0, a_0, s_1)`` separately, plus the initial states;
+    and for learned reward and termination heads the rewards and terminal flags.
     Actions are stored as the environment received them (clipped to the action box).
     """
 
     def __init__(self) -> None:
-        self.trajectories: list[tuple[np.ndarray, np.ndarray]] = []
+        self.trajectories: list[StoredTrajectory] = []
 
     def add(self, trajectories: list[Trajectory], action_low, action_high) -> None:
         for t in trajectories:
             if t.source != "real":
                 raise ValueError("only real trajectories belong in the dataset D")
             acts = np.clip(t.actions, action_low, action_high).astype(np.float32)
-            self.trajectories.append((t.observations.astype(np.float32), acts))
+            self.trajectories.append(
+                StoredTrajectory(
+                    t.observations.astype(np.float32),
+                    acts,
+                    np.asarray(t.rewards, dtype=np.float32),
+                    bool(t.terminated),
+                )
+            )
 
     def __len__(self) -> int:
-        return sum(len(a) for _, a in self.trajectories)
+        return sum(len(t.acts) for t in self.trajectories)
 
     @property
     def n_trajectories(self) -> int:
         return len(self.trajectories)
 
     def initial_states(self) -> np.ndarray:
-        return np.stack([o[0] for o, _ in self.trajectories])
+        return np.stack([t.obs[0] for t in self.trajectories])
 
     def first_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(s_0, a_0, s_1) of every trajectory."""
-        s0 = np.stack([o[0] for o, _ in self.trajectories])
-        a0 = np.stack([a[0] for _, a in self.trajectories])
-        s1 = np.stack([o[1] for o, _ in self.trajectories])
+        s0 = np.stack([t.obs[0] for t in self.trajectories])
+        a0 = np.stack([t.acts[0] for t in self.trajectories])
+        s1 = np.stack([t.obs[1] for t in self.trajectories])
         return s0, a0, s1
 
     def has_second_order(self) -> bool:
         """True when some trajectory has two steps (a row for the second-order model)."""
-        return any(len(a) >= 2 for _, a in self.trajectories)
+        return any(len(t.acts) >= 2 for t in self.trajectories)
 
     def second_order(self) -> tuple[np.ndarray, ...]:
         """(s_t, a_t, s_{t-1}, a_{t-1}, s_{t+1}) for every t >= 1 of every trajectory."""
         parts = [
-            (o[1:-1], a[1:], o[:-2], a[:-1], o[2:]) for o, a in self.trajectories if len(a) >= 2
+            (o[1:-1], a[1:], o[:-2], a[:-1], o[2:]) for o, a, *_ in self.trajectories if len(a) >= 2
         ]
         if not parts:
             raise ValueError("no trajectory has two steps; second-order data is empty")
         return tuple(np.concatenate(col) for col in zip(*parts, strict=True))
 
+    def transitions(self) -> tuple[np.ndarray, ...]:
+        """(s_t, a_t, s_{t+1}, r_t, terminated_t) for every step: ``terminated_t`` is True only
+        at the last step of a trajectory that ended by termination (never at truncation)."""
+        parts = []
+        for o, a, r, term in self.trajectories:
+            done = np.zeros(len(a), dtype=bool)
+            done[-1] = term
+            parts.append((o[:-1], a, o[1:], r, done))
+        return tuple(np.concatenate(col) for col in zip(*parts, strict=True))
+
     def state_dict(self) -> dict:
         return {
-            "observations": [torch.from_numpy(o) for o, _ in self.trajectories],
-            "actions": [torch.from_numpy(a) for _, a in self.trajectories],
+            "observations": [torch.from_numpy(t.obs) for t in self.trajectories],
+            "actions": [torch.from_numpy(t.acts) for t in self.trajectories],
+            "rewards": [torch.from_numpy(t.rewards) for t in self.trajectories],
+            "terminated": torch.tensor([t.terminated for t in self.trajectories]),
         }
 
     def load_state_dict(self, state: dict) -> None:
+        obs, acts = state["observations"], state["actions"]
+        # checkpoints from before learned heads did not keep rewards (NaN: never fitted on)
+        rewards = state.get("rewards") or [torch.full((len(a),), float("nan")) for a in acts]
+        term = state.get("terminated", torch.zeros(len(acts), dtype=torch.bool))
         self.trajectories = [
-            (o.numpy(), a.numpy())
-            for o, a in zip(state["observations"], state["actions"], strict=True)
+            StoredTrajectory(o.numpy(), a.numpy(), r.numpy(), bool(d))
+            for o, a, r, d in zip(obs, acts, rewards, term.tolist(), strict=True)
         ]

@@ -72,8 +72,10 @@ def imagine(
       ``len(members)``, e.g. adapted policies); None acts with ``policy`` itself.
 
     Actions are stored unclipped with their log-probabilities; the model and the reward see them
-    clipped to the action box, as the simulator would. A trajectory stops at its first predicted
-    termination (``task.termination_fn``); later steps are masked out. Trajectories that reach
+    clipped to the action box, as the simulator would. Rewards and terminations come from the
+    task's functions, or from the model's learned heads where it has them
+    (``model.learns_reward`` / ``learns_termination``). A trajectory stops at its first predicted
+    termination; later steps are masked out. Trajectories that reach
     ``horizon`` are truncated (bootstrapped). A trajectory whose state becomes non-finite or
     leaves ``|s| <= state_bound`` has diverged: it is dropped, or with ``drop_diverged=False``
     kept with length 0 and an empty mask (so the batch keeps its member-major layout).
@@ -101,6 +103,11 @@ def imagine(
     idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
     s = starts.to(device)[idx]
     act = _actor(policy, policy_params, groups)
+    # the model's learned heads where it has them (tasks without the function, or forced)
+    # (any object with step/device serves as a model; learned heads are optional)
+    reward_fn = model.reward if getattr(model, "learns_reward", False) else task.reward_fn
+    learned_done = getattr(model, "learns_termination", False)
+    termination_fn = model.terminated if learned_done else task.termination_fn
     step = _stepper(model, members, deterministic, generator)
     low = torch.as_tensor(task.action_low, dtype=torch.float32, device=device)
     high = torch.as_tensor(task.action_high, dtype=torch.float32, device=device)
@@ -129,8 +136,8 @@ def imagine(
                 bad |= (s_next.abs() > bound).any(-1)
             diverged |= alive & bad
             s_next = torch.where(bad[:, None], s, s_next)  # keep the batch finite
-            r = task.reward_fn(s, a_env, s_next)
-            done = task.termination_fn(s_next)
+            r = reward_fn(s, a_env, s_next)
+            done = termination_fn(s_next)
             obs[:, t + 1], acts[:, t], rews[:, t], logps[:, t] = s_next, a, r, logp
             ends = alive & done
             lengths = torch.where(ends, torch.full_like(lengths, t + 1), lengths)

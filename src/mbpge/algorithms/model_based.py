@@ -33,6 +33,9 @@ class ModelBasedAlgorithm(Algorithm):
         # 'auto' precision becomes this machine's choice, kept in the config (and so in
         # config.yaml and the checkpoint: a resumed run keeps its numerics)
         config.bf16 = resolve_bf16(config.bf16, self.device)
+        # a function the task does not have is learned (recorded in the config the same way)
+        config.learn_reward = config.learn_reward or not self.task.has_reward
+        config.learn_termination = config.learn_termination or not self.task.has_termination
         self.model = DynamicsModel(
             self.task.obs_dim,
             self.task.act_dim,

@@ -95,6 +95,15 @@ class DynamicsConfig:
     """Clip predicted next states to the bounds of the task's observation function (Hopper and
     Walker2d observe velocities clipped to [-10, 10]), so imagined states stay where real ones
     can be."""
+    learn_reward: bool = False
+    """Learn a reward head ``r(s_t, a_t, s_{t+1})`` on D (regression) and score imagined steps
+    with it instead of the task's function; always on for a task without a reward function."""
+    learn_termination: bool = False
+    """Learn a termination head on D (a regression on the 0/1 ``terminated`` flag, never on
+    truncation; terminal where it predicts > 0.5); always on for a task without a termination
+    function."""
+    head_hidden: tuple[int, ...] = (200, 200)
+    """Hidden layers of the learned reward and termination heads (each an ensemble of K)."""
     anchored: bool = True
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
     weight_decay: float = 0.0
@@ -112,7 +121,7 @@ class DynamicsConfig:
 
         if self.hidden is None and self.preset not in PRESETS:
             raise bad("preset", f"one of {sorted(PRESETS)}")
-        for name in ("hidden", "first_hidden"):
+        for name in ("hidden", "first_hidden", "head_hidden"):
             h = getattr(self, name)
             if h is not None and not (
                 isinstance(h, tuple | list) and len(h) >= 1 and all(pos_int(x) for x in h)
@@ -135,7 +144,13 @@ class DynamicsConfig:
             raise bad("bf16", "true, false or 'auto'")
         if self.variance not in VARIANCES:
             raise bad("variance", f"one of {VARIANCES}")
-        for name in ("exclude_position_inputs", "anchored", "clip_obs"):
+        for name in (
+            "exclude_position_inputs",
+            "anchored",
+            "clip_obs",
+            "learn_reward",
+            "learn_termination",
+        ):
             if not isinstance(getattr(self, name), bool):
                 raise bad(name, "true or false")
 
@@ -268,6 +283,17 @@ class DynamicsModel(torch.nn.Module):
         self.first = _Head(
             ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device, False
         )
+        # learned reward r(s, a, s') from (s, a, s' - s) (the delta carries dx of positions the
+        # inputs leave out) and termination from s'
+        head = tuple(cfg.head_hidden)
+        self.reward_head = (
+            _Head(ns + act_dim + obs_dim, 1, head, cfg, generator, device, False)
+            if cfg.learn_reward
+            else None
+        )
+        self.termination_head = (
+            _Head(ns, 1, head, cfg, generator, device, False) if cfg.learn_termination else None
+        )
         # (low, high) of the observation function; predictions are clipped to it with clip_obs
         self._bounds = None
         if cfg.clip_obs and obs_bounds is not None:
@@ -338,9 +364,80 @@ class DynamicsModel(torch.nn.Module):
             stats.update({f"model_{k}": v for k, v in main.items()})
             stats.update({f"model_{k}": v for k, v in self.calibration(val).items()})
         # else: every trajectory so far has one step; the second-order model has nothing to learn
+        if self.reward_head is not None or self.termination_head is not None:
+            stats.update(self._fit_heads(train, val, max_steps))
         self.trained = True
         self.last_fit = stats
         return stats
+
+    def _reward_inputs(self, s, a, s_next) -> torch.Tensor:
+        return torch.cat([s[..., self._state_idx], a, s_next - s], -1)
+
+    def _termination_inputs(self, s_next) -> torch.Tensor:
+        return s_next[..., self._state_idx]
+
+    def _fit_heads(self, train, val, max_steps: int | None) -> dict[str, float]:
+        """Fit the learned reward / termination heads on D's transitions (same hold-out split)
+        and score them on the hold-out: reward RMSE against the constant (training mean)
+        predictor; termination precision, recall and F1 at the 0.5 threshold."""
+        tr = self._tensors(train.transitions())
+        va = self._tensors(val.transitions())
+        g, stats = self.generator, {}
+        if self.reward_head is not None:
+            x, xv = self._reward_inputs(*tr[:3]), self._reward_inputs(*va[:3])
+            fit = self.reward_head.fit(
+                x, tr[3][:, None], xv, va[3][:, None], self.config, g, max_steps
+            )
+            with torch.no_grad():
+                err = self.reward(*va[:3]) - va[3]
+            stats.update(
+                {
+                    "model_reward_steps": fit["steps"],
+                    "model_reward_rmse": float(err.pow(2).mean().sqrt()),
+                    "model_reward_rmse_constant": float(
+                        (va[3] - tr[3].mean()).pow(2).mean().sqrt()
+                    ),
+                }
+            )
+        if self.termination_head is not None:
+            x, xv = self._termination_inputs(tr[2]), self._termination_inputs(va[2])
+            y, yv = tr[4][:, None], va[4][:, None]
+            fit = self.termination_head.fit(x, y, xv, yv, self.config, g, max_steps)
+            with torch.no_grad():
+                pred, true = self.terminated(va[2]), va[4] > 0.5
+            tp = float((pred & true).sum())
+            precision = tp / max(float(pred.sum()), 1.0)
+            recall = tp / max(float(true.sum()), 1.0)
+            f1 = 2 * precision * recall / max(precision + recall, 1e-12)
+            stats.update(
+                {
+                    "model_termination_steps": fit["steps"],
+                    "model_termination_precision": precision,
+                    "model_termination_recall": recall,
+                    "model_termination_f1": f1,
+                    "model_termination_positives": float(true.sum()),
+                }
+            )
+        return stats
+
+    # --- learned reward and termination ----------------------------------------------------
+    @property
+    def learns_reward(self) -> bool:
+        return self.reward_head is not None
+
+    @property
+    def learns_termination(self) -> bool:
+        return self.termination_head is not None
+
+    def reward(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        """The learned reward head's ensemble mean for ``[B, ...]`` transitions -> ``[B]``."""
+        x = self._reward_inputs(s, a, s_next)
+        return self.reward_head.predict_delta(x, False, None)[..., 0]
+
+    def terminated(self, s_next: torch.Tensor) -> torch.Tensor:
+        """The learned termination head: True where its ensemble mean exceeds 0.5 -> ``[B]``."""
+        x = self._termination_inputs(s_next)
+        return self.termination_head.predict_delta(x, False, None)[..., 0] > 0.5
 
     # --- prediction ------------------------------------------------------------------------
     def step(
@@ -415,12 +512,20 @@ class DynamicsModel(torch.nn.Module):
                 "n_holdout": int(x.shape[0]),
             }
 
+    def _heads(self) -> dict[str, _Head]:
+        heads = {"reward": self.reward_head, "termination": self.termination_head}
+        return {k: v for k, v in heads.items() if v is not None}
+
     def extra_state(self) -> dict[str, Any]:
         return {
             "config": asdict(self.config),
             "main_optimizer": self.main.optimizer.state_dict(),
             "first_optimizer": self.first.optimizer.state_dict(),
             "n_fits": [self.main.n_fits, self.first.n_fits],
+            "head_optimizers": {
+                name: head.optimizer.state_dict() for name, head in self._heads().items()
+            },
+            "head_fits": {name: head.n_fits for name, head in self._heads().items()},
             "trained": self.trained,
         }
 
@@ -428,4 +533,7 @@ class DynamicsModel(torch.nn.Module):
         self.main.optimizer.load_state_dict(state["main_optimizer"])
         self.first.optimizer.load_state_dict(state["first_optimizer"])
         self.main.n_fits, self.first.n_fits = state["n_fits"]
+        for name, head in self._heads().items():
+            head.optimizer.load_state_dict(state["head_optimizers"][name])
+            head.n_fits = state["head_fits"][name]
         self.trained = bool(state["trained"])

@@ -60,6 +60,8 @@ class Task:
     ``reward_fn(obs, action, next_obs)`` and ``termination_fn(next_obs)`` accept any leading batch
     shape and return arrays of that leading shape (float reward, bool termination), in the array
     library of their inputs. Inputs are validated (type, dtype, last dimension) before any work.
+    A task made from a bare Gymnasium id may lack either function (``has_reward``,
+    ``has_termination`` False): model-based algorithms then learn it from D.
     """
 
     name: str
@@ -68,8 +70,8 @@ class Task:
     act_dim: int
     dt: float
     horizon: int
-    raw_reward_fn: RewardFn = field(repr=False)
-    raw_termination_fn: TerminationFn = field(repr=False)
+    raw_reward_fn: RewardFn | None = field(repr=False)
+    raw_termination_fn: TerminationFn | None = field(repr=False)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     action_low: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     action_high: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
@@ -97,8 +99,21 @@ class Task:
             env.action_space.seed(seed)
         return env
 
+    @property
+    def has_reward(self) -> bool:
+        return self.raw_reward_fn is not None
+
+    @property
+    def has_termination(self) -> bool:
+        return self.raw_termination_fn is not None
+
     def reward_fn(self, obs: Array, action: Array, next_obs: Array) -> Array:
         """Reward of the transition ``obs --action--> next_obs``, batched."""
+        if self.raw_reward_fn is None:
+            raise ValueError(
+                f"task {self.name!r} has no reward function; a model-based algorithm learns it "
+                "(model.learn_reward)"
+            )
         _check_array("obs", obs, self.obs_dim, f"obs_dim of {self.name}")
         _check_array("action", action, self.act_dim, f"act_dim of {self.name}")
         _check_array("next_obs", next_obs, self.obs_dim, f"obs_dim of {self.name}")
@@ -115,6 +130,11 @@ class Task:
 
     def termination_fn(self, next_obs: Array) -> Array:
         """True where ``next_obs`` ends the episode (early termination), batched."""
+        if self.raw_termination_fn is None:
+            raise ValueError(
+                f"task {self.name!r} has no termination function; a model-based algorithm "
+                "learns it (model.learn_termination)"
+            )
         _check_array("next_obs", next_obs, self.obs_dim, f"obs_dim of {self.name}")
         return self.raw_termination_fn(next_obs)
 
@@ -198,15 +218,40 @@ def available_tasks() -> list[str]:
     return sorted({name for name, _ in _REGISTRY})
 
 
-def make_task(name: str, horizon: int = DEFAULT_HORIZON, profile: str = "default") -> Task:
+def make_task(
+    name: str,
+    horizon: int = DEFAULT_HORIZON,
+    profile: str = "default",
+    reward_fn: RewardFn | None = None,
+    termination_fn: TerminationFn | None = None,
+) -> Task:
     """Build the registered task ``name`` with episodes truncated at ``horizon`` steps, in the
-    variant of ``profile`` where the task has one (else its default variant)."""
-    if (name, "default") not in _REGISTRY:
-        raise ValueError(f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}")
+    variant of ``profile`` where the task has one (else its default variant).
+
+    ``name`` may also be any registered Gymnasium id (e.g. ``"InvertedDoublePendulum-v5"``)
+    with continuous observation and action boxes: the task then has the given ``reward_fn`` and
+    ``termination_fn``, and where one is None (the default) a model-based algorithm learns it
+    from the real transitions."""
     if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
     check_profile(profile)
-    spec = _REGISTRY.get((name, profile), _REGISTRY[(name, "default")])
+    if (name, "default") in _REGISTRY:
+        if reward_fn is not None or termination_fn is not None:
+            raise ValueError(
+                f"task {name!r} is registered with its own functions; pass reward_fn and "
+                "termination_fn only with a bare Gymnasium id"
+            )
+        spec = _REGISTRY.get((name, profile), _REGISTRY[(name, "default")])
+    elif isinstance(name, str) and name in gym.registry:
+        for fn, what in ((reward_fn, "reward_fn"), (termination_fn, "termination_fn")):
+            if fn is not None and not callable(fn):
+                raise TypeError(f"{what} must be callable or None (learned), got {fn!r}")
+        spec = TaskSpec(name, reward_fn, termination_fn, {})  # type: ignore[arg-type]
+    else:
+        raise ValueError(
+            f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}, or any "
+            "registered Gymnasium id with Box observation and action spaces"
+        )
     env = gym.make(spec.env_id, **spec.env_kwargs)
     try:
         obs_space, act_space = env.observation_space, env.action_space
