@@ -27,7 +27,7 @@ from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.hardware import resolve_bf16
 from mbpge.tasks import available_tasks, make_task
-from mbpge.tasks.base import PROFILES
+from mbpge.tasks.base import PROFILES, is_task
 
 # CLI names -> (registered algorithm, config overrides that define the variant)
 ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -58,8 +58,11 @@ def resolve_config(
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
     if profile not in PROFILES:
         raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
-    if task is not None and task not in available_tasks():
-        raise ConfigError(f"unknown task {task!r}; allowed: {', '.join(available_tasks())}")
+    if task is not None and not is_task(task):
+        raise ConfigError(
+            f"unknown task {task!r}; allowed: {', '.join(available_tasks())}, or a registered "
+            "Gymnasium id with Box spaces (its reward and termination are then learned)"
+        )
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
     values = dataclasses.asdict(cls.default_config(task, profile))

@@ -218,6 +218,11 @@ def available_tasks() -> list[str]:
     return sorted({name for name, _ in _REGISTRY})
 
 
+def is_task(name: str) -> bool:
+    """True for a registered task name or any registered Gymnasium id (see :func:`make_task`)."""
+    return isinstance(name, str) and ((name, "default") in _REGISTRY or name in gym.registry)
+
+
 def make_task(
     name: str,
     horizon: int = DEFAULT_HORIZON,
