@@ -154,3 +154,23 @@ def test_forced_learning_on_a_task_with_exact_functions():
     assert agent.model.learns_reward and not agent.model.learns_termination
     assert "model_reward_rmse" in agent.history[-1]
     assert "model_termination_f1" not in agent.history[-1]
+
+
+def test_load_with_your_own_functions_takes_the_task(tmp_path):
+    from mbpge.checkpoint import CheckpointError
+
+    def own():
+        return mbpge.make_task(
+            "InvertedDoublePendulum-v5", termination_fn=mbpge.tasks.never_terminates
+        )
+
+    agent = mbpge.MBPGE(own(), tiny_mbpge(), seed=1).learn(200)
+    assert agent.model.learns_reward and not agent.model.learns_termination
+    agent.save(tmp_path / "a.pt")
+    back = mbpge.MBPGE.load(tmp_path / "a.pt", task=own())
+    assert not back.model.learns_termination
+    s = torch.zeros(2, 9)
+    a = torch.zeros(2, 1)
+    torch.testing.assert_close(back.model.reward(s, a, s), agent.model.reward(s, a, s))
+    with pytest.raises(CheckpointError, match="holds an agent for task"):
+        mbpge.MBPGE.load(tmp_path / "a.pt", task=mbpge.make_task("Hopper"))

@@ -356,7 +356,11 @@ class Algorithm:
         atomic_torch_save(self.state_dict(), path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> Algorithm:
+    def load(
+        cls, path: str | os.PathLike, device: str | torch.device = "cpu", task: Task | None = None
+    ) -> Algorithm:
+        """The agent saved at ``path``. Its task is rebuilt by name, or is ``task`` when given
+        (a task with your own reward or termination functions: ``make_task(id, reward_fn=...)``)."""
         state = load_checkpoint(path)
         if state["algo"] != cls.name and cls is not Algorithm:
             raise CheckpointError(
@@ -364,11 +368,17 @@ class Algorithm:
             )
         klass = cls if cls is not Algorithm else ALGORITHMS[state["algo"]]
         config = config_from_dict(klass.config_cls, state["config"])
-        task = make_task(
-            state["task"],
-            horizon=int(state["horizon"]),
-            profile=state.get("task_profile", "default"),  # checkpoints before profiles
-        )
+        if task is None:
+            task = make_task(
+                state["task"],
+                horizon=int(state["horizon"]),
+                profile=state.get("task_profile", "default"),  # checkpoints before profiles
+            )
+        elif task.name != state["task"] or task.horizon != int(state["horizon"]):
+            raise CheckpointError(
+                f"{str(path)!r} holds an agent for task {state['task']!r} with horizon "
+                f"{state['horizon']}, not {task.name!r} with horizon {task.horizon}"
+            )
         agent = klass(task, config, seed=int(state["seed"]), device=device)
         agent.load_state_dict(state)
         return agent
