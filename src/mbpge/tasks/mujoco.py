@@ -140,25 +140,22 @@ def ant_termination(next_obs: Array, z_index: int = 2) -> Array:
     return ~ant_healthy(next_obs, z_index)
 
 
-class _WithoutY:
-    """Mixin for envs that observe ``qpos`` whole: drop y (``obs[1]``) from the observation, as
-    the paper's tasks add only x to the default observation (Appendix A.1)."""
-
-    def _drop_y_from_space(self) -> None:
-        n = self.observation_space.shape[0] - 1
-        self.observation_space = Box(low=-np.inf, high=np.inf, shape=(n,), dtype=np.float64)
-
-    def _get_obs(self):
-        return np.delete(super()._get_obs(), 1)
+def _one_dim_less(space: Box) -> Box:
+    """The observation box once y (``obs[1]``) is left out: the paper's tasks add only x to the
+    default observation (Appendix A.1), Gymnasium's switch adds x and y."""
+    return Box(low=-np.inf, high=np.inf, shape=(space.shape[0] - 1,), dtype=np.float64)
 
 
-class PaperSwimmerEnv(_WithoutY, SwimmerEnv):
+class PaperSwimmerEnv(SwimmerEnv):
     """Swimmer-v5 observing x, the 3 angles and 5 velocities (9 dims; the paper's Swimmer)."""
 
     def __init__(self, **kwargs):
         kwargs.setdefault("exclude_current_positions_from_observation", False)
         super().__init__(**kwargs)
-        self._drop_y_from_space()
+        self.observation_space = _one_dim_less(self.observation_space)
+
+    def _get_obs(self):
+        return np.delete(super()._get_obs(), 1)
 
 
 class PaperAntEnv(AntEnv):
@@ -175,7 +172,7 @@ class PaperAntEnv(AntEnv):
         kwargs.setdefault("healthy_z_range", ANT["z"])
         super().__init__(**kwargs)
         if not include_y:
-            _WithoutY._drop_y_from_space(self)
+            self.observation_space = _one_dim_less(self.observation_space)
 
     def _get_obs(self):
         obs = super()._get_obs()
