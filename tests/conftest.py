@@ -40,6 +40,21 @@ def random_transitions(task, n_steps: int, seed: int):
     return o, a.astype(np.float64), no, r, t
 
 
+def policy_dataset(task, n_steps: int, seed: int = 0, **policy_kwargs):
+    """A dataset D of whole real episodes of a randomly initialised Gaussian policy."""
+    from mbpge.collect import collect_real
+    from mbpge.data import TransitionDataset
+    from mbpge.nets import GaussianPolicy
+
+    env = task.make_env(seed=seed)
+    gen = torch.Generator().manual_seed(seed)
+    pol = GaussianPolicy(task.obs_dim, task.act_dim, generator=gen, **policy_kwargs)
+    trajs = collect_real(env, pol, np.random.default_rng(seed), min_steps=n_steps)
+    D = TransitionDataset()
+    D.add(trajs, task.action_low, task.action_high)
+    return D
+
+
 @pytest.fixture(scope="session")
 def hopper_random_data():
     import mbpge

@@ -8,11 +8,9 @@ import pytest
 import torch
 
 import mbpge
-from mbpge.collect import collect_real
-from mbpge.data import TransitionDataset
+from conftest import policy_dataset
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
-from mbpge.nets import GaussianPolicy
 from test_mbpge import DriftModel, policy_for
 
 
@@ -20,12 +18,7 @@ from test_mbpge import DriftModel, policy_for
 def hopper_dataset():
     """~6k real Hopper transitions of a random Gaussian policy (falls every ~20-40 steps)."""
     task = mbpge.make_task("Hopper")
-    env = task.make_env(seed=0)
-    policy = GaussianPolicy(task.obs_dim, task.act_dim, generator=torch.Generator().manual_seed(0))
-    trajs = collect_real(env, policy, np.random.default_rng(0), min_steps=6000)
-    D = TransitionDataset()
-    D.add(trajs, task.action_low, task.action_high)
-    return task, D
+    return task, policy_dataset(task, 6000)
 
 
 def test_learned_heads_on_hopper_beat_their_baselines(hopper_dataset):

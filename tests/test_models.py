@@ -3,10 +3,8 @@ import pytest
 import torch
 
 import mbpge
-from mbpge.collect import collect_real
-from mbpge.data import TransitionDataset
+from conftest import policy_dataset
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
-from mbpge.nets import GaussianPolicy
 
 
 def linear_problem(seed=0, N=40, d=3, o=2):
@@ -260,14 +258,7 @@ def test_ensemble_bad_input():
 @pytest.fixture(scope="module")
 def hopper_dataset():
     task = mbpge.make_task("Hopper")
-    env = task.make_env(seed=0)
-    pol = GaussianPolicy(
-        12, 3, init_std=0.5, generator=torch.Generator().manual_seed(0), output_scale=0.01
-    )
-    trajs = collect_real(env, pol, np.random.default_rng(0), min_steps=6000)
-    D = TransitionDataset()
-    D.add(trajs, task.action_low, task.action_high)
-    return task, D
+    return task, policy_dataset(task, 6000, init_std=0.5, output_scale=0.01)
 
 
 def test_dynamics_model_beats_no_change_on_hopper(hopper_dataset):
