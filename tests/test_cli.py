@@ -110,6 +110,9 @@ def test_plot_and_tables(tmp_path):
 def test_invalid_configs_fail_before_training(tmp_path, capsys):
     cases = [
         (["--algo", "mbpge", "--set", "alpha=1.5"], "alpha"),
+        (["--algo", "mbpge", "--set", "alpha=2"], "MBPGEConfig.alpha = 2 is invalid"),
+        (["--algo", "ppo", "--set", "target_kl=-1"], "target_kl"),
+        (["--algo", "mbpge", "--set", "model.variance=full"], "variance"),
         (["--algo", "mbpge", "--set", "n_r=0"], "n_r"),
         (["--algo", "mbpge", "--set", "n_r=3", "n_min=5"], "n_min"),
         (["--algo", "ppo", "--set", "bogus=1"], "unknown PPOConfig keys"),

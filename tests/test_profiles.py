@@ -172,3 +172,29 @@ def test_tiny_paper_profile_mbpge_learns(tmp_path):
     assert agent.model.main.ens.variance == "isotropic"
     assert agent.model.state_inputs[0] == 0  # x is a model input
     assert agent.history[-1]["model_first_steps"] >= 1
+
+
+def _field_paths(cfg, prefix=()):
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _field_paths(value, (*prefix, f.name))
+        else:
+            yield (*prefix, f.name)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "trpo", "mbpge", "mbmpo"])
+def test_every_config_field_rejects_a_wrong_value_by_name(algo):
+    """Every field of every config dataclass, nested ones included, has a rule: a value of the
+    wrong kind is a ConfigError that names the field (not a traceback later in training)."""
+    cls = ALGORITHMS[algo]
+    paths = list(_field_paths(cls.config_cls()))
+    assert len(paths) >= 10
+    for path in paths:
+        cfg = cls.config_cls()
+        node = cfg
+        for key in path[:-1]:
+            node = getattr(node, key)
+        setattr(node, path[-1], "bogus")
+        with pytest.raises(ConfigError, match=rf"\.{path[-1]} = 'bogus' is invalid; allowed"):
+            cls.validate_config(cfg)

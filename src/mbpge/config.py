@@ -16,6 +16,9 @@ __all__ = [
     "config_from_dict",
     "positive",
     "positive_int",
+    "boolean",
+    "non_negative",
+    "open_unit_interval",
     "unit_interval",
 ]
 
@@ -36,6 +39,18 @@ def positive_int(x: Any) -> bool:
 
 def positive(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and x > 0
+
+
+def non_negative(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and x >= 0
+
+
+def open_unit_interval(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 < x < 1.0
+
+
+def boolean(x: Any) -> bool:
+    return isinstance(x, bool)
 
 
 def unit_interval(x: Any) -> bool:

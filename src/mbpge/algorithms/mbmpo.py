@@ -45,7 +45,7 @@ from mbpge.algorithms.trpo import (
     natural_step,
 )
 from mbpge.collect import collect_real
-from mbpge.config import check_config, positive_int
+from mbpge.config import check_config, non_negative, positive, positive_int
 from mbpge.data import TrajectoryBatch, gae
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
@@ -82,7 +82,8 @@ MBMPO_RULES = {
     "n_real_trajectories": (positive_int, "an integer >= 1"),
     "meta_steps": (positive_int, "an integer >= 1"),
     "n_imagined": (positive_int, "an integer >= 1"),
-    "inner_lr": (lambda x: isinstance(x, int | float) and x >= 0, "a number >= 0"),
+    "inner_lr": (non_negative, "a number >= 0"),
+    "state_bound_factor": (positive, "a number > 0"),
 }
 
 

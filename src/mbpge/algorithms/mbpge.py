@@ -22,7 +22,14 @@ from mbpge.algorithms.base import (
 from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
 from mbpge.algorithms.ppo import PAPER_PPO, PPO_RULES, PPOConfig, PPOLearner
 from mbpge.collect import collect_real
-from mbpge.config import ConfigError, check_config, positive_int, unit_interval
+from mbpge.config import (
+    ConfigError,
+    boolean,
+    check_config,
+    positive,
+    positive_int,
+    unit_interval,
+)
 from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
@@ -58,7 +65,8 @@ MBPGE_RULES = {
     "n_r": (positive_int, "an integer >= 1"),
     "n_min": (positive_int, "an integer >= 1"),
     "alpha": (unit_interval, "a number in [0, 1]"),
-    "state_bound_factor": (lambda x: isinstance(x, int | float) and x > 0, "a number > 0"),
+    "state_bound_factor": (positive, "a number > 0"),
+    "deterministic_model": (boolean, "true or false"),
 }
 
 

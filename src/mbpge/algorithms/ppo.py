@@ -18,7 +18,7 @@ from mbpge.algorithms.base import (
     PolicyConfig,
     register_algorithm,
 )
-from mbpge.config import check_config, positive, positive_int
+from mbpge.config import boolean, check_config, non_negative, positive, positive_int
 from mbpge.data import Trajectory, TrajectoryBatch
 
 
@@ -62,6 +62,11 @@ PPO_RULES = {
     "minibatch_size": (positive_int, "an integer >= 1"),
     "lr": (positive, "a number > 0"),
     "clip_eps": (positive, "a number > 0"),
+    "value_coef": (non_negative, "a number >= 0"),
+    "entropy_coef": (non_negative, "a number >= 0"),
+    "max_grad_norm": (non_negative, "a number >= 0 (0 disables)"),
+    "normalize_advantages": (boolean, "true or false"),
+    "target_kl": (lambda x: x is None or positive(x), "a number > 0, or null (never stop)"),
 }
 
 

@@ -21,7 +21,14 @@ from mbpge.algorithms.base import (
     PolicyConfig,
     register_algorithm,
 )
-from mbpge.config import check_config, positive, positive_int
+from mbpge.config import (
+    boolean,
+    check_config,
+    non_negative,
+    open_unit_interval,
+    positive,
+    positive_int,
+)
 from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.nets import gaussian_log_prob
 
@@ -47,9 +54,9 @@ TRUST_REGION_RULES = {
     **POLICY_RULES,
     "max_kl": (positive, "a number > 0"),
     "cg_iters": (positive_int, "an integer >= 1"),
-    "cg_damping": (lambda x: isinstance(x, int | float) and x >= 0, "a number >= 0"),
+    "cg_damping": (non_negative, "a number >= 0"),
     "line_search_steps": (positive_int, "an integer >= 1"),
-    "line_search_shrink": (lambda x: 0 < x < 1, "a number in (0, 1)"),
+    "line_search_shrink": (open_unit_interval, "a number in (0, 1)"),
 }
 
 
@@ -75,6 +82,7 @@ TRPO_RULES = {
     "value_lr": (positive, "a number > 0"),
     "value_epochs": (positive_int, "an integer >= 1"),
     "value_minibatch_size": (positive_int, "an integer >= 1"),
+    "normalize_advantages": (boolean, "true or false"),
 }
 
 
