@@ -6,6 +6,7 @@ import yaml
 
 from conftest import TINY_MB
 from mbpge.cli import main
+from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, launch_local, launch_ray, plan
 
 TINY = {"t_min": 128, "hidden": [16], "n_epochs": 1}
@@ -37,6 +38,10 @@ def test_plans():
         plan("figure1", 0, 1000, "/tmp/x")
     with pytest.raises(ValueError, match="alpha"):
         plan("figure1", 1, 1000, "/tmp/x", overrides={"alpha": 2.0})
+    paper, _ = plan("figure1", 1, 1000, "/tmp/x", tasks=("Swimmer",), profile="paper")
+    assert {s.profile for s in paper} == {"paper"} and {s.profile for s in specs} == {"default"}
+    with pytest.raises(ConfigError, match="unknown profile"):
+        plan("figure2", 1, 1000, "/tmp/x", profile="fast")
 
 
 def test_local_pool_equals_sequential_and_skips_finished(tmp_path):
