@@ -148,7 +148,7 @@ def test_clip_obs_keeps_imagined_velocities_in_the_observed_range(clip):
     s[:, 6:] = 9.99
     s[:, 1] = 50.0  # a position: never clipped
     nxt = model.step(s, torch.ones(64, 3), s, torch.ones(64, 3), sample=False)
-    raw = s + model.main.predict_delta(
+    raw = s + model.main.predict_target(
         model._in_main(s, torch.ones(64, 3), s, torch.ones(64, 3)), False, None
     )
     assert (raw[:, 6:].abs() > 10).any()  # untrained: random deltas push some past 10

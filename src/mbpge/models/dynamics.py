@@ -244,7 +244,9 @@ class _Head(torch.nn.Module):
         with torch.no_grad():
             return self.y_norm.inverse(self.ens(self.x_norm(x), members))
 
-    def predict_delta(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
+    def predict_target(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
+        """The head's target in raw units (a state delta, a reward, a 0/1 flag): a draw from the
+        predictive Gaussian when ``sample``, else its mean."""
         xn = self.x_norm(x)
         if sample:
             z = self.ens.sample(xn, generator)
@@ -432,12 +434,12 @@ class DynamicsModel(torch.nn.Module):
     def reward(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         """The learned reward head's ensemble mean for ``[B, ...]`` transitions -> ``[B]``."""
         x = self._reward_inputs(s, a, s_next)
-        return self.reward_head.predict_delta(x, False, None)[..., 0]
+        return self.reward_head.predict_target(x, False, None)[..., 0]
 
     def terminated(self, s_next: torch.Tensor) -> torch.Tensor:
         """The learned termination head: True where its ensemble mean exceeds 0.5 -> ``[B]``."""
         x = self._termination_inputs(s_next)
-        return self.termination_head.predict_delta(x, False, None)[..., 0] > 0.5
+        return self.termination_head.predict_target(x, False, None)[..., 0] > 0.5
 
     # --- prediction ------------------------------------------------------------------------
     def step(
@@ -454,10 +456,10 @@ class DynamicsModel(torch.nn.Module):
         ``sample=False`` returns the mean (MBPGE-Deterministic)."""
         with torch.no_grad():
             if prev_state is None:
-                delta = self.first.predict_delta(self._in_first(state, action), sample, generator)
+                delta = self.first.predict_target(self._in_first(state, action), sample, generator)
             else:
                 x = self._in_main(state, action, prev_state, prev_action)
-                delta = self.main.predict_delta(x, sample, generator)
+                delta = self.main.predict_target(x, sample, generator)
         return self._observe(state + delta)
 
     def _observe(self, next_state: torch.Tensor) -> torch.Tensor:
