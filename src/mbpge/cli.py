@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
-    from mbpge.experiments.analysis import find_runs, plot_curves, rliable_table, summary_table
+    from mbpge.experiments.analysis import find_runs, plot_curves, report
     from mbpge.experiments.launch import launch_local, launch_ray, plan
 
     specs, notes = plan(
@@ -170,7 +170,9 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     runs = find_runs(folders)
     out = Path(args.out)
     png = plot_curves(runs, out / f"{args.experiment}.png")
-    table = summary_table(runs) + "\n" + rliable_table(runs)
+    table = report(
+        runs, at=tuple(a for a in (25_000, 50_000, 100_000) if a < args.steps) + (args.steps,)
+    )
     (out / f"{args.experiment}.md").write_text(table)
     print(table)
     print(f"figure: {png}\ntables: {out / (args.experiment + '.md')}")
@@ -234,7 +236,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from mbpge.experiments.analysis import find_runs, plot_curves, rliable_table, summary_table
+    from mbpge.experiments.analysis import find_runs, plot_curves, report
 
     runs = find_runs(args.runs)
     if not runs:
@@ -243,7 +245,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     at = tuple(args.at)
     if not at or any(a <= 0 for a in at):
         raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
-    table = summary_table(runs, at, args.window) + "\n" + rliable_table(runs, window=args.window)
+    table = report(runs, at, args.window)
     print(table)
     if args.table:
         Path(args.table).write_text(table)

@@ -248,3 +248,120 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
                 f"| {p_imp} |"
             )
     return "\n".join(lines) + "\n"
+
+
+PAPER_UPSCALE = {"Hopper": 10.62, "Swimmer": 4.62, "HalfCheetah": 2.44, "Walker2d": 1.94}
+"""MBPGE's total / real samples at 4e5 real steps, as printed in the paper's text on Fig. 1e."""
+
+
+def steps_to_reach(grid: np.ndarray, curve: np.ndarray, target: float) -> float:
+    """First grid point where ``curve`` is at least ``target``; inf if it never is."""
+    hit = np.flatnonzero(curve >= target)
+    return float(grid[hit[0]]) if hit.size else np.inf
+
+
+def efficiency_ratio(
+    grid: np.ndarray, base: np.ndarray, other: np.ndarray
+) -> tuple[float, float, float, float]:
+    """(R*, baseline steps to R*, other's steps to R*, ratio) from per-seed curves on ``grid``
+    (rows are seeds): R* is the baseline's mean return at the grid's end, and a method's steps
+    are where its mean curve first reaches R* (within the grid: the budget is the same). The
+    ratio is 0 when ``other`` never reaches R*."""
+    with warnings.catch_warnings():  # grid points before a run's first iteration are NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        b, o = np.nanmean(base, axis=0), np.nanmean(other, axis=0)
+    target = float(b[-1])
+    n_base, n_other = steps_to_reach(grid, b, target), steps_to_reach(grid, o, target)
+    return target, n_base, n_other, (n_base / n_other if np.isfinite(n_other) else 0.0)
+
+
+def sample_efficiency_table(
+    runs: list[Run],
+    at: float = 100_000,
+    baseline: str = "ppo",
+    window: int = 10,
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> str:
+    """Markdown: per task and method, the real steps ``baseline`` needs to reach its own return
+    at ``at`` divided by the real steps the method needs to reach it, with a 95% percentile
+    bootstrap interval (seeds of both methods resampled; a resample where the method never
+    reaches the target counts as ratio 0, and the share of resamples that reach it is given)."""
+    rng = np.random.default_rng(seed)
+    groups = group(runs)
+    grid = np.linspace(0.0, at, 401)
+    lines = [
+        f"| task | algo | seeds (algo/{baseline}) | {baseline} return @ {at / 1000:g}k "
+        f"| {baseline} steps to it | algo steps to it | ratio [95% CI] | resamples reaching it |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (task, algo), rs in groups.items():
+        base = groups.get((task, baseline))
+        if algo == baseline or not base or min(r.col("real_steps")[-1] for r in base) < at:
+            continue  # no baseline, or it has not reached ``at``: no target
+        b = np.stack([on_grid(r, grid, window) for r in base])
+        o = np.stack([on_grid(r, grid, window) for r in rs])
+        target, n_base, n_other, ratio = efficiency_ratio(grid, b, o)
+        boots = np.array(
+            [
+                efficiency_ratio(
+                    grid,
+                    b[rng.integers(0, len(b), len(b))],
+                    o[rng.integers(0, len(o), len(o))],
+                )[3]
+                for _ in range(n_boot)
+            ]
+        )
+        lo, hi = np.percentile(boots, [2.5, 97.5])
+        other = f"{n_other:,.0f}" if np.isfinite(n_other) else f"not reached by {at:,.0f}"
+        point = f"{ratio:.2f}" if np.isfinite(n_other) else f"< {n_base / at:.2f}"
+        lines.append(
+            f"| {task} | {algo} | {len(rs)}/{len(base)} | {target:.0f} | {n_base:,.0f} | {other} "
+            f"| {point} [{lo:.2f}, {hi:.2f}] | {np.mean(boots > 0):.0%} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def upscale_table(runs: list[Run], at: float = 100_000) -> str:
+    """Markdown: total (real + fictitious) / real samples of the MBPGE variants at ``at`` real
+    steps (mean [95% bootstrap CI] over seeds) next to the paper's Fig. 1e factor at 4e5."""
+    lines = [
+        f"| task | algo | seeds | upscale @ {at / 1000:g}k | paper @ 400k (Fig. 1e) |",
+        "|---|---|---|---|---|",
+    ]
+    for (task, algo), rs in group(runs).items():
+        if not algo.startswith("mbpge"):
+            continue
+        ups = [
+            np.interp(at, r.col("real_steps"), r.col("total_steps")) / at
+            for r in rs
+            if r.col("real_steps")[-1] >= at
+        ]
+        if not ups:
+            continue
+        mean, lo, hi = bootstrap_band(np.array(ups)[:, None])
+        paper = f"{PAPER_UPSCALE[task]:.2f}" if task in PAPER_UPSCALE else "n/a"
+        lines.append(
+            f"| {task} | {algo} | {len(ups)} | {mean[0]:.2f} [{lo[0]:.2f}, {hi[0]:.2f}] | {paper} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def report(
+    runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
+) -> str:
+    """Every table of a set of runs, in one markdown text: returns, sample efficiency against
+    PPO and upscale at the last of ``at``, and rliable's final-return statistics."""
+    last = max(at)
+    return "\n".join(
+        [
+            "## Return, upscale and cost\n",
+            summary_table(runs, at, window),
+            f"## Sample efficiency against PPO (at {last / 1000:g}k real steps)\n",
+            sample_efficiency_table(runs, last, window=window),
+            f"## Upscale (Fig. 1e) at {last / 1000:g}k real steps\n",
+            upscale_table(runs, last),
+            "## Final return (rliable)\n",
+            rliable_table(runs, window=window),
+        ]
+    )

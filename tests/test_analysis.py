@@ -1,0 +1,74 @@
+"""The tables of experiments.analysis against curves whose answers are known by hand."""
+
+from pathlib import Path
+
+import numpy as np
+
+from mbpge.experiments.analysis import (
+    Run,
+    efficiency_ratio,
+    report,
+    sample_efficiency_table,
+    steps_to_reach,
+    upscale_table,
+)
+
+
+def linear_run(algo: str, seed: int, slope: float, upscale: float = 1.0, task: str = "Hopper"):
+    """A run with one episode per 1k-step iteration whose return is ``slope * real steps``."""
+    steps = np.arange(1_000, 101_000, 1_000, dtype=float)
+    cols = {
+        "real_steps": steps,
+        "total_steps": upscale * steps,
+        "return_real_mean": slope * steps,
+        "n_real": np.ones_like(steps),
+        "wall_s": steps / 1_000,
+    }
+    return Run(Path(f"{task}/{algo}/seed{seed}"), task, algo, seed, cols)
+
+
+def test_steps_to_reach_is_the_first_crossing():
+    grid = np.array([0.0, 10.0, 20.0, 30.0])
+    assert steps_to_reach(grid, np.array([0.0, 5.0, 3.0, 9.0]), 4.0) == 10.0
+    assert steps_to_reach(grid, np.array([0.0, 1.0, 2.0, 3.0]), 4.0) == np.inf
+
+
+def test_efficiency_ratio_of_a_method_twice_as_fast_is_two():
+    grid = np.linspace(0.0, 100.0, 101)
+    base, fast = grid[None, :] / 100.0, grid[None, :] / 50.0  # reaches 1 at 100 and at 50
+    target, n_base, n_fast, ratio = efficiency_ratio(grid, base, fast)
+    assert (target, n_base, n_fast, ratio) == (1.0, 100.0, 50.0, 2.0)
+    assert efficiency_ratio(grid, base, grid[None, :] / 200.0)[3] == 0.0  # never reaches it
+
+
+def test_sample_efficiency_table_gives_the_hand_computed_ratio():
+    # PPO's seeds reach 100 and 110 at 100k (target 105); MBPGE's mean curve (slope 2e-3)
+    # reaches 105 at 52.5k; PPO's mean curve (slope 1.05e-3) at 100k: ratio 100/52.5 = 1.90
+    runs = [linear_run("ppo", 0, 1.0e-3), linear_run("ppo", 1, 1.1e-3)]
+    runs += [linear_run("mbpge", 0, 1.9e-3), linear_run("mbpge", 1, 2.1e-3)]
+    runs += [linear_run("trpo", 0, 0.5e-3)]
+    table = sample_efficiency_table(runs, at=100_000, window=1, n_boot=200)
+    row = next(line for line in table.splitlines() if "| mbpge |" in line)
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[:6] == ["Hopper", "mbpge", "2/2", "105", "100,000", "52,500"]
+    assert cells[6].startswith("1.90 [")
+    lo, hi = (float(v) for v in cells[6].split("[")[1].rstrip("]").split(","))
+    assert 1.7 < lo <= 1.90 <= hi < 2.2
+    assert cells[7] == "100%"
+    trpo = next(line for line in table.splitlines() if "| trpo |" in line)
+    assert "not reached by 100,000" in trpo and "| 0% |" in trpo
+
+
+def test_upscale_table_reads_total_over_real_and_the_papers_factor():
+    runs = [linear_run("mbpge", s, 1e-3, upscale=u) for s, u in enumerate((3.0, 5.0))]
+    runs.append(linear_run("ppo", 0, 1e-3))
+    table = upscale_table(runs, at=100_000)
+    assert "| Hopper | mbpge | 2 | 4.00 [3.00, 5.00] | 10.62 |" in table
+    assert "ppo" not in table  # only the model-based enrichment has an upscale
+
+
+def test_report_has_every_table():
+    runs = [linear_run("ppo", s, 1e-3) for s in range(2)] + [linear_run("mbpge", 0, 2e-3)]
+    text = report(runs, at=(50_000, 100_000), window=1)
+    for title in ("Return, upscale and cost", "Sample efficiency", "Upscale", "rliable"):
+        assert title in text
