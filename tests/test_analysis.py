@@ -6,6 +6,7 @@ import numpy as np
 
 from mbpge.experiments.analysis import (
     Run,
+    diagnostics_table,
     efficiency_ratio,
     report,
     sample_efficiency_table,
@@ -72,3 +73,23 @@ def test_report_has_every_table():
     text = report(runs, at=(50_000, 100_000), window=1)
     for title in ("Return, upscale and cost", "Sample efficiency", "Upscale", "rliable"):
         assert title in text
+
+
+def test_diagnostics_table_gives_the_first_and_last_quarter_medians():
+    run = linear_run("mbpge", 0, 1e-3)
+    n = len(run.col("real_steps"))  # 100 iterations: quarters of 25
+    ramp = np.repeat([0.2, 0.4, 0.6, 0.8], n // 4)
+    run.columns.update(
+        return_ratio=ramp,
+        n_fict_k=np.repeat([2.0, 4.0, 6.0, 14.0], n // 4),
+        n_real_k=np.ones(n),
+        model_rmse_normalized=1 - ramp,
+        model_coverage_1sigma=np.full(n, 0.68),
+        model_coverage_2sigma=np.full(n, np.nan),  # not logged: no value, no crash
+    )
+    table = diagnostics_table([run, linear_run("ppo", 0, 1e-3)])
+    assert (
+        "| Hopper | mbpge | 1 | 0.20 / 0.80 | 2.00 / 14.00 | 0.80 / 0.20 | 0.68 / 0.68 "
+        "| n/a / n/a |" in table
+    )
+    assert "| ppo |" not in table  # model-free runs log no eq. 16 ratio

@@ -347,6 +347,44 @@ def upscale_table(runs: list[Run], at: float = 100_000) -> str:
     return "\n".join(lines) + "\n"
 
 
+def diagnostics_table(runs: list[Run]) -> str:
+    """Markdown: what the logs of the model-based enrichment say, per task and method, over the
+    first and the last quarter of each run's iterations (median over iterations and seeds):
+    the eq. 16 return ratio, the fictitious trajectories per real one, and the model's held-out
+    normalised RMSE and 1/2-sigma coverage (nominal 0.68 / 0.95)."""
+    cols = {
+        "return ratio (eq. 16)": "return_ratio",
+        "n_fict / n_real": None,
+        "model RMSE (normalised)": "model_rmse_normalized",
+        "coverage 1 sigma": "model_coverage_1sigma",
+        "coverage 2 sigma": "model_coverage_2sigma",
+    }
+    lines = [
+        "| task | algo | seeds | " + " | ".join(f"{c} first / last quarter" for c in cols) + " |",
+        "|" + "---|" * (3 + len(cols)),
+    ]
+    for (task, algo), rs in group(runs).items():
+        if not all("return_ratio" in r.columns for r in rs):
+            continue
+        cells = []
+        for name in cols.values():
+            parts = []
+            for quarter in (0, 3):
+                vals = []
+                for r in rs:
+                    v = (
+                        r.col("n_fict_k") / r.col("n_real_k").clip(min=1)
+                        if name is None
+                        else r.col(name)
+                    )
+                    q = np.array_split(v, 4)[quarter]
+                    vals.extend(q[np.isfinite(q)])
+                parts.append(f"{np.median(vals):.2f}" if vals else "n/a")
+            cells.append(" / ".join(parts))
+        lines.append(f"| {task} | {algo} | {len(rs)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def report(
     runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
 ) -> str:
@@ -361,6 +399,8 @@ def report(
             sample_efficiency_table(runs, last, window=window),
             f"## Upscale (Fig. 1e) at {last / 1000:g}k real steps\n",
             upscale_table(runs, last),
+            "## The model-based runs' logs: eq. 16 ratio, enrichment, model calibration\n",
+            diagnostics_table(runs),
             "## Final return (rliable)\n",
             rliable_table(runs, window=window),
         ]
