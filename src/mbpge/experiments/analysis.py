@@ -122,10 +122,14 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
     color = {a: f"C{i}" for i, a in enumerate(sorted({a for _, a in groups}))}  # same in panels
     # Fig. 1e: MBPGE's real vs total samples (MB-MPO's imagined counts dwarf it: see the table)
     enriched = [r for r in runs if r.algo.startswith("mbpge") and "upscale" in r.columns]
-    has_total = bool(enriched)
-    n_panels = len(tasks) + int(has_total)
-    fig, axes = plt.subplots(1, n_panels, figsize=(5.2 * n_panels, 4), squeeze=False)
-    for ax, task in zip(axes[0], tasks, strict=False):
+    n_panels = len(tasks) + int(bool(enriched))
+    n_cols = min(n_panels, 3)
+    n_rows = -(-n_panels // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(5.2 * n_cols, 4 * n_rows), squeeze=False)
+    axes = list(axes.flat)
+    for ax in axes[n_panels:]:
+        ax.set_visible(False)
+    for ax, task in zip(axes, tasks, strict=False):
         for (t, algo), rs in groups.items():
             if t != task:
                 continue
@@ -135,17 +139,27 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
             ax.fill_between(grid, lo, hi, color=color[algo], alpha=0.25)
         ax.set(title=task, xlabel="real environment steps", ylabel=f"return (last {window} ep.)")
         ax.grid(alpha=0.3)
-        ax.legend()
-    if has_total:
-        ax = axes[0][-1]
+        ax.legend(fontsize=8)
+    if enriched:
+        # tasks told apart by colour, the enrichment variants by line style
+        ax = axes[n_panels - 1]
+        task_color = {t: f"C{i}" for i, t in enumerate(sorted({r.task for r in enriched}))}
+        variants = sorted({r.algo for r in enriched})
+        styles = dict(zip(variants, ("-", "--", ":", "-."), strict=False))
         for (task, algo), rs in group(enriched).items():
             grid = common_grid(rs)
             totals = np.stack(
                 [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
             )
             up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
-            ax.plot(grid, totals.mean(0), color=color[algo], label=f"{task} {algo} (x{up:.2f})")
-        ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k--", lw=0.8, label="real only")
+            ax.plot(
+                grid,
+                totals.mean(0),
+                color=task_color[task],
+                ls=styles.get(algo, "-"),
+                label=f"{task} {algo} (x{up:.2f})",
+            )
+        ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k", lw=0.8, label="real only")
         ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
