@@ -185,3 +185,30 @@ def test_crafted_checkpoint_does_not_run_code(tmp_path):
     with pytest.raises(CheckpointError):
         load_checkpoint(plain)
     assert not marker.exists()
+
+
+def test_finished_run_is_skipped_only_when_it_is_the_run_asked_for(tmp_path):
+    def tiny(steps, *sets):
+        return [
+            "train",
+            "--algo",
+            "ppo",
+            "--steps",
+            str(steps),
+            "--seed",
+            "3",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            "--set",
+            *TINY["ppo"],
+            *sets,
+        ]
+
+    assert main(tiny(300)) == 0
+    folder = tmp_path / "Hopper" / "ppo" / "seed3"
+    before = {f: (folder / f).read_text() for f in ("config.yaml", "progress.csv", "summary.json")}
+    assert main(tiny(300)) == 0  # the same run: skipped, nothing rewritten
+    assert main(tiny(600)) == 2  # more steps than the finished run had: refused
+    assert main(tiny(300, "lr=1e-4")) == 2  # other settings: refused
+    assert {f: (folder / f).read_text() for f in before} == before

@@ -139,6 +139,17 @@ def _truncate_progress(path: Path, iteration: int) -> float:
     return float(keep[-1]["wall_s"]) if keep else 0.0
 
 
+def _stored_meta(folder: Path, meta: dict[str, Any]) -> tuple[dict[str, Any], Any, Any]:
+    """(settings, steps, provenance) of the run recorded in ``folder/config.yaml``, its
+    settings comparable with ``meta`` (folders from before profiles lack two keys)."""
+    stored = yaml.safe_load((folder / "config.yaml").read_text())
+    steps = stored.pop("steps", None)
+    prov = stored.pop("provenance", None)
+    stored.setdefault("profile", "default")
+    stored.setdefault("obs_dim", meta["obs_dim"])
+    return stored, steps, prov
+
+
 def train_run(
     algo: str,
     task: str,
@@ -178,8 +189,6 @@ def train_run(
     task_obj = make_task(task, profile=profile)
     label = label or algo
     folder = run_dir(out, task, label, seed)
-    if (folder / "summary.json").exists():
-        return folder  # finished run: nothing to do
     meta = {
         "algo": algo,
         "label": label,
@@ -192,17 +201,23 @@ def train_run(
         "config": dataclasses.asdict(config),
     }
     meta = json.loads(json.dumps(meta))  # plain YAML types (tuples become lists)
+    if (folder / "summary.json").exists():
+        # finished run: nothing to do, if it is the run that was asked for
+        stored, stored_steps, _ = _stored_meta(folder, meta)
+        if stored != meta or stored_steps != steps:
+            raise ConfigError(
+                f"{folder} holds a finished run with other settings "
+                f"(steps {stored_steps} vs {steps}, or its config.yaml differs); "
+                "choose another --out or --label (nothing was overwritten)"
+            )
+        return folder
     latest = folder / "checkpoints" / "latest.pt"
     progress_csv = folder / "progress.csv"
     resumed_from = None
     if resume:
         if not latest.exists():
             raise ConfigError(f"--resume: no checkpoint at {latest}")
-        stored = yaml.safe_load((folder / "config.yaml").read_text())
-        stored.pop("steps", None)
-        resumed_from = stored.pop("provenance", None)  # a run may resume on another machine
-        stored.setdefault("profile", "default")  # folders made before profiles existed
-        stored.setdefault("obs_dim", meta["obs_dim"])
+        stored, _, resumed_from = _stored_meta(folder, meta)  # may resume on another machine
         if stored != meta:
             raise ConfigError(
                 f"--resume: the resolved config differs from {folder}/config.yaml; "
