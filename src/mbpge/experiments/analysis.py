@@ -63,6 +63,11 @@ def find_runs(paths: list[str | Path]) -> list[Run]:
     return runs
 
 
+def final_upscale(run: Run) -> float:
+    """Total (real + fictitious) over real samples at the run's last iteration (Fig. 1e)."""
+    return float(run.col("total_steps")[-1] / run.col("real_steps")[-1])
+
+
 def episode_curve(run: Run, window: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """(real steps, mean return of the last ``window`` real episodes) after every iteration."""
     steps, means, counts = run.col("real_steps"), run.col("return_real_mean"), run.col("n_real")
@@ -151,7 +156,7 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
             totals = np.stack(
                 [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
             )
-            up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
+            up = np.mean([final_upscale(r) for r in rs])
             ax.plot(
                 grid,
                 totals.mean(0),
@@ -194,7 +199,7 @@ def summary_table(
             else "n/a"
             for m, a, b, c in zip(mean, lo, hi, reached, strict=True)
         ]
-        up = np.mean([r.col("total_steps")[-1] / r.col("real_steps")[-1] for r in rs])
+        up = np.mean([final_upscale(r) for r in rs])
         wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
         per_it = np.median(np.concatenate([iteration_seconds(r, max(at)) for r in rs]))
         lines.append(
