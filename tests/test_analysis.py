@@ -3,11 +3,13 @@
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from mbpge.experiments.analysis import (
     Run,
     diagnostics_table,
     efficiency_ratio,
+    find_runs,
     report,
     sample_efficiency_table,
     steps_to_reach,
@@ -93,3 +95,22 @@ def test_diagnostics_table_gives_the_first_and_last_quarter_medians():
         "| n/a / n/a |" in table
     )
     assert "| ppo |" not in table  # model-free runs log no eq. 16 ratio
+
+
+def write_run(folder: Path, algo: str, label: str, config: dict) -> None:
+    folder.mkdir(parents=True)
+    meta = {"algo": algo, "label": label, "task": "Hopper", "seed": 0, "config": config}
+    (folder / "config.yaml").write_text(yaml.safe_dump(meta))
+    (folder / "progress.csv").write_text("real_steps,return_real_mean\n100,1.0\n")
+
+
+def test_label_by_names_runs_by_their_resolved_config_value(tmp_path):
+    # a default run (label "mbpge", alpha resolved to 1.0) and a --set alpha=0.6 run, as in Fig. 2
+    write_run(tmp_path / "a", "mbpge", "mbpge", {"alpha": 1.0, "model": {"preset": "fast"}})
+    write_run(tmp_path / "b", "mbpge", "mbpge-alpha0.6", {"alpha": 0.6})
+    write_run(tmp_path / "c", "ppo", "ppo", {"ppo": {"lr": 3e-4}})
+    assert [r.algo for r in find_runs([tmp_path])] == ["mbpge", "mbpge-alpha0.6", "ppo"]
+    labels = [r.algo for r in find_runs([tmp_path], label_by="alpha")]
+    assert labels == ["mbpge-alpha1", "mbpge-alpha0.6", "ppo"]  # ppo has no alpha: unchanged
+    nested = [r.algo for r in find_runs([tmp_path], label_by="model.preset")]
+    assert nested == ["mbpge-presetfast", "mbpge-alpha0.6", "ppo"]

@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--table", help="also write a markdown summary table here")
     pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
     pl.add_argument(
+        "--label-by",
+        metavar="KEY",
+        help="label runs by a resolved config value instead of their run label, e.g. alpha "
+        "(mbpge runs become mbpge-alpha1, mbpge-alpha0.8, ...; runs without KEY keep theirs)",
+    )
+    pl.add_argument(
         "--at",
         type=int,
         nargs="+",
@@ -238,7 +244,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 def cmd_plot(args: argparse.Namespace) -> None:
     from mbpge.experiments.analysis import find_runs, plot_curves, report
 
-    runs = find_runs(args.runs)
+    runs = find_runs(args.runs, label_by=args.label_by)
     if not runs:
         raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
     print(f"learning curves: {plot_curves(runs, args.out, args.window)}")

@@ -35,8 +35,14 @@ class Run:
         return self.columns.get(name, np.full(len(self.columns["real_steps"]), np.nan))
 
 
-def find_runs(paths: list[str | Path]) -> list[Run]:
-    """Every run folder (one holding ``config.yaml`` and ``progress.csv``) under ``paths``."""
+def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]:
+    """Every run folder (one holding ``config.yaml`` and ``progress.csv``) under ``paths``.
+
+    ``label_by`` names a resolved config value (dotted, e.g. ``alpha`` or ``model.preset``):
+    runs whose config has it are labelled ``{algo}-{leaf}{value}``, whatever label they were
+    trained under. Figure 2 uses ``alpha``, so that a default-profile ``mbpge`` run shows as
+    the alpha its task resolved to (Hopper 1, Walker2d 0.8) next to the ``--set alpha=X`` runs.
+    """
     folders = set()
     for p in map(Path, paths):
         if (p / "progress.csv").exists():
@@ -54,6 +60,11 @@ def find_runs(paths: list[str | Path]) -> list[Run]:
             json.loads((f / "summary.json").read_text()) if (f / "summary.json").exists() else {}
         )
         label = meta.get("label", meta["algo"])
+        if label_by is not None:
+            value = _config_value(meta.get("config") or {}, label_by)
+            if value is not None:
+                shown = f"{value:g}" if isinstance(value, float) else str(value)
+                label = f"{meta['algo']}-{label_by.rsplit('.', 1)[-1]}{shown}"
         prov = meta.get("provenance") or {}
         commit = str(prov.get("commit", "unrecorded"))
         commit = (commit[:7] if commit != "unrecorded" else commit) + (
@@ -61,6 +72,16 @@ def find_runs(paths: list[str | Path]) -> list[Run]:
         )
         runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary, commit))
     return runs
+
+
+def _config_value(config: dict, dotted: str):
+    """``config['a']['b']`` for ``'a.b'``; None where the run's config has no such key."""
+    value = config
+    for key in dotted.split("."):
+        if not isinstance(value, dict) or key not in value:
+            return None
+        value = value[key]
+    return value
 
 
 def final_upscale(run: Run) -> float:
