@@ -63,8 +63,7 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
         if label_by is not None:
             value = _config_value(meta.get("config") or {}, label_by)
             if value is not None:
-                shown = f"{value:g}" if isinstance(value, float) else str(value)
-                label = f"{meta['algo']}-{label_by.rsplit('.', 1)[-1]}{shown}"
+                label = variant_label(meta["algo"], label_by, value)
         prov = meta.get("provenance") or {}
         commit = str(prov.get("commit", "unrecorded"))
         commit = (commit[:7] if commit != "unrecorded" else commit) + (
@@ -72,6 +71,13 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
         )
         runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary, commit))
     return runs
+
+
+def variant_label(algo: str, key: str, value) -> str:
+    """The label of a run that differs by one config value, e.g. ``mbpge-alpha0.8`` (the labels
+    ``reproduce figure2`` trains under and ``find_runs(label_by=...)`` gives)."""
+    shown = f"{value:g}" if isinstance(value, float) else str(value)
+    return f"{algo}-{key.rsplit('.', 1)[-1]}{shown}"
 
 
 def _config_value(config: dict, dotted: str):

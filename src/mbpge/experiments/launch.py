@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mbpge.config import ConfigError
+from mbpge.experiments.analysis import variant_label
 from mbpge.experiments.runs import ALGO_VARIANTS, resolve_config, train_run
 
 FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")
@@ -83,7 +84,16 @@ def plan(
             for task in tasks:
                 resolve_config("mbpge", o, task, profile=profile)
                 specs += [
-                    RunSpec("mbpge", task, s, steps, out, f"mbpge-alpha{alpha:g}", o, profile)
+                    RunSpec(
+                        "mbpge",
+                        task,
+                        s,
+                        steps,
+                        out,
+                        variant_label("mbpge", "alpha", alpha),
+                        o,
+                        profile,
+                    )
                     for s in range(seeds)
                 ]
     return specs, notes
