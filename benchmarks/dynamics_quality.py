@@ -28,7 +28,7 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
-from mbpge.hardware import describe
+from mbpge.experiments.provenance import measured_on
 from mbpge.models import DynamicsConfig, DynamicsModel
 from mbpge.models.ensemble import VARIANCES
 
@@ -64,6 +64,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results/dynamics_quality.md"))
     args = p.parse_args()
+    stamp = measured_on()  # before any work: the load average is that of other processes
     torch.set_num_threads(1)
     task = mbpge.make_task("Hopper")
     D = make_dataset(task, args.ppo_steps, args.steps, args.seed)
@@ -84,7 +85,7 @@ def main() -> None:
         "RMSE of the next state, normalised per target dimension; 'no change' predicts "
         "s_{t+1} = s_t. A calibrated Gaussian covers 68.3% / 95.4%. NLL per dimension in "
         "normalised target units (lower is better).  ",
-        f"CPU: {describe()}, 1 torch thread (fit s measured while other runs shared the cores).",
+        f"{stamp} (fit s: see the load average)",
         "",
         "| preset | x excluded | bf16 | variance (eq. 15) | epochs | fit s | RMSE (norm.) "
         "| no-change RMSE (norm.) | RMSE raw | NLL/dim | 1-sigma cover | 2-sigma cover |",

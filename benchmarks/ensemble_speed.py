@@ -34,6 +34,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from mbpge.experiments.provenance import measured_on
 from mbpge.models import PRESETS, AnchoredEnsemble
 
 IN, OUT, K, BATCH, PRED_BATCH = 28, 12, 5, 256, 4096
@@ -198,13 +199,15 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads for every implementation")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     g = torch.Generator().manual_seed(0)
     lines = [
         f"# Anchored ensemble speed (K = 5, in 28, out 12, batch 256/member, "
         f"{args.threads} thread{'s' if args.threads > 1 else ''})",
         "",
         f"Command: `python benchmarks/ensemble_speed.py --reps {args.reps} --steps {args.steps}"
-        f"{f' --threads {args.threads}' if args.threads != 1 else ''}`",
+        f"{f' --threads {args.threads}' if args.threads != 1 else ''}`  ",
+        stamp,
         "",
         "Ceiling: one large GEMM ([4096, 1024] x [1024, 1024]) at the same precision and "
         "thread count, timed in the same interleaved loop (median), GFLOP/s given per preset.",

@@ -24,6 +24,7 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
+from mbpge.experiments.provenance import measured_on
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
 
@@ -37,6 +38,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("results/imagine_speed.md"))
     args = p.parse_args()
     torch.set_num_threads(1)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task(args.task)
     agent = mbpge.PPO(task, seed=0).learn(20_000)  # a policy that stays up for a while
     rng = np.random.default_rng(0)
@@ -93,7 +95,8 @@ def main() -> None:
     lines = [
         f"# Imagined vs real steps/s on {args.task} (15 trajectories, horizon 200, K = 5)",
         "",
-        f"Command: `python benchmarks/imagine_speed.py --reps {args.reps}`; one torch thread.",
+        f"Command: `python benchmarks/imagine_speed.py --reps {args.reps}`.  ",
+        stamp,
         "",
         "| source | bf16 | steps/s | steps per call (mean) | vs simulator |",
         "|---|---|---|---|---|",

@@ -35,8 +35,8 @@ import torch
 
 import mbpge
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import git_state
-from mbpge.hardware import describe, resolve_bf16
+from mbpge.experiments.provenance import measured_on
+from mbpge.hardware import resolve_bf16
 
 warnings.filterwarnings("ignore")
 
@@ -45,11 +45,6 @@ PHASES = {
     "mbpge": ("time_collect_s", "time_model_fit_s", "time_imagine_s", "time_update_s"),
     "mbmpo": ("time_collect_s", "time_model_fit_s", "time_meta_s"),
 }
-
-
-def commit() -> str:
-    state = git_state()
-    return state["commit"][:7] + ("-dirty" if state["dirty"] else "")
 
 
 def main() -> None:
@@ -74,8 +69,8 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     dev = args.device
-    hw = describe(dev)
-    print(f"hardware: {hw}; 1 torch thread; commit {commit()}")
+    stamp = measured_on(dev)  # before any work: the load average is that of other processes
+    print(stamp)
     task = mbpge.make_task(args.task)
 
     t0 = time.perf_counter()
@@ -118,8 +113,10 @@ def main() -> None:
         agent.model.fit(agent.dataset, args.pretrain_steps_paper if paper else args.pretrain_steps)
         s = time.perf_counter() - t0
         fit = agent.model.last_fit
-        print(f"{name}: pre-fit {s:.0f} s, hold-out rmse {fit['model_rmse']:.3f} "
-              f"(no-change {fit['model_rmse_no_change']:.3f})")
+        print(
+            f"{name}: pre-fit {s:.0f} s, hold-out rmse {fit['model_rmse']:.3f} "
+            f"(no-change {fit['model_rmse_no_change']:.3f})"
+        )
         if kind == "mbpge":
             agent.n_real, agent.n_fict = 1, 14
 
@@ -139,8 +136,7 @@ def main() -> None:
     lines = [
         f"# Iteration speed, {args.task}",
         "",
-        f"Hardware: {hw}. One torch thread, device `{dev}`. Commit {commit()}, "
-        f"{time.strftime('%Y-%m-%d')}.",
+        f"{stamp} Device `{dev}`.",
         "",
         f"Command: `python benchmarks/iteration_speed.py {' '.join(_argv())}`. Steady state: "
         f"model-based agents start from the PPO policy trained to {args.ppo_steps} steps, with "

@@ -22,7 +22,7 @@ from torch.func import functional_call
 import mbpge
 from mbpge.algorithms import mbmpo as M
 from mbpge.collect import collect_real
-from mbpge.hardware import describe
+from mbpge.experiments.provenance import measured_on
 
 warnings.filterwarnings("ignore")
 
@@ -35,6 +35,7 @@ def main() -> None:
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results/mbmpo_profile.md"))
     args = p.parse_args()
+    stamp = measured_on()  # before any work: the load average is that of other processes
     torch.set_num_threads(1)
     task = mbpge.make_task("Hopper")
     ppo = mbpge.PPO(task, seed=0).learn(args.ppo_steps)
@@ -81,7 +82,7 @@ def main() -> None:
     text = "\n".join([
         "# MB-MPO: one meta step, piece by piece (Hopper, steady state)",
         "",
-        f"Hardware: {describe()}. One torch thread. Command: `python benchmarks/mbmpo_profile.py"
+        f"{stamp} Command: `python benchmarks/mbmpo_profile.py"
         f" --reps {args.reps}`. {cfg.n_imagined} imagined trajectories per member, K = "
         f"{agent.K}, horizon {task.horizon}; the Fisher runs over {states} post-update states. "
         "Medians of the timed meta steps; the pieces are the calls `MBMPO.meta_step` makes, "

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import platform
 import sys
 import time
 import warnings
@@ -37,6 +36,7 @@ import numpy as np
 import torch
 
 import mbpge
+from mbpge.experiments.provenance import measured_on
 
 warnings.filterwarnings("ignore")
 
@@ -219,6 +219,7 @@ def main() -> None:
     if args.match_sb3_kl and args.algo != "trpo":
         p.error("--match-sb3-kl applies to --algo trpo only")
     torch.set_num_threads(1)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task(args.task)
     rows = []
     for seed in args.seeds:
@@ -247,8 +248,7 @@ def main() -> None:
             if args.match_sb3_kl
             else []
         ),
-        f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
-        f"1 torch thread, Python {sys.version.split()[0]}, runs interleaved in one process.",
+        f"{stamp} Python {sys.version.split()[0]}; runs interleaved in one process.",
         "",
         "| lib | seed | real steps | wall s | s per 10k steps | train return (last iter) "
         f"| eval return ({EVAL_EPISODES} det. episodes) |",

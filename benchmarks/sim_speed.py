@@ -1,8 +1,9 @@
 """Simulator steps/s per task with a random policy (single env, as the algorithms use it).
 
-Run: .venv/bin/python benchmarks/sim_speed.py [--steps 5000]
-Prints a markdown table: raw env.step throughput, and throughput including reward_fn and
-termination_fn on the same transitions batched afterwards (their cost per transition).
+Run: python benchmarks/sim_speed.py [--steps 5000]
+Prints and writes (``--out``, default results/sim_speed.md) a markdown table: raw env.step
+throughput, and the throughput of reward_fn and termination_fn on the same transitions batched
+afterwards (their cost per transition).
 """
 
 from __future__ import annotations
@@ -10,10 +11,12 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 import mbpge
+from mbpge.experiments.provenance import measured_on
 
 warnings.filterwarnings("ignore")
 
@@ -46,15 +49,26 @@ def measure(name: str, steps: int, seed: int = 0) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--out", type=Path, default=Path("results/sim_speed.md"))
     args = parser.parse_args()
-    print(
+    stamp = measured_on()  # before any work: the load average is that of other processes
+    lines = [
+        "# Simulator speed (single env, random actions)",
+        "",
+        f"Command: `python benchmarks/sim_speed.py --steps {args.steps}`  ",
+        stamp,
+        "",
         "| task | env steps/s (random actions, incl. resets) "
-        "| reward+termination fn, transitions/s (batches of 1000) |"
-    )
-    print("|---|---|---|")
+        "| reward+termination fn, transitions/s (batches of 1000) |",
+        "|---|---|---|",
+    ]
+    print("\n".join(lines), flush=True)
     for name in ["Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant"]:
         sim, fn = measure(name, args.steps)
-        print(f"| {name} | {sim:,.0f} | {fn:,.0f} |")
+        lines.append(f"| {name} | {sim:,.0f} | {fn:,.0f} |")
+        print(lines[-1], flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ import torch
 
 import mbpge
 from mbpge.data import Trajectory
+from mbpge.experiments.provenance import measured_on
 
 VARIANTS = ("episodes", "cut2048", "adam_eps", "matched_kl", "matched_kl_eps", "sb3_like")
 
@@ -175,6 +176,7 @@ def main() -> None:
         help="only summarise earlier runs' CSVs (this script's or ppo_vs_sb3.py's) and exit",
     )
     args = p.parse_args()
+    stamp = measured_on()  # before any work: the load average is that of other processes
     if args.combine:
         rows, labels = [], []
         for item in args.combine:
@@ -206,7 +208,8 @@ def main() -> None:
         "# TRPO ablation on Hopper (orthogonal init, 100k real steps)",
         "",
         f"Command: `python benchmarks/trpo_ablation.py --variants {' '.join(args.variants)} "
-        f"--seeds {' '.join(map(str, args.seeds))} --steps {args.steps}`",
+        f"--seeds {' '.join(map(str, args.seeds))} --steps {args.steps}`  ",
+        stamp,
         "",
         *summary(rows, args.variants),
     ]

@@ -25,6 +25,7 @@ import torch
 import mbpge
 from mbpge.algorithms.trpo import gaussian_kl
 from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.experiments.provenance import measured_on
 
 POLICY = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2", "action_net"]
 VALUE = ["mlp_extractor.value_net.0", "mlp_extractor.value_net.2", "value_net"]
@@ -97,6 +98,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results/trpo_step_vs_sb3.md"))
     args = p.parse_args()
+    stamp = measured_on()  # before any work: the load average is that of other processes
     torch.set_num_threads(1)
     task = mbpge.make_task("Hopper")
     snap = sb3_one_update(task, args.seed)
@@ -106,7 +108,8 @@ def main() -> None:
     lines = [
         "# One TRPO update: mbpge vs sb3-contrib, same weights, same 2048-step Hopper batch",
         "",
-        f"Command: `python benchmarks/trpo_step_vs_sb3.py --seed {args.seed}`",
+        f"Command: `python benchmarks/trpo_step_vs_sb3.py --seed {args.seed}`  ",
+        stamp,
         "",
     ]
     settings = {

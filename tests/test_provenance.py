@@ -2,8 +2,10 @@ import shutil
 import subprocess
 
 import pytest
+import torch
 
-from mbpge.experiments.provenance import git_state, provenance
+from mbpge.experiments.provenance import git_state, measured_on, provenance
+from mbpge.hardware import describe
 
 
 @pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
@@ -29,3 +31,13 @@ def test_git_state_names_commit_and_changed_files(tmp_path):
 def test_provenance_fields():
     p = provenance("cpu")
     assert {"commit", "dirty", "versions", "hardware", "device", "threads"} <= set(p)
+
+
+def test_measured_on_names_hardware_threads_and_commit():
+    line = measured_on("cpu")
+    state = git_state()
+    assert describe("cpu") in line
+    assert f"{torch.get_num_threads()} torch thread(s)" in line
+    sha = state["commit"][:7] + ("-dirty" if state["dirty"] else "")
+    assert f"commit {sha};" in line
+    assert "load average " in line
