@@ -5,10 +5,11 @@ all of D or its hold-out split (which grow with |D|).
 Data: Hopper trajectories from a PPO policy trained for ``--ppo-steps`` real steps (episodes
 of a learning agent's length, so |D| / trajectories is realistic), up to the largest
 ``--sizes``. For each size, a fresh model with the task's default MBPGE model config is fitted
-once (capped at ``--first-steps``, to start from trained weights), then ``--reps`` ordinary
-refits are timed: each is the call ``MBPGE`` makes every iteration, ``model.fit(D)``. The
-pieces come from one more refit under cProfile (cumulative time of the named functions;
-profiling adds a little overhead, so the pieces are shown as shares of that profiled refit).
+once (capped at ``--first-steps``, to start from trained weights). Then ``--reps`` ordinary
+refits are timed per size, the sizes taking turns (one refit each per round); each is the call
+``MBPGE`` makes every iteration, ``model.fit(D)``. The pieces come from one more refit under
+cProfile (cumulative time of the named functions; profiling adds a little overhead, so the
+pieces are shown as shares of that profiled refit).
 
 Run: python benchmarks/refit_cost.py [--sizes 25000 100000 200000 400000] [--reps 3]
 Writes results/refit_cost.md.
@@ -86,7 +87,7 @@ def main() -> None:
     lengths = np.cumsum([len(t) for t in trajs])
     print(f"{stamp}\ncollected {lengths[-1]} transitions in {len(trajs)} episodes", flush=True)
 
-    rows = []
+    setups = []  # (D, model) per size, each model fitted once from scratch
     for n in args.sizes:
         D = TransitionDataset()
         D.add(trajs[: int(np.searchsorted(lengths, n)) + 1], task.action_low, task.action_high)
@@ -99,11 +100,16 @@ def main() -> None:
             obs_bounds=(task.obs_low, task.obs_high),
         )
         model.fit(D, max_steps=args.first_steps)
-        times = []
-        for _ in range(args.reps):
+        setups.append((D, model))
+    # sizes take turns, one refit each per round, so that machine noise hits them alike
+    times: list[list[float]] = [[] for _ in setups]
+    for _ in range(args.reps):
+        for (D, model), ts in zip(setups, times, strict=True):
             t0 = time.perf_counter()
             model.fit(D)
-            times.append(time.perf_counter() - t0)
+            ts.append(time.perf_counter() - t0)
+    rows = []
+    for (D, model), ts in zip(setups, times, strict=True):
         prof = cProfile.Profile()
         prof.enable()
         model.fit(D)
@@ -113,7 +119,7 @@ def main() -> None:
         shares = {label: cumulative(stats, f, fn) / whole for label, f, fn in PIECES}
         # the trainer's own time includes its hold-out passes and shuffles: report them apart
         shares[PIECES[0][0]] -= shares[PIECES[1][0]] + shares[PIECES[-1][0]]
-        rows.append((len(D), D.n_trajectories, statistics.median(times), shares))
+        rows.append((len(D), D.n_trajectories, statistics.median(ts), shares))
         print(f"|D| = {len(D)}: refit {rows[-1][2]:.2f} s", flush=True)
 
     base = rows[0][2]
@@ -126,7 +132,7 @@ def main() -> None:
         f"Model: preset {cfg.preset}, K = {cfg.ensemble_size}, bf16 {cfg.bf16}, refits capped "
         f"at {cfg.max_steps} gradient steps per ensemble (main and f0), every "
         f"{cfg.holdout_every}th trajectory held out. Refit s: median of {args.reps} timed refits;"
-        " the pieces are shares of one profiled refit.",
+        " sizes interleaved; the pieces are shares of one more, profiled refit.",
         "",
         "| real transitions in D | trajectories | refit s | x smallest D | "
         + " | ".join(label for label, _, _ in PIECES)
