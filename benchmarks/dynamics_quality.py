@@ -28,7 +28,7 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.models import DynamicsConfig, DynamicsModel
 from mbpge.models.ensemble import VARIANCES
 
@@ -116,10 +116,7 @@ def main() -> None:
                 f"{c['coverage_2sigma']:.3f} |"
             )
             print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(lines, args.out)
 
 
 if __name__ == "__main__":

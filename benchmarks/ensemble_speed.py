@@ -34,7 +34,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.models import PRESETS, AnchoredEnsemble
 
 IN, OUT, K, BATCH, PRED_BATCH = 28, 12, 5, 256, 4096
@@ -245,10 +245,7 @@ def main() -> None:
             )
             print(lines[-1], flush=True)
     lines += ["", "GEMM ceilings measured: " + "; ".join(ceilings) + "."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(lines, args.out)
 
 
 if __name__ == "__main__":

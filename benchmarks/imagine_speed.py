@@ -24,7 +24,7 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
 
@@ -103,10 +103,7 @@ def main() -> None:
     ]
     for name, bf16, rate, n in rows:
         lines.append(f"| {name} | {bf16} | {rate:,.0f} | {n:.0f} | {rate / sim_rate:.2f}x |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(lines, args.out)
 
 
 if __name__ == "__main__":

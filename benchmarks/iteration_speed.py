@@ -35,7 +35,7 @@ import torch
 
 import mbpge
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.hardware import resolve_bf16
 
 warnings.filterwarnings("ignore")
@@ -162,10 +162,7 @@ def main() -> None:
             f"| {name} | {s:.2f} | {s / ppo_s:.2f} | {split} | "
             f"{'' if np.isnan(samples) else f'{samples:.0f}'} | {steps} |"
         )
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(lines, args.out)
     print(f"wrote {args.out}")
 
 

@@ -22,7 +22,7 @@ from torch.func import functional_call
 import mbpge
 from mbpge.algorithms import mbmpo as M
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 
 warnings.filterwarnings("ignore")
 
@@ -79,7 +79,7 @@ def main() -> None:
               theta, (obs,))
         timed("whole meta step (incl. line search)", agent.meta_step)
     rows = [f"| {k} | {statistics.median(v):.3f} |" for k, v in times.items()]
-    text = "\n".join([
+    write_report([
         "# MB-MPO: one meta step, piece by piece (Hopper, steady state)",
         "",
         f"{stamp} Command: `python benchmarks/mbmpo_profile.py"
@@ -91,9 +91,7 @@ def main() -> None:
         "| piece | s |",
         "|---|---|",
         *rows,
-    ]) + "\n"
-    print(text)
-    args.out.write_text(text)
+    ], args.out)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ import torch
 import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.hardware import resolve_bf16
 from mbpge.models import DynamicsModel
 
@@ -145,10 +145,7 @@ def main() -> None:
             + " | ".join(f"{100 * shares[label]:.0f}%" for label, _, _ in PIECES)
             + f" | {100 * (1 - sum(shares.values())):.0f}% |"
         )
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(lines, args.out)
 
 
 if __name__ == "__main__":

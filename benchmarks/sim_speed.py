@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 import mbpge
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 
 warnings.filterwarnings("ignore")
 
@@ -67,8 +67,7 @@ def main() -> None:
         sim, fn = measure(name, args.steps)
         lines.append(f"| {name} | {sim:,.0f} | {fn:,.0f} |")
         print(lines[-1], flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
+    write_report(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ import torch
 import mbpge
 from mbpge.algorithms.trpo import gaussian_kl
 from mbpge.data import Trajectory, TrajectoryBatch, gae
-from mbpge.experiments.provenance import measured_on
+from mbpge.experiments.provenance import measured_on, write_report
 
 POLICY = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2", "action_net"]
 VALUE = ["mlp_extractor.value_net.0", "mlp_extractor.value_net.2", "value_net"]
@@ -175,10 +175,7 @@ def main() -> None:
         "starting CG at "
         "1e-4 * randn and its KL(new || old) in the line search).",
     ]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(lines, args.out)
 
 
 def mean_from(state, obs: torch.Tensor) -> torch.Tensor:

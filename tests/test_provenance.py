@@ -4,7 +4,12 @@ import subprocess
 import pytest
 import torch
 
-from mbpge.experiments.provenance import git_state, measured_on, provenance
+from mbpge.experiments.provenance import (
+    git_state,
+    measured_on,
+    provenance,
+    write_report,
+)
 from mbpge.hardware import describe
 
 
@@ -41,3 +46,10 @@ def test_measured_on_names_hardware_threads_and_commit():
     sha = state["commit"][:7] + ("-dirty" if state["dirty"] else "")
     assert f"commit {sha};" in line
     assert "load average " in line
+
+
+def test_write_report_prints_and_writes_into_new_folders(tmp_path, capsys):
+    out = tmp_path / "a" / "b" / "r.md"
+    text = write_report(["# title", "", "| x |"], out)
+    assert text == "# title\n\n| x |\n" == out.read_text()
+    assert capsys.readouterr().out == text + "\n"

@@ -75,3 +75,12 @@ def measured_on(device: str | torch.device = "cpu") -> str:
         f"Hardware: {describe(device)}; {torch.get_num_threads()} torch thread(s); "
         f"commit {sha}; {time.strftime('%Y-%m-%d')}; load average {load:.1f} at start."
     )
+
+
+def write_report(lines: list[str], out: Path) -> str:
+    """Print a benchmark's markdown report and write it to ``out`` (folders made as needed)."""
+    text = "\n".join(lines) + "\n"
+    print(text)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    return text
