@@ -64,8 +64,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results/dynamics_quality.md"))
     args = p.parse_args()
-    stamp = measured_on()  # before any work: the load average is that of other processes
     torch.set_num_threads(1)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task("Hopper")
     D = make_dataset(task, args.ppo_steps, args.steps, args.seed)
     configs = [

@@ -35,8 +35,8 @@ def main() -> None:
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results/mbmpo_profile.md"))
     args = p.parse_args()
-    stamp = measured_on()  # before any work: the load average is that of other processes
     torch.set_num_threads(1)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task("Hopper")
     ppo = mbpge.PPO(task, seed=0).learn(args.ppo_steps)
     agent = mbpge.MBMPO(task, seed=0)

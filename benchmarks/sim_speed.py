@@ -14,6 +14,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import mbpge
 from mbpge.experiments.provenance import measured_on, write_report
@@ -51,6 +52,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--out", type=Path, default=Path("results/sim_speed.md"))
     args = parser.parse_args()
+    torch.set_num_threads(1)  # as the training runs use it (named in the stamp)
     stamp = measured_on()  # before any work: the load average is that of other processes
     lines = [
         "# Simulator speed (single env, random actions)",

@@ -176,7 +176,6 @@ def main() -> None:
         help="only summarise earlier runs' CSVs (this script's or ppo_vs_sb3.py's) and exit",
     )
     args = p.parse_args()
-    stamp = measured_on()  # before any work: the load average is that of other processes
     if args.combine:
         rows, labels = [], []
         for item in args.combine:
@@ -189,6 +188,7 @@ def main() -> None:
         print("\n".join(summary(rows, labels)))
         return
     torch.set_num_threads(1)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task("Hopper")
     args.out.mkdir(parents=True, exist_ok=True)
     csv_path = args.out / "trpo_ablation.csv"

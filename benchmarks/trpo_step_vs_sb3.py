@@ -98,8 +98,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results/trpo_step_vs_sb3.md"))
     args = p.parse_args()
-    stamp = measured_on()  # before any work: the load average is that of other processes
     torch.set_num_threads(1)
+    stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task("Hopper")
     snap = sb3_one_update(task, args.seed)
     trajs = buffer_to_trajectories(snap)
