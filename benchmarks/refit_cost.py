@@ -38,30 +38,31 @@ from mbpge.models import DynamicsModel
 
 warnings.filterwarnings("ignore")
 
-# (label, file suffix, function name): cumulative times read from the profile
+# (label, file suffix, function name, only when called by): cumulative times from the profile
 PIECES = [
-    ("gradient steps (forward, backward, Adam)", "ensemble.py", "fit"),
-    ("hold-out MSE (GL start + end of fit)", "ensemble.py", "member_mse"),
-    ("calibration on the hold-out", "dynamics.py", "calibration"),
-    ("normaliser mean/std over D", "dynamics.py", "update"),
-    ("assemble inputs from D (concat + tensors)", "dynamics.py", "second_order_data"),
-    ("assemble f0 inputs from D", "dynamics.py", "first_step_data"),
-    ("hold-out split", "dynamics.py", "_split"),
-    ("per-member shuffles (argsort)", "~", "<built-in method torch.argsort>"),
+    ("gradient steps (forward, backward, Adam)", "ensemble.py", "fit", None),
+    ("hold-out MSE (GL start + end of fit)", "ensemble.py", "member_mse", None),
+    ("calibration on the hold-out (incl. its inputs)", "dynamics.py", "calibration", None),
+    ("normaliser mean/std over D", "dynamics.py", "update", None),
+    # calibration assembles the hold-out's inputs again: counted there, not here
+    ("assemble inputs from D (concat + tensors)", "dynamics.py", "second_order_data", "fit"),
+    ("assemble f0 inputs from D", "dynamics.py", "first_step_data", None),
+    ("hold-out split", "dynamics.py", "_split", None),
+    ("per-member shuffles (argsort)", "~", "<built-in method torch.argsort>", None),
 ]
 
 
-def cumulative(stats: pstats.Stats, suffix: str, name: str) -> float:
+def cumulative(stats: pstats.Stats, suffix: str, name: str, caller: str | None = None) -> float:
     """Cumulative seconds of the outermost function ``name`` defined in a file ending in
-    ``suffix`` (dynamics.py has two ``fit``: the model's, which calls each head's)."""
-    return max(
-        (
-            ct
-            for (file, _, func), (_, _, _, ct, _) in stats.stats.items()
-            if func == name and file.endswith(suffix)
-        ),
-        default=0.0,
-    )
+    ``suffix`` (dynamics.py has two ``fit``: the model's, which calls each head's); with
+    ``caller``, only the calls made by functions of that name."""
+    times = []
+    for (file, _, func), (_, _, _, ct, callers) in stats.stats.items():
+        if func == name and file.endswith(suffix):
+            if caller is not None:
+                ct = sum(c[3] for (_, _, f), c in callers.items() if f == caller)
+            times.append(ct)
+    return max(times, default=0.0)
 
 
 def main() -> None:
@@ -116,7 +117,7 @@ def main() -> None:
         prof.disable()
         stats = pstats.Stats(prof)
         whole = cumulative(stats, "dynamics.py", "fit")
-        shares = {label: cumulative(stats, f, fn) / whole for label, f, fn in PIECES}
+        shares = {piece[0]: cumulative(stats, *piece[1:]) / whole for piece in PIECES}
         # the trainer's own time includes its hold-out passes and shuffles: report them apart
         shares[PIECES[0][0]] -= shares[PIECES[1][0]] + shares[PIECES[-1][0]]
         rows.append((len(D), D.n_trajectories, statistics.median(ts), shares))
@@ -135,14 +136,14 @@ def main() -> None:
         " sizes interleaved; the pieces are shares of one more, profiled refit.",
         "",
         "| real transitions in D | trajectories | refit s | x smallest D | "
-        + " | ".join(label for label, _, _ in PIECES)
+        + " | ".join(piece[0] for piece in PIECES)
         + " | the rest |",
         "|---" * (5 + len(PIECES)) + "|",
     ]
     for n, k, s, shares in rows:
         lines.append(
             f"| {n:,} | {k:,} | {s:.2f} | {s / base:.2f} | "
-            + " | ".join(f"{100 * shares[label]:.0f}%" for label, _, _ in PIECES)
+            + " | ".join(f"{100 * shares[piece[0]]:.0f}%" for piece in PIECES)
             + f" | {100 * (1 - sum(shares.values())):.0f}% |"
         )
     write_report(lines, args.out)
