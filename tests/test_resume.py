@@ -15,7 +15,7 @@ import torch
 import mbpge
 from mbpge.algorithms.base import CheckpointError, load_checkpoint
 from mbpge.cli import main
-from mbpge.experiments.runs import save_checkpoint
+from mbpge.experiments.run_folder import RunFolder
 
 TINY = {
     "ppo": ["t_min=256", "hidden=[16]", "n_epochs=2"],
@@ -148,9 +148,10 @@ def test_resume_refuses_other_config_and_rerun_keeps_data(tmp_path):
 
 def test_corrupted_checkpoint_clear_error_previous_survives(tmp_path):
     agent = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=64, hidden=(8,)), seed=0).learn(64)
-    save_checkpoint(agent, tmp_path)
+    folder = RunFolder(tmp_path)
+    folder.save_checkpoint(agent.state_dict())
     agent.learn(200)
-    latest = save_checkpoint(agent, tmp_path)
+    latest = folder.save_checkpoint(agent.state_dict())
     previous = tmp_path / "checkpoints" / "previous.pt"
     good_previous = previous.read_bytes()
     data = latest.read_bytes()

@@ -3,32 +3,73 @@
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 import torch
 
 CHECKPOINT_FORMAT = 1
 
+REQUIRED_KEYS = (
+    "algo",
+    "task",
+    "horizon",
+    "config",
+    "seed",
+    "policy",
+    "value",
+    "real_steps",
+    "total_steps",
+    "iteration",
+    "history",
+    "np_rng",
+    "torch_gen",
+    "env_rng",
+    "env_action_rng",
+    "extra",
+)
+"""What :meth:`Algorithm.state_dict` always writes; a checkpoint lacking one is refused."""
 
-def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
-    """Write ``obj`` to ``path`` via a temp file in the same folder and an atomic rename, so a
-    crash mid-write never leaves a truncated file where the previous checkpoint was."""
+
+def temp_name(path: Path) -> Path:
+    """A temp file beside ``path``, unique per process and call (two writers never share one)."""
+    return path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def write_atomic(
+    path: str | os.PathLike, write: Callable[[IO[bytes]], None], keep_old_as: Path | None = None
+) -> None:
+    """Write ``path`` completely (``write(file)``, flushed and fsynced) under a unique temp name,
+    then rename it into place, so a crash never leaves a torn file where a complete one was.
+    With ``keep_old_as`` the file it replaces is first renamed there. The file gets the
+    user's umask (``0o666 & ~umask``), like any file the user creates."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    tmp = temp_name(path)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
+        if keep_old_as is not None and path.exists():
+            os.replace(path, keep_old_as)
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike, keep_old_as: Path | None = None) -> None:
+    """``torch.save(obj)`` to ``path`` through :func:`write_atomic`."""
+    write_atomic(path, lambda f: torch.save(obj, f), keep_old_as)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    write_atomic(path, lambda f: f.write(text.encode()))
 
 
 class CheckpointError(RuntimeError):
@@ -45,19 +86,22 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises several types for truncated or hostile files
         raise CheckpointError(
-            f"checkpoint {str(path)!r} cannot be read safely ({type(e).__name__}: "
-            f"{str(e).splitlines()[0][:200]}); it is truncated, corrupted or not a checkpoint"
+            f"checkpoint {str(path)!r} cannot be read safely ({type(e).__name__}); it is "
+            "truncated, corrupted or not a checkpoint"
         ) from e
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(
             f"{str(path)!r} is not an mbpge checkpoint (format {CHECKPOINT_FORMAT})"
         )
+    missing = [k for k in REQUIRED_KEYS if k not in state]
+    if missing:
+        raise CheckpointError(f"checkpoint {str(path)!r} is incomplete: it lacks {missing}")
     return state
 
 
-def _rng_state(gen: np.random.Generator) -> dict:
+def rng_state(gen: np.random.Generator) -> dict:
     return gen.bit_generator.state
 
 
-def _set_rng_state(gen: np.random.Generator, state: dict) -> None:
+def set_rng_state(gen: np.random.Generator, state: dict) -> None:
     gen.bit_generator.state = state

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Any
 import torch
 import yaml
 
+from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
@@ -33,14 +33,21 @@ def parse_set(items: list[str]) -> dict[str, Any]:
 
 
 def train_epilog() -> str:
-    """Every config key ``--set`` accepts, per algorithm, with its default and docstring."""
+    """Every config key ``--set`` accepts, per algorithm, with the value a run resolves it to
+    (``--profile default``, a task with known reward and termination) and its docstring."""
     from mbpge.algorithms import ALGORITHMS
     from mbpge.experiments.configdoc import config_help
 
-    parts = ["config keys for --set KEY=VALUE (defaults: the paper's Appendix A.2):"]
+    parts = [
+        "config keys for --set KEY=VALUE, shown with the value a run of --profile default "
+        "resolves them to\n(per-task values such as Walker2d's alpha 0.8, --profile paper and "
+        "your own env's learned heads:\n`mbpge config --algo A --task T --profile P` prints "
+        "the whole resolved config):"
+    ]
     for name, cls in ALGORITHMS.items():
+        resolved = cls.resolve_config(cls.default_config(None, "default"), None, None)
         parts.append(f"\n{name} ({cls.config_cls.__name__}):")
-        parts += config_help(cls.config_cls)
+        parts += config_help(cls.config_cls, default=resolved)
     return "\n".join(parts)
 
 
@@ -50,68 +57,73 @@ PROFILE_HELP = (
 )
 
 
-def add_profile(p: argparse.ArgumentParser) -> None:
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Keeps the epilog's line breaks and shows every option's default."""
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options ``train`` and ``config`` share: what run, on what, with which settings."""
     from mbpge.tasks.base import PROFILES
 
+    p.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
+    p.add_argument("--task", default="Hopper", help="a paper task or a Gymnasium id")
     p.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--config", help="YAML file of config overrides (a mapping)")
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config overrides on top of --config, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper",
+    )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
-    sub = p.add_subparsers(dest="command", required=True)
+def add_train(sub) -> None:
     t = sub.add_parser(
         "train",
         help="train one run into OUT/<task>/<algo>/seed<seed>",
         epilog=train_epilog(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
-    t.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
-    t.add_argument("--task", default="Hopper")
-    add_profile(t)
+    add_run_options(t)
     t.add_argument("--steps", type=int, default=100_000, help="real environment steps")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="runs")
+    t.add_argument("--seed", type=int, default=0, help="the run's seed")
+    t.add_argument("--out", default="runs", help="folder of run folders")
     t.add_argument(
         "--label",
         help="name of the run's folder and curve (OUT/TASK/LABEL/seedN; default: the algo), "
         "e.g. to tell settings of one algo apart",
     )
-    t.add_argument("--config", help="YAML file of config overrides")
-    t.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config overrides, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper",
-    )
-    t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     t.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in its folder from checkpoints/latest.pt",
+        help="continue the run in its folder from its newest readable checkpoint",
     )
     t.add_argument("--checkpoint-every", type=int, default=10, help="iterations per checkpoint")
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument(
         "--threads",
         type=int,
         default=1,
         help="torch intra-op threads (1: runs side by side do not oversubscribe)",
     )
+
+
+def add_analysis(sub) -> None:
     c = sub.add_parser(
-        "config", help="print the fully resolved config a run would get (YAML), without training"
+        "config", help="print the fully resolved config a run would record (YAML), without training"
     )
-    c.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
-    c.add_argument("--task", default="Hopper")
-    add_profile(c)
-    c.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    c.add_argument("--config", help="YAML file of config overrides")
-    c.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
+    add_run_options(c)
     e = sub.add_parser("evaluate", help="evaluate the latest checkpoint of a run folder")
     e.add_argument("run", help="a run folder")
     e.add_argument("--episodes", type=int, default=10)
     e.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
-    pl = sub.add_parser("plot", help="learning curves (mean, 95%% bootstrap band) of run folders")
+    pl = sub.add_parser(
+        "plot",
+        help="learning curves (mean, 95%% bootstrap band) of run folders",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     pl.add_argument("runs", nargs="+", help="run folders or folders that contain them")
     pl.add_argument("--out", default="curves.png", help="PNG to write")
     pl.add_argument("--table", help="also write a markdown summary table here")
@@ -129,7 +141,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=[25_000, 50_000, 100_000],
         help="real steps at which the table gives the return",
     )
-    r = sub.add_parser("reproduce", help="the paper's experiments, multi-seed, then plots")
+
+
+def add_reproduce(sub) -> None:
+    from mbpge.tasks.base import PROFILES
+
+    r = sub.add_parser(
+        "reproduce",
+        help="the paper's experiments, multi-seed, then plots",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     r.add_argument("experiment", choices=["figure1", "figure2"])
     r.add_argument("--seeds", type=int, default=5)
     r.add_argument("--steps", type=int, default=400_000, help="real steps per run (paper: 4e5)")
@@ -139,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="default: Hopper Walker2d HalfCheetah Swimmer (figure1) or Hopper (figure2)",
     )
     r.add_argument("--out", default="runs/reproduce")
-    add_profile(r)
+    r.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
     r.add_argument("--launcher", choices=["local", "ray"], default="local")
     r.add_argument("--workers", type=int, default=1, help="local launcher: parallel processes")
     r.add_argument("--address", help="ray launcher: cluster address, e.g. auto")
@@ -150,6 +171,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="config overrides applied to every run",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
+    sub = p.add_subparsers(dest="command", required=True)
+    add_train(sub)
+    add_analysis(sub)
+    add_reproduce(sub)
     return p
 
 
@@ -185,8 +214,10 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    torch.set_num_threads(args.threads)
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be an integer >= 1, got {args.threads}")
     overrides = overrides_of(args)
+    torch.set_num_threads(args.threads)
     folder = train_run(
         args.algo,
         args.task,
@@ -204,39 +235,49 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"run folder: {folder}")
 
 
+def read_config_file(path: str) -> dict[str, Any]:
+    """The overrides of a ``--config`` YAML file: a mapping (an empty file: none)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--config {path}: {'a folder' if p.is_dir() else 'no such file'}")
+    try:
+        values = yaml.safe_load(p.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"--config {path} is not valid YAML ({first})") from None
+    if values is None:
+        return {}
+    if not isinstance(values, dict):
+        raise ConfigError(
+            f"--config {path} must hold a mapping of config keys (e.g. 'ppo: {{lr: 1e-4}}'), "
+            f"got a {type(values).__name__}"
+        )
+    return values
+
+
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
-    """``--config`` file values, then ``--set`` pairs on top."""
-    overrides: dict[str, Any] = {}
-    if args.config:
-        with open(args.config) as f:
-            overrides = yaml.safe_load(f) or {}
-    overrides.update(parse_set(args.set))
-    return overrides
+    """``--config`` file values, then ``--set`` pairs merged on top key by key."""
+    overrides = read_config_file(args.config) if args.config else {}
+    return deep_update(overrides, parse_set(args.set))
 
 
 def cmd_config(args: argparse.Namespace) -> None:
-    from mbpge.experiments.runs import resolve_config
-    from mbpge.tasks import make_task
+    from mbpge.experiments.runs import plan_run
 
-    _, config = resolve_config(args.algo, overrides_of(args), args.task, args.device, args.profile)
-    task = make_task(args.task, profile=args.profile)
-    values = json.loads(json.dumps(dataclasses.asdict(config)))  # plain YAML types
-    record = {
-        "algo": args.algo,
-        "task": args.task,
-        "profile": args.profile,
-        "obs_dim": task.obs_dim,
-        "horizon": task.horizon,
-        "config": values,
-    }
+    plan = plan_run(args.algo, args.task, 1, 0, overrides_of(args), args.device, None, args.profile)
+    record = {k: v for k, v in plan.record.items() if k not in ("label", "seed")}
     print(yaml.safe_dump(record, sort_keys=False))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
+    from mbpge.experiments.run_folder import RunFolder
 
-    ckpt = Path(args.run) / "checkpoints" / "latest.pt"
-    agent = Algorithm.load(ckpt)
+    folder = RunFolder(args.run)
+    state = folder.load_checkpoint()
+    if state is None:
+        raise ConfigError(f"{args.run} has no checkpoint (checkpoints/latest.pt or previous.pt)")
+    agent = Algorithm.from_state(state, source=str(folder.checkpoints))
     result = agent.evaluate(args.episodes, deterministic=not args.stochastic)
     print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
 
@@ -244,13 +285,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 def cmd_plot(args: argparse.Namespace) -> None:
     from mbpge.experiments.analysis import find_runs, plot_curves, report
 
-    runs = find_runs(args.runs, label_by=args.label_by)
-    if not runs:
-        raise ConfigError(f"no run folders (with progress.csv) under {args.runs}")
-    print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
     at = tuple(args.at)
     if not at or any(a <= 0 for a in at):
         raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
+    if args.window < 1:
+        raise ConfigError(f"--window must be an integer >= 1 (episodes), got {args.window}")
+    runs = find_runs(args.runs, label_by=args.label_by)
+    if not runs:
+        raise ConfigError(f"no readable run folders (with progress.csv) under {args.runs}")
+    print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
     table = report(runs, at, args.window)
     print(table)
     if args.table:

@@ -13,6 +13,7 @@ from mbpge.errors import ConfigError
 __all__ = [
     "ConfigError",
     "check_config",
+    "check_sections",
     "config_from_dict",
     "positive",
     "positive_int",
@@ -57,8 +58,30 @@ def unit_interval(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
 
 
+def check_sections(config: Any) -> None:
+    """Raise :class:`ConfigError` where a nested config (e.g. ``MBPGEConfig.ppo``) is not of
+    its config class, at any depth: ``MBPGEConfig(ppo={...})`` fails here, not deep inside a
+    run."""
+    defaults = type(config)()
+    for f in dataclasses.fields(config):
+        default, value = getattr(defaults, f.name), getattr(config, f.name)
+        if dataclasses.is_dataclass(default):
+            if type(value) is not type(default):
+                raise ConfigError(
+                    f"{type(config).__name__}.{f.name} must be a {type(default).__name__}, got "
+                    f"{type(value).__name__} {value!r} (from a dict: mbpge.config.config_from_dict)"
+                )
+            check_sections(value)
+
+
 def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
-    """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name."""
+    """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name and a plain
+    value given for a nested section."""
+    if not isinstance(values, dict):
+        raise ConfigError(
+            f"{cls.__name__} is built from a mapping of its keys, got {type(values).__name__} "
+            f"{values!r}"
+        )
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
@@ -69,7 +92,12 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
     kwargs = {}
     for k, v in values.items():
         default = getattr(defaults, k)
-        if dataclasses.is_dataclass(default) and isinstance(v, dict):
+        if dataclasses.is_dataclass(default):
+            if not isinstance(v, dict):
+                raise ConfigError(
+                    f"{cls.__name__}.{k} is a section ({type(default).__name__}); give its "
+                    f"keys (e.g. {k}.KEY=VALUE), not the value {v!r}"
+                )
             v = config_from_dict(type(default), v)
         elif isinstance(default, tuple) and isinstance(v, list):
             v = tuple(v)

@@ -17,17 +17,19 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from mbpge.callbacks import ProgressBar
 from mbpge.checkpoint import (
     CHECKPOINT_FORMAT,
     CheckpointError,
-    _rng_state,
-    _set_rng_state,
     atomic_torch_save,
     load_checkpoint,
+    rng_state,
+    set_rng_state,
 )
 from mbpge.collect import collect_real
 from mbpge.config import (
     ConfigError,
+    check_sections,
     config_from_dict,
     positive,
     positive_int,
@@ -143,24 +145,26 @@ class Algorithm:
         if profile not in PROFILES:
             raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
         self.profile = profile
-        self.task = make_task(task, profile=profile) if isinstance(task, str) else task
-        # a private copy: a run resolves hardware-dependent values (model.bf16 = 'auto') in it
-        self.config = (
-            self.default_config(self.task.name, profile)
-            if config is None
-            else copy.deepcopy(config)
-        )
-        if not isinstance(self.config, self.config_cls):
+        if isinstance(task, str):
+            task = make_task(task, profile=profile)
+        if not isinstance(task, Task):
             raise ConfigError(
-                f"{type(self).__name__} needs a {self.config_cls.__name__}, "
-                f"got {type(self.config).__name__}"
+                f"task must be a task name (e.g. 'Hopper') or a Task from make_task, "
+                f"got {type(task).__name__} {task!r}"
             )
-        self.validate_config(self.config)
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+        self.task = task
         self.device = torch.device(device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ConfigError("device='cuda' was asked for but torch.cuda.is_available() is False")
+        # a private copy with every value this task and device decide resolved in it: the
+        # config a run records is the one it runs with
+        self.config = self.resolve_config(
+            self.default_config(self.task.name, profile) if config is None else config,
+            self.task,
+            self.device,
+        )
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
         self.seed = seed
         self.np_rng = np.random.default_rng(seed)
         self.torch_gen = torch.Generator().manual_seed(seed)
@@ -218,6 +222,30 @@ class Algorithm:
     def validate_config(cls, config: Any) -> None:
         """Raise :class:`ConfigError` before any work if ``config`` is invalid."""
 
+    @classmethod
+    def resolve_config(
+        cls, config: Any, task: Task | None = None, device: str | torch.device | None = "cpu"
+    ) -> Any:
+        """A validated copy of ``config`` with every value that the task or the hardware decides
+        made explicit (``model.bf16='auto'``, the learned heads a task without functions needs,
+        the model's layer sizes): the config a run of ``task`` on ``device`` runs and records.
+        The one resolution: ``__init__``, the CLI (``mbpge config``, ``train``) and the
+        launchers all call it. Resolving a resolved config changes nothing."""
+        if not isinstance(config, cls.config_cls):
+            raise ConfigError(
+                f"{cls.__name__} needs a {cls.config_cls.__name__}, got {type(config).__name__}"
+            )
+        check_sections(config)
+        config = copy.deepcopy(config)
+        cls.validate_config(config)
+        cls.resolve_values(config, task, None if device is None else torch.device(device))
+        return config
+
+    @classmethod
+    def resolve_values(cls, config: Any, task: Task | None, device: torch.device | None) -> None:
+        """Fill in, in place, the values of a validated ``config`` that depend on ``task`` and
+        ``device`` (None: only the values that do not)."""
+
     def setup(self) -> None:
         """Create optimisers and algorithm-specific state (after nets exist)."""
 
@@ -243,11 +271,7 @@ class Algorithm:
         every iteration; returning ``False`` stops early."""
         if not isinstance(total_steps, int) or isinstance(total_steps, bool) or total_steps < 0:
             raise ConfigError(f"total_steps must be a non-negative integer, got {total_steps!r}")
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=total_steps, initial=min(self.real_steps, total_steps), unit="step")
+        bar = ProgressBar(total_steps, self.real_steps) if progress else None
         try:
             while self.real_steps < total_steps:
                 t0 = time.perf_counter()
@@ -262,8 +286,7 @@ class Algorithm:
                 }
                 self.history.append(stats)
                 if bar is not None:
-                    bar.update(min(self.real_steps, total_steps) - bar.n)
-                    bar.set_postfix(ret=f"{stats.get('return_real_mean', float('nan')):.1f}")
+                    bar(self, stats)
                 if callback is not None and callback(self, stats) is False:
                     break
         finally:
@@ -275,8 +298,15 @@ class Algorithm:
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) for ``obs`` of shape ``[obs_dim]`` or ``[B, obs_dim]``, clipped to the box."""
         obs = np.asarray(obs, dtype=np.float64)
-        if obs.shape[-1] != self.task.obs_dim:
+        if obs.ndim == 0 or obs.shape[-1] != self.task.obs_dim:
             raise ValueError(f"obs must have shape [..., {self.task.obs_dim}], got {obs.shape}")
+        bad = np.argwhere(~np.isfinite(obs))
+        if len(bad):
+            shown = ", ".join(str(tuple(int(i) for i in b)) for b in bad[:5])
+            raise ValueError(
+                f"obs has {len(bad)} non-finite entries (NaN or inf) at index {shown}"
+                f"{' ...' if len(bad) > 5 else ''}; a policy needs finite observations"
+            )
         pol = self.policy.numpy_snapshot()
         act = pol.mean(obs) if deterministic else pol.sample(obs, self.np_rng)[0]
         return np.clip(act, self.task.action_low, self.task.action_high)
@@ -326,13 +356,13 @@ class Algorithm:
             "total_steps": self.total_steps,
             "iteration": self.iteration,
             "history": self.history,
-            "np_rng": _rng_state(self.np_rng),
+            "np_rng": rng_state(self.np_rng),
             "torch_gen": self.torch_gen.get_state(),
             "device_gen": (
                 None if self.device_gen is self.torch_gen else self.device_gen.get_state()
             ),
-            "env_rng": _rng_state(env_rng),
-            "env_action_rng": _rng_state(self.env.action_space.np_random),
+            "env_rng": rng_state(env_rng),
+            "env_action_rng": rng_state(self.env.action_space.np_random),
             "extra": self.extra_state(),
         }
 
@@ -343,12 +373,12 @@ class Algorithm:
         self.total_steps = int(state["total_steps"])
         self.iteration = int(state["iteration"])
         self.history = list(state["history"])
-        _set_rng_state(self.np_rng, state["np_rng"])
+        set_rng_state(self.np_rng, state["np_rng"])
         self.torch_gen.set_state(state["torch_gen"])
         if self.device_gen is not self.torch_gen and state.get("device_gen") is not None:
             self.device_gen.set_state(state["device_gen"])
-        _set_rng_state(self.env.unwrapped.np_random, state["env_rng"])
-        _set_rng_state(self.env.action_space.np_random, state["env_action_rng"])
+        set_rng_state(self.env.unwrapped.np_random, state["env_rng"])
+        set_rng_state(self.env.action_space.np_random, state["env_action_rng"])
         self.load_extra_state(state["extra"])
 
     def save(self, path: str | os.PathLike) -> None:
@@ -361,11 +391,21 @@ class Algorithm:
     ) -> Algorithm:
         """The agent saved at ``path``. Its task is rebuilt by name, or is ``task`` when given
         (a task with your own reward or termination functions: ``make_task(id, reward_fn=...)``)."""
-        state = load_checkpoint(path)
+        return cls.from_state(load_checkpoint(path), device, task, source=str(path))
+
+    @classmethod
+    def from_state(
+        cls,
+        state: dict[str, Any],
+        device: str | torch.device = "cpu",
+        task: Task | None = None,
+        source: str = "checkpoint",
+    ) -> Algorithm:
+        """The agent of a checkpoint's ``state`` (as :func:`load_checkpoint` returns it)."""
+        if state["algo"] not in ALGORITHMS:
+            raise CheckpointError(f"{source!r} holds an unknown algorithm {state['algo']!r}")
         if state["algo"] != cls.name and cls is not Algorithm:
-            raise CheckpointError(
-                f"{str(path)!r} holds a {state['algo']!r} agent, not {cls.name!r}"
-            )
+            raise CheckpointError(f"{source!r} holds a {state['algo']!r} agent, not {cls.name!r}")
         klass = cls if cls is not Algorithm else ALGORITHMS[state["algo"]]
         config = config_from_dict(klass.config_cls, state["config"])
         if task is None:
@@ -376,11 +416,17 @@ class Algorithm:
             )
         elif task.name != state["task"] or task.horizon != int(state["horizon"]):
             raise CheckpointError(
-                f"{str(path)!r} holds an agent for task {state['task']!r} with horizon "
+                f"{source!r} holds an agent for task {state['task']!r} with horizon "
                 f"{state['horizon']}, not {task.name!r} with horizon {task.horizon}"
             )
         agent = klass(task, config, seed=int(state["seed"]), device=device)
-        agent.load_state_dict(state)
+        try:
+            agent.load_state_dict(state)
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            raise CheckpointError(
+                f"{source!r} does not fit a {klass.name} agent of its own config "
+                f"({type(e).__name__}: {e}); it is damaged or from another version"
+            ) from e
         return agent
 
 

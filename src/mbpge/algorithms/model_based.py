@@ -29,13 +29,19 @@ PAPER_MODEL: dict[str, Any] = {
 class ModelBasedAlgorithm(Algorithm):
     """An :class:`Algorithm` with ``self.model``, ``self.dataset`` and ``self.state_abs_max``."""
 
-    def setup_model(self, config: DynamicsConfig) -> None:
+    @classmethod
+    def resolve_values(cls, config: Any, task: Any, device: torch.device | None) -> None:
+        model: DynamicsConfig = config.model
         # 'auto' precision becomes this machine's choice, kept in the config (and so in
         # config.yaml and the checkpoint: a resumed run keeps its numerics)
-        config.bf16 = resolve_bf16(config.bf16, self.device)
-        # a function the task does not have is learned (recorded in the config the same way)
-        config.learn_reward = config.learn_reward or not self.task.has_reward
-        config.learn_termination = config.learn_termination or not self.task.has_termination
+        if device is not None:
+            model.bf16 = resolve_bf16(model.bf16, device)
+        model.hidden = model.main_hidden()  # the layer sizes the preset stands for
+        if task is not None:  # a function the task does not have is learned
+            model.learn_reward = model.learn_reward or not task.has_reward
+            model.learn_termination = model.learn_termination or not task.has_termination
+
+    def setup_model(self, config: DynamicsConfig) -> None:
         self.model = DynamicsModel(
             self.task.obs_dim,
             self.task.act_dim,

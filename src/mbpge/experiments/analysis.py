@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -17,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+log = logging.getLogger("mbpge")
 
 
 @dataclass
@@ -36,7 +39,9 @@ class Run:
 
 
 def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]:
-    """Every run folder (one holding ``config.yaml`` and ``progress.csv``) under ``paths``.
+    """Every run folder (one holding ``progress.csv``) under ``paths``; a folder that cannot be
+    read (no or a damaged ``config.yaml``, a malformed ``progress.csv``) is skipped with a
+    one-line warning that names it, and the rest are returned.
 
     ``label_by`` names a resolved config value (dotted, e.g. ``alpha`` or ``model.preset``):
     runs whose config has it are labelled ``{algo}-{leaf}{value}``, whatever label they were
@@ -50,27 +55,44 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
         folders.update(f.parent for f in p.rglob("progress.csv"))
     runs = []
     for f in sorted(folders):
-        meta = yaml.safe_load((f / "config.yaml").read_text())
-        with open(f / "progress.csv", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        if not rows:
+        try:
+            run = load_run(f, label_by)
+        except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError) as e:
+            log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, e)
             continue
-        cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
-        summary = (
-            json.loads((f / "summary.json").read_text()) if (f / "summary.json").exists() else {}
-        )
-        label = meta.get("label", meta["algo"])
-        if label_by is not None:
-            value = _config_value(meta.get("config") or {}, label_by)
-            if value is not None:
-                label = variant_label(meta["algo"], label_by, value)
-        prov = meta.get("provenance") or {}
-        commit = str(prov.get("commit", "unrecorded"))
-        commit = (commit[:7] if commit != "unrecorded" else commit) + (
-            "+dirty" if prov.get("dirty") else ""
-        )
-        runs.append(Run(f, meta["task"], label, int(meta["seed"]), cols, summary, commit))
+        if run is not None:
+            runs.append(run)
     return runs
+
+
+def load_run(folder: Path, label_by: str | None = None) -> Run | None:
+    """The run in ``folder`` (None if it has no iteration yet); raises on a damaged file."""
+    meta = yaml.safe_load((folder / "config.yaml").read_text())
+    if not isinstance(meta, dict):
+        raise ValueError("config.yaml is not a run record")
+    with open(folder / "progress.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return None
+    cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+    if "real_steps" not in cols or len(cols["real_steps"]) == 0:
+        raise ValueError("progress.csv has no real_steps column")
+    summary = (
+        json.loads((folder / "summary.json").read_text())
+        if (folder / "summary.json").exists()
+        else {}
+    )
+    label = meta.get("label", meta["algo"])
+    if label_by is not None:
+        value = _config_value(meta.get("config") or {}, label_by)
+        if value is not None:
+            label = variant_label(meta["algo"], label_by, value)
+    prov = meta.get("provenance") or {}
+    commit = str(prov.get("commit", "unrecorded"))
+    commit = (commit[:7] if commit != "unrecorded" else commit) + (
+        "+dirty" if prov.get("dirty") else ""
+    )
+    return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit)
 
 
 def variant_label(algo: str, key: str, value) -> str:

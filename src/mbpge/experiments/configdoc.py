@@ -18,14 +18,16 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def config_help(cls: type, prefix: str = "") -> list[str]:
-    """One line per field, ``key = default: doc``, nested configs as dotted keys."""
+def config_help(cls: type, prefix: str = "", default: object | None = None) -> list[str]:
+    """One line per field, ``key = value: doc``, nested configs as dotted keys; the values are
+    those of ``default`` (an instance of ``cls``; None: the class's own defaults)."""
     lines = []
-    docs, default = field_docs(cls), cls()
+    docs = field_docs(cls)
+    default = cls() if default is None else default
     for f in dataclasses.fields(cls):
         value = getattr(default, f.name)
         if dataclasses.is_dataclass(value):
-            lines += config_help(type(value), f"{prefix}{f.name}.")
+            lines += config_help(type(value), f"{prefix}{f.name}.", value)
         else:
             lines.append(f"  {prefix}{f.name} = {value!r}: {docs.get(f.name, '')}")
     return lines

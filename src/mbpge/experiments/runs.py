@@ -1,33 +1,37 @@
-"""Run folders: ``config.yaml``, ``progress.csv`` (one row per iteration), ``summary.json``.
+"""Training one run into its folder (``OUT/<task>/<label>/seed<seed>``, :class:`RunFolder`).
 
-A run folder is ``OUT/<task>/<algo>/seed<seed>``; every launcher writes the same files.
+:func:`train_run` reads top to bottom: check every input (nothing written yet), take the
+folder's lock, start or resume the agent, record what runs, train with the loggers watching,
+summarise. Every launcher (CLI, local pool, Ray) calls it, so all write the same files.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
+import logging
 import math
-import os
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.checkpoint import atomic_torch_save
+from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
 from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
-from mbpge.hardware import resolve_bf16
-from mbpge.tasks import available_tasks, make_task
+from mbpge.experiments.run_folder import RunFolder, check_writable
+from mbpge.tasks import Task, available_tasks, make_task
 from mbpge.tasks.base import PROFILES, is_task
+
+log = logging.getLogger("mbpge")
 
 # CLI names -> (registered algorithm, config overrides that define the variant)
 ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -43,6 +47,19 @@ def run_dir(out: str | Path, task: str, algo: str, seed: int) -> Path:
     return Path(out) / task / algo / f"seed{seed}"
 
 
+def build_task(name: str, profile: str = "default") -> Task:
+    """:func:`make_task`, its refusals as :class:`ConfigError` (a user's input)."""
+    if not is_task(name):
+        raise ConfigError(
+            f"unknown task {name!r}; allowed: {', '.join(available_tasks())}, or a registered "
+            "Gymnasium id with Box spaces (its reward and termination are then learned)"
+        )
+    try:
+        return make_task(name, profile=profile)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(str(e)) from None
+
+
 def resolve_config(
     algo: str,
     overrides: dict[str, Any] | None = None,
@@ -50,54 +67,100 @@ def resolve_config(
     device: str | None = None,
     profile: str = "default",
 ):
-    """The algorithm class and its fully resolved config (the profile's defaults with the
-    paper's per-task settings, the variant, user overrides), validated before any work starts.
-    With ``device``, values that depend on the hardware (``model.bf16 = 'auto'``) are resolved
-    for it, as a run does."""
+    """The algorithm class and the config a run of ``algo`` on ``task`` records: the
+    profile's defaults with the paper's per-task settings, the variant, the user's overrides,
+    then :meth:`Algorithm.resolve_config` (validation; the learned heads ``task`` needs and
+    the model's layer sizes; with ``device``, ``model.bf16='auto'`` for that hardware)."""
     if algo not in ALGO_VARIANTS:
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
     if profile not in PROFILES:
         raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
-    if task is not None and not is_task(task):
-        raise ConfigError(
-            f"unknown task {task!r}; allowed: {', '.join(available_tasks())}, or a registered "
-            "Gymnasium id with Box spaces (its reward and termination are then learned)"
-        )
+    task_obj = build_task(task, profile) if task is not None else None
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
     values = dataclasses.asdict(cls.default_config(task, profile))
-    values = deep_update(values, variant)
-    values = deep_update(values, overrides or {})
+    values = deep_update(deep_update(values, variant), overrides or {})
     config = config_from_dict(cls.config_cls, values)
-    cls.validate_config(config)
-    if device is not None and hasattr(config, "model"):
-        config.model.bf16 = resolve_bf16(config.model.bf16, device)
-    return cls, config
+    return cls, cls.resolve_config(config, task_obj, device)
 
 
-def to_float(v: Any) -> Any:
-    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else v
+def plain(x: Any) -> Any:
+    """Plain YAML/JSON types (tuples become lists), as a record is read back."""
+    return json.loads(json.dumps(x))
 
 
-class ProgressWriter:
-    """Appends one CSV row per iteration, flushing each so a crash loses nothing written."""
+@dataclasses.dataclass
+class RunPlan:
+    """Everything a run is, checked and resolved before anything is written."""
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.fields: list[str] | None = None
-        if path.exists() and path.stat().st_size > 0:
-            with open(path, newline="") as f:
-                self.fields = next(csv.reader(f))
+    cls: type[Algorithm]
+    config: Any
+    task: Task
+    steps: int
+    checkpoint_every: int
+    eval_episodes: int
+    record: dict[str, Any]
+    """``config.yaml`` less ``steps`` and ``provenance``."""
 
-    def write(self, row: dict[str, Any]) -> None:
-        new = self.fields is None
-        if new:
-            self.fields = list(row)
-        with open(self.path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore", restval="")
-            if new:
-                w.writeheader()
-            w.writerow({k: to_float(v) for k, v in row.items()})
+    @property
+    def seed(self) -> int:
+        return self.record["seed"]
+
+    def new_agent(self) -> Algorithm:
+        r = self.record
+        return self.cls(self.task, self.config, r["seed"], r["device"], r["profile"])
+
+    def same_run(self, stored: dict[str, Any]) -> bool:
+        """Whether ``stored`` (a ``config.yaml``) records this run, its config compared as
+        resolved (records from before a value was resolved still match)."""
+        stored = {k: v for k, v in stored.items() if k not in ("steps", "provenance")}
+        stored.setdefault("profile", "default")  # records from before profiles
+        stored.setdefault("obs_dim", self.record["obs_dim"])
+        try:
+            config = config_from_dict(self.cls.config_cls, stored["config"])
+            resolved = self.cls.resolve_config(config, self.task, self.record["device"])
+        except ConfigError:
+            return False
+        return {**stored, "config": plain(dataclasses.asdict(resolved))} == self.record
+
+
+def plan_run(
+    algo: str,
+    task: str,
+    steps: int,
+    seed: int,
+    overrides: dict[str, Any] | None,
+    device: str,
+    label: str | None,
+    profile: str,
+    checkpoint_every: int = 10,
+    eval_episodes: int = 10,
+) -> RunPlan:
+    for name, value, low in (("steps", steps, 1), ("seed", seed, 0)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+    for name, value in (("checkpoint_every", checkpoint_every), ("eval_episodes", eval_episodes)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+    if device not in ("cpu", "cuda") or (device == "cuda" and not torch.cuda.is_available()):
+        raise ConfigError(
+            f"device {device!r} is not available here; allowed: cpu"
+            + (", cuda" if torch.cuda.is_available() else "")
+        )
+    cls, config = resolve_config(algo, overrides, task, device, profile)  # checks all names
+    task_obj = build_task(task, profile)
+    record = {
+        "algo": algo,
+        "label": label or algo,
+        "task": task,
+        "profile": profile,
+        "obs_dim": task_obj.obs_dim,
+        "seed": seed,
+        "device": device,
+        "horizon": task_obj.horizon,
+        "config": dataclasses.asdict(config),
+    }
+    return RunPlan(cls, config, task_obj, steps, checkpoint_every, eval_episodes, plain(record))
 
 
 class RunInterrupted(Exception):
@@ -108,46 +171,6 @@ class RunInterrupted(Exception):
             f"run {folder} interrupted by signal {signum}; checkpoint saved, continue with --resume"
         )
         self.folder, self.signum = folder, signum
-
-
-def save_checkpoint(agent: Algorithm, folder: Path) -> Path:
-    """``checkpoints/latest.pt`` written atomically; the one it replaces is kept as
-    ``previous.pt`` until the new one is complete on disk."""
-    ckpt_dir = folder / "checkpoints"
-    latest, previous = ckpt_dir / "latest.pt", ckpt_dir / "previous.pt"
-    tmp = ckpt_dir / "latest.pt.new"
-    atomic_torch_save(agent.state_dict(), tmp)  # complete before anything is replaced
-    if latest.exists():
-        os.replace(latest, previous)
-    os.replace(tmp, latest)
-    return latest
-
-
-def _truncate_progress(path: Path, iteration: int) -> float:
-    """Drop rows written after the checkpoint (they are recomputed); returns the last wall_s."""
-    if not path.exists():
-        return 0.0
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return 0.0
-    keep = [r for r in rows if float(r["iteration"]) <= iteration]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(keep)
-    return float(keep[-1]["wall_s"]) if keep else 0.0
-
-
-def _stored_meta(folder: Path, meta: dict[str, Any]) -> tuple[dict[str, Any], Any, Any]:
-    """(settings, steps, provenance) of the run recorded in ``folder/config.yaml``, its
-    settings comparable with ``meta`` (folders from before profiles lack two keys)."""
-    stored = yaml.safe_load((folder / "config.yaml").read_text())
-    steps = stored.pop("steps", None)
-    prov = stored.pop("provenance", None)
-    stored.setdefault("profile", "default")
-    stored.setdefault("obs_dim", meta["obs_dim"])
-    return stored, steps, prov
 
 
 def train_run(
@@ -167,129 +190,167 @@ def train_run(
     on_iteration: Callable[[dict[str, float]], None] | None = None,
     profile: str = "default",
 ) -> Path:
-    """Train one run into its folder and return the folder. Everything is validated first;
-    a finished run (``summary.json`` present) is skipped. Checkpoints every
+    """Train one run into its folder and return the folder. Everything is checked before
+    anything is written; one process at a time writes a folder; a finished run (its
+    ``summary.json`` present) that is the run asked for is skipped. Checkpoints every
     ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`).
     ``label`` names the run's folder (default: ``algo``); ``on_iteration(stats)`` is called after
     every iteration (the Ray launcher reports from it). ``profile`` picks the defaults and the
     task variant ('default' or 'paper')."""
-    if not isinstance(steps, int) or steps < 1:
-        raise ConfigError(f"steps must be a positive integer, got {steps!r}")
-    if not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
-    if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
-        raise ConfigError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
-    if device not in ("cpu", "cuda") or (device == "cuda" and not torch.cuda.is_available()):
+    plan = plan_run(
+        algo, task, steps, seed, overrides, device, label, profile, checkpoint_every, eval_episodes
+    )
+    folder = RunFolder(run_dir(out, task, plan.record["label"], seed))
+    check_writable(folder.path)
+    if resume and not folder.started:
         raise ConfigError(
-            f"device {device!r} is not available here; allowed: cpu"
-            + (", cuda" if torch.cuda.is_available() else "")
+            f"--resume: {folder.path} holds no run (no config.yaml, progress.csv or checkpoint); "
+            "start it without --resume"
         )
-    # also checks the task and profile names
-    cls, config = resolve_config(algo, overrides, task, device, profile)
-    task_obj = make_task(task, profile=profile)
-    label = label or algo
-    folder = run_dir(out, task, label, seed)
-    meta = {
-        "algo": algo,
-        "label": label,
-        "task": task,
-        "profile": profile,
-        "obs_dim": task_obj.obs_dim,
-        "seed": seed,
-        "device": device,
-        "horizon": task_obj.horizon,
-        "config": dataclasses.asdict(config),
-    }
-    meta = json.loads(json.dumps(meta))  # plain YAML types (tuples become lists)
-    if (folder / "summary.json").exists():
-        # finished run: nothing to do, if it is the run that was asked for
-        stored, stored_steps, _ = _stored_meta(folder, meta)
-        if stored != meta or stored_steps != steps:
+    with folder.lock():
+        if folder.finished:
+            check_finished(plan, folder)
+            return folder.path
+        agent, walls, resumed_from = open_run(plan, folder, resume)
+        prov = provenance(device)
+        if resumed_from is not None:
+            prov["resumed_from"] = resumed_from  # the code that made the first part of the run
+        folder.write_record({**plan.record, "steps": steps, "provenance": prov})
+        folder.remove_stale_temps()
+        stopped = train(agent, plan, folder, walls, progress, tensorboard, on_iteration)
+        if stopped is not None:
+            raise RunInterrupted(folder.path, stopped)
+        finish(agent, plan, folder, walls, prov)
+    return folder.path
+
+
+def check_finished(plan: RunPlan, folder: RunFolder) -> None:
+    stored = folder.read_record()
+    if not plan.same_run(stored) or stored.get("steps") != plan.steps:
+        raise ConfigError(
+            f"{folder.path} holds a finished run with other settings (steps "
+            f"{stored.get('steps')} vs {plan.steps}, or its config.yaml differs); choose another "
+            "--out or --label (nothing was overwritten)"
+        )
+
+
+def open_run(plan: RunPlan, folder: RunFolder, resume: bool) -> tuple[Algorithm, list[float], Any]:
+    """(agent, wall seconds after each iteration so far, provenance of the run's first part).
+    A new run, or the one in ``folder`` continued from its newest readable checkpoint (from
+    iteration 0 when it was stopped before its first checkpoint: runs are deterministic)."""
+    if not resume:
+        if folder.started:
             raise ConfigError(
-                f"{folder} holds a finished run with other settings "
-                f"(steps {stored_steps} vs {steps}, or its config.yaml differs); "
-                "choose another --out or --label (nothing was overwritten)"
-            )
-        return folder
-    latest = folder / "checkpoints" / "latest.pt"
-    progress_csv = folder / "progress.csv"
-    resumed_from = None
-    if resume:
-        if not latest.exists():
-            raise ConfigError(f"--resume: no checkpoint at {latest}")
-        stored, _, resumed_from = _stored_meta(folder, meta)  # may resume on another machine
-        if stored != meta:
-            raise ConfigError(
-                f"--resume: the resolved config differs from {folder}/config.yaml; "
-                "resume with the same --algo/--task/--profile/--seed/--set as the original "
-                "(model.bf16 "
-                "'auto' resolves per machine: --set model.bf16=true or false to match it)"
-            )
-        agent: Algorithm = cls.load(latest, device=device)  # CheckpointError if unreadable
-        wall0 = _truncate_progress(progress_csv, agent.iteration)
-    else:
-        if progress_csv.exists() or latest.exists():
-            raise ConfigError(
-                f"{folder} holds an unfinished run; pass --resume to continue it "
+                f"{folder.path} holds an unfinished run; pass --resume to continue it "
                 "or choose another --out (nothing was overwritten)"
             )
-        folder.mkdir(parents=True, exist_ok=True)
-        agent = cls(task_obj, config, seed=seed, device=device, profile=profile)
-        wall0 = 0.0
-    prov = provenance(device)
-    if resume and resumed_from is not None:
-        prov["resumed_from"] = resumed_from  # the code that made the first part of the run
-    record = {**meta, "steps": steps, "provenance": prov}
-    (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
-    writer = ProgressWriter(progress_csv)
-    tb = None
-    if tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
+        return plan.new_agent(), [], None
+    record = folder.read_record()
+    if not plan.same_run(record):
+        raise ConfigError(
+            f"--resume: the resolved config differs from {folder.record_path}; resume with the "
+            "same --algo/--task/--profile/--seed/--set as the original (model.bf16 'auto' "
+            "resolves per machine: --set model.bf16=true or false to match it)"
+        )
+    state = folder.load_checkpoint()
+    if state is None:
+        log.warning("warning: %s has no checkpoint; starting it from iteration 0", folder.path)
+        return plan.new_agent(), [], record.get("provenance")
+    agent = plan.cls.from_state(state, plan.record["device"], plan.task, str(folder.latest))
+    walls = (state.get("run") or {}).get("wall_s") or logged_walls(folder, agent.history)
+    return agent, [float(w) for w in walls], record.get("provenance")
 
-        tb = SummaryWriter(log_dir=str(folder / "tensorboard"))
+
+def logged_walls(folder: RunFolder, history: list[dict[str, float]]) -> list[float]:
+    """``wall_s`` of each iteration of ``history`` as ``progress.csv`` logged it (NaN where it
+    did not): checkpoints from before the run's wall times were saved in them."""
+    logged: dict[float, float] = {}
+    with contextlib.suppress(OSError, csv.Error):
+        with open(folder.progress_path, newline="") as f:
+            for row in csv.DictReader(f):
+                with contextlib.suppress(KeyError, TypeError, ValueError):
+                    logged[float(row["iteration"])] = float(row["wall_s"])
+    return [logged.get(float(h["iteration"]), math.nan) for h in history]
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[list[int]]:
+    """Collects SIGTERM/SIGINT instead of dying on them, so that the iteration in progress
+    ends and is checkpointed. Handlers can only be set from the main thread (Ray runs function
+    trainables in a thread; there Ray's own stop mechanism applies and checkpoints stay
+    periodic)."""
     stop: list[int] = []
-
-    def on_signal(signum, frame):  # finish the iteration, checkpoint, then stop
-        stop.append(signum)
-
-    # handlers can only be set from the main thread (Ray runs function trainables in a thread;
-    # there Ray's own stop mechanism applies and checkpoints stay periodic)
     in_main = threading.current_thread() is threading.main_thread()
     sigs = (signal.SIGTERM, signal.SIGINT) if in_main else ()
-    old = {sig: signal.signal(sig, on_signal) for sig in sigs}
+    old = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum)) for sig in sigs}
+    try:
+        yield stop
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def save_checkpoint(agent: Algorithm, folder: RunFolder, walls: list[float]) -> Path:
+    """The agent's state, with the run's wall time after each iteration (so ``progress.csv``
+    can be rebuilt whole from it)."""
+    return folder.save_checkpoint({**agent.state_dict(), "run": {"wall_s": list(walls)}})
+
+
+def train(
+    agent: Algorithm,
+    plan: RunPlan,
+    folder: RunFolder,
+    walls: list[float],
+    progress: bool,
+    tensorboard: bool,
+    on_iteration: Callable[[dict[str, float]], None] | None,
+) -> int | None:
+    """``agent.learn`` to ``plan.steps`` with the run's loggers, which start from the history
+    the agent carries; returns the signal that stopped it, if one did."""
+    rows = [{"wall_s": w, **h} for w, h in zip(walls, agent.history, strict=True)]
+    loggers: list[Any] = [CSVLogger(folder.progress_path, rows)]
+    if tensorboard:
+        loggers.append(TensorBoardLogger(folder.tensorboard_path, rows))
+    bar = ProgressBar(plan.steps, agent.real_steps) if progress else None
+    wall0 = next((w for w in reversed(walls) if math.isfinite(w)), 0.0)
     t0 = time.perf_counter()
 
-    def log(a: Algorithm, stats: dict[str, float]) -> bool:
-        row = {"wall_s": wall0 + time.perf_counter() - t0, **stats}
-        writer.write(row)
-        if tb is not None:
-            for k, v in row.items():
-                if isinstance(v, int | float) and math.isfinite(v):
-                    tb.add_scalar(k, v, global_step=int(stats["real_steps"]))
-        if stop or a.iteration % checkpoint_every == 0:
-            save_checkpoint(a, folder)
+    def after_iteration(a: Algorithm, stats: dict[str, float]) -> bool:
+        walls.append(wall0 + time.perf_counter() - t0)
+        for logger in loggers:
+            logger.write({"wall_s": walls[-1], **stats})
+        if bar is not None:
+            bar(a, stats)
+        if stop or a.iteration % plan.checkpoint_every == 0:
+            save_checkpoint(a, folder, walls)
         if on_iteration is not None:
             on_iteration(stats)
         return not stop
 
-    try:
-        agent.learn(steps, callback=log, progress=progress)
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if tb is not None:
-            tb.close()
-    if stop:
-        raise RunInterrupted(folder, stop[0])
-    wall = wall0 + time.perf_counter() - t0
-    save_checkpoint(agent, folder)
-    ev = agent.evaluate(eval_episodes)
+    with stop_on_signals() as stop:
+        try:
+            agent.learn(plan.steps, callback=after_iteration)
+        finally:
+            for closer in (*loggers, bar):
+                if hasattr(closer, "close"):
+                    closer.close()
+    return stop[0] if stop else None
+
+
+def finish(
+    agent: Algorithm, plan: RunPlan, folder: RunFolder, walls: list[float], prov: dict
+) -> None:
+    """The last checkpoint, an evaluation, and ``summary.json`` (which marks the run done)."""
+    save_checkpoint(agent, folder, walls)
+    ev = agent.evaluate(plan.eval_episodes)
     last = agent.history[-1] if agent.history else {}
+    wall = walls[-1] if walls else 0.0
+    r = plan.record
     summary = {
-        "algo": algo,
-        "task": task,
-        "profile": profile,
-        "seed": seed,
+        "algo": r["algo"],
+        "task": r["task"],
+        "profile": r["profile"],
+        "seed": r["seed"],
         "real_steps": agent.real_steps,
         "total_steps": agent.total_steps,
         "iterations": agent.iteration,
@@ -301,5 +362,4 @@ def train_run(
         "upscale": agent.total_steps / max(agent.real_steps, 1),
         "provenance": prov,
     }
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
-    return folder
+    folder.write_summary(summary)

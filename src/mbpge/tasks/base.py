@@ -84,6 +84,9 @@ class Task:
     Walker2d clip velocities to [-10, 10])."""
     profile: str = "default"
     """The profile whose variant of the task this is (see :data:`PROFILES`)."""
+    flatten_obs: bool = False
+    """The env's observation box has more than one dimension: its envs are wrapped in
+    Gymnasium's ``FlattenObservation`` so that ``obs_dim`` is its size."""
 
     def __post_init__(self) -> None:
         if self.obs_low is None:
@@ -94,6 +97,8 @@ class Task:
     def make_env(self, seed: int | None = None) -> gym.Env:
         """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked."""
         env = gym.make(self.env_id, max_episode_steps=self.horizon, **self.env_kwargs)
+        if self.flatten_obs:
+            env = gym.wrappers.FlattenObservation(env)
         if seed is not None:
             env.reset(seed=seed)
             env.action_space.seed(seed)
@@ -257,13 +262,21 @@ def make_task(
             f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}, or any "
             "registered Gymnasium id with Box observation and action spaces"
         )
-    env = gym.make(spec.env_id, **spec.env_kwargs)
+    try:
+        env = gym.make(spec.env_id, **spec.env_kwargs)
+    except gym.error.Error as e:  # e.g. DependencyNotInstalled: an optional extra is missing
+        raise ValueError(f"task {name!r} cannot be made here: {e}") from e
     try:
         obs_space, act_space = env.observation_space, env.action_space
         if not (isinstance(obs_space, gym.spaces.Box) and isinstance(act_space, gym.spaces.Box)):
             raise TypeError(
                 f"task {name!r}: only Box observation and action spaces are supported, got "
                 f"{obs_space} and {act_space}"
+            )
+        if len(act_space.shape) != 1:
+            raise TypeError(
+                f"task {name!r}: the action box must be one-dimensional, got shape "
+                f"{act_space.shape}"
             )
         dt = float(getattr(env.unwrapped, "dt", 1.0))
         obs_dim = int(np.prod(obs_space.shape))
@@ -287,6 +300,7 @@ def make_task(
             obs_low=low,
             obs_high=high,
             profile=profile,
+            flatten_obs=len(obs_space.shape) != 1,
         )
     finally:
         env.close()

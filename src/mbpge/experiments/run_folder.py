@@ -1,0 +1,166 @@
+"""A run folder ``OUT/<task>/<label>/seed<seed>``: the one object that owns a run's paths, its
+record (``config.yaml``, ``summary.json``), its single-writer lock and its checkpoint rotation.
+
+Its files: ``config.yaml`` (what ran), ``progress.csv`` (one row per iteration),
+``tensorboard/``, ``checkpoints/latest.pt`` and ``previous.pt``, ``summary.json`` once
+finished, and ``.lock`` (held by the process that writes the folder).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import logging
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mbpge.checkpoint import (
+    CheckpointError,
+    atomic_torch_save,
+    load_checkpoint,
+    write_text_atomic,
+)
+from mbpge.config import ConfigError
+
+log = logging.getLogger("mbpge")
+
+
+class FolderInUse(ConfigError):
+    """Another process holds the folder's lock: it is writing this run now."""
+
+
+def check_writable(path: Path) -> None:
+    """:class:`ConfigError` unless ``path`` is, or can be made as, a folder this process can
+    write: checked before anything is written anywhere."""
+    p = Path(os.path.abspath(path))
+    for parent in (p, *p.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"--out: {parent} is a file, not a folder; give a folder path")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ConfigError(f"--out: {parent} is not writable by this user")
+            return
+
+
+class RunFolder:
+    """The files of one run. Every write goes through here; reads of damaged files are
+    :class:`ConfigError` or :class:`CheckpointError` that say which file and what is wrong."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.record_path = self.path / "config.yaml"
+        self.progress_path = self.path / "progress.csv"
+        self.summary_path = self.path / "summary.json"
+        self.tensorboard_path = self.path / "tensorboard"
+        self.checkpoints = self.path / "checkpoints"
+        self.latest = self.checkpoints / "latest.pt"
+        self.previous = self.checkpoints / "previous.pt"
+        self.lock_path = self.path / ".lock"
+
+    def __repr__(self) -> str:
+        return f"RunFolder({str(self.path)!r})"
+
+    # --- state --------------------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return self.summary_path.exists()
+
+    @property
+    def started(self) -> bool:
+        """Anything of a run is here (``train`` refuses to start over it, ``--resume`` takes
+        it up): a record, a progress file or a checkpoint."""
+        return any(
+            p.exists() for p in (self.record_path, self.progress_path, *self.checkpoint_files())
+        )
+
+    def checkpoint_files(self) -> list[Path]:
+        if not self.checkpoints.is_dir():
+            return []
+        return [p for p in (self.latest, self.previous) if p.exists()]
+
+    # --- the lock -----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold the folder for this process, or raise :class:`FolderInUse` naming the holder.
+        An OS lock (``fcntl.flock``): it dies with its process, so a killed run never blocks
+        ``--resume``."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+                raise FolderInUse(
+                    f"{self.path} is being written by another process (pid {holder}); wait "
+                    "for it to end or choose another --out or --label"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
+    # --- records ------------------------------------------------------------------------------
+    def read_record(self) -> dict[str, Any]:
+        """``config.yaml`` as a dict; :class:`ConfigError` if missing, unreadable or not a
+        run record."""
+        what = f"{self.record_path} (the record of the run in this folder)"
+        if not self.record_path.is_file():
+            raise ConfigError(f"{what} is missing; this folder's run cannot be checked")
+        try:
+            record = yaml.safe_load(self.record_path.read_text())
+        except (yaml.YAMLError, UnicodeDecodeError) as e:
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ConfigError(f"{what} is not valid YAML ({first})") from None
+        if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
+            raise ConfigError(f"{what} is empty or is not a run record (no 'config' mapping)")
+        return record
+
+    def write_record(self, record: dict[str, Any]) -> None:
+        write_text_atomic(self.record_path, yaml.safe_dump(record, sort_keys=False))
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        write_text_atomic(self.summary_path, json.dumps(summary, indent=2))
+
+    # --- checkpoints --------------------------------------------------------------------------
+    def save_checkpoint(self, state: dict[str, Any]) -> Path:
+        """``latest.pt`` written completely under a unique temp name, then renamed into place;
+        the one it replaces becomes ``previous.pt``."""
+        atomic_torch_save(state, self.latest, keep_old_as=self.previous)
+        return self.latest
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        """The newest readable checkpoint's state: ``latest.pt``, else ``previous.pt`` (a
+        damaged latest, or a crash between the two renames of :meth:`save_checkpoint`) with
+        a one-line warning. None if the folder has no checkpoint file;
+        :class:`CheckpointError` if none of them can be read."""
+        files = self.checkpoint_files()
+        errors = []
+        for path in files:
+            try:
+                state = load_checkpoint(path)
+            except CheckpointError as e:
+                errors.append(str(e))
+                continue
+            if path != self.latest:
+                why = errors[0] if errors else f"{self.latest} does not exist"
+                log.warning("warning: %s; resuming from %s", why, path)
+            return state
+        if errors:
+            raise CheckpointError(
+                f"no readable checkpoint in {self.checkpoints}: " + "; ".join(errors)
+            )
+        return None
+
+    def remove_stale_temps(self) -> None:
+        """Temp files of writes that a crash cut short (never renamed into place)."""
+        for d in (self.path, self.checkpoints):
+            if d.is_dir():
+                for tmp in d.glob("*.tmp"):
+                    tmp.unlink(missing_ok=True)
