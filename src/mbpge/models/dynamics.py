@@ -81,12 +81,10 @@ class DynamicsConfig:
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
     bf16: bool | str = False
-    """Run the main ensemble's matmuls under bfloat16 autocast (f0 stays fp32): false, true, or
-    'auto' = true exactly on CPUs with AMX, where a fit step is ~2x faster at the same held-out
-    accuracy (on AVX2-only CPUs bf16 is 12x slower). Default false: on Hopper, bf16 MBPGE runs
-    stayed at a ~430 plateau in 3 of 3 seeds to 50k real steps, which fp32 seeds left
-    (results/hopper_noregress.md). A run resolves 'auto' when it starts and records the choice
-    in config.yaml."""
+    """Run the main ensemble's training steps under bfloat16 autocast (f0 stays fp32;
+    predictions, hold-out passes and imagination stay fp32): false, true, or 'auto' = true
+    exactly on CPUs with AMX (on AVX2-only CPUs bf16 is 12x slower). A run resolves 'auto'
+    when it starts and records the choice in config.yaml."""
     variance: str = "per_dim"
     """Predictive variance of both ensembles (eq. 15): 'per_dim' (each output dimension its
     own member spread, Pearce et al. 2018) or 'isotropic' (eq. 15 as printed: the spread summed

@@ -95,7 +95,10 @@ class AnchoredEnsemble(nn.Module):
             yield getattr(self, f"anchor_w{i}"), getattr(self, f"anchor_b{i}")
 
     def _autocast(self):
-        if self.bf16:
+        # bf16 only where gradients flow (training steps): predictions, hold-out passes and
+        # imagination run in fp32, since the members' spread is a difference of nearly equal
+        # numbers that bf16's ~3 significant digits would blur
+        if self.bf16 and torch.is_grad_enabled():
             return torch.autocast(self.device.type, dtype=torch.bfloat16)
         return contextlib.nullcontext()
 
