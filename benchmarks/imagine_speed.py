@@ -2,9 +2,10 @@
 real steps/s with the same policy, in one run, one torch thread.
 
 The models are fitted first on Hopper data from a PPO policy (an untrained model drives states
-to huge values and times something else, see PERF-NOTES). Imagined trajectories stop at their
-predicted termination; the rate counts only the steps actually imagined (the batch keeps
-stepping finished rows until all are done, which is included in the time).
+to 1e8+ within 200 steps, which slows rollouts up to 2.4x: it times something else).
+Imagined trajectories stop at their predicted termination; the rate counts only the steps
+actually imagined (the batch keeps stepping finished rows until all are done, which is
+included in the time).
 
 Run: python benchmarks/imagine_speed.py [--reps 3]
 Writes results/imagine_speed.md.

@@ -41,8 +41,9 @@ def main() -> None:
     ppo = mbpge.PPO(task, seed=0).learn(args.ppo_steps)
     agent = mbpge.MBMPO(task, seed=0)
     agent.policy.load_state_dict(ppo.policy.state_dict())
-    agent.add_real(collect_real(agent.env, agent.policy, np.random.default_rng(1),
-                                min_steps=args.prefill))
+    agent.add_real(
+        collect_real(agent.env, agent.policy, np.random.default_rng(1), min_steps=args.prefill)
+    )
     cfg = agent.config
     agent.model.fit(agent.dataset, args.pretrain_steps)
     agent.meta_step()  # warm-up
@@ -73,25 +74,39 @@ def main() -> None:
         obs = post["obs"].reshape(-1, post["obs"].shape[-1])[w > 0]
         states = obs.shape[0]
         fvp = M.gaussian_fvp(agent.policy, theta, obs, cfg.cg_damping)
-        timed(f"natural step ({cfg.cg_iters} CG iterations)", M.natural_step, fvp, g,
-              cfg.max_kl, cfg.cg_iters)
-        timed("one policy forward pass over those states", functional_call, agent.policy,
-              theta, (obs,))
+        timed(
+            f"natural step ({cfg.cg_iters} CG iterations)",
+            M.natural_step,
+            fvp,
+            g,
+            cfg.max_kl,
+            cfg.cg_iters,
+        )
+        timed(
+            "one policy forward pass over those states",
+            functional_call,
+            agent.policy,
+            theta,
+            (obs,),
+        )
         timed("whole meta step (incl. line search)", agent.meta_step)
     rows = [f"| {k} | {statistics.median(v):.3f} |" for k, v in times.items()]
-    write_report([
-        "# MB-MPO: one meta step, piece by piece (Hopper, steady state)",
-        "",
-        f"{stamp} Command: `python benchmarks/mbmpo_profile.py"
-        f" --reps {args.reps}`. {cfg.n_imagined} imagined trajectories per member, K = "
-        f"{agent.K}, horizon {task.horizon}; the Fisher runs over {states} post-update states. "
-        "Medians of the timed meta steps; the pieces are the calls `MBMPO.meta_step` makes, "
-        "timed one by one, so they add up to about the whole step minus the line search.",
-        "",
-        "| piece | s |",
-        "|---|---|",
-        *rows,
-    ], args.out)
+    write_report(
+        [
+            "# MB-MPO: one meta step, piece by piece (Hopper, steady state)",
+            "",
+            f"{stamp} Command: `python benchmarks/mbmpo_profile.py"
+            f" --reps {args.reps}`. {cfg.n_imagined} imagined trajectories per member, K = "
+            f"{agent.K}, horizon {task.horizon}; the Fisher runs over {states} post-update states. "
+            "Medians of the timed meta steps; the pieces are the calls `MBMPO.meta_step` makes, "
+            "timed one by one, so they add up to about the whole step minus the line search.",
+            "",
+            "| piece | s |",
+            "|---|---|",
+            *rows,
+        ],
+        args.out,
+    )
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ import time
 import warnings
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -128,18 +129,16 @@ def run_ours(
     else:
         kw = dict(max_kl=0.01 * task.act_dim, cg_damping=0.1 * task.act_dim) if match_sb3_kl else {}
         agent = mbpge.TRPO(task, mbpge.TRPOConfig(init=init, **kw), seed=seed)
-    episode_returns: list[float] = []
-
-    def keep(a, stats):
-        episode_returns.extend([stats["return_real_mean"]] * int(stats["n_real"]))
-
+    # the same quantity as SB3's Monitor gives: the returns of the last 10 training episodes
+    # (records only; the env's random streams are those of the unwrapped env)
+    agent.env = gym.wrappers.RecordEpisodeStatistics(agent.env, buffer_length=10)
     t0 = time.perf_counter()
-    agent.learn(steps, callback=keep)
+    agent.learn(steps)
     wall = time.perf_counter() - t0
     return {
         "wall_s": wall,
         "steps": agent.real_steps,
-        "train_return_last10": agent.history[-1]["return_real_mean"],
+        "train_return_last10": float(np.mean(agent.env.return_queue)),
         "eval_return": agent.evaluate(EVAL_EPISODES)["return_mean"],
     }
 
@@ -250,7 +249,7 @@ def main() -> None:
         ),
         f"{stamp} Python {sys.version.split()[0]}; runs interleaved in one process.",
         "",
-        "| lib | seed | real steps | wall s | s per 10k steps | train return (last iter) "
+        "| lib | seed | real steps | wall s | s per 10k steps | train return (last 10 episodes) "
         f"| eval return ({EVAL_EPISODES} det. episodes) |",
         "|---|---|---|---|---|---|---|",
     ]

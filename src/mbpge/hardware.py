@@ -4,7 +4,8 @@ dynamics ensemble should use on them.
 bf16 is only a speed-up where the hardware runs it natively: on a CPU with AMX (Intel Sapphire
 Rapids and later) the ensemble trains ~2x faster in bf16 with the same accuracy
 (``results/ensemble_speed.md``, ``results/dynamics_quality.md``), while on an AVX2-only CPU
-(AMD EPYC Zen 2) bf16 autocast was 12x *slower* than fp32 (``PERF-NOTES``). So ``"auto"``
+(AMD EPYC Zen 2) the paper-size ensemble trained 12x *slower* under bf16 autocast than in
+fp32 (this project's measurement of 2026-12-13). So ``"auto"``
 means bf16 exactly where AMX is present, fp32 everywhere else (CUDA included, until a GPU
 benchmark says otherwise).
 """

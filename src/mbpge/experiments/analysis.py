@@ -58,7 +58,8 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
         try:
             run = load_run(f, label_by)
         except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError) as e:
-            log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, e)
+            why = (str(e).splitlines() or [""])[0]
+            log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, why)
             continue
         if run is not None:
             runs.append(run)

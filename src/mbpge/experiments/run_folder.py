@@ -89,8 +89,11 @@ class RunFolder:
         """Hold the folder for this process, or raise :class:`FolderInUse` naming the holder.
         An OS lock (``fcntl.flock``): it dies with its process, so a killed run never blocks
         ``--resume``."""
-        self.path.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as e:
+            raise ConfigError(f"cannot write the run folder {self.path}: {e.strerror}") from None
         try:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

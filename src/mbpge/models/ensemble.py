@@ -274,7 +274,8 @@ class AnchoredEnsemble(nn.Module):
         steps = epochs_run = 0
         budget_left = True
         for _ in range(epochs):
-            # one permutation per member, drawn outside any compiled region (PERF-NOTES)
+            # one permutation per member, drawn outside any compiled region (a generator draw inside
+            # a compiled function fails in torch 2.13.0 on the CPU)
             perm = torch.argsort(torch.rand(self.K, N, generator=generator), dim=1).to(self.device)
             total = torch.zeros((), device=self.device)
             n_batches = 0
