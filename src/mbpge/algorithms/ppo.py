@@ -109,22 +109,24 @@ class PPOLearner:
         cfg = self.config
         if cfg.normalize_advantages and adv.numel() > 1:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        n = obs.shape[0]
+        n, mb = obs.shape[0], cfg.minibatch_size
         stats: dict[str, list[torch.Tensor]] = {"pg": [], "vf": [], "kl": [], "clip": []}
         stop = False
         for _ in range(cfg.n_epochs):
             perm = torch.randperm(n, generator=self.generator).to(self.device)
-            for start in range(0, n, cfg.minibatch_size):
-                idx = perm[start : start + cfg.minibatch_size]
-                logp = self.policy.log_prob(obs[idx], act[idx])
-                log_ratio = logp - logp_old[idx]
+            # one gather per epoch; the minibatches are then contiguous slices (views), the
+            # same rows in the same order as indexing each minibatch
+            epoch = [x.index_select(0, perm) for x in (obs, act, logp_old, adv, ret)]
+            for start in range(0, n, mb):
+                o, a_t, lp_old, a, r = (x[start : start + mb] for x in epoch)
+                logp = self.policy.log_prob(o, a_t)
+                log_ratio = logp - lp_old
                 ratio = log_ratio.exp()
-                a = adv[idx]
                 # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
                 pg_loss = -torch.min(
                     ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a
                 ).mean()
-                vf_loss = (self.value(obs[idx]) - ret[idx]).pow(2).mean()
+                vf_loss = (self.value(o) - r).pow(2).mean()
                 loss = pg_loss + cfg.value_coef * vf_loss
                 if cfg.entropy_coef:
                     loss = loss - cfg.entropy_coef * self.policy.entropy()
