@@ -334,3 +334,20 @@ def test_fit_max_steps_overrides_the_refit_rule(hopper_dataset):
     )
     assert model.fit(D, max_steps=7)["model_steps"] == 7  # a first fit is otherwise uncapped
     assert model.fit(D)["model_steps"] == 2
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_calibration_from_the_fits_last_pass_equals_a_fresh_pass(hopper_dataset, bf16):
+    """The fit scores the hold-out from its own GL pass (the members' predictions with the
+    weights each was given back); the numbers equal a separate pass after the fit, for a
+    first fit run to early stopping and for a capped warm refit."""
+    task, D = hopper_dataset
+    cfg = DynamicsConfig(hidden=(32, 32), first_hidden=(8,), max_epochs=4, max_steps=7, bf16=bf16)
+    model = DynamicsModel(
+        task.obs_dim, task.act_dim, cfg, task.position_dims, torch.Generator().manual_seed(0)
+    )
+    for _ in range(2):  # the first fit, then a warm refit cut by the step budget
+        stats = model.fit(D)
+        _, val = model._split(D)
+        fresh = model.calibration(val)
+        assert {k: stats[f"model_{k}"] for k in fresh} == fresh

@@ -230,6 +230,7 @@ class _Head(torch.nn.Module):
             early_stopping=EarlyStopping(cfg.gl_threshold, cfg.gl_strips),
         )
         self.n_fits += 1
+        self.holdout_predictions = h["best_predictions"]  # [K, N_val, out], normalised units
         return {
             "epochs": h["epochs"],
             "steps": h["steps"],
@@ -362,7 +363,9 @@ class DynamicsModel(torch.nn.Module):
             train_xy, val_xy = self.second_order_data(train), self.second_order_data(val)
             main = self.main.fit(*train_xy, *val_xy, self.config, g, max_steps)
             stats.update({f"model_{k}": v for k, v in main.items()})
-            stats.update({f"model_{k}": v for k, v in self.calibration(val).items()})
+            # scored from the fit's own last pass over the hold-out (the same numbers)
+            calib = self.calibration_of(*val_xy, self.main.holdout_predictions)
+            stats.update({f"model_{k}": v for k, v in calib.items()})
         # else: every trajectory so far has one step; the second-order model has nothing to learn
         if self.reward_head is not None or self.termination_head is not None:
             stats.update(self._fit_heads(train, val, max_steps))
@@ -493,10 +496,18 @@ class DynamicsModel(torch.nn.Module):
         dimension (normalised units); ``coverage_1sigma`` / ``coverage_2sigma`` are the fractions
         of targets inside the predicted intervals (0.683 / 0.954 for a calibrated Gaussian).
         """
-        x, y = self.second_order_data(dataset)
+        return self.calibration_of(*self.second_order_data(dataset))
+
+    def calibration_of(
+        self, x: torch.Tensor, y: torch.Tensor, members: torch.Tensor | None = None
+    ) -> dict[str, float]:
+        """:meth:`calibration` on second-order inputs ``x`` and targets ``y``; ``members``: the
+        main ensemble's predictions for ``x`` (``[K, N, out]``, normalised) if already made."""
         head = self.main
         with torch.no_grad():
-            mean, var = head.ens.predict(head.x_norm(x))
+            if members is None:
+                members = head.ens.members(head.x_norm(x))
+            mean, var = head.ens.predictive(members)
             z = head.y_norm(y)
             err = z - mean
             nll = 0.5 * (torch.log(2 * math.pi * var) + err**2 / var)

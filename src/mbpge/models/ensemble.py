@@ -138,7 +138,10 @@ class AnchoredEnsemble(nn.Module):
         mean)_d^2`` for each output dimension d. ``'isotropic'`` (eq. 15 as printed): ``I noise_var
         + (1/K) sum_j (f_j - mean)^T (f_j - mean)``, one scalar, the spread summed over all output
         dimensions, added to every dimension."""
-        f = self.members(x)
+        return self.predictive(self.members(x))
+
+    def predictive(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """eq. 14-15 from the members' predictions ``f`` ``[K, B, out]`` (see :meth:`predict`)."""
         mean = f.mean(0)
         spread = ((f - mean) ** 2).mean(0)
         if self.variance == "isotropic":
@@ -302,27 +305,40 @@ class AnchoredEnsemble(nn.Module):
             epochs_run += 1
             history["train"].append(float(total) / n_batches / self.K)
             if validation is not None:
-                val = self.member_mse(*validation)
+                val, f = self.member_mse(*validation, keep_predictions=True)
                 history["val"].append(val)
-                if stop is not None and stop.update(val):
+                if stop is not None and stop.update(val, f):
                     break
             if not budget_left:
                 break
         if stop is not None:
             history["best_val"] = stop.restore()
+            # each member's hold-out predictions with the weights it was given back: what a
+            # pass over the hold-out after the fit would compute, without the pass
+            history["best_predictions"] = stop.best_predictions
         elif validation is not None:
             history["best_val"] = history["val"][-1] if history["val"] else None
         history["epochs"], history["steps"] = epochs_run, steps
         return history
 
-    def member_mse(self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192) -> torch.Tensor:
-        """Per-member mean squared error (summed over outputs) on (X, Y): ``[K]``."""
+    def member_mse(
+        self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192, keep_predictions: bool = False
+    ):
+        """Per-member mean squared error (summed over outputs) on (X, Y): ``[K]``; with
+        ``keep_predictions`` also the members' predictions ``[K, N, out]`` (the rows
+        :meth:`members` gives: ``chunk`` is a multiple of :data:`PREDICT_CHUNK`)."""
         X, Y = X.to(self.device), Y.to(self.device)
         total = torch.zeros(self.K, device=self.device)
+        kept = []
         for s in range(0, X.shape[0], chunk):
             f = self.members(X[s : s + chunk])
             total += (f - Y[s : s + chunk]).pow(2).sum((1, 2))
-        return total / max(X.shape[0], 1)
+            if keep_predictions:
+                kept.append(f)
+        mse = total / max(X.shape[0], 1)
+        if not keep_predictions:
+            return mse
+        return mse, torch.cat(kept, dim=1) if kept else Y.new_zeros((self.K, 0, self.out_dim))
 
 
 @dataclass(frozen=True)
@@ -345,15 +361,19 @@ class _GLRun:
     def __init__(self, rule: EarlyStopping, ens: AnchoredEnsemble, Xv, Yv) -> None:
         self.rule = rule
         self.params = list(ens.parameters())
-        self.best = ens.member_mse(Xv, Yv)
+        self.best, self.best_predictions = ens.member_mse(Xv, Yv, keep_predictions=True)
         self.best_state = [p.detach().clone() for p in self.params]
         self.over = torch.zeros(ens.K, dtype=torch.long, device=ens.device)
 
     @torch.no_grad()
-    def update(self, val: torch.Tensor) -> bool:
-        """Record one epoch's per-member validation error; True when the fit should stop."""
+    def update(self, val: torch.Tensor, predictions: torch.Tensor) -> bool:
+        """Record one epoch's per-member validation error (and the hold-out predictions it was
+        computed from); True when the fit should stop."""
         improved = val < self.best
         self.best = torch.where(improved, val, self.best)
+        self.best_predictions = torch.where(
+            improved.view(-1, 1, 1), predictions, self.best_predictions
+        )
         for p, b in zip(self.params, self.best_state, strict=True):
             b.copy_(torch.where(improved.view(-1, *([1] * (p.dim() - 1))), p, b))
         gl = 100.0 * (val / self.best - 1.0)
