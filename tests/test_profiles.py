@@ -43,7 +43,7 @@ def test_python_and_cli_give_the_same_paper_config(algo):
     for task in ("Hopper", "Walker2d", "Swimmer"):
         _, cli_cfg = resolve_config(algo, task=task, profile="paper")
         python_task = mbpge.make_task(task, profile="paper")
-        assert cls.resolve_config(cls.default_config(task, "paper"), python_task) == cli_cfg
+        assert cls.resolve_config(cls.default_config(task, "paper"), python_task, None) == cli_cfg
         assert cli_cfg.__dict__ != cls.default_config(task).__dict__  # the profiles differ
         net = getattr(cli_cfg, "ppo", cli_cfg)
         assert net.policy_output_scale == 1.0 and not net.bootstrap_at_horizon

@@ -80,11 +80,12 @@ class DynamicsConfig:
     exclude_position_inputs: bool = True
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
-    bf16: bool | str = False
+    bf16: bool | str = "auto"
     """Run the main ensemble's training steps under bfloat16 autocast (f0 stays fp32;
     predictions, hold-out passes and imagination stay fp32): false, true, or 'auto' = true
-    exactly on CPUs with AMX (on AVX2-only CPUs bf16 is 12x slower). A run resolves 'auto'
-    when it starts and records the choice in config.yaml."""
+    exactly on CPUs with AMX, where it is faster (on AVX2-only CPUs bf16 is 12x slower, so
+    'auto' is fp32 there). A run resolves 'auto' when it starts and records the choice in
+    config.yaml."""
     variance: str = "per_dim"
     """Predictive variance of both ensembles (eq. 15): 'per_dim' (each output dimension its
     own member spread, Pearce et al. 2018) or 'isotropic' (eq. 15 as printed: the spread summed
