@@ -319,6 +319,8 @@ def test_bf16_auto_is_resolved_for_the_machine():
     agent = mbpge.MBPGE("Hopper", cfg, seed=0)
     assert agent.config.model.bf16 is native_bf16()  # recorded as the choice made
     assert agent.model.main.ens.bf16 is native_bf16() and agent.model.first.ens.bf16 is False
+    heads = mbpge.MBPGE("InvertedPendulum-v5", cfg, seed=0).model
+    assert heads.reward_head.ens.bf16 is native_bf16() is heads.termination_head.ens.bf16
     assert cfg.model.bf16 == "auto"  # the caller's config is not modified
     with pytest.raises(ValueError, match="bf16"):
         resolve_bf16("maybe")

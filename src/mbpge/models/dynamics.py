@@ -81,11 +81,11 @@ class DynamicsConfig:
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
     bf16: bool | str = "auto"
-    """Run the main ensemble's training steps under bfloat16 autocast (f0 stays fp32;
-    predictions, hold-out passes and imagination stay fp32): false, true, or 'auto' = true
-    exactly on CPUs with AMX, where it is faster (on AVX2-only CPUs bf16 is 12x slower, so
-    'auto' is fp32 there). A run resolves 'auto' when it starts and records the choice in
-    config.yaml."""
+    """Run the training steps of the main ensemble and the learned heads under bfloat16
+    autocast (f0 stays fp32; predictions, hold-out passes and imagination stay fp32): false,
+    true, or 'auto' = true exactly on CPUs with AMX, where it is faster (on AVX2-only CPUs bf16
+    is 12x slower, so 'auto' is fp32 there). A run resolves 'auto' when it starts and records
+    the choice in config.yaml."""
     variance: str = "per_dim"
     """Predictive variance of both ensembles (eq. 15): 'per_dim' (each output dimension its
     own member spread, Pearce et al. 2018) or 'isotropic' (eq. 15 as printed: the spread summed
@@ -288,13 +288,14 @@ class DynamicsModel(torch.nn.Module):
         # learned reward r(s, a, s') from (s, a, s' - s) (the delta carries dx of positions the
         # inputs leave out) and termination from s'
         head = tuple(cfg.head_hidden)
+        # the heads (2 x 200) train ~2x faster in bf16 on an AMX CPU, like the main ensemble
         self.reward_head = (
-            _Head(ns + act_dim + obs_dim, 1, head, cfg, generator, device, False)
+            _Head(ns + act_dim + obs_dim, 1, head, cfg, generator, device, bf16)
             if cfg.learn_reward
             else None
         )
         self.termination_head = (
-            _Head(ns, 1, head, cfg, generator, device, False) if cfg.learn_termination else None
+            _Head(ns, 1, head, cfg, generator, device, bf16) if cfg.learn_termination else None
         )
         # (low, high) of the observation function; predictions are clipped to it with clip_obs
         self._bounds = None
