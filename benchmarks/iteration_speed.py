@@ -1,5 +1,6 @@
 """Seconds per steady-state iteration of PPO, MBPGE (fast and paper model presets, fp32 and bf16)
-and MB-MPO, side by side in one process, each as a ratio to a PPO iteration of the same run.
+and MB-MPO, side by side in one process, each as a ratio to a PPO iteration of the same run,
+with and without learned reward and termination heads, and as seconds per 10k real steps.
 
 Steady state means what a long run spends its time on, not the first iterations:
 
@@ -96,6 +97,12 @@ def main() -> None:
         default = preset == default_model.preset and bf16 == default_bf16
         name = f"MBPGE {preset} {'bf16' if bf16 else 'fp32'}" + (" (default)" if default else "")
         agents[name] = ("mbpge", mbpge.MBPGE(task, cfg, seed=0, device=dev))
+    for bf16 in (False, True):  # the learned heads' extra cost, next to the exact functions
+        cfg = mbpge.MBPGE.default_config(args.task)
+        cfg.model.bf16 = bf16
+        cfg.model.learn_reward = cfg.model.learn_termination = True
+        name = f"MBPGE fast {'bf16' if bf16 else 'fp32'}, learned reward + termination"
+        agents[name] = ("mbpge", mbpge.MBPGE(task, cfg, seed=0, device=dev))
     for budget in args.budgets:
         cfg = mbpge.MBPGE.default_config(args.task)
         cfg.model.max_steps = budget
@@ -123,9 +130,10 @@ def main() -> None:
     rows: dict[str, list[dict]] = {name: [] for name in agents}
     for r in range(args.warmup + args.reps):
         for name, (_, agent) in agents.items():
+            before = agent.real_steps
             agent.learn(agent.real_steps + 1)  # exactly one iteration
             if r >= args.warmup:
-                rows[name].append(agent.history[-1])
+                rows[name].append({**agent.history[-1], "real_in_iter": agent.real_steps - before})
         print(f"round {r + 1}/{args.warmup + args.reps} done")
 
     def med(name: str, key: str) -> float:
@@ -144,8 +152,9 @@ def main() -> None:
         f"model; MBPGE at n_real = 1, n_fict = 14. Medians of {args.reps} interleaved "
         f"iterations after {args.warmup} warm-up round(s).",
         "",
-        "| iteration | s | x PPO | split (s) | update samples | model refit steps (main/f0) |",
-        "|---|---|---|---|---|---|",
+        "| iteration | s | x PPO | split (s) | update samples | model refit steps (main/f0) "
+        "| real steps per iteration | s per 10k real steps |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, (kind, _) in agents.items():
         s = med(name, "time_iteration_s")
@@ -158,10 +167,18 @@ def main() -> None:
             if kind != "ppo"
             else ""
         )
+        real = med(name, "real_in_iter")
         lines.append(
             f"| {name} | {s:.2f} | {s / ppo_s:.2f} | {split} | "
-            f"{'' if np.isnan(samples) else f'{samples:.0f}'} | {steps} |"
+            f"{'' if np.isnan(samples) else f'{samples:.0f}'} | {steps} | {real:.0f} | "
+            f"{s / real * 1e4:.1f} |"
         )
+    lines += ["", "Learned reward + termination over the exact functions, per iteration:"]
+    for prec in ("fp32", "bf16"):
+        exact = next(n for n in agents if n.startswith(f"MBPGE fast {prec}") and "," not in n)
+        learned = f"MBPGE fast {prec}, learned reward + termination"
+        ratio = med(learned, "time_iteration_s") / med(exact, "time_iteration_s")
+        lines.append(f"- {prec}: {ratio:.2f}x")
     write_report(lines, args.out)
     print(f"wrote {args.out}")
 
