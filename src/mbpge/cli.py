@@ -173,12 +173,27 @@ def add_reproduce(sub) -> None:
     )
 
 
+def add_diagnose(sub) -> None:
+    d = sub.add_parser(
+        "diagnose",
+        help="compounding error of trained model-based runs: real vs imagined prefix returns "
+        "(closed loop) and the open-loop state error per step",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    d.add_argument("runs", nargs="+", help="run folders of mbpge or mbpge-det runs")
+    d.add_argument("--episodes", type=int, default=10, help="fresh real episodes")
+    d.add_argument("--copies", type=int, default=10, help="imagined copies per episode")
+    d.add_argument("--seed", type=int, default=12345)
+    d.add_argument("--out", default="compounding", help="writes OUT.md and OUT.png")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
     add_train(sub)
     add_analysis(sub)
     add_reproduce(sub)
+    add_diagnose(sub)
     return p
 
 
@@ -300,7 +315,39 @@ def cmd_plot(args: argparse.Namespace) -> None:
         Path(args.table).write_text(table)
 
 
+def cmd_diagnose(args: argparse.Namespace) -> None:
+    from mbpge.algorithms import Algorithm
+    from mbpge.experiments.diagnostics import compounding_error, compounding_table, plot_compounding
+    from mbpge.experiments.run_folder import RunFolder
+
+    if args.episodes < 1 or args.copies < 1:
+        raise ConfigError(
+            f"--episodes and --copies must be >= 1, got {args.episodes}, {args.copies}"
+        )
+    agents = {}
+    for run in args.runs:
+        state = RunFolder(run).load_checkpoint()
+        if state is None:
+            raise ConfigError(f"{run} has no checkpoint to diagnose")
+        agent = Algorithm.from_state(state, source=run)
+        if not hasattr(agent, "model") or agent.name != "mbpge":
+            raise ConfigError(f"{run} holds a {agent.name} agent; diagnose takes mbpge runs")
+        agents[f"{agent.task.name} {Path(run).parent.name} s{agent.seed} @{agent.real_steps}"] = (
+            agent
+        )
+    lines = [f"# Compounding error: `mbpge diagnose {' '.join(sys.argv[2:])}`", ""]
+    results = {}
+    for label, agent in agents.items():
+        results[label] = compounding_error(agent, args.episodes, args.copies, args.seed)
+        lines += [f"## {label}", "", *compounding_table(results[label]), ""]
+    png = plot_compounding(results, f"{args.out}.png")
+    Path(f"{args.out}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    print(f"tables: {args.out}.md  plot: {png}")
+
+
 COMMANDS = {
+    "diagnose": cmd_diagnose,
     "train": cmd_train,
     "config": cmd_config,
     "evaluate": cmd_evaluate,

@@ -1,0 +1,196 @@
+"""Diagnostics of a trained model-based agent that the per-iteration logs cannot show.
+
+**Compounding error** (issue 23): for the agent's own policy and the start states of fresh real
+episodes, how far imagination drifts from the simulator as the prefix grows.
+
+* *Closed loop* (what eq. 16 compares): the real episode's return over its first t steps
+  against the mean return of imagined trajectories that start from the same state and act with
+  the same policy, for every prefix length t = 1..T, with next states sampled (MBPGE) and with
+  the ensemble mean (MBPGE-Deterministic), through the one imagination engine.
+* *Open loop* (the model's error alone): the real episode's actions replayed on the model from
+  the same start state; the state error per step, in units of each dimension's spread over the
+  real states, and the fraction of copies still alive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mbpge.collect import collect_real
+from mbpge.imagine import imagine
+
+PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
+
+
+@dataclass
+class Compounding:
+    """Per prefix length t = 1..T (index t - 1), means over episodes (and imagined copies)."""
+
+    real_return: np.ndarray
+    imagined_return: dict[str, np.ndarray]
+    """'sampled' and 'mean' next states: closed-loop imagined prefix return."""
+    state_error: dict[str, np.ndarray]
+    """'sampled' and 'mean': open-loop normalised state RMSE at step t (NaN once every copy or
+    its real episode has ended)."""
+    real_alive: np.ndarray
+    imagined_alive: dict[str, np.ndarray]
+    """Closed loop: fraction of real episodes / imagined trajectories not yet ended at step t."""
+    n_episodes: int
+    n_copies: int
+
+
+def prefix_returns(rewards: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``[N, T]`` rewards and validity mask -> cumulative return over the first t steps
+    (steps after a trajectory's end add nothing)."""
+    return np.cumsum(np.where(mask, rewards, 0.0), axis=1)
+
+
+def compounding_error(
+    agent, n_episodes: int = 10, n_copies: int = 10, seed: int = 12345
+) -> Compounding:
+    """See the module docstring; ``agent`` is a trained MBPGE (or any agent with ``model``,
+    ``policy``, ``task``, ``state_bound``). Uses its own generators only (seeded by ``seed``)."""
+    task, model = agent.task, agent.model
+    T = task.horizon
+    env = task.make_env(seed=seed)
+    real = collect_real(env, agent.policy, np.random.default_rng(seed), n_trajectories=n_episodes)
+    env.close()
+    r_real = np.zeros((n_episodes, T))
+    m_real = np.zeros((n_episodes, T), dtype=bool)
+    for i, tr in enumerate(real):
+        r_real[i, : len(tr)] = tr.rewards
+        m_real[i, : len(tr)] = True
+    spread = np.concatenate([t.observations for t in real]).std(0) + 1e-8
+    out = Compounding(
+        prefix_returns(r_real, m_real).mean(0), {}, {}, m_real.mean(0), {}, n_episodes, n_copies
+    )
+    gen = torch.Generator().manual_seed(seed)
+    for name, deterministic in (("sampled", False), ("mean", True)):
+        rets, alive = [], []
+        for tr in real:
+            batch = imagine(
+                model,
+                task,
+                agent.policy,
+                tr.observations[:1],
+                n_copies,
+                T,
+                gen,
+                deterministic=deterministic,
+                state_bound=agent.state_bound(),
+                drop_diverged=False,
+            )
+            r = np.zeros((n_copies, T))
+            m = np.zeros((n_copies, T), dtype=bool)
+            r[:, : batch.max_length] = batch.rewards.double().cpu().numpy()
+            m[:, : batch.max_length] = batch.mask.cpu().numpy()
+            rets.append(prefix_returns(r, m).mean(0))
+            alive.append(m.mean(0))
+        out.imagined_return[name] = np.mean(rets, 0)
+        out.imagined_alive[name] = np.mean(alive, 0)
+        sq_err = open_loop_error(model, task, real, n_copies, deterministic, gen)
+        out.state_error[name] = np.sqrt((sq_err / spread**2).mean(-1))  # RMSE in spread units
+    return out
+
+
+def open_loop_error(model, task, real, n_copies, deterministic, gen) -> np.ndarray:
+    """Squared state error per step and dimension, ``[T, obs_dim]``, averaged over the copies
+    still alive (NaN where none is); the model replays each real episode's actions."""
+    T = task.horizon
+    total = np.zeros((T, task.obs_dim))
+    count = np.zeros(T)
+    termination = model.terminated if getattr(model, "learns_termination", False) else None
+    termination = termination or task.termination_fn
+    for tr in real:
+        obs = torch.as_tensor(tr.observations, dtype=torch.float32)
+        act = torch.as_tensor(
+            np.clip(tr.actions, task.action_low, task.action_high), dtype=torch.float32
+        )
+        s = obs[:1].repeat(n_copies, 1)
+        s_prev = a_prev = None
+        alive = torch.ones(n_copies, dtype=torch.bool)
+        for t in range(len(tr)):
+            a = act[t].expand(n_copies, -1)
+            s_next = model.step(s, a, s_prev, a_prev, sample=not deterministic, generator=gen)
+            alive &= torch.isfinite(s_next).all(-1)
+            err = (s_next - obs[t + 1]).double().pow(2)
+            if alive.any():
+                total[t] += err[alive].mean(0).numpy()
+                count[t] += 1
+            alive &= ~termination(s_next)
+            s_prev, a_prev, s = s, a, s_next
+    with np.errstate(invalid="ignore"):
+        return total / count[:, None]
+
+
+def compounding_table(c: Compounding, prefixes=PREFIXES) -> list[str]:
+    lines = [
+        "| prefix t | real return | imagined, sampled | imagined, mean | ratio sampled "
+        "(eq. 16 form) | state error sampled | state error mean | real alive | imagined "
+        "alive (sampled) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in prefixes:
+        if t > len(c.real_return):
+            continue
+        i = t - 1
+        r, s, m = c.real_return[i], c.imagined_return["sampled"][i], c.imagined_return["mean"][i]
+        ratio = min(abs(r / s), abs(s / r)) if r * s > 0 else 0.0
+        lines.append(
+            f"| {t} | {r:.1f} | {s:.1f} | {m:.1f} | {ratio:.2f} | "
+            f"{c.state_error['sampled'][i]:.3f} | {c.state_error['mean'][i]:.3f} | "
+            f"{c.real_alive[i]:.2f} | {c.imagined_alive['sampled'][i]:.2f} |"
+        )
+    return lines
+
+
+def plot_compounding(results: dict[str, Compounding], out: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for label, c in results.items():
+        t = np.arange(1, len(c.real_return) + 1)
+        (line,) = axes[0].plot(t, c.real_return, label=f"{label}: real")
+        axes[0].plot(
+            t,
+            c.imagined_return["sampled"],
+            "--",
+            color=line.get_color(),
+            label=f"{label}: imagined (sampled)",
+        )
+        axes[0].plot(
+            t,
+            c.imagined_return["mean"],
+            ":",
+            color=line.get_color(),
+            label=f"{label}: imagined (mean)",
+        )
+        axes[1].plot(
+            t, c.state_error["sampled"], "--", color=line.get_color(), label=f"{label}: sampled"
+        )
+        axes[1].plot(t, c.state_error["mean"], ":", color=line.get_color(), label=f"{label}: mean")
+    axes[0].set(
+        xlabel="prefix length t",
+        ylabel="return over the first t steps",
+        title="closed loop: real vs imagined return",
+    )
+    axes[1].set(
+        xlabel="step t",
+        ylabel="state RMSE / real spread",
+        yscale="log",
+        title="open loop: the real actions replayed",
+    )
+    for ax in axes:
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

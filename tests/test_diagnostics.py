@@ -1,0 +1,35 @@
+"""The compounding-error diagnostic (issue 23): prefix returns by hand, and `mbpge diagnose`
+end to end on a tiny run."""
+
+from pathlib import Path
+
+import numpy as np
+
+from conftest import TINY_MB
+from mbpge.cli import main
+from mbpge.experiments.diagnostics import prefix_returns
+
+
+def test_prefix_returns_by_hand():
+    r = np.array([[1.0, 2.0, 3.0], [-1.0, 5.0, 7.0]])
+    m = np.array([[True, True, True], [True, True, False]])  # the second ended after 2 steps
+    np.testing.assert_array_equal(prefix_returns(r, m), [[1, 3, 6], [-1, 4, 4]])
+
+
+def test_diagnose_cli_end_to_end(tmp_path, capsys):
+    args = ["train", "--algo", "mbpge", "--steps", "400", "--out", str(tmp_path), "--no-progress"]
+    assert main([*args, "--set", *TINY_MB]) == 0
+    run = tmp_path / "Hopper" / "mbpge" / "seed0"
+    out = tmp_path / "diag"
+    argv = ["diagnose", str(run), "--episodes", "3", "--copies", "2", "--out", str(out)]
+    assert main(argv) == 0
+    text = Path(f"{out}.md").read_text()
+    assert Path(f"{out}.png").stat().st_size > 0
+    rows = [line for line in text.splitlines() if line.startswith("| 1 |")]
+    assert len(rows) == 1
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert float(cells[1]) > 0 and float(cells[5]) > 0  # a real return, a finite state error
+    assert main(["diagnose", str(tmp_path), "--out", str(out)]) == 2  # not a run folder
+    ppo = ["train", "--algo", "ppo", "--steps", "200", "--out", str(tmp_path), "--no-progress"]
+    assert main([*ppo, "--set", "t_min=128", "hidden=[8]"]) == 0
+    assert main(["diagnose", str(tmp_path / "Hopper" / "ppo" / "seed0")]) == 2
