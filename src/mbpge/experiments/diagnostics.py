@@ -10,6 +10,7 @@ episodes, how far imagination drifts from the simulator as the prefix grows.
 * *Open loop* (the model's error alone): the real episode's actions replayed on the model from
   the same start state; the state error per step, in units of each dimension's spread over the
   real states, and the fraction of copies still alive.
+* *Value bias*: the value net's error on real returns against its error on imagined ones.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from mbpge.collect import collect_real
+from mbpge.data import TrajectoryBatch
 from mbpge.imagine import imagine
 
 PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
@@ -41,6 +43,9 @@ class Compounding:
     """Closed loop: fraction of real episodes / imagined trajectories not yet ended at step t."""
     n_episodes: int
     n_copies: int
+    value_error: dict[str, float]
+    """RMSE of ``V(s_t)`` against the discounted return-to-go (lambda = 1, bootstrapped as the
+    update does), over its std: on the real episodes and on the sampled imagined ones."""
 
 
 def prefix_returns(rewards: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -66,8 +71,10 @@ def compounding_error(
         m_real[i, : len(tr)] = True
     spread = np.concatenate([t.observations for t in real]).std(0) + 1e-8
     out = Compounding(
-        prefix_returns(r_real, m_real).mean(0), {}, {}, m_real.mean(0), {}, n_episodes, n_copies
+        prefix_returns(r_real, m_real).mean(0), {}, {}, m_real.mean(0), {}, n_episodes, n_copies, {}
     )
+    out.value_error["real"] = value_error(agent, TrajectoryBatch.from_trajectories(real))
+    imagined_batches = []
     gen = torch.Generator().manual_seed(seed)
     for name, deterministic in (("sampled", False), ("mean", True)):
         rets, alive = [], []
@@ -90,11 +97,23 @@ def compounding_error(
             m[:, : batch.max_length] = batch.mask.cpu().numpy()
             rets.append(prefix_returns(r, m).mean(0))
             alive.append(m.mean(0))
+            if not deterministic:
+                imagined_batches.append(batch)
         out.imagined_return[name] = np.mean(rets, 0)
         out.imagined_alive[name] = np.mean(alive, 0)
         sq_err = open_loop_error(model, task, real, n_copies, deterministic, gen)
         out.state_error[name] = np.sqrt((sq_err / spread**2).mean(-1))  # RMSE in spread units
+    out.value_error["imagined"] = value_error(agent, TrajectoryBatch.cat(imagined_batches))
     return out
+
+
+def value_error(agent, batch: TrajectoryBatch) -> float:
+    """Normalised RMSE of the value net on ``batch`` (see :attr:`Compounding.value_error`)."""
+    cfg = agent.config.ppo
+    with torch.no_grad():
+        adv, ret = batch.advantages(agent.value, cfg.gamma, 1.0, cfg.bootstrap_at_horizon)
+    err, target = adv[batch.mask], ret[batch.mask]  # lambda = 1: adv = G - V
+    return float(err.pow(2).mean().sqrt() / (target.std() + 1e-8))
 
 
 def open_loop_error(model, task, real, n_copies, deterministic, gen) -> np.ndarray:
@@ -129,6 +148,10 @@ def open_loop_error(model, task, real, n_copies, deterministic, gen) -> np.ndarr
 
 def compounding_table(c: Compounding, prefixes=PREFIXES) -> list[str]:
     lines = [
+        f"{c.n_episodes} real episodes, {c.n_copies} imagined copies each. Value net error "
+        f"(RMSE / std of the return-to-go): real {c.value_error['real']:.2f}, imagined "
+        f"{c.value_error['imagined']:.2f}.",
+        "",
         "| prefix t | real return | imagined, sampled | imagined, mean | ratio sampled "
         "(eq. 16 form) | state error sampled | state error mean | real alive | imagined "
         "alive (sampled) |",
