@@ -33,3 +33,25 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
     ppo = ["train", "--algo", "ppo", "--steps", "200", "--out", str(tmp_path), "--no-progress"]
     assert main([*ppo, "--set", "t_min=128", "hidden=[8]"]) == 0
     assert main(["diagnose", str(tmp_path / "Hopper" / "ppo" / "seed0")]) == 2
+
+
+def test_log_diagnosis_by_hand():
+    from mbpge.experiments.analysis import Run
+    from mbpge.experiments.diagnostics import log_diagnosis_table
+
+    n = 16  # 4 iterations per quarter, window 2: one gain per quarter
+    cols = {
+        "real_steps": np.arange(1, n + 1) * 100.0,
+        "fict_steps_iter": np.full(n, 300.0),
+        "real_steps_iter": np.full(n, 100.0),
+        "return_ratio": np.full(n, 0.5),
+        # real return climbs by 1 per iteration, the imagined one by 2
+        "return_real_mean": np.arange(n, dtype=float),
+        "return_fict_mean": 2.0 * np.arange(n),
+    }
+    run = Run(Path("x"), "Hopper", "mbpge", 0, cols)
+    rows = log_diagnosis_table([run], windows_per_run=8)[2:]
+    assert len(rows) == 4
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    # share 300 / 400; gains over a window of 2 iterations: real 2, imagined 4
+    assert cells[4:8] == ["0.75", "0.50", "4.0", "2.0"]

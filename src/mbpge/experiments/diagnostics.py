@@ -220,34 +220,47 @@ def plot_compounding(results: dict[str, Compounding], out: str | Path) -> Path:
 
 
 def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
-    """From the logs alone (``progress.csv`` of MBPGE runs), per task and quarter of the run:
-    the fictitious share of the update's steps (= of the PPO loss and of the value targets: the
-    minibatches are drawn uniformly over steps); the eq. 16 ratio; and *predicted vs realised
-    improvement*: over a window of iterations (the run's iterations / ``windows_per_run``, at
-    least 2), the gain of the imagined mean return (the model's view of the policy's progress)
-    against the gain of the real mean return, and the correlation of the two across the
-    windows of that quarter."""
+    """From the logs alone (``progress.csv`` of MBPGE runs), per task, label and quarter of the
+    run, means over seeds: the fictitious share of the update's steps (= of the PPO loss and of
+    the value targets: minibatches are drawn uniformly over steps); the eq. 16 ratio; and
+    *predicted vs realised improvement*: over a window of iterations (the run's iterations /
+    ``windows_per_run``, at least 2), the gain of the imagined mean return (the model's view
+    of the policy's progress) against the gain of the real mean return, and the correlation of
+    the two across the windows of that quarter."""
+    groups: dict[tuple[str, str], list] = {}
+    for run in runs:
+        groups.setdefault((run.task, run.algo), []).append(run)
     lines = [
-        "| task | run | quarter | fict share of update steps | eq. 16 ratio | window (it.) | "
+        "| task | algo | seeds | quarter | fict share of update steps | eq. 16 ratio | "
         "imagined gain per window | real gain per window | corr(imagined, real gain) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for run in runs:
-        fict, real = run.col("fict_steps_iter"), run.col("real_steps_iter")
-        r_real, r_fict = run.col("return_real_mean"), run.col("return_fict_mean")
-        n = len(fict)
-        window = max(2, n // windows_per_run)
+    for (task, algo), group in sorted(groups.items()):
+        per_seed = np.array([_quarter_stats(run, windows_per_run) for run in group])
+        mean = np.nanmean(per_seed, axis=0)  # [4 quarters, 5 stats]
         for q in range(4):
-            sl = slice(q * n // 4, (q + 1) * n // 4)
-            share = np.nansum(fict[sl]) / max(np.nansum(fict[sl] + real[sl]), 1)
-            gi, gr = _window_gains(r_fict[sl], window), _window_gains(r_real[sl], window)
-            corr = np.corrcoef(gi, gr)[0, 1] if len(gi) > 2 else np.nan
+            share, ratio, gi, gr, corr = mean[q]
             lines.append(
-                f"| {run.task} | {run.algo} s{run.seed} | {q + 1} | {share:.2f} | "
-                f"{np.nanmean(run.col('return_ratio')[sl]):.2f} | {window} | "
-                f"{np.nanmean(gi):.1f} | {np.nanmean(gr):.1f} | {corr:.2f} |"
+                f"| {task} | {algo} | {len(group)} | {q + 1} | {share:.2f} | {ratio:.2f} | "
+                f"{gi:.1f} | {gr:.1f} | {corr:.2f} |"
             )
     return lines
+
+
+def _quarter_stats(run, windows_per_run: int) -> list[list[float]]:
+    fict, real = run.col("fict_steps_iter"), run.col("real_steps_iter")
+    r_real, r_fict = run.col("return_real_mean"), run.col("return_fict_mean")
+    n = len(fict)
+    window = max(2, n // windows_per_run)
+    out = []
+    for q in range(4):
+        sl = slice(q * n // 4, (q + 1) * n // 4)
+        share = np.nansum(fict[sl]) / max(np.nansum(fict[sl] + real[sl]), 1)
+        gi, gr = _window_gains(r_fict[sl], window), _window_gains(r_real[sl], window)
+        corr = np.corrcoef(gi, gr)[0, 1] if len(gi) > 2 else np.nan
+        ratio = np.nanmean(run.col("return_ratio")[sl])
+        out.append([share, ratio, np.nanmean(gi), np.nanmean(gr), corr])
+    return out
 
 
 def _window_gains(x: np.ndarray, window: int) -> np.ndarray:
