@@ -232,7 +232,8 @@ def test_train_help_shows_the_resolved_defaults(capsys):
     mbpge_part = text[text.index("mbpge (MBPGEConfig)") :]
     assert "  model.max_steps = 100:" in mbpge_part
     assert "  model.hidden = (200, 200, 200, 200):" in mbpge_part
-    assert "Appendix A.2:" not in text.split("\n\n")[-1][:80]
+    assert "defaults: the paper's Appendix A.2" not in text  # the old, wrong heading
+    assert "shown with the value a run of --profile default resolves them to" in text
     for option, default in (("--steps", "100000"), ("--seed", "0"), ("--out", "runs")):
         block = text[text.index(f"  {option} ") :].split("\n  -")[0]
         assert f"(default: {default})" in " ".join(block.split()), option
