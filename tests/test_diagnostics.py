@@ -55,3 +55,23 @@ def test_log_diagnosis_by_hand():
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     # share 300 / 400; gains over a window of 2 iterations: real 2, imagined 4
     assert cells[4:8] == ["0.75", "0.50", "4.0", "2.0"]
+
+
+def test_update_size_table_by_hand():
+    from mbpge.experiments.analysis import Run
+    from mbpge.experiments.diagnostics import update_size_table
+
+    n = 10
+    cols = {
+        "real_steps": np.arange(1, n + 1) * 1000.0,
+        "iteration": np.arange(1, n + 1, dtype=float),
+        "policy_std": np.linspace(1.0, 0.1, n),
+        "approx_kl": np.arange(n, dtype=float),
+        "clip_fraction": np.full(n, 0.25),
+        "explained_variance": np.full(n, 0.5),
+    }
+    rows = update_size_table([Run(Path("x"), "Hopper", "mbpge", 0, cols)], at=(5000, 20000), last=2)
+    assert len(rows) == 3  # header, separator, 5k (20k is past the run's end)
+    cells = [c.strip() for c in rows[2].strip("|").split("|")]
+    # at 5k: iteration 5, std 0.6, KL mean of iterations 4-5 = (3 + 4) / 2
+    assert cells[3:9] == ["5,000", "5", "0.600", "3.5000", "0.250", "0.50"]

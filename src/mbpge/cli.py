@@ -185,6 +185,13 @@ def add_diagnose(sub) -> None:
     d.add_argument("--copies", type=int, default=10, help="imagined copies per episode")
     d.add_argument("--seed", type=int, default=12345)
     d.add_argument("--out", default="compounding", help="writes OUT.md and OUT.png")
+    d.add_argument(
+        "--logs",
+        action="store_true",
+        help="from the runs' progress.csv alone (no checkpoint; folders or folders of them): "
+        "the fictitious share of the update, imagined vs real return gains, and the size of "
+        "the PPO updates as the policy narrows",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -320,6 +327,8 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     from mbpge.experiments.diagnostics import compounding_error, compounding_table, plot_compounding
     from mbpge.experiments.run_folder import RunFolder
 
+    if args.logs:
+        return diagnose_logs(args)
     if args.episodes < 1 or args.copies < 1:
         raise ConfigError(
             f"--episodes and --copies must be >= 1, got {args.episodes}, {args.copies}"
@@ -344,6 +353,23 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     Path(f"{args.out}.md").write_text("\n".join(lines))
     print("\n".join(lines))
     print(f"tables: {args.out}.md  plot: {png}")
+
+
+def diagnose_logs(args: argparse.Namespace) -> None:
+    from mbpge.experiments.analysis import find_runs
+    from mbpge.experiments.diagnostics import log_diagnosis_table, update_size_table
+
+    runs = find_runs(args.runs)
+    if not runs:
+        raise ConfigError(f"no readable run folders (with progress.csv) under {args.runs}")
+    mb = [r for r in runs if "return_fict_mean" in r.columns]
+    lines = [f"# Log diagnosis: `mbpge diagnose {' '.join(sys.argv[2:])}`", ""]
+    if mb:
+        lines += ["## Where the update comes from, predicted vs realised gains", ""]
+        lines += [*log_diagnosis_table(mb), ""]
+    lines += ["## Update size as the policy narrows", "", *update_size_table(runs), ""]
+    Path(f"{args.out}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
 
 
 COMMANDS = {

@@ -269,3 +269,43 @@ def _window_gains(x: np.ndarray, window: int) -> np.ndarray:
     k = len(x) // window
     means = np.array([np.nanmean(x[i * window : (i + 1) * window]) for i in range(k)])
     return np.diff(means)
+
+
+def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 20) -> list[str]:
+    """Per task, label and real step: the policy's std (mean over action dimensions), and the
+    PPO update's approximate KL, clip fraction and the value net's explained variance (means
+    over the ``last`` iterations up to that step), with the number of updates so far; means
+    over seeds. Shows whether the updates grow as the policy narrows."""
+    groups: dict[tuple[str, str], list] = {}
+    for run in runs:
+        groups.setdefault((run.task, run.algo), []).append(run)
+    lines = [
+        "| task | algo | seeds | real steps | updates so far | policy std | approx KL per "
+        "update | clip fraction | explained variance |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (task, algo), group in sorted(groups.items()):
+        for step in at:
+            vals = []
+            for run in group:
+                st = run.col("real_steps")
+                if st[-1] < step:
+                    continue
+                i = int(np.searchsorted(st, step))
+                sl = slice(max(0, i - last + 1), i + 1)
+                vals.append(
+                    [
+                        run.col("iteration")[i],
+                        run.col("policy_std")[i],
+                        np.nanmean(run.col("approx_kl")[sl]),
+                        np.nanmean(run.col("clip_fraction")[sl]),
+                        np.nanmean(run.col("explained_variance")[sl]),
+                    ]
+                )
+            if vals:
+                it, std, kl, clip, ev = np.mean(vals, axis=0)
+                lines.append(
+                    f"| {task} | {algo} | {len(vals)} | {step:,} | {it:.0f} | {std:.3f} | "
+                    f"{kl:.4f} | {clip:.3f} | {ev:.2f} |"
+                )
+    return lines
