@@ -73,7 +73,9 @@ def compounding_error(
     out = Compounding(
         prefix_returns(r_real, m_real).mean(0), {}, {}, m_real.mean(0), {}, n_episodes, n_copies, {}
     )
-    out.value_error["real"] = value_error(agent, TrajectoryBatch.from_trajectories(real))
+    real_batch = TrajectoryBatch.from_trajectories(real)
+    out.value_error["real"] = value_error(agent, real_batch)
+    out.value_error["real_bias"] = value_bias(agent, real_batch)
     imagined_batches = []
     gen = torch.Generator().manual_seed(seed)
     for name, deterministic in (("sampled", False), ("mean", True)):
@@ -103,7 +105,9 @@ def compounding_error(
         out.imagined_alive[name] = np.mean(alive, 0)
         sq_err = open_loop_error(model, task, real, n_copies, deterministic, gen)
         out.state_error[name] = np.sqrt((sq_err / spread**2).mean(-1))  # RMSE in spread units
-    out.value_error["imagined"] = value_error(agent, TrajectoryBatch.cat(imagined_batches))
+    imagined_batch = TrajectoryBatch.cat(imagined_batches)
+    out.value_error["imagined"] = value_error(agent, imagined_batch)
+    out.value_error["imagined_bias"] = value_bias(agent, imagined_batch)
     return out
 
 
@@ -114,6 +118,14 @@ def value_error(agent, batch: TrajectoryBatch) -> float:
         adv, ret = batch.advantages(agent.value, cfg.gamma, 1.0, cfg.bootstrap_at_horizon)
     err, target = adv[batch.mask], ret[batch.mask]  # lambda = 1: adv = G - V
     return float(err.pow(2).mean().sqrt() / (target.std() + 1e-8))
+
+
+def value_bias(agent, batch: TrajectoryBatch) -> float:
+    """Mean of ``V(s_t) - G_t`` over the std of ``G_t`` (positive: the value net is optimistic)."""
+    cfg = agent.config.ppo
+    with torch.no_grad():
+        adv, ret = batch.advantages(agent.value, cfg.gamma, 1.0, cfg.bootstrap_at_horizon)
+    return float(-adv[batch.mask].mean() / (ret[batch.mask].std() + 1e-8))
 
 
 def open_loop_error(model, task, real, n_copies, deterministic, gen) -> np.ndarray:
@@ -150,7 +162,8 @@ def compounding_table(c: Compounding, prefixes=PREFIXES) -> list[str]:
     lines = [
         f"{c.n_episodes} real episodes, {c.n_copies} imagined copies each. Value net error "
         f"(RMSE / std of the return-to-go): real {c.value_error['real']:.2f}, imagined "
-        f"{c.value_error['imagined']:.2f}.",
+        f"{c.value_error['imagined']:.2f}; its bias (mean V - G over that std): real "
+        f"{c.value_error['real_bias']:+.2f}, imagined {c.value_error['imagined_bias']:+.2f}.",
         "",
         "| prefix t | real return | imagined, sampled | imagined, mean | ratio sampled "
         "(eq. 16 form) | state error sampled | state error mean | real alive | imagined "
