@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from mbpge.experiments.analysis import (
@@ -70,6 +71,7 @@ def test_upscale_table_reads_total_over_real_and_the_papers_factor():
     assert "ppo" not in table  # only the model-based enrichment has an upscale
 
 
+@pytest.mark.slow
 def test_report_has_every_table():
     runs = [linear_run("ppo", s, 1e-3) for s in range(2)] + [linear_run("mbpge", 0, 2e-3)]
     text = report(runs, at=(50_000, 100_000), window=1)

@@ -71,6 +71,7 @@ def test_train_every_algo_tiny(tmp_path, algo, sets):
         assert isinstance(meta["config"]["model"]["bf16"], bool)
 
 
+@pytest.mark.slow
 def test_plot_and_tables(tmp_path):
     for algo, sets in (("ppo", TINY_PPO), ("mbpge", TINY_MB)):
         for seed in (0, 1):
@@ -107,6 +108,7 @@ def test_plot_and_tables(tmp_path):
     assert "P(algo > ppo)" in rliable_table(runs)
 
 
+@pytest.mark.slow
 def test_invalid_configs_fail_before_training(tmp_path, capsys):
     cases = [
         (["--algo", "mbpge", "--set", "alpha=1.5"], "alpha"),
@@ -155,6 +157,7 @@ def test_walker_default_alpha():
     assert cfg.alpha == 0.6
 
 
+@pytest.mark.slow
 def test_console_script_help():
     out = subprocess.run(
         [sys.executable, "-m", "mbpge.cli", "train", "--help"],

@@ -4,6 +4,7 @@ end to end on a tiny run."""
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import TINY_MB
 from mbpge.cli import main
@@ -16,6 +17,7 @@ def test_prefix_returns_by_hand():
     np.testing.assert_array_equal(prefix_returns(r, m), [[1, 3, 6], [-1, 4, 4]])
 
 
+@pytest.mark.slow
 def test_diagnose_cli_end_to_end(tmp_path, capsys):
     args = ["train", "--algo", "mbpge", "--steps", "400", "--out", str(tmp_path), "--no-progress"]
     assert main([*args, "--set", *TINY_MB]) == 0

@@ -44,6 +44,7 @@ def test_plans():
         plan("figure2", 1, 1000, "/tmp/x", profile="fast")
 
 
+@pytest.mark.slow
 def test_local_pool_equals_sequential_and_skips_finished(tmp_path):
     seq = launch_local(tiny_specs(tmp_path / "seq"))
     pool = launch_local(tiny_specs(tmp_path / "pool"), workers=2)
@@ -54,6 +55,7 @@ def test_local_pool_equals_sequential_and_skips_finished(tmp_path):
     assert (tmp_path / seq[0] / "summary.json").read_text() == before
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray extra not installed")
 def test_ray_launcher_writes_the_same_run_folders(tmp_path):
     import ray
@@ -73,6 +75,7 @@ def test_ray_launcher_writes_the_same_run_folders(tmp_path):
         assert (tmp_path / a / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_reproduce_cli_tiny(tmp_path, capsys):
     rc = main(
         [

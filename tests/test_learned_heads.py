@@ -21,6 +21,7 @@ def hopper_dataset():
     return task, policy_dataset(task, 6000)
 
 
+@pytest.mark.slow
 def test_learned_heads_on_hopper_beat_their_baselines(hopper_dataset):
     task, D = hopper_dataset
     cfg = DynamicsConfig(
@@ -115,6 +116,7 @@ def tiny_mbpge(**model):
     )
 
 
+@pytest.mark.slow
 def test_tiny_learn_on_inverted_double_pendulum_logs_the_heads(tmp_path):
     agent = mbpge.MBPGE("InvertedDoublePendulum-v5", tiny_mbpge(), seed=0).learn(300)
     assert agent.config.model.learn_reward and agent.config.model.learn_termination

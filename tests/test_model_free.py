@@ -211,6 +211,7 @@ def test_save_load_round_trip(tmp_path, algo):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
 
 
+@pytest.mark.slow
 def test_ppo_learns_inverted_pendulum_quickly(inverted_pendulum):
     """A short PPO run (12k steps, seconds) lifts the return from ~26 to near the horizon."""
     task = inverted_pendulum

@@ -147,6 +147,7 @@ def test_fused_step_equals_eq13_loss_and_gradient(anchored):
     assert (ha["steps"], hb["steps"]) == (20, 20)
 
 
+@pytest.mark.slow
 def test_linear_ensemble_mean_approaches_posterior_mean():
     X, Y = linear_problem(seed=2, N=10)
     noise_var, K = 0.5, 512

@@ -62,6 +62,7 @@ def progress_rows(folder: Path) -> list[dict]:
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "mbpge"])
 def test_sigterm_then_resume_is_exact(tmp_path, algo):
     # one go
@@ -104,6 +105,7 @@ def test_sigterm_then_resume_is_exact(tmp_path, algo):
             torch.testing.assert_close(v, b["extra"]["model"][k], rtol=0, atol=0)
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_config_and_rerun_keeps_data(tmp_path):
     args = train_args("ppo", tmp_path)
     proc = subprocess.run(

@@ -82,6 +82,7 @@ def uninterrupted(tmp_path_factory):
     return folder_of(out)
 
 
+@pytest.mark.slow
 def test_second_writer_is_refused_in_one_line_before_writing(tmp_path, uninterrupted):
     a = start(ppo_args(tmp_path, 10_000_000))  # runs until stopped
     folder = folder_of(tmp_path)
@@ -107,6 +108,7 @@ def test_second_writer_is_refused_in_one_line_before_writing(tmp_path, uninterru
     assert not list(folder.rglob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_rebuilds_progress_in_every_state(tmp_path, uninterrupted):
     proc = start(ppo_args(tmp_path, 8000, "--checkpoint-every", "4"))
     folder = folder_of(tmp_path)
@@ -278,6 +280,7 @@ def mistakes(tmp_path: Path) -> dict[str, list[str]]:
     }
 
 
+@pytest.mark.slow
 def test_every_cli_mistake_is_one_line_and_writes_nothing(tmp_path):
     for name, argv in mistakes(tmp_path).items():
         before = sorted(tmp_path.rglob("*"))
