@@ -193,29 +193,23 @@ def plot_compounding(results: dict[str, Compounding], out: str | Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for label, c in results.items():
         t = np.arange(1, len(c.real_return) + 1)
-        (line,) = axes[0].plot(t, c.real_return, label=f"{label}: real")
-        axes[0].plot(
-            t,
-            c.imagined_return["sampled"],
-            "--",
-            color=line.get_color(),
-            label=f"{label}: imagined (sampled)",
+        real = np.where(np.abs(c.real_return) > 1e-9, c.real_return, np.nan)
+        (line,) = axes[0].plot(
+            t, c.imagined_return["sampled"] / real, "--", label=f"{label}: sampled"
         )
         axes[0].plot(
-            t,
-            c.imagined_return["mean"],
-            ":",
-            color=line.get_color(),
-            label=f"{label}: imagined (mean)",
+            t, c.imagined_return["mean"] / real, ":", color=line.get_color(), label=f"{label}: mean"
         )
         axes[1].plot(
             t, c.state_error["sampled"], "--", color=line.get_color(), label=f"{label}: sampled"
         )
         axes[1].plot(t, c.state_error["mean"], ":", color=line.get_color(), label=f"{label}: mean")
+    axes[0].axhline(1.0, color="grey", lw=0.5)
     axes[0].set(
         xlabel="prefix length t",
-        ylabel="return over the first t steps",
-        title="closed loop: real vs imagined return",
+        ylabel="imagined / real return over the first t steps",
+        title="closed loop: the policy on the model vs the simulator",
+        ylim=(0, 2),
     )
     axes[1].set(
         xlabel="step t",
