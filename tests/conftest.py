@@ -88,3 +88,44 @@ def inverted_pendulum():
         overwrite=True,
     )
     return mbpge.make_task("InvertedPendulum", horizon=100)
+
+
+class DriftModel:
+    """A stand-in dynamics model: s_{t+1} = s_t + drift (+ noise if sampling)."""
+
+    def __init__(self, drift, noise=0.0, nan_after=None):
+        self.drift, self.noise, self.nan_after, self.calls = drift, noise, nan_after, 0
+        self.device = torch.device("cpu")
+
+    def step(self, s, a, s_prev=None, a_prev=None, sample=True, generator=None):
+        self.calls += 1
+        out = s + self.drift
+        if sample and self.noise:
+            out = out + self.noise * torch.randn(s.shape, generator=generator)
+        if self.nan_after is not None and self.calls > self.nan_after:
+            out[::2] = float("nan")  # every other trajectory diverges
+        return out
+
+
+def policy_for(task, seed=0):
+    from mbpge.nets import GaussianPolicy
+
+    return GaussianPolicy(task.obs_dim, task.act_dim, generator=torch.Generator().manual_seed(seed))
+
+
+@pytest.fixture(scope="session")
+def hopper_narrow_dataset():
+    """~6k real Hopper transitions of a narrow random policy (std 0.5, near-zero mean)."""
+    import mbpge
+
+    task = mbpge.make_task("Hopper")
+    return task, policy_dataset(task, 6000, init_std=0.5, output_scale=0.01)
+
+
+@pytest.fixture(scope="session")
+def hopper_wide_dataset():
+    """~6k real Hopper transitions of a random Gaussian policy (falls every ~20-40 steps)."""
+    import mbpge
+
+    task = mbpge.make_task("Hopper")
+    return task, policy_dataset(task, 6000)

@@ -64,6 +64,8 @@ def test_train_every_algo_tiny(tmp_path, algo, sets):
     prov = meta["provenance"]
     if head.returncode == 0:
         assert prov["commit"] == head.stdout.strip() and isinstance(prov["dirty"], bool)
+    else:  # outside a git checkout the record says so rather than naming a commit
+        assert prov["commit"] == "unknown"
     assert set(prov["versions"]) >= {"mbpge", "torch", "gymnasium", "mujoco"}
     assert prov["threads"] == 1 and prov["device"] == "cpu" and prov["hardware"]
     assert summary["provenance"] == prov

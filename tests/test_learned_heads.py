@@ -8,22 +8,14 @@ import pytest
 import torch
 
 import mbpge
-from conftest import policy_dataset
+from conftest import DriftModel, policy_for
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
-from test_mbpge import DriftModel, policy_for
-
-
-@pytest.fixture(scope="module")
-def hopper_dataset():
-    """~6k real Hopper transitions of a random Gaussian policy (falls every ~20-40 steps)."""
-    task = mbpge.make_task("Hopper")
-    return task, policy_dataset(task, 6000)
 
 
 @pytest.mark.slow
-def test_learned_heads_on_hopper_beat_their_baselines(hopper_dataset):
-    task, D = hopper_dataset
+def test_learned_heads_on_hopper_beat_their_baselines(hopper_wide_dataset):
+    task, D = hopper_wide_dataset
     cfg = DynamicsConfig(
         hidden=(32,),
         first_hidden=(8,),

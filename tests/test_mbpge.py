@@ -5,12 +5,12 @@ import pytest
 import torch
 
 import mbpge
+from conftest import DriftModel, policy_for
 from mbpge.algorithms.mbpge import MBPGEConfig, return_ratio, schedule
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
-from mbpge.nets import GaussianPolicy
 
 
 @pytest.mark.parametrize(
@@ -40,27 +40,6 @@ def test_schedule_n_min_and_ratio_range():
     for a, b in [(3.0, 7.0), (-1.0, 2.0), (0.0, 0.0), (1e-300, 1e300)]:
         assert 0.0 <= return_ratio(a, b) <= 1.0
     assert return_ratio(3.0, 6.0) == pytest.approx(0.5)
-
-
-class DriftModel:
-    """A stand-in dynamics model: s_{t+1} = s_t + drift (+ noise if sampling)."""
-
-    def __init__(self, drift, noise=0.0, nan_after=None):
-        self.drift, self.noise, self.nan_after, self.calls = drift, noise, nan_after, 0
-        self.device = torch.device("cpu")
-
-    def step(self, s, a, s_prev=None, a_prev=None, sample=True, generator=None):
-        self.calls += 1
-        out = s + self.drift
-        if sample and self.noise:
-            out = out + self.noise * torch.randn(s.shape, generator=generator)
-        if self.nan_after is not None and self.calls > self.nan_after:
-            out[::2] = float("nan")  # every other trajectory diverges
-        return out
-
-
-def policy_for(task, seed=0):
-    return GaussianPolicy(task.obs_dim, task.act_dim, generator=torch.Generator().manual_seed(seed))
 
 
 def test_imagine_masks_after_termination():

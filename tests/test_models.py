@@ -3,7 +3,6 @@ import pytest
 import torch
 
 import mbpge
-from conftest import policy_dataset
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
 
 
@@ -256,14 +255,8 @@ def test_ensemble_bad_input():
         AnchoredEnsemble(2, 1, hidden=(4,), activation="gelu6")
 
 
-@pytest.fixture(scope="module")
-def hopper_dataset():
-    task = mbpge.make_task("Hopper")
-    return task, policy_dataset(task, 6000, init_std=0.5, output_scale=0.01)
-
-
-def test_dynamics_model_beats_no_change_on_hopper(hopper_dataset):
-    task, D = hopper_dataset
+def test_dynamics_model_beats_no_change_on_hopper(hopper_narrow_dataset):
+    task, D = hopper_narrow_dataset
     model = DynamicsModel(
         12,
         3,
@@ -284,8 +277,8 @@ def test_dynamics_model_beats_no_change_on_hopper(hopper_dataset):
     assert (model.main.ens.weights[0] - w).abs().max() < 0.05  # small move, not a re-init
 
 
-def test_dynamics_step_shapes_and_determinism(hopper_dataset):
-    task, D = hopper_dataset
+def test_dynamics_step_shapes_and_determinism(hopper_narrow_dataset):
+    task, D = hopper_narrow_dataset
     model = DynamicsModel(
         12,
         3,
@@ -327,10 +320,10 @@ def test_bf16_auto_is_resolved_for_the_machine():
         resolve_bf16("maybe")
 
 
-def test_fit_max_steps_overrides_the_refit_rule(hopper_dataset):
+def test_fit_max_steps_overrides_the_refit_rule(hopper_narrow_dataset):
     """DynamicsModel.fit(D, max_steps) caps that one fit (the first included); later refits
     follow the config again."""
-    task, D = hopper_dataset
+    task, D = hopper_narrow_dataset
     cfg = DynamicsConfig(hidden=(16,), first_hidden=(8,), max_epochs=50, max_steps=2)
     model = DynamicsModel(
         task.obs_dim, task.act_dim, cfg, task.position_dims, torch.Generator().manual_seed(0)
@@ -340,11 +333,11 @@ def test_fit_max_steps_overrides_the_refit_rule(hopper_dataset):
 
 
 @pytest.mark.parametrize("bf16", [False, True])
-def test_calibration_from_the_fits_last_pass_equals_a_fresh_pass(hopper_dataset, bf16):
+def test_calibration_from_the_fits_last_pass_equals_a_fresh_pass(hopper_narrow_dataset, bf16):
     """The fit scores the hold-out from its own GL pass (the members' predictions with the
     weights each was given back); the numbers equal a separate pass after the fit, for a
     first fit run to early stopping and for a capped warm refit."""
-    task, D = hopper_dataset
+    task, D = hopper_narrow_dataset
     cfg = DynamicsConfig(hidden=(32, 32), first_hidden=(8,), max_epochs=4, max_steps=7, bf16=bf16)
     model = DynamicsModel(
         task.obs_dim, task.act_dim, cfg, task.position_dims, torch.Generator().manual_seed(0)

@@ -34,8 +34,15 @@ def test_git_state_names_commit_and_changed_files(tmp_path):
 
 
 def test_provenance_fields():
+    import gymnasium
+
     p = provenance("cpu")
-    assert {"commit", "dirty", "versions", "hardware", "device", "threads"} <= set(p)
+    state = git_state()
+    assert p["commit"] == state["commit"] and p["dirty"] == state["dirty"]
+    assert p["device"] == "cpu" and p["threads"] == torch.get_num_threads()
+    assert p["hardware"] == describe("cpu")
+    assert p["versions"]["torch"] == torch.__version__
+    assert p["versions"]["gymnasium"] == gymnasium.__version__
 
 
 def test_measured_on_names_hardware_threads_and_commit():

@@ -20,7 +20,7 @@ from typing import Any
 
 from mbpge.config import ConfigError
 from mbpge.experiments.analysis import variant_label
-from mbpge.experiments.runs import ALGO_VARIANTS, resolve_config, train_run
+from mbpge.experiments.runs import resolve_config, train_run
 
 FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")
 FIGURE1_ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det")
@@ -68,9 +68,6 @@ def plan(
     if experiment == "figure1":
         tasks = tasks or FIGURE1_TASKS
         for algo in FIGURE1_ALGOS:
-            if algo not in ALGO_VARIANTS:
-                notes.append(f"{algo} is not implemented in this version; left out")
-                continue
             for task in tasks:
                 resolve_config(algo, overrides, task, profile=profile)  # fail before training
                 specs += [
