@@ -70,13 +70,11 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--config", help="YAML file of config overrides (a mapping)")
-    p.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config overrides on top of --config, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper",
-    )
+    add_set(p, "config overrides on top of --config, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper")
+
+
+def add_set(p: argparse.ArgumentParser, help: str) -> None:
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help=help)
 
 
 def add_train(sub) -> None:
@@ -164,13 +162,7 @@ def add_reproduce(sub) -> None:
     r.add_argument("--launcher", choices=["local", "ray"], default="local")
     r.add_argument("--workers", type=int, default=1, help="local launcher: parallel processes")
     r.add_argument("--address", help="ray launcher: cluster address, e.g. auto")
-    r.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config overrides applied to every run",
-    )
+    add_set(r, "config overrides applied to every run")
 
 
 def add_diagnose(sub) -> None:

@@ -234,15 +234,13 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
     ``windows_per_run``, at least 2), the gain of the imagined mean return (the model's view
     of the policy's progress) against the gain of the real mean return, and the correlation of
     the two across the windows of that quarter."""
-    groups: dict[tuple[str, str], list] = {}
-    for run in runs:
-        groups.setdefault((run.task, run.algo), []).append(run)
+    groups = by_task_and_label(runs)
     lines = [
         "| task | algo | seeds | quarter | fict share of update steps | eq. 16 ratio | "
         "imagined gain per window | real gain per window | corr(imagined, real gain) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, algo), group in sorted(groups.items()):
+    for (task, algo), group in groups.items():
         per_seed = np.array([_quarter_stats(run, windows_per_run) for run in group])
         mean = np.nanmean(per_seed, axis=0)  # [4 quarters, 5 stats]
         for q in range(4):
@@ -270,6 +268,14 @@ def _quarter_stats(run, windows_per_run: int) -> list[list[float]]:
     return out
 
 
+def by_task_and_label(runs) -> dict[tuple[str, str], list]:
+    """Runs grouped by (task, label), in sorted order of the keys."""
+    groups: dict[tuple[str, str], list] = {}
+    for run in runs:
+        groups.setdefault((run.task, run.algo), []).append(run)
+    return dict(sorted(groups.items()))
+
+
 def _window_gains(x: np.ndarray, window: int) -> np.ndarray:
     """Mean of the next ``window`` values minus mean of the previous ``window`` (stride
     ``window``): a gain per window with single-iteration noise averaged out."""
@@ -283,15 +289,13 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
     PPO update's approximate KL, clip fraction and the value net's explained variance (means
     over the ``last`` iterations up to that step), with the number of updates so far; means
     over seeds. Shows whether the updates grow as the policy narrows."""
-    groups: dict[tuple[str, str], list] = {}
-    for run in runs:
-        groups.setdefault((run.task, run.algo), []).append(run)
+    groups = by_task_and_label(runs)
     lines = [
         "| task | algo | seeds | real steps | updates so far | policy std | approx KL per "
         "update | clip fraction | explained variance |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, algo), group in sorted(groups.items()):
+    for (task, algo), group in groups.items():
         for step in at:
             vals = []
             for run in group:
