@@ -23,6 +23,7 @@ import torch
 
 from mbpge.collect import collect_real
 from mbpge.data import TrajectoryBatch
+from mbpge.experiments.analysis import group
 from mbpge.imagine import imagine
 
 PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
@@ -234,7 +235,7 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
     ``windows_per_run``, at least 2), the gain of the imagined mean return (the model's view
     of the policy's progress) against the gain of the real mean return, and the correlation of
     the two across the windows of that quarter."""
-    groups = by_task_and_label(runs)
+    groups = group(runs)
     lines = [
         "| task | algo | seeds | quarter | fict share of update steps | eq. 16 ratio | "
         "imagined gain per window | real gain per window | corr(imagined, real gain) |",
@@ -268,14 +269,6 @@ def _quarter_stats(run, windows_per_run: int) -> list[list[float]]:
     return out
 
 
-def by_task_and_label(runs) -> dict[tuple[str, str], list]:
-    """Runs grouped by (task, label), in sorted order of the keys."""
-    groups: dict[tuple[str, str], list] = {}
-    for run in runs:
-        groups.setdefault((run.task, run.algo), []).append(run)
-    return dict(sorted(groups.items()))
-
-
 def _window_gains(x: np.ndarray, window: int) -> np.ndarray:
     """Mean of the next ``window`` values minus mean of the previous ``window`` (stride
     ``window``): a gain per window with single-iteration noise averaged out."""
@@ -289,7 +282,7 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
     PPO update's approximate KL, clip fraction and the value net's explained variance (means
     over the ``last`` iterations up to that step), with the number of updates so far; means
     over seeds. Shows whether the updates grow as the policy narrows."""
-    groups = by_task_and_label(runs)
+    groups = group(runs)
     lines = [
         "| task | algo | seeds | real steps | updates so far | policy std | approx KL per "
         "update | clip fraction | explained variance |",
