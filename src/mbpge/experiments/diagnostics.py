@@ -241,13 +241,13 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
         "imagined gain per window | real gain per window | corr(imagined, real gain) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, algo), group in groups.items():
-        per_seed = np.array([_quarter_stats(run, windows_per_run) for run in group])
+    for (task, algo), members in groups.items():
+        per_seed = np.array([_quarter_stats(run, windows_per_run) for run in members])
         mean = np.nanmean(per_seed, axis=0)  # [4 quarters, 5 stats]
         for q in range(4):
             share, ratio, gi, gr, corr = mean[q]
             lines.append(
-                f"| {task} | {algo} | {len(group)} | {q + 1} | {share:.2f} | {ratio:.2f} | "
+                f"| {task} | {algo} | {len(members)} | {q + 1} | {share:.2f} | {ratio:.2f} | "
                 f"{gi:.1f} | {gr:.1f} | {corr:.2f} |"
             )
     return lines
@@ -288,10 +288,10 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
         "update | clip fraction | explained variance |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, algo), group in groups.items():
+    for (task, algo), members in groups.items():
         for step in at:
             vals = []
-            for run in group:
+            for run in members:
                 st = run.col("real_steps")
                 if st[-1] < step:
                     continue
