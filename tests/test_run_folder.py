@@ -375,10 +375,12 @@ def test_plot_skips_a_bad_folder_and_validates_first(tmp_path, uninterrupted, ca
     shutil.copytree(uninterrupted.parents[2], runs / "good")
     bad_yaml = runs / "bad1" / "Hopper" / "ppo" / "seed0"
     bad_csv = runs / "bad2" / "Hopper" / "ppo" / "seed1"
-    for f in (bad_yaml, bad_csv):
+    partial = runs / "bad3" / "Hopper" / "ppo" / "seed2"  # a progress.csv without its record
+    for f in (bad_yaml, bad_csv, partial):
         shutil.copytree(uninterrupted, f)
     (bad_yaml / "config.yaml").write_text("algo: [\n")
     (bad_csv / "progress.csv").write_text("iteration,real_steps\n1,abc\n")
+    (partial / "config.yaml").unlink()
     png = tmp_path / "c.png"
     for bad in (["--window", "0"], ["--window", "-2"], ["--at", "0"], ["--at", "-5"]):
         assert main(["plot", str(runs), "--out", str(png), *bad]) == 2
@@ -387,8 +389,9 @@ def test_plot_skips_a_bad_folder_and_validates_first(tmp_path, uninterrupted, ca
         assert main(["plot", str(runs), "--out", str(png), "--at", "4000"]) == 0
     assert png.exists()
     skipped = [r.getMessage() for r in caplog.records if r.getMessage().startswith("warning")]
-    assert len(skipped) == 2 and all("\n" not in m for m in skipped)
-    assert any(str(bad_yaml) in m for m in skipped) and any(str(bad_csv) in m for m in skipped)
+    assert len(skipped) == 3 and all("\n" not in m for m in skipped)
+    for bad in (bad_yaml, bad_csv, partial):
+        assert any(str(bad) in m for m in skipped)
 
 
 def test_predict_refuses_non_finite_observations():
