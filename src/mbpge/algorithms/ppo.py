@@ -118,29 +118,7 @@ class PPOLearner:
             # same rows in the same order as indexing each minibatch
             epoch = [x.index_select(0, perm) for x in (obs, act, logp_old, adv, ret)]
             for start in range(0, n, mb):
-                o, a_t, lp_old, a, r = (x[start : start + mb] for x in epoch)
-                logp = self.policy.log_prob(o, a_t)
-                log_ratio = logp - lp_old
-                ratio = log_ratio.exp()
-                # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
-                pg_loss = -torch.min(
-                    ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a
-                ).mean()
-                vf_loss = (self.value(o) - r).pow(2).mean()
-                loss = pg_loss + cfg.value_coef * vf_loss
-                if cfg.entropy_coef:
-                    loss = loss - cfg.entropy_coef * self.policy.entropy()
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if cfg.max_grad_norm:
-                    torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
-                self.optimizer.step()
-                with torch.no_grad():  # kept as tensors: no per-minibatch sync with .item()
-                    kl = ((ratio - 1) - log_ratio).mean()  # Schulman's k3 estimator
-                    stats["pg"].append(pg_loss.detach())
-                    stats["vf"].append(vf_loss.detach())
-                    stats["kl"].append(kl)
-                    stats["clip"].append(((ratio - 1).abs() > cfg.clip_eps).float().mean())
+                kl = self._minibatch_step(*(x[start : start + mb] for x in epoch), stats)
                 if cfg.target_kl is not None and kl.item() > 1.5 * cfg.target_kl:
                     stop = True
                     break
@@ -162,6 +140,31 @@ class PPOLearner:
             "policy_std": float(self.policy.log_std.detach().exp().mean()),
             "update_samples": n,
         }
+
+    def _minibatch_step(self, o, a_t, lp_old, a, r, stats: dict[str, list]) -> torch.Tensor:
+        """One gradient step of eq. 5 plus the value loss on one minibatch; appends its
+        statistics to ``stats`` and returns its KL estimate."""
+        cfg = self.config
+        log_ratio = self.policy.log_prob(o, a_t) - lp_old
+        ratio = log_ratio.exp()
+        # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
+        pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
+        vf_loss = (self.value(o) - r).pow(2).mean()
+        loss = pg_loss + cfg.value_coef * vf_loss
+        if cfg.entropy_coef:
+            loss = loss - cfg.entropy_coef * self.policy.entropy()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+        self.optimizer.step()
+        with torch.no_grad():  # kept as tensors: no per-minibatch sync with .item()
+            kl = ((ratio - 1) - log_ratio).mean()  # Schulman's k3 estimator
+            stats["pg"].append(pg_loss.detach())
+            stats["vf"].append(vf_loss.detach())
+            stats["kl"].append(kl)
+            stats["clip"].append(((ratio - 1).abs() > cfg.clip_eps).float().mean())
+        return kl
 
     def state_dict(self) -> dict[str, Any]:
         return {"optimizer": self.optimizer.state_dict()}

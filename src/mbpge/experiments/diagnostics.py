@@ -135,8 +135,8 @@ def open_loop_error(model, task, real, n_copies, deterministic, gen) -> np.ndarr
     T = task.horizon
     total = np.zeros((T, task.obs_dim))
     count = np.zeros(T)
-    termination = model.terminated if getattr(model, "learns_termination", False) else None
-    termination = termination or task.termination_fn
+    learned = getattr(model, "learns_termination", False)
+    termination = model.terminated if learned else task.termination_fn
     for tr in real:
         obs = torch.as_tensor(tr.observations, dtype=torch.float32)
         act = torch.as_tensor(

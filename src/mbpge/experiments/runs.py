@@ -314,20 +314,20 @@ def train(
     bar = ProgressBar(plan.steps, agent.real_steps) if progress else None
     wall0 = next((w for w in reversed(walls) if math.isfinite(w)), 0.0)
     t0 = time.perf_counter()
-
-    def after_iteration(a: Algorithm, stats: dict[str, float]) -> bool:
-        walls.append(wall0 + time.perf_counter() - t0)
-        for logger in loggers:
-            logger.write({"wall_s": walls[-1], **stats})
-        if bar is not None:
-            bar(a, stats)
-        if stop or a.iteration % plan.checkpoint_every == 0:
-            save_checkpoint(a, folder, walls)
-        if on_iteration is not None:
-            on_iteration(stats)
-        return not stop
-
     with stop_on_signals() as stop:
+
+        def after_iteration(a: Algorithm, stats: dict[str, float]) -> bool:
+            walls.append(wall0 + time.perf_counter() - t0)
+            for logger in loggers:
+                logger.write({"wall_s": walls[-1], **stats})
+            if bar is not None:
+                bar(a, stats)
+            if stop or a.iteration % plan.checkpoint_every == 0:
+                save_checkpoint(a, folder, walls)
+            if on_iteration is not None:
+                on_iteration(stats)
+            return not stop
+
         try:
             agent.learn(plan.steps, callback=after_iteration)
         finally:

@@ -246,6 +246,10 @@ class AnchoredEnsemble(nn.Module):
     ) -> dict[str, Any]:
         """Minimise eq. 13 for every member with Adam; each member sees its own shuffle.
 
+        (Long on purpose: this is the one model trainer, and its epoch loop, step budget,
+        validation and early stopping read as one sequence; the per-step work is already
+        delegated to :meth:`data_loss` / :meth:`loss` and the GL tracker.)
+
         Runs at most ``epochs`` epochs and ``max_steps`` gradient steps. With ``validation=(Xv,
         Yv)`` each epoch ends with every member's validation MSE; with ``early_stopping`` too,
         Prechelt's GL criterion ends the fit and every member gets back its best weights.

@@ -228,6 +228,29 @@ def is_task(name: str) -> bool:
     return isinstance(name, str) and ((name, "default") in _REGISTRY or name in gym.registry)
 
 
+def _spec_of(
+    name: str, profile: str, reward_fn: RewardFn | None, termination_fn: TerminationFn | None
+) -> TaskSpec:
+    """The registered spec of ``name`` (its ``profile`` variant where it has one), or a spec
+    for a bare Gymnasium id with the given (possibly missing) functions."""
+    if (name, "default") in _REGISTRY:
+        if reward_fn is not None or termination_fn is not None:
+            raise ValueError(
+                f"task {name!r} is registered with its own functions; pass reward_fn and "
+                "termination_fn only with a bare Gymnasium id"
+            )
+        return _REGISTRY.get((name, profile), _REGISTRY[(name, "default")])
+    if isinstance(name, str) and name in gym.registry:
+        for fn, what in ((reward_fn, "reward_fn"), (termination_fn, "termination_fn")):
+            if fn is not None and not callable(fn):
+                raise TypeError(f"{what} must be callable or None (learned), got {fn!r}")
+        return TaskSpec(name, reward_fn, termination_fn, {})  # type: ignore[arg-type]
+    raise ValueError(
+        f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}, or any "
+        "registered Gymnasium id with Box observation and action spaces"
+    )
+
+
 def make_task(
     name: str,
     horizon: int = DEFAULT_HORIZON,
@@ -245,23 +268,7 @@ def make_task(
     if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
     check_profile(profile)
-    if (name, "default") in _REGISTRY:
-        if reward_fn is not None or termination_fn is not None:
-            raise ValueError(
-                f"task {name!r} is registered with its own functions; pass reward_fn and "
-                "termination_fn only with a bare Gymnasium id"
-            )
-        spec = _REGISTRY.get((name, profile), _REGISTRY[(name, "default")])
-    elif isinstance(name, str) and name in gym.registry:
-        for fn, what in ((reward_fn, "reward_fn"), (termination_fn, "termination_fn")):
-            if fn is not None and not callable(fn):
-                raise TypeError(f"{what} must be callable or None (learned), got {fn!r}")
-        spec = TaskSpec(name, reward_fn, termination_fn, {})  # type: ignore[arg-type]
-    else:
-        raise ValueError(
-            f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}, or any "
-            "registered Gymnasium id with Box observation and action spaces"
-        )
+    spec = _spec_of(name, profile, reward_fn, termination_fn)
     try:
         env = gym.make(spec.env_id, **spec.env_kwargs)
     except gym.error.Error as e:  # e.g. DependencyNotInstalled: an optional extra is missing
