@@ -56,6 +56,7 @@ def imagine(
     members: Sequence[int] | None = None,
     policy_params: dict[str, torch.Tensor] | None = None,
     drop_diverged: bool = True,
+    start_prev: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TrajectoryBatch | tuple[TrajectoryBatch, ImagineInfo]:
     """Roll out fictitious trajectories of up to ``horizon`` steps, all at once.
 
@@ -70,6 +71,9 @@ def imagine(
       (row ``j * n_trajectories + i`` is trajectory i of ``members[j]``).
     * ``policy_params``: one parameter set of ``policy`` per member group (leading dimension
       ``len(members)``, e.g. adapted policies); None acts with ``policy`` itself.
+    * ``start_prev = (s_prev, a_prev)``: each start state's predecessor state and action (rows
+      aligned with ``start_states``), for branching from states inside real trajectories: the
+      first step then uses the second-order model too.
 
     Actions are stored unclipped with their log-probabilities; the model and the reward see them
     clipped to the action box, as the simulator would. Rewards and terminations come from the
@@ -97,6 +101,10 @@ def imagine(
         raise ValueError(
             f"start_states must be [M >= 1, {task.obs_dim}], got {tuple(starts.shape)}"
         )
+    if start_prev is not None:
+        prev = [torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in start_prev]
+        if len(prev[0]) != len(starts) or len(prev[1]) != len(starts):
+            raise ValueError("start_prev must have one (state, action) row per start state")
     groups = 1 if members is None else len(members)
     n, T = groups * n_trajectories, horizon
     # start indices are drawn on the CPU generator's stream when the model is on the CPU
@@ -126,6 +134,8 @@ def imagine(
     lengths = torch.full((n,), T, dtype=torch.long, device=device)
     terminated = torch.zeros(n, dtype=torch.bool, device=device)
     s_prev = a_prev = None
+    if start_prev is not None:
+        s_prev, a_prev = (x.to(device)[idx] for x in prev)
     with torch.no_grad():
         for t in range(T):
             a, logp = act(s, generator)

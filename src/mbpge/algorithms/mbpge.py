@@ -50,6 +50,19 @@ class MBPGEConfig:
     state_bound_factor: float = 10.0
     """Imagined trajectories leaving |s| <= factor * (max |s| seen in D) + 1 are dropped as
     diverged (counted in the log)."""
+    imagine_horizon: int | None = None
+    """Beyond the paper: fictitious trajectories stop after H steps and V(s_H) bootstraps the
+    cut (needs ``ppo.bootstrap_at_horizon``); each of eq. 16's ñ trajectories becomes
+    ceil(T / H) segments of H steps (as many imagined steps), and eq. 16 compares them with the
+    real return over H steps. None: the task's horizon T (Algorithm 2)."""
+    imagine_start: str = "initial"
+    """Beyond the paper: 'visited' branches the fictitious trajectories from states of this
+    iteration's real trajectories (t >= 1, with their predecessor for the second-order model),
+    and eq. 16 compares them with the real return over the same next steps; 'initial': from the
+    initial states in D (Algorithm 2)."""
+    value_targets: str = "all"
+    """Beyond the paper: 'real' fits the value net on real steps only (imagined steps still get
+    advantages from it and drive the policy loss); 'all': every step of U_PPO (Algorithm 2)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused: MBPGE's batch is N_r trajectories."""
@@ -67,6 +80,9 @@ MBPGE_RULES = {
     "alpha": (unit_interval, "a number in [0, 1]"),
     "state_bound_factor": (positive, "a number > 0"),
     "deterministic_model": (boolean, "true or false"),
+    "imagine_horizon": (lambda x: x is None or positive_int(x), "an integer >= 1, or null"),
+    "imagine_start": (lambda x: x in ("initial", "visited"), "'initial' or 'visited'"),
+    "value_targets": (lambda x: x in ("all", "real"), "'all' or 'real'"),
 }
 
 
@@ -107,15 +123,20 @@ def schedule(r_real: float, r_fict: float, alpha: float, n_r: int, n_min: int) -
     return n_real, n_fict
 
 
-def mean_return(trajectories: list[Trajectory] | TrajectoryBatch) -> float:
-    """Mean undiscounted return ``R(tau)`` of eq. 16 (NaN for no trajectory)."""
+def mean_return(
+    trajectories: list[Trajectory] | TrajectoryBatch, steps: int | None = None
+) -> float:
+    """Mean undiscounted return ``R(tau)`` of eq. 16 (NaN for no trajectory); with ``steps``,
+    of each trajectory's first ``steps`` rewards (real lists only)."""
     if isinstance(trajectories, TrajectoryBatch):
         if trajectories.n_trajectories == 0:
             return float("nan")
         return float(trajectories.returns().mean())  # float64 sums
     if not trajectories:
         return float("nan")
-    return float(np.mean([t.total_return for t in trajectories]))
+    if steps is None:
+        return float(np.mean([t.total_return for t in trajectories]))
+    return float(np.mean([float(t.rewards[:steps].sum()) for t in trajectories]))
 
 
 @register_algorithm
@@ -152,6 +173,12 @@ class MBPGE(ModelBasedAlgorithm):
             )
         check_config(config.ppo, PPO_RULES)
         config.model.validate()
+        if config.imagine_horizon is not None and not config.ppo.bootstrap_at_horizon:
+            raise ConfigError(
+                f"MBPGEConfig.imagine_horizon = {config.imagine_horizon} needs "
+                "ppo.bootstrap_at_horizon = true (V must bootstrap the cut); allowed: null, or "
+                "set ppo.bootstrap_at_horizon=true"
+            )
 
     def setup(self) -> None:
         cfg = self.config
@@ -171,28 +198,31 @@ class MBPGE(ModelBasedAlgorithm):
         model_stats = self.model.fit(self.dataset)
         t2 = time.perf_counter()
         # line 9: imagine ñ_k trajectories with the current policy into U
+        H = self.imagine_horizon
+        starts, start_prev, r_real = self.imagination_starts(real, H)
         fict, info = imagine(
             self.model,
             self.task,
             self.policy,
-            self.dataset.initial_states(),
-            n_fict_k,
-            self.task.horizon,
+            starts,
+            n_fict_k * math.ceil(self.task.horizon / H),  # ñ_k when H = T (Algorithm 2)
+            H,
             self.device_gen,
             deterministic=cfg.deterministic_model,
             state_bound=self.state_bound(),
             return_info=True,
+            start_prev=start_prev,
         )
         t3 = time.perf_counter()
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
-        r_real, r_fict = mean_return(real), mean_return(fict)
+        r_fict = mean_return(fict)
         ratio = return_ratio(r_real, r_fict)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min)
         # line 12: one PPO update on U = real + fictitious
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
         n_fict_steps = fict.n_steps
         self.total_steps += n_real_steps + n_fict_steps
-        ppo_stats = self.learner.update(U)
+        ppo_stats = self.learner.update(U, value_real_only=cfg.value_targets == "real")
         t4 = time.perf_counter()
         return {
             "n_real_k": n_k,
@@ -215,6 +245,37 @@ class MBPGE(ModelBasedAlgorithm):
             "time_imagine_s": t3 - t2,
             "time_update_s": t4 - t3,
         }
+
+    @property
+    def imagine_horizon(self) -> int:
+        """H of the fictitious trajectories: the task's horizon unless the config cuts it."""
+        return min(self.config.imagine_horizon or self.task.horizon, self.task.horizon)
+
+    def imagination_starts(self, real: list[Trajectory], H: int):
+        """(start states, their predecessors or None, the real mean return R of eq. 16 over
+        what the fictitious trajectories cover).
+
+        'initial': D's initial states; R over the real trajectories' first H steps (their whole
+        return when H = T). 'visited': every s_t, t >= 1, of this iteration's real trajectories
+        with (s_{t-1}, a_{t-1}); R is the mean over those states of the real return of the H
+        steps from t (imagined starts are drawn uniformly from the same states)."""
+        cfg = self.config
+        branch = [t for t in real if len(t) >= 2]
+        if cfg.imagine_start == "initial" or not branch:
+            steps = None if H >= self.task.horizon else H
+            return self.dataset.initial_states(), None, mean_return(real, steps)
+        low, high = self.task.action_low, self.task.action_high
+        states, prev_s, prev_a, rets = [], [], [], []
+        for t in branch:
+            L = len(t)
+            states.append(t.observations[1:L])
+            prev_s.append(t.observations[: L - 1])
+            prev_a.append(np.clip(t.actions[: L - 1], low, high))
+            c = np.concatenate([[0.0], np.cumsum(t.rewards, dtype=np.float64)])
+            ts = np.arange(1, L)
+            rets.append(c[np.minimum(ts + H, L)] - c[ts])
+        prev = (np.concatenate(prev_s), np.concatenate(prev_a))
+        return np.concatenate(states), prev, float(np.concatenate(rets).mean())
 
     # --- persistence --------------------------------------------------------------------------
     def extra_state(self) -> dict[str, Any]:

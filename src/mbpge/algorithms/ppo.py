@@ -86,8 +86,13 @@ class PPOLearner:
         # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
         self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
 
-    def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
-        """One update on whole trajectories of any source (a batch, or a list of them)."""
+    def update(
+        self, trajectories: TrajectoryBatch | list[Trajectory], value_real_only: bool = False
+    ) -> dict[str, float]:
+        """One update on whole trajectories of any source (a batch, or a list of them).
+
+        ``value_real_only``: the value loss counts real steps only (imagined ones still get
+        advantages from V and drive the policy loss)."""
         batch = TrajectoryBatch.of(trajectories, self.device)
         adv, ret = batch.advantages(
             self.value, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_at_horizon
@@ -95,7 +100,10 @@ class PPOLearner:
         m = batch.mask
         obs, act = batch.obs[:, :-1][m], batch.actions[m]
         logp_old, adv, ret = batch.log_probs[m], adv[m], ret[m]
-        return self.update_flat(obs, act, logp_old, adv, ret)
+        value_weight = None
+        if value_real_only:
+            value_weight = batch.is_real[:, None].expand_as(m)[m].float()
+        return self.update_flat(obs, act, logp_old, adv, ret, value_weight)
 
     def update_flat(
         self,
@@ -104,8 +112,12 @@ class PPOLearner:
         logp_old: torch.Tensor,
         adv: torch.Tensor,
         ret: torch.Tensor,
+        value_weight: torch.Tensor | None = None,
     ) -> dict[str, float]:
-        """The clipped-objective epochs on flat per-step tensors (advantages already computed)."""
+        """The clipped-objective epochs on flat per-step tensors (advantages already computed).
+
+        ``value_weight``: per-step weights of the value loss (None: every step counts 1); a
+        minibatch's value loss is its weighted mean."""
         cfg = self.config
         if cfg.normalize_advantages and adv.numel() > 1:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -116,9 +128,12 @@ class PPOLearner:
             perm = torch.randperm(n, generator=self.generator).to(self.device)
             # one gather per epoch; the minibatches are then contiguous slices (views), the
             # same rows in the same order as indexing each minibatch
-            epoch = [x.index_select(0, perm) for x in (obs, act, logp_old, adv, ret)]
+            columns = (obs, act, logp_old, adv, ret)
+            if value_weight is not None:
+                columns += (value_weight,)
+            epoch = [x.index_select(0, perm) for x in columns]
             for start in range(0, n, mb):
-                kl = self._minibatch_step(*(x[start : start + mb] for x in epoch), stats)
+                kl = self._minibatch_step(*(x[start : start + mb] for x in epoch), stats=stats)
                 if cfg.target_kl is not None and kl.item() > 1.5 * cfg.target_kl:
                     stop = True
                     break
@@ -141,15 +156,17 @@ class PPOLearner:
             "update_samples": n,
         }
 
-    def _minibatch_step(self, o, a_t, lp_old, a, r, stats: dict[str, list]) -> torch.Tensor:
-        """One gradient step of eq. 5 plus the value loss on one minibatch; appends its
-        statistics to ``stats`` and returns its KL estimate."""
+    def _minibatch_step(self, o, a_t, lp_old, a, r, w=None, *, stats: dict[str, list]):
+        """One gradient step of eq. 5 plus the value loss on one minibatch (weighted by ``w``
+        where given); appends its statistics to ``stats`` and returns its KL estimate."""
         cfg = self.config
         log_ratio = self.policy.log_prob(o, a_t) - lp_old
         ratio = log_ratio.exp()
         # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
         pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
-        vf_loss = (self.value(o) - r).pow(2).mean()
+        sq = (self.value(o) - r).pow(2)
+        # a weighted mean; a minibatch without weight (no real step) adds no value gradient
+        vf_loss = sq.mean() if w is None else (sq * w).sum() / w.sum().clamp(min=1.0)
         loss = pg_loss + cfg.value_coef * vf_loss
         if cfg.entropy_coef:
             loss = loss - cfg.entropy_coef * self.policy.entropy()

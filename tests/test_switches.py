@@ -1,0 +1,194 @@
+"""The switches beyond the paper (issue 23): each against a hand-computable reference, and each
+off by default (Algorithm 2 unchanged)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import mbpge
+from conftest import DriftModel, policy_for
+from mbpge.algorithms.mbpge import MBPGEConfig, mean_return
+from mbpge.algorithms.ppo import PPOLearner
+from mbpge.data import Trajectory, TrajectoryBatch
+from mbpge.imagine import imagine
+from mbpge.models import DynamicsConfig
+from mbpge.nets import GaussianPolicy, ValueNet
+
+
+def tiny_config(**kw):
+    ppo = mbpge.PPOConfig(hidden=(16, 16), n_epochs=2)
+    model = DynamicsConfig(hidden=(32, 32), first_hidden=(16,), max_epochs=3, max_steps=5)
+    return MBPGEConfig(n_r=4, ppo=ppo, model=model, **kw)
+
+
+def trajectory(rewards, obs_dim=2, act_dim=1, source="real", start=0.0):
+    T = len(rewards)
+    obs = start + np.arange((T + 1) * obs_dim, dtype=np.float32).reshape(T + 1, obs_dim)
+    return Trajectory(
+        observations=obs,
+        actions=np.full((T, act_dim), 3.0, dtype=np.float32),  # outside a [-1, 1] box
+        rewards=np.asarray(rewards, dtype=np.float32),
+        log_probs=np.zeros(T, dtype=np.float32),
+        terminated=False,
+        truncated=True,
+        source=source,
+    )
+
+
+# --- value_targets = 'real' --------------------------------------------------------------------
+def learner(seed=0, **kw):
+    g = torch.Generator().manual_seed(seed)
+    policy, value = GaussianPolicy(2, 1, generator=g), ValueNet(2, generator=g)
+    cfg = mbpge.PPOConfig(n_epochs=1, minibatch_size=1000, max_grad_norm=0.0, **kw)
+    return PPOLearner(policy, value, cfg, torch.Generator().manual_seed(1), torch.device("cpu"))
+
+
+def mixed_batch():
+    real = TrajectoryBatch.from_trajectories([trajectory([1.0, 2.0, 3.0])], torch.device("cpu"))
+    fict = TrajectoryBatch.from_trajectories(
+        [trajectory([5.0, 0.0], source="model", start=10.0)], torch.device("cpu")
+    )
+    return TrajectoryBatch.cat([real, fict])
+
+
+def test_value_loss_on_real_steps_is_their_mean_squared_error():
+    ln, batch = learner(), mixed_batch()
+    cfg = ln.config
+    adv, ret = batch.advantages(ln.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
+    with torch.no_grad():  # hand reference: the real trajectory's 3 steps only
+        v = ln.value(batch.obs[0, :3])
+        expected = float((v - ret[0, :3]).pow(2).mean())
+        everything = float(
+            (ln.value(batch.obs[:, :-1][batch.mask]) - ret[batch.mask]).pow(2).mean()
+        )
+    stats = ln.update(batch, value_real_only=True)
+    assert stats["value_loss"] == pytest.approx(expected, rel=1e-6)
+    assert abs(expected - everything) > 1e-3  # the reference tells the two apart
+
+
+def test_value_net_untouched_without_real_steps_and_equal_with_all_weights_one():
+    def run(weight):
+        ln = learner()
+        batch = TrajectoryBatch.from_trajectories(
+            [trajectory([5.0, 0.0, 1.0], source="model")], torch.device("cpu")
+        )
+        before = [p.clone() for p in ln.value.parameters()]
+        if weight == "real-only":
+            ln.update(batch, value_real_only=True)
+        else:
+            ln.update(batch)
+        return before, list(ln.value.parameters()), list(ln.policy.parameters())
+
+    before, after, _ = run("real-only")
+    for p, q in zip(before, after, strict=True):  # an all-imagined batch: no value gradient
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    _, after_all, pol_all = run("all")
+    assert any((p - q).abs().max() > 0 for p, q in zip(before, after_all, strict=True))
+    # weights all 1 are the unweighted loss, bit for bit
+    ln1, ln2, batch = learner(), learner(), mixed_batch()
+    ones = torch.ones(int(batch.mask.sum()))
+    cfg = ln1.config
+    adv, ret = batch.advantages(ln1.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
+    m = batch.mask
+    flat = (batch.obs[:, :-1][m], batch.actions[m], batch.log_probs[m], adv[m], ret[m])
+    ln1.update_flat(*flat)
+    ln2.update_flat(*flat, ones)
+    for p, q in zip(ln1.params, ln2.params, strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+# --- imagination horizon and branched starts -----------------------------------------------
+def test_mean_return_over_the_first_steps():
+    real = [trajectory([1.0, 2.0, 3.0, 4.0]), trajectory([10.0, 20.0])]
+    assert mean_return(real) == pytest.approx((10 + 30) / 2)
+    assert mean_return(real, 2) == pytest.approx((3 + 30) / 2)
+    assert mean_return(real, 1) == pytest.approx((1 + 10) / 2)
+
+
+def test_visited_starts_and_the_real_return_they_are_compared_with():
+    agent = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
+    o = agent.task.obs_dim
+    real = [trajectory([1.0, 2.0, 3.0, 4.0], obs_dim=o, act_dim=3), trajectory([7.0], obs_dim=o)]
+    starts, (prev_s, prev_a), r = agent.imagination_starts(real, 2)
+    # branch points t = 1, 2, 3 of the first trajectory (the 1-step one has none)
+    np.testing.assert_array_equal(starts, real[0].observations[1:4])
+    np.testing.assert_array_equal(prev_s, real[0].observations[0:3])
+    np.testing.assert_array_equal(prev_a, np.ones((3, 3)))  # clipped to Hopper's [-1, 1]
+    # 2-step real returns from t = 1, 2, 3: 2 + 3, 3 + 4, 4 (cut by the episode's end)
+    assert r == pytest.approx((5 + 7 + 4) / 3)
+    # 'initial' (Algorithm 2) with H = T: D's initial states and the whole return
+    paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
+    paper.add_real(real)
+    s0, prev, r0 = paper.imagination_starts(real, paper.task.horizon)
+    assert prev is None and len(s0) == 2 and r0 == pytest.approx((10 + 7) / 2)
+
+
+def test_branched_imagination_uses_the_predecessor_from_the_first_step():
+    task = mbpge.make_task("Hopper")
+    seen = []
+
+    class Model(DriftModel):
+        def step(self, s, a, s_prev=None, a_prev=None, sample=True, generator=None):
+            seen.append(None if s_prev is None else s_prev.clone())
+            return super().step(s, a, s_prev, a_prev, sample, generator)
+
+    starts = np.zeros((1, task.obs_dim), dtype=np.float32)
+    prev = (np.full((1, task.obs_dim), 7.0, np.float32), np.zeros((1, task.act_dim), np.float32))
+    imagine(
+        Model(0.0),
+        task,
+        policy_for(task),
+        starts,
+        2,
+        3,
+        torch.Generator().manual_seed(0),
+        start_prev=prev,
+    )
+    assert torch.equal(seen[0], torch.full((2, task.obs_dim), 7.0))
+    seen.clear()
+    imagine(Model(0.0), task, policy_for(task), starts, 2, 3, torch.Generator().manual_seed(0))
+    assert seen[0] is None  # from s0: the first-step model f0
+    with pytest.raises(ValueError, match="start_prev"):
+        imagine(
+            Model(0.0),
+            task,
+            policy_for(task),
+            starts,
+            2,
+            3,
+            torch.Generator(),
+            start_prev=(np.zeros((2, task.obs_dim)), np.zeros((2, task.act_dim))),
+        )
+
+
+@pytest.mark.parametrize("start", ["initial", "visited"])
+def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
+    cfg = tiny_config(imagine_horizon=60, imagine_start=start)
+    agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
+    agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
+    agent.task.termination_fn = agent.model.terminated
+    h = agent.learn(300).history
+    for row in h:
+        # ñ_k = row['n_fict_k'] trajectories -> ceil(200 / 60) = 4 segments of <= 60 steps
+        assert row["n_fict_used"] == 4 * row["n_fict_k"]
+        assert row["fict_steps_iter"] == 60 * row["n_fict_used"]
+    assert math.isfinite(h[-1]["return_ratio"])
+
+
+def test_switches_are_off_by_default_and_checked():
+    cfg = MBPGEConfig()
+    assert (cfg.imagine_horizon, cfg.imagine_start, cfg.value_targets) == (None, "initial", "all")
+    with pytest.raises(ValueError, match="imagine_horizon"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(imagine_horizon=0))
+    with pytest.raises(ValueError, match="bootstrap_at_horizon"):
+        mbpge.MBPGE(
+            "Hopper",
+            MBPGEConfig(imagine_horizon=50, ppo=mbpge.PPOConfig(bootstrap_at_horizon=False)),
+        )
+    with pytest.raises(ValueError, match="'initial' or 'visited'"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(imagine_start="random"))
+    with pytest.raises(ValueError, match="'all' or 'real'"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(value_targets="imagined"))
