@@ -165,7 +165,10 @@ def test_branched_imagination_uses_the_predecessor_from_the_first_step():
 
 @pytest.mark.parametrize("start", ["initial", "visited"])
 def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
-    cfg = tiny_config(imagine_horizon=60, imagine_start=start)
+    # (with the other switches on too: every switch runs end to end)
+    cfg = tiny_config(
+        imagine_horizon=60, imagine_start=start, ratio_scale="real_std", value_targets="real"
+    )
     agent = mbpge.MBPGE("Hopper", cfg, seed=0)
     agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
     agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
@@ -181,6 +184,9 @@ def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
 def test_switches_are_off_by_default_and_checked():
     cfg = MBPGEConfig()
     assert (cfg.imagine_horizon, cfg.imagine_start, cfg.value_targets) == (None, "initial", "all")
+    assert cfg.ratio_scale == "none"
+    with pytest.raises(ValueError, match="real_std"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(ratio_scale="dataset"))
     with pytest.raises(ValueError, match="imagine_horizon"):
         mbpge.MBPGE("Hopper", MBPGEConfig(imagine_horizon=0))
     with pytest.raises(ValueError, match="bootstrap_at_horizon"):
@@ -192,3 +198,42 @@ def test_switches_are_off_by_default_and_checked():
         mbpge.MBPGE("Hopper", MBPGEConfig(imagine_start="random"))
     with pytest.raises(ValueError, match="'all' or 'real'"):
         mbpge.MBPGE("Hopper", MBPGEConfig(value_targets="imagined"))
+
+
+# --- ratio_scale = 'real_std' ------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("r", "rf", "scale", "expected"),
+    [
+        (100.0, 80.0, 30.0, 0.8),  # same sign, above the scale: eq. 16 itself
+        (-50.0, -100.0, 30.0, 0.5),
+        (-1.0, 20.0, 30.0, 0.3),  # opposite signs near zero: 1 - 21 / 30 (eq. 16: 0)
+        (2.0, 4.0, 10.0, 0.8),  # same sign, below the scale: 1 - 2 / 10 (eq. 16: 0.5)
+        (100.0, -100.0, 30.0, 0.0),  # opposite and large: floored at 0
+        (0.0, 0.0, 30.0, 1.0),
+        (5.0, float("nan"), 30.0, 0.0),
+    ],
+)
+def test_ratio_with_a_scale_hand_worked(r, rf, scale, expected):
+    from mbpge.algorithms.mbpge import return_ratio, schedule
+
+    assert return_ratio(r, rf, scale) == pytest.approx(expected)
+    if r * rf > 0 and min(abs(r), abs(rf)) >= scale:
+        assert return_ratio(r, rf, scale) == pytest.approx(return_ratio(r, rf))
+    n_fict = max(int(math.floor(expected * 15 + 0.5)), 1)
+    assert schedule(r, rf, 1.0, 15, 1, scale) == (max(15 - n_fict, 1), n_fict)
+
+
+def test_return_scale_is_the_std_of_the_real_returns_in_D():
+    from mbpge.algorithms.mbpge import segment_returns
+
+    agent = mbpge.MBPGE("Hopper", tiny_config(ratio_scale="real_std"), seed=0)
+    o, a = agent.task.obs_dim, agent.task.act_dim
+    real = [trajectory([1.0, 2.0, 3.0, 4.0], o, a), trajectory([10.0, 20.0], o, a)]
+    agent.add_real(real)
+    assert agent.return_scale(200) == pytest.approx(np.std([10.0, 30.0]))
+    assert agent.return_scale(2) == pytest.approx(np.std([3.0, 30.0]))
+    # H-step returns from every t >= 1: 2 + 3, 3 + 4, 4 and 20
+    np.testing.assert_allclose(segment_returns([t.rewards for t in real], 2), [5, 7, 4, 20])
+    agent.config.imagine_start = "visited"
+    assert agent.return_scale(2) == pytest.approx(np.std([5.0, 7.0, 4.0, 20.0]))
+    assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).return_scale(200) == 0.0

@@ -60,6 +60,11 @@ class MBPGEConfig:
     iteration's real trajectories (t >= 1, with their predecessor for the second-order model),
     and eq. 16 compares them with the real return over the same next steps; 'initial': from the
     initial states in D (Algorithm 2)."""
+    ratio_scale: str = "none"
+    """Beyond the paper: 'real_std' reads eq. 16 as ``max(0, 1 - |R - R~| / max(|R|, |R~|,
+    sigma))``, sigma the std of the same real returns over D: eq. 16 itself wherever R and R~
+    share a sign and exceed sigma, and defined near zero and across signs (where eq. 16 gives
+    0). 'none': eq. 16 (Algorithm 2)."""
     value_targets: str = "all"
     """Beyond the paper: 'real' fits the value net on real steps only (imagined steps still get
     advantages from it and drive the policy loss); 'all': every step of U_PPO (Algorithm 2)."""
@@ -82,11 +87,12 @@ MBPGE_RULES = {
     "deterministic_model": (boolean, "true or false"),
     "imagine_horizon": (lambda x: x is None or positive_int(x), "an integer >= 1, or null"),
     "imagine_start": (lambda x: x in ("initial", "visited"), "'initial' or 'visited'"),
+    "ratio_scale": (lambda x: x in ("none", "real_std"), "'none' or 'real_std'"),
     "value_targets": (lambda x: x in ("all", "real"), "'all' or 'real'"),
 }
 
 
-def return_ratio(r_real: float, r_fict: float) -> float:
+def return_ratio(r_real: float, r_fict: float, scale: float = 0.0) -> float:
     """``min(|R/R~|, |R~/R|)`` of eq. 16 (read as the paper intends), with its edge cases defined:
 
     * both returns zero: the model agrees exactly, ratio 1;
@@ -96,11 +102,17 @@ def return_ratio(r_real: float, r_fict: float) -> float:
       trusted however close the magnitudes are;
     * a non-finite return (NaN or inf, e.g. diverged imagination): ratio 0.
     The result always lies in [0, 1].
+
+    ``scale > 0`` (beyond the paper): ``max(0, 1 - |R - R~| / max(|R|, |R~|, scale))``, which
+    is ``min(|R/R~|, |R~/R|)`` for same-signed returns of magnitude >= ``scale`` and stays
+    informative for returns near zero or of opposite signs.
     """
     if not (math.isfinite(r_real) and math.isfinite(r_fict)):
         return 0.0
     if r_real == 0.0 and r_fict == 0.0:
         return 1.0
+    if scale > 0:
+        return max(0.0, 1.0 - abs(r_real - r_fict) / max(abs(r_real), abs(r_fict), scale))
     if r_real == 0.0 or r_fict == 0.0 or (r_real > 0) != (r_fict > 0):
         return 0.0
     a, b = abs(r_real), abs(r_fict)
@@ -112,13 +124,16 @@ def round_half_up(x: float) -> int:
     return int(math.floor(x + 0.5))
 
 
-def schedule(r_real: float, r_fict: float, alpha: float, n_r: int, n_min: int) -> tuple[int, int]:
-    """(n_{k+1}, ñ_{k+1}) from this iteration's mean real and fictitious returns.
+def schedule(
+    r_real: float, r_fict: float, alpha: float, n_r: int, n_min: int, scale: float = 0.0
+) -> tuple[int, int]:
+    """(n_{k+1}, ñ_{k+1}) from this iteration's mean real and fictitious returns (``scale``:
+    see :func:`return_ratio`).
 
     eq. 16: ``ñ = max(round(min(|R/R~|, |R~/R|) * alpha * N_r), 1)``;
     eq. 17: ``n = max(N_r - ñ, n_min)``.
     """
-    n_fict = max(round_half_up(return_ratio(r_real, r_fict) * alpha * n_r), 1)  # eq. 16
+    n_fict = max(round_half_up(return_ratio(r_real, r_fict, scale) * alpha * n_r), 1)  # eq. 16
     n_real = max(n_r - n_fict, n_min)  # eq. 17
     return n_real, n_fict
 
@@ -137,6 +152,16 @@ def mean_return(
     if steps is None:
         return float(np.mean([t.total_return for t in trajectories]))
     return float(np.mean([float(t.rewards[:steps].sum()) for t in trajectories]))
+
+
+def segment_returns(rewards: list[np.ndarray], H: int) -> np.ndarray:
+    """Real return of the H steps from every t >= 1 of each reward sequence (cut at its end)."""
+    out = []
+    for r in rewards:
+        c = np.concatenate([[0.0], np.cumsum(r, dtype=np.float64)])
+        ts = np.arange(1, len(r))
+        out.append(c[np.minimum(ts + H, len(r))] - c[ts])
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 @register_algorithm
@@ -216,8 +241,9 @@ class MBPGE(ModelBasedAlgorithm):
         t3 = time.perf_counter()
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
         r_fict = mean_return(fict)
-        ratio = return_ratio(r_real, r_fict)
-        self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min)
+        scale = self.return_scale(H)
+        ratio = return_ratio(r_real, r_fict, scale)
+        self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min, scale)
         # line 12: one PPO update on U = real + fictitious
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
         n_fict_steps = fict.n_steps
@@ -259,23 +285,30 @@ class MBPGE(ModelBasedAlgorithm):
         return when H = T). 'visited': every s_t, t >= 1, of this iteration's real trajectories
         with (s_{t-1}, a_{t-1}); R is the mean over those states of the real return of the H
         steps from t (imagined starts are drawn uniformly from the same states)."""
-        cfg = self.config
         branch = [t for t in real if len(t) >= 2]
-        if cfg.imagine_start == "initial" or not branch:
+        if self.config.imagine_start == "initial" or not branch:
             steps = None if H >= self.task.horizon else H
             return self.dataset.initial_states(), None, mean_return(real, steps)
         low, high = self.task.action_low, self.task.action_high
-        states, prev_s, prev_a, rets = [], [], [], []
-        for t in branch:
-            L = len(t)
-            states.append(t.observations[1:L])
-            prev_s.append(t.observations[: L - 1])
-            prev_a.append(np.clip(t.actions[: L - 1], low, high))
-            c = np.concatenate([[0.0], np.cumsum(t.rewards, dtype=np.float64)])
-            ts = np.arange(1, L)
-            rets.append(c[np.minimum(ts + H, L)] - c[ts])
-        prev = (np.concatenate(prev_s), np.concatenate(prev_a))
-        return np.concatenate(states), prev, float(np.concatenate(rets).mean())
+        states = np.concatenate([t.observations[1 : len(t)] for t in branch])
+        prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
+        prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
+        rets = segment_returns([t.rewards for t in branch], H)
+        return states, (prev_s, prev_a), float(rets.mean())
+
+    def return_scale(self, H: int) -> float:
+        """sigma of ``ratio_scale='real_std'``: the std over D of the real returns that R
+        averages (whole or first-H-step returns, or H-step returns from every s_t, t >= 1);
+        0 (eq. 16 as printed) for 'none'."""
+        cfg = self.config
+        if cfg.ratio_scale == "none":
+            return 0.0
+        rewards = [t.rewards for t in self.dataset.trajectories]
+        if cfg.imagine_start == "visited":
+            rets = segment_returns([r for r in rewards if len(r) >= 2], H)
+        else:
+            rets = np.array([r[:H].sum(dtype=np.float64) for r in rewards])
+        return float(np.nanstd(rets)) if rets.size else 0.0
 
     # --- persistence --------------------------------------------------------------------------
     def extra_state(self) -> dict[str, Any]:
