@@ -81,7 +81,6 @@ def main() -> None:
                     15,
                     task.horizon,
                     g,
-                    return_info=True,
                 )
                 rates.append(info.steps / (time.perf_counter() - t0))
                 n_steps.append(info.steps)

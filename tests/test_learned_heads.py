@@ -58,7 +58,7 @@ def test_imagine_uses_the_learned_heads_and_masks_after_their_termination():
     task = mbpge.make_task("HalfCheetah")  # its own function never terminates
     drift = torch.zeros(task.obs_dim)
     drift[0] = 0.01
-    batch = imagine(
+    batch, _ = imagine(
         LearnedHeadsDrift(drift),
         task,
         policy_for(task),

@@ -49,9 +49,10 @@ def test_imagine_masks_after_termination():
     drift = torch.zeros(12)
     drift[1] = -0.1  # the hopper sinks 0.1 per step: unhealthy once z <= 0.7
     drift[0] = 0.01
-    trajs = imagine(
+    batch, _ = imagine(
         DriftModel(drift), task, policy_for(task), start, 30, 200, torch.Generator().manual_seed(0)
-    ).to_trajectories()
+    )
+    trajs = batch.to_trajectories()
     assert len(trajs) == 30
     for t in trajs:
         assert t.source == "model" and t.terminated and not t.truncated
@@ -71,9 +72,10 @@ def test_imagine_truncates_at_horizon_and_is_reproducible():
     model = DriftModel(torch.full((18,), 0.01), noise=0.1)
 
     def run(seed):
-        return imagine(
+        batch, _ = imagine(
             model, task, policy_for(task), starts, 7, 25, torch.Generator().manual_seed(seed)
-        ).to_trajectories()
+        )
+        return batch.to_trajectories()
 
     a, b, c = run(1), run(1), run(2)
     assert all(len(t) == 25 and t.truncated and not t.terminated for t in a)
@@ -96,7 +98,6 @@ def test_imagine_drops_diverged_trajectories():
         10,
         20,
         torch.Generator().manual_seed(0),
-        return_info=True,
     )
     assert info.n_diverged == 5 and trajs.n_trajectories == 5
     trajs = trajs.to_trajectories()
@@ -110,7 +111,6 @@ def test_imagine_drops_diverged_trajectories():
         20,
         torch.Generator().manual_seed(0),
         state_bound=50.0,
-        return_info=True,
     )
     assert info.n_diverged == 4
 
@@ -137,7 +137,7 @@ def small_model():
 def test_imagine_on_real_model_deterministic_replay(small_model):
     task, model, D = small_model
     pol = policy_for(task)
-    trajs = imagine(
+    batch, _ = imagine(
         model,
         task,
         pol,
@@ -146,7 +146,8 @@ def test_imagine_on_real_model_deterministic_replay(small_model):
         40,
         torch.Generator().manual_seed(0),
         deterministic=True,
-    ).to_trajectories()
+    )
+    trajs = batch.to_trajectories()
     for t in trajs:
         # identical actions give identical trajectories: replay them through the mean model
         s = torch.tensor(t.observations[:1], dtype=torch.float32)
@@ -156,8 +157,12 @@ def test_imagine_on_real_model_deterministic_replay(small_model):
             nxt = model.step(s, a[k : k + 1], prev_s, prev_a, sample=False)
             np.testing.assert_allclose(nxt.numpy()[0], t.observations[k + 1], rtol=1e-5, atol=1e-5)
             prev_s, prev_a, s = s, a[k : k + 1], nxt
-    stoch = imagine(model, task, pol, D.initial_states(), 6, 40, torch.Generator().manual_seed(0))
-    again = imagine(model, task, pol, D.initial_states(), 6, 40, torch.Generator().manual_seed(0))
+    stoch, _ = imagine(
+        model, task, pol, D.initial_states(), 6, 40, torch.Generator().manual_seed(0)
+    )
+    again, _ = imagine(
+        model, task, pol, D.initial_states(), 6, 40, torch.Generator().manual_seed(0)
+    )
     torch.testing.assert_close(stoch.obs, again.obs, rtol=0, atol=0)
 
 

@@ -31,12 +31,9 @@ from mbpge.tasks import Task
 class ImagineInfo:
     """What happened in one :func:`imagine` call besides the trajectories it returns."""
 
-    n_requested: int
     n_diverged: int
     """Trajectories whose state became non-finite or left ``state_bound`` (the model diverged);
     dropped from the batch, or kept with an empty mask when ``drop_diverged=False``."""
-    n_terminated: int
-    """Kept trajectories that ended at a predicted termination."""
     steps: int
     """Imagined steps in the kept trajectories."""
 
@@ -51,14 +48,14 @@ def imagine(
     generator: torch.Generator,
     deterministic: bool = False,
     state_bound: np.ndarray | torch.Tensor | float | None = None,
-    return_info: bool = False,
     *,
     members: Sequence[int] | None = None,
     policy_params: dict[str, torch.Tensor] | None = None,
     drop_diverged: bool = True,
     start_prev: tuple[np.ndarray, np.ndarray] | None = None,
-) -> TrajectoryBatch | tuple[TrajectoryBatch, ImagineInfo]:
-    """Roll out fictitious trajectories of up to ``horizon`` steps, all at once.
+) -> tuple[TrajectoryBatch, ImagineInfo]:
+    """Roll out fictitious trajectories of up to ``horizon`` steps, all at once; returns them
+    with an :class:`ImagineInfo`.
 
     Start states are drawn (with replacement, by ``generator``) from ``start_states``: initial
     states observed in real episodes. Step 0 uses the first-step model f0, later steps the
@@ -172,15 +169,7 @@ def imagine(
     )
     keep = ~diverged
     batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding too
-    if not return_info:
-        return batch
-    info = ImagineInfo(
-        n_requested=n,
-        n_diverged=int(diverged.sum()),
-        n_terminated=int((terminated & keep).sum()),
-        steps=int(lengths.sum()),
-    )
-    return batch, info
+    return batch, ImagineInfo(n_diverged=int(diverged.sum()), steps=int(lengths.sum()))
 
 
 def _actor(policy: GaussianPolicy, params: dict[str, torch.Tensor] | None, groups: int):

@@ -274,7 +274,6 @@ class MBMPO(ModelBasedAlgorithm):
             self.task.horizon,
             self.device_gen,
             state_bound=self.state_bound(),
-            return_info=True,
             members=list(range(self.K)),
             policy_params=params,
             drop_diverged=False,  # keep the [K, n] layout; diverged rows have an empty mask

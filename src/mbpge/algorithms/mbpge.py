@@ -235,7 +235,6 @@ class MBPGE(ModelBasedAlgorithm):
             self.device_gen,
             deterministic=cfg.deterministic_model,
             state_bound=self.state_bound(),
-            return_info=True,
             start_prev=start_prev,
         )
         t3 = time.perf_counter()

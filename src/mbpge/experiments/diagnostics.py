@@ -82,7 +82,7 @@ def compounding_error(
     for name, deterministic in (("sampled", False), ("mean", True)):
         rets, alive = [], []
         for tr in real:
-            batch = imagine(
+            batch, _ = imagine(
                 model,
                 task,
                 agent.policy,
