@@ -13,7 +13,7 @@ import pytest
 import torch
 
 import mbpge
-from mbpge.algorithms.base import CheckpointError, load_checkpoint
+from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main
 from mbpge.experiments.run_folder import RunFolder
 

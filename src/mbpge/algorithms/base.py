@@ -40,21 +40,6 @@ from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
 from mbpge.tasks.base import PROFILES
 
-__all__ = [  # the names this module has always offered; config and checkpoint I/O live apart
-    "ALGORITHMS",
-    "Algorithm",
-    "CheckpointError",
-    "ConfigError",
-    "OnPolicyAlgorithm",
-    "PAPER_POLICY",
-    "PROFILES",
-    "PolicyConfig",
-    "atomic_torch_save",
-    "load_checkpoint",
-    "register_algorithm",
-    "return_stats",
-]
-
 
 @dataclasses.dataclass
 class PolicyConfig:
@@ -176,7 +161,7 @@ class Algorithm:
             else torch.Generator(self.device).manual_seed(seed)
         )
         self.env = self.task.make_env(seed=seed)
-        net = getattr(self.config, "ppo", self.config)  # model-based configs nest their PPO
+        net = self.policy_config()
         hidden = tuple(net.hidden)
         self.policy = GaussianPolicy(
             self.task.obs_dim,
@@ -195,6 +180,10 @@ class Algorithm:
         self.setup()
 
     # --- hooks for subclasses ---------------------------------------------------------------
+    def policy_config(self) -> PolicyConfig:
+        """The section of the config that sets the policy and value nets (MBPGE nests it)."""
+        return self.config
+
     @classmethod
     def default_config(cls, task: str | None = None, profile: str = "default") -> Any:
         """The config ``task`` starts from in ``profile``: the config class's defaults, the

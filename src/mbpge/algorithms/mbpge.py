@@ -205,6 +205,9 @@ class MBPGE(ModelBasedAlgorithm):
                 "set ppo.bootstrap_at_horizon=true"
             )
 
+    def policy_config(self) -> PPOConfig:
+        return self.config.ppo
+
     def setup(self) -> None:
         cfg = self.config
         self.learner = PPOLearner(self.policy, self.value, cfg.ppo, self.torch_gen, self.device)
