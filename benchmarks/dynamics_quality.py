@@ -105,7 +105,7 @@ def main() -> None:
         t0 = time.perf_counter()
         s = model.fit(D)
         fit_s = time.perf_counter() - t0
-        held_out = model._split(D)[1]
+        held_out = D.split(model.config.holdout_every)[1]
         for variance in VARIANCES:
             model.main.ens.variance = variance
             c = model.calibration(held_out)

@@ -49,7 +49,7 @@ def dataset(task, size: int) -> TransitionDataset:
 
 def split_times(model: DynamicsModel, D: TransitionDataset) -> dict[str, float]:
     cfg, g = model.config, model.generator
-    train, val = model._split(D)
+    train, val = D.split(model.config.holdout_every)
     out = {}
     t = time.perf_counter()
     model.first.fit(*model.first_step_data(train), *model.first_step_data(val), cfg, g)

@@ -35,7 +35,7 @@ def test_learned_heads_on_hopper_beat_their_baselines(hopper_wide_dataset):
     assert stats["model_termination_recall"] >= 0.8
     assert stats["model_termination_precision"] >= 0.8
     # the heads agree with the simulator's own functions on held-out transitions
-    val = model._split(D)[1]
+    val = D.split(model.config.holdout_every)[1]
     s, a, s1, r, done = (torch.as_tensor(x) for x in val.transitions())
     exact = task.reward_fn(s, a, s1)
     assert torch.allclose(exact, r, atol=1e-4)  # D's rewards are the simulator's

@@ -344,6 +344,34 @@ def test_calibration_from_the_fits_last_pass_equals_a_fresh_pass(hopper_narrow_d
     )
     for _ in range(2):  # the first fit, then a warm refit cut by the step budget
         stats = model.fit(D)
-        _, val = model._split(D)
+        _, val = D.split(model.config.holdout_every)
         fresh = model.calibration(val)
         assert {k: stats[f"model_{k}"] for k in fresh} == fresh
+
+
+def test_dataset_split_holds_out_whole_trajectories():
+    from mbpge.data import Trajectory, TransitionDataset
+
+    def traj(i):
+        return Trajectory(
+            np.full((3, 2), i, np.float32),
+            np.zeros((2, 1), np.float32),
+            np.zeros(2, np.float32),
+            np.zeros(2, np.float32),
+            False,
+            True,
+        )
+
+    def ids(d):
+        return [int(t.obs[0, 0]) for t in d.trajectories]
+
+    D = TransitionDataset()
+    D.add([traj(i) for i in range(25)], -1, 1)
+    train, val = D.split(10)
+    assert ids(val) == [9, 19] and ids(train) == [i for i in range(25) if i not in (9, 19)]
+    small = TransitionDataset()
+    small.add([traj(i) for i in range(3)], -1, 1)
+    assert [ids(x) for x in small.split(10)] == [[0, 1], [2]]  # none due yet: the last one
+    one = TransitionDataset()
+    one.add([traj(7)], -1, 1)
+    assert [ids(x) for x in one.split(10)] == [[7], [7]]  # nothing to hold out

@@ -308,6 +308,20 @@ class TransitionDataset:
     def initial_states(self) -> np.ndarray:
         return np.stack([t.obs[0] for t in self.trajectories])
 
+    def split(self, every: int) -> tuple[TransitionDataset, TransitionDataset]:
+        """(train, hold-out) by whole trajectories: every ``every``-th trajectory is held out
+        (the last one when none is yet); a single trajectory is both (nothing to hold out)."""
+        n = len(self.trajectories)
+        hold = np.array([(i % every) == every - 1 for i in range(n)])
+        if not hold.any():
+            hold[-1] = n > 1
+        train, val = TransitionDataset(), TransitionDataset()
+        train.trajectories = [t for t, h in zip(self.trajectories, hold, strict=True) if not h]
+        val.trajectories = [t for t, h in zip(self.trajectories, hold, strict=True) if h]
+        if not val.trajectories:
+            val.trajectories = list(train.trajectories)
+        return train, val
+
     def first_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(s_0, a_0, s_1) of every trajectory."""
         s0 = np.stack([t.obs[0] for t in self.trajectories])

@@ -325,20 +325,6 @@ class DynamicsModel(torch.nn.Module):
             torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.device) for x in arrays
         ]
 
-    def _split(self, dataset: TransitionDataset):
-        n = dataset.n_trajectories
-        k = self.config.holdout_every
-        hold = np.array([(i % k) == k - 1 for i in range(n)])
-        if not hold.any():
-            hold[-1] = n > 1
-        train = TransitionDataset()
-        val = TransitionDataset()
-        train.trajectories = [t for t, h in zip(dataset.trajectories, hold, strict=True) if not h]
-        val.trajectories = [t for t, h in zip(dataset.trajectories, hold, strict=True) if h]
-        if not val.trajectories:  # a single trajectory: validate on the training data
-            val.trajectories = list(train.trajectories)
-        return train, val
-
     def first_step_data(self, dataset: TransitionDataset):
         s0, a0, s1 = self._tensors(dataset.first_step())
         return self._in_first(s0, a0), s1 - s0
@@ -354,7 +340,7 @@ class DynamicsModel(torch.nn.Module):
         pre-fit a model on a large D in benchmarks)."""
         if dataset.n_trajectories == 0:
             raise ValueError("cannot fit a dynamics model on an empty dataset")
-        train, val = self._split(dataset)
+        train, val = dataset.split(self.config.holdout_every)
         g = self.generator
         first = self.first.fit(
             *self.first_step_data(train), *self.first_step_data(val), self.config, g, max_steps
