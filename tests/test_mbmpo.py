@@ -6,15 +6,15 @@ import torch
 from torch.func import grad
 
 import mbpge
+from mbpge.algorithms.functional import flat, gaussian_fvp, gaussian_kl, unflat
 from mbpge.algorithms.mbmpo import (
     MBMPOConfig,
+    MemberBatch,
     adapt,
-    flat,
     inner_objective,
     meta_gradient,
     meta_objective,
     post_logp,
-    unflat,
 )
 from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy
@@ -26,16 +26,16 @@ def tiny_problem(K=3, M=20, obs_dim=4, act_dim=2, seed=0):
     params = {k: p.detach() for k, p in policy.named_parameters()}
 
     def batch():
-        return {
-            "obs": torch.randn(K, M, obs_dim, generator=g, dtype=torch.float64),
-            "act": torch.randn(K, M, act_dim, generator=g, dtype=torch.float64),
-            "adv": torch.randn(K, M, generator=g, dtype=torch.float64),
-            "w": (torch.rand(K, M, generator=g) > 0.2).double(),
-        }
+        return MemberBatch(
+            obs=torch.randn(K, M, obs_dim, generator=g, dtype=torch.float64),
+            act=torch.randn(K, M, act_dim, generator=g, dtype=torch.float64),
+            adv=torch.randn(K, M, generator=g, dtype=torch.float64),
+            w=(torch.rand(K, M, generator=g) > 0.2).double(),
+        )
 
     pre, post = batch(), batch()
     adapted = adapt(policy, params, pre, 0.05)
-    post["logp_old"] = post_logp(policy, adapted, post).detach() + 0.01 * torch.randn(
+    post.logp_old = post_logp(policy, adapted, post).detach() + 0.01 * torch.randn(
         K, M, generator=g, dtype=torch.float64
     )
     return policy, params, pre, post
@@ -46,7 +46,7 @@ def test_inner_step_lowers_inner_surrogate_loss():
     for lr in (0.001, 0.01):
         adapted = adapt(policy, params, pre, lr)
         for k in range(3):
-            args = [pre[x][k] for x in ("obs", "act", "adv", "w")]
+            args = [getattr(pre, x)[k] for x in ("obs", "act", "adv", "w")]
             loss_before = -inner_objective(policy, params, *args)
             loss_after = -inner_objective(policy, {n: v[k] for n, v in adapted.items()}, *args)
             assert loss_after < loss_before
@@ -112,9 +112,6 @@ def test_analytic_fisher_vector_product_equals_kl_hessian():
     """gaussian_fvp (J^T diag(sigma^-2) J and 2 for the log-std) is the Hessian of the mean KL at
     the old policy, computed here by differentiating the KL's gradient (the old formulation)."""
     from torch.func import jvp
-
-    from mbpge.algorithms.mbmpo import gaussian_fvp
-    from mbpge.algorithms.trpo import gaussian_kl
 
     g = torch.Generator().manual_seed(3)
     policy = GaussianPolicy(5, 3, hidden=(7, 6), generator=g, init_std=0.7).double()

@@ -4,7 +4,7 @@ import torch
 
 import mbpge
 from conftest import random_transitions
-from mbpge.algorithms.trpo import conjugate_gradient, gaussian_kl, line_search
+from mbpge.algorithms.functional import conjugate_gradient, gaussian_kl, line_search
 from mbpge.collect import collect_real
 from mbpge.config import ConfigError
 from mbpge.data import Trajectory, TrajectoryBatch, gae

@@ -83,13 +83,19 @@ class GaussianPolicy(nn.Module):
     def entropy(self) -> torch.Tensor:
         return (self.log_std + 0.5 * (1.0 + LOG_2PI)).sum()
 
-    def numpy_snapshot(self) -> NumpyPolicy:
-        """A frozen numpy copy for fast single-state acting in the simulator loop."""
-        linears = [m for m in self.mu if isinstance(m, nn.Linear)]
+    def numpy_snapshot(self, params: dict[str, torch.Tensor] | None = None) -> NumpyPolicy:
+        """A frozen numpy copy for fast single-state acting in the simulator loop: of this
+        policy, or of a parameter dict of its shape (``torch.func``, e.g. an adapted policy)."""
+        p = dict(self.named_parameters()) if params is None else params
+        linears = [f"mu.{n}" for n, m in self.mu.named_children() if isinstance(m, nn.Linear)]
+
+        def array(t: torch.Tensor) -> np.ndarray:
+            return t.detach().cpu().double().numpy()
+
         return NumpyPolicy(
-            [m.weight.detach().cpu().double().numpy().T.copy() for m in linears],
-            [m.bias.detach().cpu().double().numpy().copy() for m in linears],
-            self.log_std.detach().cpu().double().numpy().copy(),
+            [array(p[f"{n}.weight"]).T.copy() for n in linears],
+            [array(p[f"{n}.bias"]).copy() for n in linears],
+            array(p["log_std"]).copy(),
         )
 
 

@@ -23,35 +23,37 @@ policies' Fisher only through the 0.001-sized inner step.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
-from torch.func import functional_call, grad, jvp, vjp, vmap
+from torch.func import functional_call, grad, jvp, vmap
 
 from mbpge.algorithms.base import (
     PAPER_POLICY,
     register_algorithm,
     return_stats,
 )
-from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
-from mbpge.algorithms.trpo import (
-    TRUST_REGION_RULES,
-    TrustRegionConfig,
+from mbpge.algorithms.functional import (
+    Params,
+    flat,
+    gaussian_fvp,
     gaussian_kl,
     line_search,
     natural_step,
+    normalized,
+    unflat,
+    weighted_surrogate,
 )
+from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
+from mbpge.algorithms.trpo import TRUST_REGION_RULES, TrustRegionConfig
 from mbpge.collect import collect_real
 from mbpge.config import check_config, non_negative, positive, positive_int
 from mbpge.data import TrajectoryBatch, gae
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy, NumpyPolicy, gaussian_log_prob
-
-Params = dict[str, torch.Tensor]
 
 
 @dataclass
@@ -88,6 +90,27 @@ MBMPO_RULES = {
 
 
 # --- functional pieces (shared by the algorithm and the tests) ---------------------------------
+@dataclass
+class MemberBatch:
+    """Imagined samples of every member k, flattened per member: ``[K, M, ...]`` rows of member
+    k's trajectories, padding weight ``w = 0``."""
+
+    obs: torch.Tensor
+    act: torch.Tensor
+    adv: torch.Tensor
+    """Advantages, normalised per member (0 on padding)."""
+    w: torch.Tensor
+    n_steps: int = 0
+    n_diverged: int = 0
+    return_mean: float = float("nan")
+    logp_old: torch.Tensor | None = None
+    """Post-update batches: log pi(a|s) under the adapted policies that sampled them."""
+
+    def pooled_obs(self) -> torch.Tensor:
+        """Every member's real (weight > 0) states in one ``[N, obs]`` tensor."""
+        return self.obs.reshape(-1, self.obs.shape[-1])[self.w.reshape(-1) > 0]
+
+
 def policy_log_prob(policy: GaussianPolicy, params: Params, obs, act) -> torch.Tensor:
     mean, log_std = functional_call(policy, params, (obs,))
     return gaussian_log_prob(act, mean, log_std)
@@ -95,36 +118,40 @@ def policy_log_prob(policy: GaussianPolicy, params: Params, obs, act) -> torch.T
 
 def inner_objective(policy, params: Params, obs, act, adv, w) -> torch.Tensor:
     """Vanilla policy-gradient surrogate J_k = weighted mean of log pi(a|s) A (one member)."""
-    return (w * policy_log_prob(policy, params, obs, act) * adv).sum() / w.sum().clamp_min(1.0)
+    return weighted_surrogate(policy_log_prob(policy, params, obs, act), adv, w)
 
 
-def adapt(policy, params: Params, pre: dict[str, torch.Tensor], inner_lr: float) -> Params:
-    """One inner step per member: ``theta'_k = theta + alpha grad J_k(theta)``; ``pre`` holds
-    ``[K, M, ...]`` tensors. Differentiable in ``params`` (torch.func composes)."""
+def adapt(policy, params: Params, pre: MemberBatch, inner_lr: float) -> Params:
+    """One inner step per member: ``theta'_k = theta + alpha grad J_k(theta)``, from the
+    pre-update batch. Differentiable in ``params`` (torch.func composes)."""
     g = vmap(
         grad(lambda p, o, a, adv, w: inner_objective(policy, p, o, a, adv, w)),
         in_dims=(None, 0, 0, 0, 0),
-    )(params, pre["obs"], pre["act"], pre["adv"], pre["w"])
+    )(params, pre.obs, pre.act, pre.adv, pre.w)
     return {k: params[k] + inner_lr * g[k] for k in params}
 
 
-def post_logp(policy, adapted: Params, post: dict[str, torch.Tensor]) -> torch.Tensor:
-    return vmap(lambda p, o, a: policy_log_prob(policy, p, o, a))(adapted, post["obs"], post["act"])
+def post_logp(policy, adapted: Params, post: MemberBatch) -> torch.Tensor:
+    return vmap(lambda p, o, a: policy_log_prob(policy, p, o, a))(adapted, post.obs, post.act)
+
+
+def post_surrogate(policy, adapted: Params, post: MemberBatch) -> torch.Tensor:
+    """``1/K sum_k J_k(theta'_k)``: each member's importance-weighted surrogate on its
+    post-update samples, averaged over members."""
+    ratio = torch.exp(post_logp(policy, adapted, post) - post.logp_old)
+    return weighted_surrogate(ratio, post.adv, post.w).mean()
 
 
 def meta_objective(policy, params: Params, pre, post, inner_lr: float) -> torch.Tensor:
     """``1/K sum_k J_k(theta'_k(theta))`` with the importance ratio to the sampling policies."""
-    adapted = adapt(policy, params, pre, inner_lr)
-    ratio = torch.exp(post_logp(policy, adapted, post) - post["logp_old"])
-    per_member = (post["w"] * ratio * post["adv"]).sum(-1) / post["w"].sum(-1).clamp_min(1.0)
-    return per_member.mean()
+    return post_surrogate(policy, adapt(policy, params, pre, inner_lr), post)
 
 
 def post_objective(policy, params: Params, obs, act, adv, w, logp_old) -> torch.Tensor:
     """One member's post-update surrogate ``J_k(theta'_k)``: importance-weighted mean of
     ``ratio * A`` over its post-update samples."""
     ratio = torch.exp(policy_log_prob(policy, params, obs, act) - logp_old)
-    return (w * ratio * adv).sum() / w.sum().clamp_min(1.0)
+    return weighted_surrogate(ratio, adv, w)
 
 
 def meta_gradient(policy, params: Params, pre, post, inner_lr: float) -> Params:
@@ -135,67 +162,62 @@ def meta_gradient(policy, params: Params, pre, post, inner_lr: float) -> Params:
     back-propagating through a vmapped gradient, which was ~3/4 of its cost."""
     adapted = {k: v.detach() for k, v in adapt(policy, params, pre, inner_lr).items()}
     g = vmap(grad(lambda p, *b: post_objective(policy, p, *b)))(
-        adapted, post["obs"], post["act"], post["adv"], post["w"], post["logp_old"]
+        adapted, post.obs, post.act, post.adv, post.w, post.logp_old
     )
 
     def hvp(o, a, adv, w, v):
         inner = grad(lambda p: inner_objective(policy, p, o, a, adv, w))
         return jvp(inner, (params,), (v,))[1]
 
-    hg = vmap(hvp)(pre["obs"], pre["act"], pre["adv"], pre["w"], g)
+    hg = vmap(hvp)(pre.obs, pre.act, pre.adv, pre.w, g)
     return {k: (g[k] + inner_lr * hg[k]).mean(0) for k in params}
 
 
-def gaussian_fvp(
-    policy: GaussianPolicy, theta: Params, obs: torch.Tensor, damping: float
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """``v -> (F + damping I) v`` for the mean KL of ``policy`` at ``theta`` over ``obs``.
+def adapted_kl(policy, before: Params, after: Params, post: MemberBatch) -> float:
+    """Mean over members of the weighted mean KL(pi_before_k || pi_after_k) on member k's
+    post-update states: the outer step's trust region, measured on the adapted policies."""
+    with torch.no_grad():
 
-    For a Gaussian with state-independent log-std the Hessian of the mean KL at the old policy
-    is exactly the Fisher ``(1/N) sum_s J_mu(s)^T diag(sigma^-2) J_mu(s)`` for the mean's
-    parameters and ``2 I`` for the log-std (the cross terms vanish where the means agree). So
-    ``F v`` is one forward-mode product ``J v`` and one reverse-mode ``J^T u`` (its graph built
-    once per step), instead of differentiating the KL's gradient (``tests/test_mbmpo.py``
-    checks both agree)."""
-    mean_params = {k: p for k, p in theta.items() if k != "log_std"}
-    log_std = theta["log_std"]
+        def forward(p, o):
+            return functional_call(policy, p, (o,))
 
-    def mean_fn(p: Params) -> torch.Tensor:
-        return functional_call(policy, {**p, "log_std": log_std}, (obs,))[0]
-
-    _, mean_vjp = vjp(mean_fn, mean_params)
-    scale = torch.exp(-2.0 * log_std) / obs.shape[0]
-
-    def fvp(v: torch.Tensor) -> torch.Tensor:
-        vs = unflat(v, theta)
-        _, jv = jvp(mean_fn, (mean_params,), ({k: vs[k] for k in mean_params},))
-        (jtu,) = mean_vjp(jv * scale)
-        out = {**jtu, "log_std": 2.0 * vs["log_std"]}
-        return flat({k: out[k] for k in theta}) + damping * v
-
-    return fvp
+        mean_a, logstd_a = vmap(forward)(before, post.obs)
+        mean_n, logstd_n = vmap(forward)(after, post.obs)
+        kls = gaussian_kl(mean_a, logstd_a[:, None], mean_n, logstd_n[:, None])
+        return float(((kls * post.w).sum(-1) / post.w.sum(-1).clamp_min(1)).mean())
 
 
-def flat(params: Params) -> torch.Tensor:
-    return torch.cat([p.reshape(-1) for p in params.values()])
+def outer_step(policy, theta: Params, pre, post, cfg: MBMPOConfig) -> tuple[Params | None, dict]:
+    """The TRPO step of the meta objective: natural gradient (through the inner step) in the
+    pre-update policy's Fisher on the post-update states, then the line search on the exact KL
+    of the adapted policies. Returns the accepted parameters (None if none) and its stats."""
+    g = flat(meta_gradient(policy, theta, pre, post, cfg.inner_lr))
+    fvp = gaussian_fvp(policy, theta, post.pooled_obs(), cfg.cg_damping)
+    full = natural_step(fvp, g, cfg.max_kl, cfg.cg_iters)
+    with torch.no_grad():
+        base = float(meta_objective(policy, theta, pre, post, cfg.inner_lr))
+    adapted_old = {k: v.detach() for k, v in adapt(policy, theta, pre, cfg.inner_lr).items()}
+    old_vec = flat(theta)
 
+    def candidate(frac: float) -> Params:
+        return unflat(old_vec + frac * full, theta)
 
-def unflat(vec: torch.Tensor, like: Params) -> Params:
-    out, i = {}, 0
-    for k, p in like.items():
-        out[k] = vec[i : i + p.numel()].view_as(p)
-        i += p.numel()
-    return out
+    def try_fraction(frac: float) -> tuple[float, float]:
+        adapted_new = adapt(policy, candidate(frac), pre, cfg.inner_lr)
+        with torch.no_grad():
+            improve = float(post_surrogate(policy, adapted_new, post)) - base
+        return adapted_kl(policy, adapted_old, adapted_new, post), improve
 
-
-def numpy_policy(params: Params) -> NumpyPolicy:
-    """A numpy acting copy of a GaussianPolicy parameter dict (``mu.<i>.weight`` ...)."""
-    idx = sorted({int(k.split(".")[1]) for k in params if k.startswith("mu.")})
-    return NumpyPolicy(
-        [params[f"mu.{i}.weight"].detach().cpu().double().numpy().T.copy() for i in idx],
-        [params[f"mu.{i}.bias"].detach().cpu().double().numpy().copy() for i in idx],
-        params["log_std"].detach().cpu().double().numpy().copy(),
+    accepted, frac, kl, improve = line_search(
+        try_fraction, cfg.max_kl, cfg.line_search_steps, cfg.line_search_shrink
     )
+    stats = {
+        "meta_kl": kl,
+        "meta_improvement": improve,
+        "meta_accepted": float(accepted),
+        "meta_step_fraction": frac,
+    }
+    return (candidate(frac) if accepted else None), stats
 
 
 def linear_baseline_values(obs, mask, returns, horizon: int, reg: float = 1e-5):
@@ -261,10 +283,10 @@ class MBMPO(ModelBasedAlgorithm):
         return {k: p.detach() for k, p in self.policy.named_parameters()}
 
     # --- imagination on every member at once -------------------------------------------------
-    def imagine_members(self, params: Params | None) -> dict[str, torch.Tensor]:
+    def imagine_members(self, params: Params | None) -> MemberBatch:
         """``n_imagined`` trajectories on each member k (member k steps its own group) through
         the one imagination engine, with the current policy (``params=None``) or one adapted
-        parameter set per member (leading dim K); returns the inner/meta objectives' inputs."""
+        parameter set per member (leading dim K, then the batch carries their log-probs)."""
         batch, info = imagine(
             self.model,
             self.task,
@@ -278,19 +300,22 @@ class MBMPO(ModelBasedAlgorithm):
             policy_params=params,
             drop_diverged=False,  # keep the [K, n] layout; diverged rows have an empty mask
         )
-        return self._advantages(batch, info.n_diverged)
+        out = self._advantages(batch, info.n_diverged)
+        if params is not None:
+            with torch.no_grad():
+                out.logp_old = post_logp(self.policy, params, out)
+        return out
 
-    def _advantages(self, batch: TrajectoryBatch, n_diverged: int) -> dict[str, torch.Tensor]:
+    def _advantages(self, batch: TrajectoryBatch, n_diverged: int) -> MemberBatch:
         """GAE on the per-member linear baseline, normalised per member, as ``[K, n * T]``."""
         cfg, K = self.config, self.K
         n, T = batch.n_trajectories // K, batch.max_length
         rews, mask = batch.rewards, batch.mask
         maskf = mask.to(rews.dtype)
-        ret = torch.zeros_like(rews)
-        run = torch.zeros(K * n, device=rews.device)
-        for t in range(T - 1, -1, -1):  # discounted returns-to-go inside each trajectory
-            run = rews[:, t] * maskf[:, t] + cfg.gamma * run * maskf[:, t]
-            ret[:, t] = run
+        # discounted returns-to-go inside each trajectory: GAE with V = 0 and lambda = 1
+        no_bootstrap = torch.zeros_like(batch.bootstrap)
+        zeros = torch.zeros(K * n, T + 1, device=rews.device)
+        ret, _ = gae(rews, zeros, mask, batch.lengths, no_bootstrap, cfg.gamma, 1.0)
         values = linear_baseline_values(
             batch.obs.reshape(K, n, T + 1, -1),
             mask.reshape(K, n, T),
@@ -306,23 +331,18 @@ class MBMPO(ModelBasedAlgorithm):
             cfg.gamma,
             cfg.gae_lambda,
         )
-        adv = adv.reshape(K, n * T)
         w = maskf.reshape(K, n * T)
-        count = w.sum(-1, keepdim=True).clamp_min(1.0)
-        mu = (adv * w).sum(-1, keepdim=True) / count
-        sd = (((adv - mu) ** 2 * w).sum(-1, keepdim=True) / count).sqrt()
-        adv = (adv - mu) / (sd + 1e-8) * w
         kept = batch.lengths > 0
         returns = batch.returns()
-        return {
-            "obs": batch.obs[:, :-1].reshape(K, n * T, -1),
-            "act": batch.actions.reshape(K, n * T, -1),
-            "adv": adv,
-            "w": w,
-            "n_steps": int(w.sum()),
-            "n_diverged": n_diverged,
-            "return_mean": float(returns[kept].mean()) if bool(kept.any()) else float("nan"),
-        }
+        return MemberBatch(
+            obs=batch.obs[:, :-1].reshape(K, n * T, -1),
+            act=batch.actions.reshape(K, n * T, -1),
+            adv=normalized(adv.reshape(K, n * T), w),
+            w=w,
+            n_steps=int(w.sum()),
+            n_diverged=n_diverged,
+            return_mean=float(returns[kept].mean()) if bool(kept.any()) else float("nan"),
+        )
 
     # --- one meta-optimisation step ------------------------------------------------------------
     def meta_step(self) -> dict[str, float]:
@@ -331,59 +351,17 @@ class MBMPO(ModelBasedAlgorithm):
         pre = self.imagine_members(None)
         adapted_old = {k: v.detach() for k, v in adapt(policy, theta, pre, cfg.inner_lr).items()}
         post = self.imagine_members(adapted_old)
-        with torch.no_grad():
-            post["logp_old"] = post_logp(policy, adapted_old, post)
-
-        def objective(p):
-            return meta_objective(policy, p, pre, post, cfg.inner_lr)
-
-        g = flat(meta_gradient(policy, theta, pre, post, cfg.inner_lr))  # through the inner step
-        # Fisher of the pre-update policy on the post-update states (see module docstring)
-        w = post["w"].reshape(-1)
-        obs_pool = post["obs"].reshape(-1, post["obs"].shape[-1])[w > 0]
-        fvp = gaussian_fvp(policy, theta, obs_pool, cfg.cg_damping)
-        full = natural_step(fvp, g, cfg.max_kl, cfg.cg_iters)
-        with torch.no_grad():
-            base = float(objective(theta))
-            mean_a, logstd_a = vmap(lambda p, o: functional_call(policy, p, (o,)))(
-                adapted_old, post["obs"]
-            )
-        old_vec = flat(theta)
-        trial: dict[str, Params] = {}
-
-        def try_fraction(frac: float) -> tuple[float, float]:
-            cand = trial["cand"] = unflat(old_vec + frac * full, theta)
-            adapted_new = adapt(policy, cand, pre, cfg.inner_lr)
-            with torch.no_grad():
-                ratio = torch.exp(post_logp(policy, adapted_new, post) - post["logp_old"])
-                obj = float(
-                    (
-                        (post["w"] * ratio * post["adv"]).sum(-1) / post["w"].sum(-1).clamp_min(1.0)
-                    ).mean()
-                )
-                mean_n, logstd_n = vmap(lambda p, o: functional_call(policy, p, (o,)))(
-                    adapted_new, post["obs"]
-                )
-                kls = gaussian_kl(mean_a, logstd_a[:, None], mean_n, logstd_n[:, None])
-                kl = float(((kls * post["w"]).sum(-1) / post["w"].sum(-1).clamp_min(1)).mean())
-            return kl, obj - base
-
-        accepted, frac, kl, improve = line_search(
-            try_fraction, cfg.max_kl, cfg.line_search_steps, cfg.line_search_shrink
-        )
-        if accepted:
+        accepted, stats = outer_step(policy, theta, pre, post, cfg)
+        if accepted is not None:
             with torch.no_grad():
                 for k, p in policy.named_parameters():
-                    p.copy_(trial["cand"][k])
-        self.total_steps += pre["n_steps"] + post["n_steps"]
+                    p.copy_(accepted[k])
+        self.total_steps += pre.n_steps + post.n_steps
         return {
-            "meta_kl": kl,
-            "meta_improvement": improve,
-            "meta_accepted": float(accepted),
-            "meta_step_fraction": frac,
-            "return_pre_mean": pre["return_mean"],
-            "return_post_mean": post["return_mean"],
-            "n_fict_diverged": pre["n_diverged"] + post["n_diverged"],
+            **stats,
+            "return_pre_mean": pre.return_mean,
+            "return_post_mean": post.return_mean,
+            "n_fict_diverged": pre.n_diverged + post.n_diverged,
         }
 
     # --- Algorithm 1 of Clavera et al. -----------------------------------------------------------
@@ -391,7 +369,9 @@ class MBMPO(ModelBasedAlgorithm):
         theta = self.params()
         pre = self.imagine_members(None)
         adapted = adapt(self.policy, theta, pre, self.config.inner_lr)
-        return [numpy_policy({k: v[j] for k, v in adapted.items()}) for j in range(self.K)]
+        return [
+            self.policy.numpy_snapshot({k: v[j] for k, v in adapted.items()}) for j in range(self.K)
+        ]
 
     def iterate(self) -> dict[str, float]:
         cfg = self.config

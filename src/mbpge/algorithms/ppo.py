@@ -18,6 +18,7 @@ from mbpge.algorithms.base import (
     PolicyConfig,
     register_algorithm,
 )
+from mbpge.algorithms.functional import normalized
 from mbpge.config import boolean, check_config, non_negative, positive, positive_int
 from mbpge.data import Trajectory, TrajectoryBatch
 
@@ -120,7 +121,7 @@ class PPOLearner:
         minibatch's value loss is its weighted mean."""
         cfg = self.config
         if cfg.normalize_advantages and adv.numel() > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            adv = normalized(adv)
         n, mb = obs.shape[0], cfg.minibatch_size
         stats: dict[str, list[torch.Tensor]] = {"pg": [], "vf": [], "kl": [], "clip": []}
         stop = False

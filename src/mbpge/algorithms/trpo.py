@@ -7,12 +7,11 @@ measured KL is within the limit and the surrogate improves. The value net is fit
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import torch
-from torch.nn.utils import parameters_to_vector, vector_to_parameters
+from torch.nn.utils import vector_to_parameters
 
 from mbpge.algorithms.base import (
     PAPER_POLICY,
@@ -20,6 +19,14 @@ from mbpge.algorithms.base import (
     OnPolicyAlgorithm,
     PolicyConfig,
     register_algorithm,
+)
+from mbpge.algorithms.functional import (
+    flat,
+    gaussian_kl,
+    kl_hessian_fvp,
+    line_search,
+    natural_step,
+    normalized,
 )
 from mbpge.config import (
     boolean,
@@ -86,59 +93,6 @@ TRPO_RULES = {
 }
 
 
-def conjugate_gradient(
-    avp: Callable[[torch.Tensor], torch.Tensor], b: torch.Tensor, iters: int, tol: float = 1e-10
-) -> torch.Tensor:
-    """Solve ``A x = b`` for symmetric positive definite ``A`` given only ``v -> A v``."""
-    x = torch.zeros_like(b)
-    r, p = b.clone(), b.clone()
-    rr = r @ r
-    for _ in range(iters):
-        if rr < tol:
-            break
-        ap = avp(p)
-        alpha = rr / (p @ ap)
-        x += alpha * p
-        r -= alpha * ap
-        rr_new = r @ r
-        p = r + (rr_new / rr) * p
-        rr = rr_new
-    return x
-
-
-def natural_step(
-    fvp: Callable[[torch.Tensor], torch.Tensor], g: torch.Tensor, max_kl: float, cg_iters: int
-) -> torch.Tensor:
-    """The full TRPO step: CG direction ``s ~ F^-1 g``, scaled so that the quadratic KL model
-    ``0.5 b^2 s^T F s`` reaches ``max_kl``, i.e. ``b = sqrt(2 max_kl / s^T F s)``."""
-    step_dir = conjugate_gradient(fvp, g, cg_iters)
-    sfs = step_dir @ fvp(step_dir)
-    return step_dir * torch.sqrt(2 * max_kl / sfs.clamp_min(1e-12))
-
-
-def line_search(
-    try_fraction: Callable[[float], tuple[float, float]], max_kl: float, steps: int, shrink: float
-) -> tuple[bool, float, float, float]:
-    """Backtrack over step fractions ``1, shrink, shrink^2, ...``; ``try_fraction(f)`` applies
-    that fraction of the full step and returns ``(kl, improvement)``. The first fraction with
-    ``kl <= max_kl`` and a positive improvement is accepted. Returns ``(accepted, fraction, kl,
-    improvement)``, with zeros when nothing was accepted."""
-    for i in range(steps):
-        frac = shrink**i
-        kl, improve = try_fraction(frac)
-        if kl <= max_kl and improve > 0:
-            return True, frac, kl, improve
-    return False, 0.0, 0.0, 0.0
-
-
-def gaussian_kl(
-    mean_old: torch.Tensor, log_std_old: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
-) -> torch.Tensor:
-    """KL(N_old || N_new) per state for diagonal Gaussians, summed over action dimensions."""
-    var_old, var = (2 * log_std_old).exp(), (2 * log_std).exp()
-    return (log_std - log_std_old + (var_old + (mean_old - mean) ** 2) / (2 * var) - 0.5).sum(-1)
-
-
 @register_algorithm
 class TRPO(OnPolicyAlgorithm):
     """TRPO on real trajectories: the paper's second model-free baseline."""
@@ -180,15 +134,11 @@ class TRPO(OnPolicyAlgorithm):
             return gaussian_kl(mean_old, log_std_old, mean, log_std).mean()
 
         surr = surrogate()
-        g = parameters_to_vector(torch.autograd.grad(surr, params))
-        kl_grad = parameters_to_vector(torch.autograd.grad(mean_kl(), params, create_graph=True))
-
-        def fvp(v: torch.Tensor) -> torch.Tensor:
-            hv = torch.autograd.grad(kl_grad @ v, params, retain_graph=True)
-            return parameters_to_vector(hv) + cfg.cg_damping * v
-
+        g = flat(torch.autograd.grad(surr, params))
+        kl_grad = flat(torch.autograd.grad(mean_kl(), params, create_graph=True))
+        fvp = kl_hessian_fvp(kl_grad, params, cfg.cg_damping)
         full_step = natural_step(fvp, g, cfg.max_kl, cfg.cg_iters)
-        old = parameters_to_vector(params).detach()
+        old = flat(params).detach()
         surr_old = surr.item()
 
         @torch.no_grad()
@@ -217,7 +167,7 @@ class TRPO(OnPolicyAlgorithm):
         m = batch.mask
         obs, act, adv, ret = batch.obs[:, :-1][m], batch.actions[m], adv[m], ret[m]
         if cfg.normalize_advantages and adv.numel() > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            adv = normalized(adv)
         stats = self.policy_step(obs, act, adv)
         n = obs.shape[0]
         losses = []
