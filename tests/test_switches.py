@@ -174,6 +174,14 @@ def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
     agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
     agent.task.termination_fn = agent.model.terminated
     h = agent.learn(300).history
+    # the logged real return is the episodes' own (iteration 1's real batch comes from the same
+    # initial policy and seed as Algorithm 2's); what eq. 16 compared is logged apart
+    paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
+    paper.learn(10**9, callback=lambda a, _: a.iteration < 1)
+    assert h[0]["return_real_mean"] == paper.history[0]["return_real_mean"]
+    if start == "visited":  # (the first episodes fall before 60 steps: prefix = whole return)
+        assert h[0]["return_real_compared"] != h[0]["return_real_mean"]
+    assert "return_real_compared" not in paper.history[0]
     for row in h:
         # ñ_k = row['n_fict_k'] trajectories -> ceil(200 / 60) = 4 segments of <= 60 steps
         assert row["n_fict_used"] == 4 * row["n_fict_k"]

@@ -252,6 +252,14 @@ class MBPGE(ModelBasedAlgorithm):
         self.total_steps += n_real_steps + n_fict_steps
         ppo_stats = self.learner.update(U, value_real_only=cfg.value_targets == "real")
         t4 = time.perf_counter()
+        # what eq. 16 compared, where it is not the real trajectories' whole return
+        compared = (
+            {}
+            if H >= self.task.horizon and cfg.imagine_start == "initial"
+            else {
+                "return_real_compared": r_real,
+            }
+        )
         return {
             "n_real_k": n_k,
             "n_fict_k": n_fict_k,
@@ -259,7 +267,8 @@ class MBPGE(ModelBasedAlgorithm):
             "n_fict_diverged": info.n_diverged,
             "n_real_next": self.n_real,
             "n_fict_next": self.n_fict,
-            "return_real_mean": r_real,
+            "return_real_mean": mean_return(real),
+            **compared,
             "return_fict_mean": r_fict,
             "return_ratio": ratio,
             "real_steps_iter": n_real_steps,
