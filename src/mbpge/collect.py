@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from mbpge.data import Trajectory
-from mbpge.nets import GaussianPolicy, NumpyPolicy
+from mbpge.nets import LOG_2PI, GaussianPolicy, NumpyPolicy
 
 
 def collect_real(
@@ -36,22 +36,31 @@ def collect_real(
         raise ValueError(f"min_steps must be >= 1, got {min_steps}")
     if isinstance(policy, GaussianPolicy):
         policy = policy.numpy_snapshot()
-    low, high = env.action_space.low, env.action_space.high
     trajectories: list[Trajectory] = []
     steps = 0
     while (n_trajectories is not None and len(trajectories) < n_trajectories) or (
         min_steps is not None and steps < min_steps
     ):
-        trajectories.append(_episode(env, policy, rng, low, high))
+        trajectories.append(run_episode(env, policy, rng))
         steps += len(trajectories[-1])
     return trajectories
 
 
-def _episode(env, policy: NumpyPolicy, rng, low, high) -> Trajectory:
+def run_episode(
+    env: gym.Env, policy: NumpyPolicy, rng: np.random.Generator | None, deterministic: bool = False
+) -> Trajectory:
+    """One whole episode from ``env.reset()``: actions sampled with ``rng`` (stored unclipped,
+    clipped for the simulator), or with ``deterministic`` the policy's mean (log-probability
+    that of the mean; no random draw)."""
+    low, high = env.action_space.low, env.action_space.high
     obs, _ = env.reset()
     observations, actions, rewards, log_probs = [obs], [], [], []
     while True:
-        action, logp = policy.sample(obs, rng)
+        if deterministic:
+            action = policy.mean(obs)
+            logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI
+        else:
+            action, logp = policy.sample(obs, rng)
         obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
         observations.append(obs)
         actions.append(action)

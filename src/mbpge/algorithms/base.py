@@ -26,7 +26,7 @@ from mbpge.checkpoint import (
     rng_state,
     set_rng_state,
 )
-from mbpge.collect import collect_real
+from mbpge.collect import collect_real, run_episode
 from mbpge.config import (
     ConfigError,
     check_sections,
@@ -309,19 +309,11 @@ class Algorithm:
             raise ConfigError(f"n_episodes must be a positive integer, got {n_episodes!r}")
         env = self.task.make_env(seed=self.seed + 1_000_003 if seed is None else seed)
         pol, rng = self.policy.numpy_snapshot(), np.random.default_rng(seed)
-        returns, lengths = [], []
-        for _ in range(n_episodes):
-            obs, _ = env.reset()
-            ret, n, done = 0.0, 0, False
-            while not done:
-                act = pol.mean(obs) if deterministic else pol.sample(obs, rng)[0]
-                obs, r, term, trunc, _ = env.step(
-                    np.clip(act, self.task.action_low, self.task.action_high)
-                )
-                ret, n, done = ret + float(r), n + 1, term or trunc
-            returns.append(ret)
-            lengths.append(n)
+        episodes = [run_episode(env, pol, rng, deterministic) for _ in range(n_episodes)]
         env.close()
+        # summed in step order, as the return accumulates
+        returns = [sum(e.rewards.tolist(), 0.0) for e in episodes]
+        lengths = [len(e) for e in episodes]
         return {
             "return_mean": float(np.mean(returns)),
             "return_std": float(np.std(returns)),
@@ -443,6 +435,9 @@ class OnPolicyAlgorithm(Algorithm):
 
 
 def return_stats(trajectories: list[Trajectory], prefix: str) -> dict[str, float]:
+    """Mean return, count and mean length of real trajectories, for the log. (Its Python sum
+    differs from ``mbpge.mean_return``'s numpy mean in the last bits; each is kept where it ran
+    so that committed runs reproduce bit for bit.)"""
     rets = [t.total_return for t in trajectories]
     return {
         f"return_{prefix}_mean": sum(rets) / len(rets),
