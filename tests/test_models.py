@@ -375,3 +375,28 @@ def test_dataset_split_holds_out_whole_trajectories():
     one = TransitionDataset()
     one.add([traj(7)], -1, 1)
     assert [ids(x) for x in one.split(10)] == [[7], [7]]  # nothing to hold out
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"),
+    [
+        ("hidden", [], "non-empty list"),
+        ("first_hidden", [8, 0], "non-empty list"),
+        ("ensemble_size", 0, "integer >= 1"),
+        ("ensemble_size", True, "integer >= 1"),
+        ("max_steps", 2.5, "or null"),
+        ("noise_var", 0.0, "> 0"),
+        ("weight_decay", -1e-4, ">= 0"),
+        ("bf16", 1, "'auto'"),
+        ("variance", "full", "one of"),
+        ("anchored", "yes", "true or false"),
+        ("preset", "huge", "one of"),
+    ],
+)
+def test_dynamics_config_names_the_field_and_what_is_allowed(field, value, allowed):
+    from mbpge.config import ConfigError
+
+    cfg = DynamicsConfig(**{field: value})
+    with pytest.raises(ConfigError, match=rf"DynamicsConfig\.{field} = .* allowed: .*{allowed}"):
+        cfg.validate()
+    DynamicsConfig(max_steps=None, bf16="auto", hidden=None).validate()  # the valid neighbours

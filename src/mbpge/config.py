@@ -15,11 +15,16 @@ __all__ = [
     "check_config",
     "check_sections",
     "config_from_dict",
+    "layer_sizes",
+    "non_negative_int",
+    "one_of",
+    "optional",
     "positive",
     "positive_int",
     "boolean",
     "non_negative",
     "open_unit_interval",
+    "require",
     "unit_interval",
 ]
 
@@ -34,8 +39,37 @@ def check_config(config: Any, rules: dict[str, tuple[Callable[[Any], bool], str]
             )
 
 
+def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str) -> Any:
+    """``value`` if ``ok(value)``, else a :class:`ConfigError` naming ``name`` and what is
+    allowed (for single arguments such as a seed or a step count)."""
+    if not ok(value):
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+    return value
+
+
 def positive_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x >= 1
+
+
+def non_negative_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+
+def layer_sizes(x: Any) -> bool:
+    """A non-empty list (or tuple) of positive integers: hidden layer sizes."""
+    return isinstance(x, tuple | list) and len(x) >= 1 and all(positive_int(h) for h in x)
+
+
+def optional(ok: Callable[[Any], bool]) -> Callable[[Any], bool]:
+    """``ok``, or None."""
+    return lambda x: x is None or ok(x)
+
+
+def one_of(*values: Any) -> Callable[[Any], bool]:
+    """Exactly one of ``values`` (booleans compared by identity, so 1 is not True)."""
+    return lambda x: any(
+        x is v if isinstance(v, bool) else (x == v and not isinstance(x, bool)) for v in values
+    )
 
 
 def positive(x: Any) -> bool:

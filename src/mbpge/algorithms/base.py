@@ -31,14 +31,17 @@ from mbpge.config import (
     ConfigError,
     check_sections,
     config_from_dict,
+    layer_sizes,
+    non_negative_int,
     positive,
     positive_int,
+    require,
     unit_interval,
 )
 from mbpge.data import Trajectory
 from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
-from mbpge.tasks.base import PROFILES
+from mbpge.tasks.base import check_profile
 
 
 @dataclasses.dataclass
@@ -62,10 +65,6 @@ class PolicyConfig:
     """True: a trajectory cut by the 200-step horizon adds V(s_T) to its returns (the
     infinite-horizon view of GAE; SB3's). False: the paper's finite-horizon return (eq. 2),
     rewards after T count as 0."""
-
-
-def _hidden_ok(h: Any) -> bool:
-    return isinstance(h, tuple | list) and len(h) >= 1 and all(positive_int(x) for x in h)
 
 
 PAPER_POLICY: dict[str, Any] = {
@@ -96,7 +95,7 @@ POLICY_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "gae_lambda": (unit_interval, "a number in [0, 1]"),
     "init_std": (positive, "a number > 0"),
     "init": (lambda x: x in ("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')"),
-    "hidden": (_hidden_ok, "a non-empty list of positive integers"),
+    "hidden": (layer_sizes, "a non-empty list of positive integers"),
     "policy_output_scale": (positive, "a number > 0"),
     "bootstrap_at_horizon": (lambda x: isinstance(x, bool), "true or false"),
 }
@@ -127,9 +126,7 @@ class Algorithm:
         device: str | torch.device = "cpu",
         profile: str = "default",
     ) -> None:
-        if profile not in PROFILES:
-            raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
-        self.profile = profile
+        self.profile = check_profile(profile)
         if isinstance(task, str):
             task = make_task(task, profile=profile)
         if not isinstance(task, Task):
@@ -148,9 +145,7 @@ class Algorithm:
             self.task,
             self.device,
         )
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
-        self.seed = seed
+        self.seed = require(seed, non_negative_int, "seed", "an integer >= 0")
         self.np_rng = np.random.default_rng(seed)
         self.torch_gen = torch.Generator().manual_seed(seed)
         # draws made on the device (imagined actions and next states) need a generator there;
@@ -190,8 +185,7 @@ class Algorithm:
         per-task settings of the paper (:meth:`task_settings`, e.g. MBPGE's alpha 0.8 on
         Walker2d; in both profiles), and with ``profile='paper'`` every other setting the paper
         states (:meth:`paper_settings`). Python and CLI both start here."""
-        if profile not in PROFILES:
-            raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+        check_profile(profile)
         values = deep_update(dataclasses.asdict(cls.config_cls()), cls.task_settings(task))
         if profile == "paper":
             values = deep_update(values, cls.paper_settings(task))
@@ -258,8 +252,7 @@ class Algorithm:
         """Iterate until ``real_steps >= total_steps`` (real simulator steps, cumulative over
         calls, so ``learn(N); learn(2N)`` trains N more). ``callback(algo, stats)`` runs after
         every iteration; returning ``False`` stops early."""
-        if not isinstance(total_steps, int) or isinstance(total_steps, bool) or total_steps < 0:
-            raise ConfigError(f"total_steps must be a non-negative integer, got {total_steps!r}")
+        require(total_steps, non_negative_int, "total_steps", "an integer >= 0")
         bar = ProgressBar(total_steps, self.real_steps) if progress else None
         try:
             while self.real_steps < total_steps:
@@ -305,8 +298,7 @@ class Algorithm:
     ) -> dict[str, float]:
         """Mean and std of the undiscounted return over ``n_episodes`` fresh episodes, on a
         separate env (training randomness untouched)."""
-        if not positive_int(n_episodes):
-            raise ConfigError(f"n_episodes must be a positive integer, got {n_episodes!r}")
+        require(n_episodes, positive_int, "n_episodes", "an integer >= 1")
         env = self.task.make_env(seed=self.seed + 1_000_003 if seed is None else seed)
         pol, rng = self.policy.numpy_snapshot(), np.random.default_rng(seed)
         episodes = [run_episode(env, pol, rng, deterministic) for _ in range(n_episodes)]

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mbpge.config import ConfigError
+from mbpge.config import ConfigError, positive_int, require
 from mbpge.experiments.analysis import variant_label
 from mbpge.experiments.runs import resolve_config, train_run
 
@@ -58,10 +58,8 @@ def plan(
     was left out)."""
     if experiment not in ("figure1", "figure2"):
         raise ConfigError(f"unknown experiment {experiment!r}; allowed: figure1, figure2")
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError(f"seeds must be an integer >= 1, got {seeds!r}")
-    if not isinstance(steps, int) or steps < 1:
-        raise ConfigError(f"steps must be a positive integer, got {steps!r}")
+    require(seeds, positive_int, "seeds", "an integer >= 1")
+    require(steps, positive_int, "steps", "an integer >= 1")
     out = str(Path(out).resolve())
     notes: list[str] = []
     specs: list[RunSpec] = []

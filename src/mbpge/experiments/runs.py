@@ -29,7 +29,7 @@ from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
 from mbpge.tasks import Task, available_tasks, make_task
-from mbpge.tasks.base import PROFILES, is_task
+from mbpge.tasks.base import check_profile, is_task
 
 log = logging.getLogger("mbpge")
 
@@ -73,8 +73,7 @@ def resolve_config(
     the model's layer sizes; with ``device``, ``model.bf16='auto'`` for that hardware)."""
     if algo not in ALGO_VARIANTS:
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
-    if profile not in PROFILES:
-        raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+    check_profile(profile)
     task_obj = build_task(task, profile) if task is not None else None
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]

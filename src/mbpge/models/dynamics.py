@@ -23,8 +23,17 @@ from typing import Any
 import numpy as np
 import torch
 
+from mbpge.config import (
+    boolean,
+    check_config,
+    layer_sizes,
+    non_negative,
+    one_of,
+    optional,
+    positive,
+    positive_int,
+)
 from mbpge.data import TransitionDataset
-from mbpge.errors import ConfigError
 from mbpge.hardware import resolve_bf16
 from mbpge.models.ensemble import VARIANCES, AnchoredEnsemble, EarlyStopping
 
@@ -110,48 +119,9 @@ class DynamicsConfig:
 
     def validate(self) -> None:
         """Raise :class:`~mbpge.errors.ConfigError` naming the first invalid field."""
-
-        def bad(name: str, allowed: str) -> ConfigError:
-            value = getattr(self, name)
-            return ConfigError(f"DynamicsConfig.{name} = {value!r} is invalid; allowed: {allowed}")
-
-        def pos_int(x) -> bool:
-            return isinstance(x, int) and not isinstance(x, bool) and x >= 1
-
         if self.hidden is None and self.preset not in PRESETS:
-            raise bad("preset", f"one of {sorted(PRESETS)}")
-        for name in ("hidden", "first_hidden", "head_hidden"):
-            h = getattr(self, name)
-            if h is not None and not (
-                isinstance(h, tuple | list) and len(h) >= 1 and all(pos_int(x) for x in h)
-            ):
-                raise bad(name, "a non-empty list of positive integers")
-        for name in ("ensemble_size", "batch_size", "max_epochs", "holdout_every", "gl_strips"):
-            if not pos_int(getattr(self, name)):
-                raise bad(name, "an integer >= 1")
-        if self.max_steps is not None and not pos_int(self.max_steps):
-            raise bad("max_steps", "an integer >= 1, or null (no cap)")
-        for name in ("noise_var", "lr"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-                raise bad(name, "a number > 0")
-        for name in ("gl_threshold", "weight_decay"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
-                raise bad(name, "a number >= 0")
-        if self.bf16 not in (True, False, "auto"):
-            raise bad("bf16", "true, false or 'auto'")
-        if self.variance not in VARIANCES:
-            raise bad("variance", f"one of {VARIANCES}")
-        for name in (
-            "exclude_position_inputs",
-            "anchored",
-            "clip_obs",
-            "learn_reward",
-            "learn_termination",
-        ):
-            if not isinstance(getattr(self, name), bool):
-                raise bad(name, "true or false")
+            check_config(self, {"preset": (lambda _: False, f"one of {sorted(PRESETS)}")})
+        check_config(self, DYNAMICS_RULES)
 
     def main_hidden(self) -> tuple[int, ...]:
         if self.hidden is not None:
@@ -161,6 +131,35 @@ class DynamicsConfig:
                 f"DynamicsConfig.preset must be one of {sorted(PRESETS)}, got {self.preset!r}"
             )
         return PRESETS[self.preset]
+
+
+DYNAMICS_RULES = {
+    "hidden": (optional(layer_sizes), "a non-empty list of positive integers"),
+    "first_hidden": (layer_sizes, "a non-empty list of positive integers"),
+    "head_hidden": (layer_sizes, "a non-empty list of positive integers"),
+    **{
+        name: (positive_int, "an integer >= 1")
+        for name in ("ensemble_size", "batch_size", "max_epochs", "holdout_every", "gl_strips")
+    },
+    "max_steps": (optional(positive_int), "an integer >= 1, or null (no cap)"),
+    "noise_var": (positive, "a number > 0"),
+    "lr": (positive, "a number > 0"),
+    "gl_threshold": (non_negative, "a number >= 0"),
+    "weight_decay": (non_negative, "a number >= 0"),
+    "bf16": (one_of(True, False, "auto"), "true, false or 'auto'"),
+    "variance": (one_of(*VARIANCES), f"one of {VARIANCES}"),
+    **{
+        name: (boolean, "true or false")
+        for name in (
+            "exclude_position_inputs",
+            "anchored",
+            "clip_obs",
+            "learn_reward",
+            "learn_termination",
+        )
+    },
+}
+"""What each :class:`DynamicsConfig` field allows (checked by ``validate``)."""
 
 
 class Normalizer(torch.nn.Module):

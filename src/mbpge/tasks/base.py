@@ -15,6 +15,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from mbpge.errors import ConfigError
+
 Array = np.ndarray | torch.Tensor
 RewardFn = Callable[[Array, Array, Array], Array]
 TerminationFn = Callable[[Array], Array]
@@ -27,8 +29,9 @@ x but not y); tasks without one are the same in both."""
 
 
 def check_profile(profile: Any) -> str:
+    """``profile`` if it is one of :data:`PROFILES`, else the one error every entry point gives."""
     if profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+        raise ConfigError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
     return profile
 
 
