@@ -400,3 +400,14 @@ def test_dynamics_config_names_the_field_and_what_is_allowed(field, value, allow
     with pytest.raises(ConfigError, match=rf"DynamicsConfig\.{field} = .* allowed: .*{allowed}"):
         cfg.validate()
     DynamicsConfig(max_steps=None, bf16="auto", hidden=None).validate()  # the valid neighbours
+
+
+def test_scoring_hand_worked():
+    from mbpge.models.scoring import classification_scores, regression_scores
+
+    pred = torch.tensor([True, True, False, False, True])
+    true = torch.tensor([True, False, True, False, True])
+    s = classification_scores(pred, true)  # tp 2, predicted 3, positives 3
+    assert s == pytest.approx({"precision": 2 / 3, "recall": 2 / 3, "f1": 2 / 3, "positives": 3.0})
+    r = regression_scores(torch.tensor([1.0, 2.0]), torch.tensor([1.0, 4.0]), torch.tensor([0.0]))
+    assert r == pytest.approx({"rmse": (4 / 2) ** 0.5, "rmse_constant": (17 / 2) ** 0.5})

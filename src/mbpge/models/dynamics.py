@@ -16,7 +16,6 @@ The model knows nothing of algorithms: it sees a :class:`~mbpge.data.TransitionD
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -35,7 +34,9 @@ from mbpge.config import (
 )
 from mbpge.data import TransitionDataset
 from mbpge.hardware import resolve_bf16
-from mbpge.models.ensemble import VARIANCES, AnchoredEnsemble, EarlyStopping
+from mbpge.models.ensemble import VARIANCES
+from mbpge.models.regressor import EnsembleRegressor
+from mbpge.models.scoring import classification_scores, gaussian_scores, regression_scores
 
 MAIN_STAT_KEYS = (
     "epochs",
@@ -162,98 +163,6 @@ DYNAMICS_RULES = {
 """What each :class:`DynamicsConfig` field allows (checked by ``validate``)."""
 
 
-class Normalizer(torch.nn.Module):
-    """Per-dimension mean/std from data; constant dimensions get std 1 (no division by ~0)."""
-
-    def __init__(self, dim: int) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(dim))
-        self.register_buffer("std", torch.ones(dim))
-
-    def update(self, x: torch.Tensor) -> None:
-        self.mean.copy_(x.mean(0))
-        std = x.std(0) if x.shape[0] > 1 else torch.ones_like(self.std)
-        self.std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std))
-
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        return (x - self.mean) / self.std
-
-    def inverse(self, z: torch.Tensor) -> torch.Tensor:
-        return z * self.std + self.mean
-
-
-class _Head(torch.nn.Module):
-    """One ensemble with its input and target normalisers and its optimiser."""
-
-    def __init__(
-        self, in_dim: int, out_dim: int, hidden, cfg: DynamicsConfig, generator, device, bf16: bool
-    ):
-        super().__init__()
-        self.ens = AnchoredEnsemble(
-            in_dim,
-            out_dim,
-            hidden,
-            cfg.ensemble_size,
-            cfg.noise_var,
-            "relu",
-            generator,
-            device,
-            bf16=bf16,
-            variance=cfg.variance,
-        )
-        if not cfg.anchored:
-            self.ens.unanchor(cfg.weight_decay)
-        self.x_norm, self.y_norm = Normalizer(in_dim).to(device), Normalizer(out_dim).to(device)
-        self.optimizer = self.ens.make_optimizer(cfg.lr)
-        self.n_fits = 0
-
-    def fit(
-        self, X, Y, Xv, Yv, cfg: DynamicsConfig, generator, max_steps: int | None = None
-    ) -> dict[str, float]:
-        """Normalise from the training data, then the one trainer (:meth:`AnchoredEnsemble.fit`):
-        epochs up to ``max_epochs``, GL early stopping, and after the first fit at most
-        ``max_steps`` gradient steps (warm start: weights and Adam state carry over); a given
-        ``max_steps`` caps this fit instead, first or not."""
-        if max_steps is None:  # the first fit runs to early stopping; refits are capped
-            max_steps = cfg.max_steps if self.n_fits > 0 else None
-        self.x_norm.update(X)
-        self.y_norm.update(Y)
-        h = self.ens.fit(
-            self.x_norm(X),
-            self.y_norm(Y),
-            epochs=cfg.max_epochs,
-            batch_size=cfg.batch_size,
-            validation=(self.x_norm(Xv), self.y_norm(Yv)),
-            generator=generator,
-            optimizer=self.optimizer,
-            max_steps=max_steps,
-            early_stopping=EarlyStopping(cfg.gl_threshold, cfg.gl_strips),
-        )
-        self.n_fits += 1
-        self.holdout_predictions = h["best_predictions"]  # [K, N_val, out], normalised units
-        return {
-            "epochs": h["epochs"],
-            "steps": h["steps"],
-            "holdout_mse": float(h["best_val"].mean()),
-        }
-
-    def member_delta(self, x: torch.Tensor, members: list[int] | None = None) -> torch.Tensor:
-        """Each member's own prediction for its own batch: ``x [M, B, in] -> [M, B, out]`` for
-        ``members`` (all K when None)."""
-        with torch.no_grad():
-            return self.y_norm.inverse(self.ens(self.x_norm(x), members))
-
-    def predict_target(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
-        """The head's target in raw units (a state delta, a reward, a 0/1 flag): a draw from the
-        predictive Gaussian when ``sample``, else its mean."""
-        xn = self.x_norm(x)
-        if sample:
-            z = self.ens.sample(xn, generator)
-        else:
-            z = self.ens.predict(xn)[0]
-        return self.y_norm.inverse(z)
-
-
 class DynamicsModel(torch.nn.Module):
     """Predicts ``s_{t+1}`` from ``(s_t, a_t, s_{t-1}, a_{t-1})``, or from ``(s_0, a_0)`` at the
     first step, by sampling the anchored ensembles' predictive Gaussians."""
@@ -276,12 +185,12 @@ class DynamicsModel(torch.nn.Module):
         ns = len(self.state_inputs)
         self.register_buffer("_state_idx", torch.tensor(self.state_inputs, dtype=torch.long))
         bf16 = resolve_bf16(cfg.bf16, device)
-        self.main = _Head(
+        self.main = EnsembleRegressor(
             2 * (ns + act_dim), obs_dim, cfg.main_hidden(), cfg, generator, device, bf16
         )
         # f0 stays fp32: at 3 x 50 its matmuls are too small for bf16 to pay for the casts
         # (measured slower in bf16 on an AMX CPU)
-        self.first = _Head(
+        self.first = EnsembleRegressor(
             ns + act_dim, obs_dim, tuple(cfg.first_hidden), cfg, generator, device, False
         )
         # learned reward r(s, a, s') from (s, a, s' - s) (the delta carries dx of positions the
@@ -289,12 +198,14 @@ class DynamicsModel(torch.nn.Module):
         head = tuple(cfg.head_hidden)
         # the heads (2 x 200) train ~2x faster in bf16 on an AMX CPU, like the main ensemble
         self.reward_head = (
-            _Head(ns + act_dim + obs_dim, 1, head, cfg, generator, device, bf16)
+            EnsembleRegressor(ns + act_dim + obs_dim, 1, head, cfg, generator, device, bf16)
             if cfg.learn_reward
             else None
         )
         self.termination_head = (
-            _Head(ns, 1, head, cfg, generator, device, bf16) if cfg.learn_termination else None
+            EnsembleRegressor(ns, 1, head, cfg, generator, device, bf16)
+            if cfg.learn_termination
+            else None
         )
         # (low, high) of the observation function; predictions are clipped to it with clip_obs
         self._bounds = None
@@ -379,35 +290,17 @@ class DynamicsModel(torch.nn.Module):
                 x, tr[3][:, None], xv, va[3][:, None], self.config, g, max_steps
             )
             with torch.no_grad():
-                err = self.reward(*va[:3]) - va[3]
-            stats.update(
-                {
-                    "model_reward_steps": fit["steps"],
-                    "model_reward_rmse": float(err.pow(2).mean().sqrt()),
-                    "model_reward_rmse_constant": float(
-                        (va[3] - tr[3].mean()).pow(2).mean().sqrt()
-                    ),
-                }
-            )
+                scores = regression_scores(self.reward(*va[:3]), va[3], tr[3])
+            stats.update({"model_reward_steps": fit["steps"]})
+            stats.update({f"model_reward_{k}": v for k, v in scores.items()})
         if self.termination_head is not None:
             x, xv = self._termination_inputs(tr[2]), self._termination_inputs(va[2])
             y, yv = tr[4][:, None], va[4][:, None]
             fit = self.termination_head.fit(x, y, xv, yv, self.config, g, max_steps)
             with torch.no_grad():
-                pred, true = self.terminated(va[2]), va[4] > 0.5
-            tp = float((pred & true).sum())
-            precision = tp / max(float(pred.sum()), 1.0)
-            recall = tp / max(float(true.sum()), 1.0)
-            f1 = 2 * precision * recall / max(precision + recall, 1e-12)
-            stats.update(
-                {
-                    "model_termination_steps": fit["steps"],
-                    "model_termination_precision": precision,
-                    "model_termination_recall": recall,
-                    "model_termination_f1": f1,
-                    "model_termination_positives": float(true.sum()),
-                }
-            )
+                scores = classification_scores(self.terminated(va[2]), va[4] > 0.5)
+            stats.update({"model_termination_steps": fit["steps"]})
+            stats.update({f"model_termination_{k}": v for k, v in scores.items()})
         return stats
 
     # --- learned reward and termination ----------------------------------------------------
@@ -490,27 +383,9 @@ class DynamicsModel(torch.nn.Module):
     ) -> dict[str, float]:
         """:meth:`calibration` on second-order inputs ``x`` and targets ``y``; ``members``: the
         main ensemble's predictions for ``x`` (``[K, N, out]``, normalised) if already made."""
-        head = self.main
-        with torch.no_grad():
-            if members is None:
-                members = head.ens.members(head.x_norm(x))
-            mean, var = head.ens.predictive(members)
-            z = head.y_norm(y)
-            err = z - mean
-            nll = 0.5 * (torch.log(2 * math.pi * var) + err**2 / var)
-            raw_err = head.y_norm.inverse(mean) - y
-            return {
-                "rmse": float(raw_err.pow(2).mean().sqrt()),
-                "rmse_no_change": float(y.pow(2).mean().sqrt()),
-                "rmse_normalized": float((raw_err / head.y_norm.std).pow(2).mean().sqrt()),
-                "rmse_no_change_normalized": float((y / head.y_norm.std).pow(2).mean().sqrt()),
-                "nll": float(nll.mean()),
-                "coverage_1sigma": float((err.abs() <= var.sqrt()).float().mean()),
-                "coverage_2sigma": float((err.abs() <= 2 * var.sqrt()).float().mean()),
-                "n_holdout": int(x.shape[0]),
-            }
+        return gaussian_scores(self.main, x, y, members)
 
-    def _heads(self) -> dict[str, _Head]:
+    def _heads(self) -> dict[str, EnsembleRegressor]:
         heads = {"reward": self.reward_head, "termination": self.termination_head}
         return {k: v for k, v in heads.items() if v is not None}
 
