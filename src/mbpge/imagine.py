@@ -81,6 +81,66 @@ def imagine(
     leaves ``|s| <= state_bound`` has diverged: it is dropped, or with ``drop_diverged=False``
     kept with length 0 and an empty mask (so the batch keeps its member-major layout).
     """
+    # (long by its docstring, the API's reference; the body is ~45 lines)
+    starts, prev = _checked_starts(
+        model,
+        task,
+        start_states,
+        n_trajectories,
+        horizon,
+        generator,
+        members,
+        policy_params,
+        start_prev,
+    )
+    device = model.device
+    groups = 1 if members is None else len(members)
+    n = groups * n_trajectories
+    # start indices are drawn on the CPU generator's stream when the model is on the CPU
+    idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
+    s = starts.to(device)[idx]
+    s_prev, a_prev = (None, None) if prev is None else (x.to(device)[idx] for x in prev)
+    # the model's learned heads where it has them (tasks without the function, or forced)
+    # (any object with step/device serves as a model; learned heads are optional)
+    reward_fn = model.reward if getattr(model, "learns_reward", False) else task.reward_fn
+    learned_done = getattr(model, "learns_termination", False)
+    termination_fn = model.terminated if learned_done else task.termination_fn
+    bound = (
+        None
+        if state_bound is None
+        else torch.as_tensor(state_bound, dtype=torch.float32, device=device)
+    )
+    out = _Rollout(n, horizon, task.obs_dim, task.act_dim, device)
+    out.run(
+        s,
+        s_prev,
+        a_prev,
+        _actor(policy, policy_params, groups),
+        _stepper(model, members, deterministic, generator),
+        reward_fn,
+        termination_fn,
+        (task.action_low, task.action_high),
+        bound,
+        generator,
+    )
+    batch = out.batch()
+    keep = ~out.diverged
+    batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding too
+    return batch, ImagineInfo(n_diverged=int(out.diverged.sum()), steps=int(out.lengths.sum()))
+
+
+def _checked_starts(
+    model,
+    task,
+    start_states,
+    n_trajectories,
+    horizon,
+    generator,
+    members,
+    policy_params,
+    start_prev,
+) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+    """:func:`imagine`'s argument checks; the start states (and predecessors) as tensors."""
     if n_trajectories < 1 or horizon < 1:
         raise ValueError(
             f"n_trajectories and horizon must be >= 1, got {n_trajectories}, {horizon}"
@@ -98,78 +158,73 @@ def imagine(
         raise ValueError(
             f"start_states must be [M >= 1, {task.obs_dim}], got {tuple(starts.shape)}"
         )
-    if start_prev is not None:
-        prev = [torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in start_prev]
-        if len(prev[0]) != len(starts) or len(prev[1]) != len(starts):
-            raise ValueError("start_prev must have one (state, action) row per start state")
-    groups = 1 if members is None else len(members)
-    n, T = groups * n_trajectories, horizon
-    # start indices are drawn on the CPU generator's stream when the model is on the CPU
-    idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
-    s = starts.to(device)[idx]
-    act = _actor(policy, policy_params, groups)
-    # the model's learned heads where it has them (tasks without the function, or forced)
-    # (any object with step/device serves as a model; learned heads are optional)
-    reward_fn = model.reward if getattr(model, "learns_reward", False) else task.reward_fn
-    learned_done = getattr(model, "learns_termination", False)
-    termination_fn = model.terminated if learned_done else task.termination_fn
-    step = _stepper(model, members, deterministic, generator)
-    low = torch.as_tensor(task.action_low, dtype=torch.float32, device=device)
-    high = torch.as_tensor(task.action_high, dtype=torch.float32, device=device)
-    bound = (
-        None
-        if state_bound is None
-        else torch.as_tensor(state_bound, dtype=torch.float32, device=device)
-    )
-    obs = torch.zeros(n, T + 1, task.obs_dim, device=device)
-    acts = torch.zeros(n, T, task.act_dim, device=device)
-    rews = torch.zeros(n, T, device=device)
-    logps = torch.zeros(n, T, device=device)
-    obs[:, 0] = s
-    alive = torch.ones(n, dtype=torch.bool, device=device)  # not yet terminated
-    diverged = torch.zeros(n, dtype=torch.bool, device=device)
-    lengths = torch.full((n,), T, dtype=torch.long, device=device)
-    terminated = torch.zeros(n, dtype=torch.bool, device=device)
-    s_prev = a_prev = None
-    if start_prev is not None:
-        s_prev, a_prev = (x.to(device)[idx] for x in prev)
-    with torch.no_grad():
-        for t in range(T):
-            a, logp = act(s, generator)
-            a_env = torch.minimum(torch.maximum(a, low), high)
-            s_next = step(s, a_env, s_prev, a_prev)
-            bad = ~torch.isfinite(s_next).all(-1)
-            if bound is not None:
-                bad |= (s_next.abs() > bound).any(-1)
-            diverged |= alive & bad
-            s_next = torch.where(bad[:, None], s, s_next)  # keep the batch finite
-            r = reward_fn(s, a_env, s_next)
-            done = termination_fn(s_next)
-            obs[:, t + 1], acts[:, t], rews[:, t], logps[:, t] = s_next, a, r, logp
-            ends = alive & done
-            lengths = torch.where(ends, torch.full_like(lengths, t + 1), lengths)
-            terminated |= ends
-            alive &= ~done
-            if not bool((alive & ~diverged).any()):
-                break
-            s_prev, a_prev, s = s, a_env, s_next
-    lengths = torch.where(diverged, torch.zeros_like(lengths), lengths)
-    mask = torch.arange(T, device=device)[None, :] < lengths[:, None]
-    obs_mask = torch.arange(T + 1, device=device)[None, :] <= lengths[:, None]
-    obs_mask &= ~diverged[:, None]
-    batch = TrajectoryBatch(
-        obs=obs * obs_mask[..., None],  # padding is zeros, as in a batch of whole trajectories
-        actions=acts * mask[..., None],
-        rewards=rews * mask,
-        log_probs=logps * mask,
-        mask=mask,
-        lengths=lengths,
-        bootstrap=~terminated,
-        is_real=torch.zeros(n, dtype=torch.bool, device=device),
-    )
-    keep = ~diverged
-    batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding too
-    return batch, ImagineInfo(n_diverged=int(diverged.sum()), steps=int(lengths.sum()))
+    if start_prev is None:
+        return starts, None
+    prev = [torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in start_prev]
+    if len(prev[0]) != len(starts) or len(prev[1]) != len(starts):
+        raise ValueError("start_prev must have one (state, action) row per start state")
+    return starts, prev
+
+
+class _Rollout:
+    """The padded buffers of ``n`` imagined trajectories of up to ``T`` steps and their
+    per-trajectory state (alive, diverged, terminated, length), filled by :meth:`run`."""
+
+    def __init__(self, n: int, T: int, obs_dim: int, act_dim: int, device) -> None:
+        self.T, self.device = T, device
+        self.obs = torch.zeros(n, T + 1, obs_dim, device=device)
+        self.acts = torch.zeros(n, T, act_dim, device=device)
+        self.rews = torch.zeros(n, T, device=device)
+        self.logps = torch.zeros(n, T, device=device)
+        self.alive = torch.ones(n, dtype=torch.bool, device=device)  # not yet terminated
+        self.diverged = torch.zeros(n, dtype=torch.bool, device=device)
+        self.lengths = torch.full((n,), T, dtype=torch.long, device=device)
+        self.terminated = torch.zeros(n, dtype=torch.bool, device=device)
+
+    def run(self, s, s_prev, a_prev, act, step, reward_fn, termination_fn, box, bound, generator):
+        """Step every trajectory from ``s`` until the horizon, or until none is alive."""
+        low, high = (torch.as_tensor(x, dtype=torch.float32, device=self.device) for x in box)
+        self.obs[:, 0] = s
+        with torch.no_grad():
+            for t in range(self.T):
+                a, logp = act(s, generator)
+                a_env = torch.minimum(torch.maximum(a, low), high)
+                s_next = step(s, a_env, s_prev, a_prev)
+                bad = ~torch.isfinite(s_next).all(-1)
+                if bound is not None:
+                    bad |= (s_next.abs() > bound).any(-1)
+                self.diverged |= self.alive & bad
+                s_next = torch.where(bad[:, None], s, s_next)  # keep the batch finite
+                r = reward_fn(s, a_env, s_next)
+                done = termination_fn(s_next)
+                self.obs[:, t + 1], self.acts[:, t] = s_next, a
+                self.rews[:, t], self.logps[:, t] = r, logp
+                ends = self.alive & done
+                self.lengths = torch.where(ends, torch.full_like(self.lengths, t + 1), self.lengths)
+                self.terminated |= ends
+                self.alive &= ~done
+                if not bool((self.alive & ~self.diverged).any()):
+                    break
+                s_prev, a_prev, s = s, a_env, s_next
+
+    def batch(self) -> TrajectoryBatch:
+        """The trajectories, diverged ones with length 0, padding zeroed."""
+        T, device, diverged = self.T, self.device, self.diverged
+        self.lengths = torch.where(diverged, torch.zeros_like(self.lengths), self.lengths)
+        lengths = self.lengths
+        mask = torch.arange(T, device=device)[None, :] < lengths[:, None]
+        obs_mask = torch.arange(T + 1, device=device)[None, :] <= lengths[:, None]
+        obs_mask &= ~diverged[:, None]
+        return TrajectoryBatch(
+            obs=self.obs * obs_mask[..., None],  # padding is zeros, as in whole trajectories
+            actions=self.acts * mask[..., None],
+            rewards=self.rews * mask,
+            log_probs=self.logps * mask,
+            mask=mask,
+            lengths=lengths,
+            bootstrap=~self.terminated,
+            is_real=torch.zeros(len(lengths), dtype=torch.bool, device=device),
+        )
 
 
 def _actor(policy: GaussianPolicy, params: dict[str, torch.Tensor] | None, groups: int):

@@ -226,24 +226,11 @@ class MBPGE(ModelBasedAlgorithm):
         model_stats = self.model.fit(self.dataset)
         t2 = time.perf_counter()
         # line 9: imagine ñ_k trajectories with the current policy into U
-        H = self.imagine_horizon
-        starts, start_prev, r_real = self.imagination_starts(real, H)
-        fict, info = imagine(
-            self.model,
-            self.task,
-            self.policy,
-            starts,
-            n_fict_k * math.ceil(self.task.horizon / H),  # ñ_k when H = T (Algorithm 2)
-            H,
-            self.device_gen,
-            deterministic=cfg.deterministic_model,
-            state_bound=self.state_bound(),
-            start_prev=start_prev,
-        )
+        fict, info, r_real = self.imagine_fictitious(real, n_fict_k)
         t3 = time.perf_counter()
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
         r_fict = mean_return(fict)
-        scale = self.return_scale(H)
+        scale = self.return_scale(self.imagine_horizon)
         ratio = return_ratio(r_real, r_fict, scale)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min, scale)
         # line 12: one PPO update on U = real + fictitious
@@ -253,13 +240,8 @@ class MBPGE(ModelBasedAlgorithm):
         ppo_stats = self.learner.update(U, value_real_only=cfg.value_targets == "real")
         t4 = time.perf_counter()
         # what eq. 16 compared, where it is not the real trajectories' whole return
-        compared = (
-            {}
-            if H >= self.task.horizon and cfg.imagine_start == "initial"
-            else {
-                "return_real_compared": r_real,
-            }
-        )
+        whole = self.imagine_horizon >= self.task.horizon and cfg.imagine_start == "initial"
+        compared = {} if whole else {"return_real_compared": r_real}
         return {
             "n_real_k": n_k,
             "n_fict_k": n_fict_k,
@@ -282,6 +264,26 @@ class MBPGE(ModelBasedAlgorithm):
             "time_imagine_s": t3 - t2,
             "time_update_s": t4 - t3,
         }
+
+    def imagine_fictitious(self, real: list[Trajectory], n_fict: int):
+        """Algorithm 2, line 9: ``n_fict`` fictitious trajectories with the current policy (as
+        ceil(T / H) segments each when the horizon is cut), their :class:`ImagineInfo`, and the
+        real mean return eq. 16 compares them with."""
+        cfg, H = self.config, self.imagine_horizon
+        starts, start_prev, r_real = self.imagination_starts(real, H)
+        fict, info = imagine(
+            self.model,
+            self.task,
+            self.policy,
+            starts,
+            n_fict * math.ceil(self.task.horizon / H),  # n_fict when H = T (Algorithm 2)
+            H,
+            self.device_gen,
+            deterministic=cfg.deterministic_model,
+            state_bound=self.state_bound(),
+            start_prev=start_prev,
+        )
+        return fict, info, r_real
 
     @property
     def imagine_horizon(self) -> int:

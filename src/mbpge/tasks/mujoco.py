@@ -197,6 +197,7 @@ PAPER_SWIMMER_ID = "mbpge/PaperSwimmer-v5"
 def register_paper_tasks() -> None:
     """Register Hopper, Walker2d, HalfCheetah, Swimmer and Ant (idempotent), with the paper's
     variants of Swimmer and Ant (x but not y observed) for the 'paper' profile."""
+    # long only as a table: one register_task call per task and profile, no logic
     if PAPER_ANT_ID not in gym.registry:
         gym.register(PAPER_ANT_ID, entry_point=PaperAntEnv)
     if PAPER_SWIMMER_ID not in gym.registry:
