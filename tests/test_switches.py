@@ -245,3 +245,22 @@ def test_return_scale_is_the_std_of_the_real_returns_in_D():
     agent.config.imagine_start = "visited"
     assert agent.return_scale(2) == pytest.approx(np.std([5.0, 7.0, 4.0, 20.0]))
     assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).return_scale(200) == 0.0
+
+
+def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
+    from dataclasses import asdict
+
+    from mbpge.algorithms.mbpge import PLUS_SETTINGS
+    from mbpge.experiments.runs import resolve_config
+
+    _, plus = resolve_config("mbpge-plus", task="HalfCheetah", device="cpu")
+    _, by_hand = resolve_config("mbpge", PLUS_SETTINGS, task="HalfCheetah", device="cpu")
+    _, paper = resolve_config("mbpge", task="HalfCheetah", device="cpu")
+    assert asdict(plus) == asdict(by_hand)
+    assert (plus.deterministic_model, plus.ratio_scale) == (True, "real_std")
+    assert (paper.deterministic_model, paper.ratio_scale) == (False, "none")
+    assert (paper.imagine_horizon, paper.imagine_start, paper.value_targets) == (
+        None,
+        "initial",
+        "all",
+    )

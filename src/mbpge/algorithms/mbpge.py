@@ -76,6 +76,16 @@ class MBPGEConfig:
     ``max_steps`` gradient steps)."""
 
 
+PLUS_SETTINGS: dict[str, Any] = {
+    "deterministic_model": True,  # imagined next state = the ensemble mean (the paper's ablation)
+    "ratio_scale": "real_std",  # eq. 16 defined where returns are near zero or of both signs
+}
+"""``--algo mbpge-plus`` (beyond the paper, issue 23): MBPGE with these switches, every other
+setting MBPGE's. Why each: in the Figure 1 runs MBPGE-Deterministic is as good as or better than
+MBPGE on all four tasks, and on HalfCheetah sampled imagination diverges after ~125 steps
+(``results/diagnosis``); HalfCheetah's returns cross zero while it learns, where eq. 16's ratio
+falls to 0 and the fictitious share swings between 1 and 14 (``results/screen_switches``)."""
+
 PAPER_ALPHA = {"Walker2d": 0.8}
 """Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""
 
