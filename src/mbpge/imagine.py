@@ -82,17 +82,8 @@ def imagine(
     kept with length 0 and an empty mask (so the batch keeps its member-major layout).
     """
     # (long by its docstring, the API's reference; the body is ~45 lines)
-    starts, prev = _checked_starts(
-        model,
-        task,
-        start_states,
-        n_trajectories,
-        horizon,
-        generator,
-        members,
-        policy_params,
-        start_prev,
-    )
+    _check_call(model, n_trajectories, horizon, generator, members, policy_params)
+    starts, prev = _checked_starts(task, start_states, start_prev)
     device = model.device
     groups = 1 if members is None else len(members)
     n = groups * n_trajectories
@@ -129,30 +120,25 @@ def imagine(
     return batch, ImagineInfo(n_diverged=int(out.diverged.sum()), steps=int(out.lengths.sum()))
 
 
-def _checked_starts(
-    model,
-    task,
-    start_states,
-    n_trajectories,
-    horizon,
-    generator,
-    members,
-    policy_params,
-    start_prev,
-) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
-    """:func:`imagine`'s argument checks; the start states (and predecessors) as tensors."""
+def _check_call(model, n_trajectories, horizon, generator, members, policy_params) -> None:
+    """:func:`imagine`'s checks of its counts, its generator and its per-member policies."""
     if n_trajectories < 1 or horizon < 1:
         raise ValueError(
             f"n_trajectories and horizon must be >= 1, got {n_trajectories}, {horizon}"
         )
-    device = model.device
-    if generator.device.type != device.type:
+    if generator.device.type != model.device.type:
         raise ValueError(
-            f"generator is on {generator.device}, the model on {device}: imagine needs a "
+            f"generator is on {generator.device}, the model on {model.device}: imagine needs a "
             "generator on the model's device (Algorithm.device_gen)"
         )
     if policy_params is not None and members is None:
         raise ValueError("policy_params (one policy per member) needs members")
+
+
+def _checked_starts(
+    task, start_states, start_prev
+) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+    """The start states (and their predecessors) as float32 tensors, their shapes checked."""
     starts = torch.as_tensor(np.asarray(start_states), dtype=torch.float32)
     if starts.ndim != 2 or starts.shape[1] != task.obs_dim or len(starts) == 0:
         raise ValueError(
