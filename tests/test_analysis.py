@@ -1,4 +1,5 @@
-"""The tables of experiments.analysis against curves whose answers are known by hand."""
+"""The tables (experiments.tables) and statistics against curves whose answers are known by
+hand."""
 
 from pathlib import Path
 
@@ -6,14 +7,12 @@ import numpy as np
 import pytest
 import yaml
 
-from mbpge.experiments.analysis import (
-    Run,
+from mbpge.experiments.loading import Run, find_runs
+from mbpge.experiments.statistics import efficiency_ratio, steps_to_reach
+from mbpge.experiments.tables import (
     diagnostics_table,
-    efficiency_ratio,
-    find_runs,
     report,
     sample_efficiency_table,
-    steps_to_reach,
     upscale_table,
 )
 
@@ -116,3 +115,20 @@ def test_label_by_names_runs_by_their_resolved_config_value(tmp_path):
     assert labels == ["mbpge-alpha1", "mbpge-alpha0.6", "ppo"]  # ppo has no alpha: unchanged
     nested = [r.algo for r in find_runs([tmp_path], label_by="model.preset")]
     assert nested == ["mbpge-presetfast", "mbpge-alpha0.6", "ppo"]
+
+
+def test_one_bootstrap_and_one_table_writer():
+    from mbpge.experiments.statistics import bootstrap, bootstrap_band
+    from mbpge.experiments.tables import markdown_table
+
+    a, b = np.array([[1.0], [2.0], [3.0]]), np.array([[10.0], [20.0]])
+    draws = bootstrap(lambda x, y: float(x.sum() + y.sum()), [a, b], 4, np.random.default_rng(7))
+    rng = np.random.default_rng(7)  # by hand: group after group, per resample
+    want = []
+    for _ in range(4):
+        i, j = rng.integers(0, 3, 3), rng.integers(0, 2, 2)
+        want.append(a[i].sum() + b[j].sum())
+    np.testing.assert_array_equal(draws, want)
+    mean, lo, hi = bootstrap_band(np.array([[5.0, 1.0]] * 4))  # identical seeds: no spread
+    np.testing.assert_array_equal([mean, lo, hi], [[5.0, 1.0]] * 3)
+    assert markdown_table(["x", "y"], [["1", "2"]]) == "| x | y |\n|---|---|\n| 1 | 2 |\n"

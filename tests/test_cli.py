@@ -9,8 +9,9 @@ import yaml
 from conftest import TINY_MB, TINY_PPO, TINY_TRPO
 from mbpge.cli import main, parse_set
 from mbpge.config import ConfigError
-from mbpge.experiments.analysis import find_runs, rliable_table, summary_table
+from mbpge.experiments.loading import find_runs
 from mbpge.experiments.runs import resolve_config
+from mbpge.experiments.tables import rliable_table, summary_table
 
 
 def test_parse_set_nested_yaml_values():

@@ -38,8 +38,8 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
 
 
 def test_log_diagnosis_by_hand():
-    from mbpge.experiments.analysis import Run
     from mbpge.experiments.diagnostics import log_diagnosis_table
+    from mbpge.experiments.loading import Run
 
     n = 16  # 4 iterations per quarter, window 2: one gain per quarter
     cols = {
@@ -60,8 +60,8 @@ def test_log_diagnosis_by_hand():
 
 
 def test_update_size_table_by_hand():
-    from mbpge.experiments.analysis import Run
     from mbpge.experiments.diagnostics import update_size_table
+    from mbpge.experiments.loading import Run
 
     n = 10
     cols = {

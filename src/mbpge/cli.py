@@ -197,8 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
-    from mbpge.experiments.analysis import find_runs, plot_curves, report
     from mbpge.experiments.launch import launch_local, launch_ray, plan
+    from mbpge.experiments.loading import find_runs
+    from mbpge.experiments.plots import plot_curves
+    from mbpge.experiments.tables import report
 
     specs, notes = plan(
         args.experiment,
@@ -297,7 +299,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from mbpge.experiments.analysis import find_runs, plot_curves, report
+    from mbpge.experiments.loading import find_runs
+    from mbpge.experiments.plots import plot_curves
+    from mbpge.experiments.tables import report
 
     at = tuple(args.at)
     if not at or any(a <= 0 for a in at):
@@ -348,8 +352,8 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
 
 
 def diagnose_logs(args: argparse.Namespace) -> None:
-    from mbpge.experiments.analysis import find_runs
     from mbpge.experiments.diagnostics import log_diagnosis_table, update_size_table
+    from mbpge.experiments.loading import find_runs
 
     runs = find_runs(args.runs)
     if not runs:

@@ -11,8 +11,10 @@ import warnings
 
 import torch
 
-from mbpge.experiments.analysis import find_runs, plot_curves, summary_table
+from mbpge.experiments.loading import find_runs
+from mbpge.experiments.plots import plot_curves
 from mbpge.experiments.runs import train_run
+from mbpge.experiments.tables import summary_table
 
 
 def main(argv: list[str] | None = None) -> None:

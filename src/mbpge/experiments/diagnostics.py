@@ -21,9 +21,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mbpge.algorithms.mbpge import return_ratio
 from mbpge.collect import collect_real
 from mbpge.data import TrajectoryBatch
-from mbpge.experiments.analysis import group
+from mbpge.experiments.loading import group
+from mbpge.experiments.tables import markdown_table
 from mbpge.imagine import imagine
 
 PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
@@ -166,23 +168,22 @@ def compounding_table(c: Compounding, prefixes=PREFIXES) -> list[str]:
         f"{c.value_error['imagined']:.2f}; its bias (mean V - G over that std): real "
         f"{c.value_error['real_bias']:+.2f}, imagined {c.value_error['imagined_bias']:+.2f}.",
         "",
-        "| prefix t | real return | imagined, sampled | imagined, mean | ratio sampled "
-        "(eq. 16 form) | state error sampled | state error mean | real alive | imagined "
-        "alive (sampled) |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
+    header = ["prefix t", "real return", "imagined, sampled", "imagined, mean"]
+    header += ["ratio sampled (eq. 16 form)", "state error sampled", "state error mean"]
+    header += ["real alive", "imagined alive (sampled)"]
+    rows = []
     for t in prefixes:
         if t > len(c.real_return):
             continue
         i = t - 1
         r, s, m = c.real_return[i], c.imagined_return["sampled"][i], c.imagined_return["mean"][i]
-        ratio = min(abs(r / s), abs(s / r)) if r * s > 0 else 0.0
-        lines.append(
-            f"| {t} | {r:.1f} | {s:.1f} | {m:.1f} | {ratio:.2f} | "
-            f"{c.state_error['sampled'][i]:.3f} | {c.state_error['mean'][i]:.3f} | "
-            f"{c.real_alive[i]:.2f} | {c.imagined_alive['sampled'][i]:.2f} |"
+        rows.append(
+            [str(t), f"{r:.1f}", f"{s:.1f}", f"{m:.1f}", f"{return_ratio(r, s):.2f}"]
+            + [f"{c.state_error['sampled'][i]:.3f}", f"{c.state_error['mean'][i]:.3f}"]
+            + [f"{c.real_alive[i]:.2f}", f"{c.imagined_alive['sampled'][i]:.2f}"]
         )
-    return lines
+    return lines + markdown_table(header, rows).splitlines()
 
 
 def plot_compounding(results: dict[str, Compounding], out: str | Path) -> Path:
@@ -235,22 +236,19 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
     ``windows_per_run``, at least 2), the gain of the imagined mean return (the model's view
     of the policy's progress) against the gain of the real mean return, and the correlation of
     the two across the windows of that quarter."""
-    groups = group(runs)
-    lines = [
-        "| task | algo | seeds | quarter | fict share of update steps | eq. 16 ratio | "
-        "imagined gain per window | real gain per window | corr(imagined, real gain) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for (task, algo), members in groups.items():
+    header = ["task", "algo", "seeds", "quarter", "fict share of update steps", "eq. 16 ratio"]
+    header += ["imagined gain per window", "real gain per window", "corr(imagined, real gain)"]
+    rows = []
+    for (task, algo), members in group(runs).items():
         per_seed = np.array([_quarter_stats(run, windows_per_run) for run in members])
         mean = np.nanmean(per_seed, axis=0)  # [4 quarters, 5 stats]
         for q in range(4):
             share, ratio, gi, gr, corr = mean[q]
-            lines.append(
-                f"| {task} | {algo} | {len(members)} | {q + 1} | {share:.2f} | {ratio:.2f} | "
-                f"{gi:.1f} | {gr:.1f} | {corr:.2f} |"
+            rows.append(
+                [task, algo, str(len(members)), str(q + 1), f"{share:.2f}", f"{ratio:.2f}"]
+                + [f"{gi:.1f}", f"{gr:.1f}", f"{corr:.2f}"]
             )
-    return lines
+    return markdown_table(header, rows).splitlines()
 
 
 def _quarter_stats(run, windows_per_run: int) -> list[list[float]]:
@@ -282,13 +280,10 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
     PPO update's approximate KL, clip fraction and the value net's explained variance (means
     over the ``last`` iterations up to that step), with the number of updates so far; means
     over seeds. Shows whether the updates grow as the policy narrows."""
-    groups = group(runs)
-    lines = [
-        "| task | algo | seeds | real steps | updates so far | policy std | approx KL per "
-        "update | clip fraction | explained variance |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for (task, algo), members in groups.items():
+    header = ["task", "algo", "seeds", "real steps", "updates so far", "policy std"]
+    header += ["approx KL per update", "clip fraction", "explained variance"]
+    rows = []
+    for (task, algo), members in group(runs).items():
         for step in at:
             vals = []
             for run in members:
@@ -308,8 +303,8 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
                 )
             if vals:
                 it, std, kl, clip, ev = np.mean(vals, axis=0)
-                lines.append(
-                    f"| {task} | {algo} | {len(vals)} | {step:,} | {it:.0f} | {std:.3f} | "
-                    f"{kl:.4f} | {clip:.3f} | {ev:.2f} |"
+                rows.append(
+                    [task, algo, str(len(vals)), f"{step:,}", f"{it:.0f}", f"{std:.3f}"]
+                    + [f"{kl:.4f}", f"{clip:.3f}", f"{ev:.2f}"]
                 )
-    return lines
+    return markdown_table(header, rows).splitlines()

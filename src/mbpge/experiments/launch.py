@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mbpge.config import ConfigError, positive_int, require
-from mbpge.experiments.analysis import variant_label
+from mbpge.experiments.loading import variant_label
 from mbpge.experiments.runs import resolve_config, train_run
 
 FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")

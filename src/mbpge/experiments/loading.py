@@ -1,0 +1,114 @@
+"""Run folders as data: :class:`Run` (a run's ``progress.csv`` columns, summary and commit),
+finding and loading them, labels, and grouping by task and method."""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+log = logging.getLogger("mbpge")
+
+
+@dataclass
+class Run:
+    folder: Path
+    task: str
+    algo: str
+    seed: int
+    columns: dict[str, np.ndarray]
+    summary: dict = field(default_factory=dict)
+    commit: str = "unrecorded"
+    """Short commit of the code that made the run (``+dirty`` if the tree was), from its
+    config.yaml provenance; ``unrecorded`` for runs made before provenance was written."""
+
+    def col(self, name: str) -> np.ndarray:
+        return self.columns.get(name, np.full(len(self.columns["real_steps"]), np.nan))
+
+
+def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]:
+    """Every run folder (one holding ``progress.csv``) under ``paths``; a folder that cannot be
+    read (no or a damaged ``config.yaml``, a malformed ``progress.csv``) is skipped with a
+    one-line warning that names it, and the rest are returned.
+
+    ``label_by`` names a resolved config value (dotted, e.g. ``alpha`` or ``model.preset``):
+    runs whose config has it are labelled ``{algo}-{leaf}{value}``, whatever label they were
+    trained under. Figure 2 uses ``alpha``, so that a default-profile ``mbpge`` run shows as
+    the alpha its task resolved to (Hopper 1, Walker2d 0.8) next to the ``--set alpha=X`` runs.
+    """
+    folders = set()
+    for p in map(Path, paths):
+        if (p / "progress.csv").exists():
+            folders.add(p)
+        folders.update(f.parent for f in p.rglob("progress.csv"))
+    runs = []
+    for f in sorted(folders):
+        try:
+            run = load_run(f, label_by)
+        except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError) as e:
+            why = (str(e).splitlines() or [""])[0]
+            log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, why)
+            continue
+        if run is not None:
+            runs.append(run)
+    return runs
+
+
+def load_run(folder: Path, label_by: str | None = None) -> Run | None:
+    """The run in ``folder`` (None if it has no iteration yet); raises on a damaged file."""
+    meta = yaml.safe_load((folder / "config.yaml").read_text())
+    if not isinstance(meta, dict):
+        raise ValueError("config.yaml is not a run record")
+    with open(folder / "progress.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return None
+    cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+    if "real_steps" not in cols or len(cols["real_steps"]) == 0:
+        raise ValueError("progress.csv has no real_steps column")
+    summary = (
+        json.loads((folder / "summary.json").read_text())
+        if (folder / "summary.json").exists()
+        else {}
+    )
+    label = meta.get("label", meta["algo"])
+    if label_by is not None:
+        value = _config_value(meta.get("config") or {}, label_by)
+        if value is not None:
+            label = variant_label(meta["algo"], label_by, value)
+    prov = meta.get("provenance") or {}
+    commit = str(prov.get("commit", "unrecorded"))
+    commit = (commit[:7] if commit != "unrecorded" else commit) + (
+        "+dirty" if prov.get("dirty") else ""
+    )
+    return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit)
+
+
+def variant_label(algo: str, key: str, value) -> str:
+    """The label of a run that differs by one config value, e.g. ``mbpge-alpha0.8`` (the labels
+    ``reproduce figure2`` trains under and ``find_runs(label_by=...)`` gives)."""
+    shown = f"{value:g}" if isinstance(value, float) else str(value)
+    return f"{algo}-{key.rsplit('.', 1)[-1]}{shown}"
+
+
+def _config_value(config: dict, dotted: str):
+    """``config['a']['b']`` for ``'a.b'``; None where the run's config has no such key."""
+    value = config
+    for key in dotted.split("."):
+        if not isinstance(value, dict) or key not in value:
+            return None
+        value = value[key]
+    return value
+
+
+def group(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
+    out: dict[tuple[str, str], list[Run]] = defaultdict(list)
+    for r in runs:
+        out[(r.task, r.algo)].append(r)
+    return dict(sorted(out.items()))

@@ -1,0 +1,72 @@
+"""The learning-curve figure: return vs real steps per task, and Fig. 1e's samples panel."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mbpge.experiments.loading import Run, group
+from mbpge.experiments.statistics import bootstrap_band, common_grid, final_upscale, on_grid
+
+
+def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
+    """Return vs real steps, mean and 95% bootstrap band over seeds, one panel per task; plus a
+    panel of total (real + fictitious) vs real samples when model-based runs are present."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = group(runs)
+    tasks = sorted({t for t, _ in groups})
+    color = {a: f"C{i}" for i, a in enumerate(sorted({a for _, a in groups}))}  # same in panels
+    # Fig. 1e: MBPGE's real vs total samples (MB-MPO's imagined counts dwarf it: see the table)
+    enriched = [r for r in runs if r.algo.startswith("mbpge") and "upscale" in r.columns]
+    n_panels = len(tasks) + int(bool(enriched))
+    n_cols = min(n_panels, 3)
+    n_rows = -(-n_panels // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(5.2 * n_cols, 4 * n_rows), squeeze=False)
+    axes = list(axes.flat)
+    for ax in axes[n_panels:]:
+        ax.set_visible(False)
+    for ax, task in zip(axes, tasks, strict=False):
+        for (t, algo), rs in groups.items():
+            if t != task:
+                continue
+            grid = common_grid(rs)
+            mean, lo, hi = bootstrap_band(np.stack([on_grid(r, grid, window) for r in rs]))
+            ax.plot(grid, mean, color=color[algo], label=f"{algo} (n={len(rs)})")
+            ax.fill_between(grid, lo, hi, color=color[algo], alpha=0.25)
+        ax.set(title=task, xlabel="real environment steps", ylabel=f"return (last {window} ep.)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if enriched:
+        # tasks told apart by colour, the enrichment variants by line style
+        ax = axes[n_panels - 1]
+        task_color = {t: f"C{i}" for i, t in enumerate(sorted({r.task for r in enriched}))}
+        variants = sorted({r.algo for r in enriched})
+        styles = dict(zip(variants, ("-", "--", ":", "-."), strict=False))
+        for (task, algo), rs in group(enriched).items():
+            grid = common_grid(rs)
+            totals = np.stack(
+                [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
+            )
+            up = np.mean([final_upscale(r) for r in rs])
+            ax.plot(
+                grid,
+                totals.mean(0),
+                color=task_color[task],
+                ls=styles.get(algo, "-"),
+                label=f"{task} {algo} (x{up:.2f})",
+            )
+        ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k", lw=0.8, label="real only")
+        ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

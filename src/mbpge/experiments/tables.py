@@ -1,0 +1,211 @@
+"""Markdown tables of a set of runs (one writer, :func:`markdown_table`): returns at given real
+steps, sample efficiency against PPO, upscale (Fig. 1e), the model-based logs, and rliable's
+final-return statistics; :func:`report` puts them together."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mbpge.experiments.loading import Run, group
+from mbpge.experiments.statistics import (
+    bootstrap,
+    bootstrap_band,
+    efficiency_ratio,
+    final_scores,
+    final_step,
+    final_upscale,
+    iteration_seconds,
+    on_grid,
+)
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """A markdown table: the header, its separator, one line per row (cells as given)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def summary_table(
+    runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
+) -> str:
+    """Markdown: return at given real steps (mean [95% CI] over seeds), upscale, s per 10k real
+    steps, the median seconds per iteration up to the last of ``at``, and the commits that made
+    the runs."""
+    header = ["task", "algo", "seeds", *(f"return @ {a / 1000:g}k" for a in at)]
+    header += ["upscale total/real", "s per 10k real steps", "s per iteration (median)", "commits"]
+    rows = []
+    for (task, algo), rs in group(runs).items():
+        grid = np.array(at, dtype=float)
+        vals = np.stack([on_grid(r, grid, window) for r in rs])
+        mean, lo, hi = bootstrap_band(vals)
+        reached = np.isfinite(vals).sum(0)
+        cells = [
+            (f"{m:.0f} [{a:.0f}, {b:.0f}]" + (f" (n={c})" if c < len(rs) else ""))
+            if np.isfinite(m)
+            else "n/a"
+            for m, a, b, c in zip(mean, lo, hi, reached, strict=True)
+        ]
+        up = np.mean([final_upscale(r) for r in rs])
+        wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
+        per_it = np.median(np.concatenate([iteration_seconds(r, max(at)) for r in rs]))
+        commits = ", ".join(sorted({r.commit for r in rs}))
+        rows.append(
+            [task, algo, str(len(rs)), *cells, f"{up:.2f}", f"{np.mean(wall):.1f}"]
+            + [f"{per_it:.2f}", commits]
+        )
+    return markdown_table(header, rows)
+
+
+def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> str:
+    """Final return: IQM with 95% stratified-bootstrap CI (rliable), and the probability that
+    each algorithm improves on ``baseline`` per task."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = final_scores(runs, window)
+    tasks = sorted({t for t, _ in scores})
+    algos = sorted({a for _, a in scores})
+    header = ["task", "algo", "seeds", "at real step", "mean final return", "IQM [95% CI]"]
+    header.append(f"P(algo > {baseline})")
+    rows = []
+    for task in tasks:
+        for algo in algos:
+            if (task, algo) not in scores:
+                continue
+            s = scores[(task, algo)][:, None]
+            point, ci = rly.get_interval_estimates(
+                {algo: s},
+                lambda x: np.array([metrics.aggregate_iqm(x)]),
+                reps=2000,
+                random_state=np.random.RandomState(0),
+            )
+            p_imp = "n/a"
+            if algo != baseline and (task, baseline) in scores:
+                b = scores[(task, baseline)][:, None]
+                p_imp = f"{float(metrics.probability_of_improvement(s, b)):.2f}"
+            iqm = f"{float(point[algo][0]):.1f} [{ci[algo][0][0]:.1f}, {ci[algo][1][0]:.1f}]"
+            step, mean = f"{final_step(runs, task):.0f}", f"{s.mean():.1f}"
+            rows.append([task, algo, str(len(s)), step, mean, iqm, p_imp])
+    return markdown_table(header, rows)
+
+
+PAPER_UPSCALE = {"Hopper": 10.62, "Swimmer": 4.62, "HalfCheetah": 2.44, "Walker2d": 1.94}
+"""MBPGE's total / real samples at 4e5 real steps, as printed in the paper's text on Fig. 1e."""
+
+
+def sample_efficiency_table(
+    runs: list[Run],
+    at: float = 100_000,
+    baseline: str = "ppo",
+    window: int = 10,
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> str:
+    """Markdown: per task and method, the real steps ``baseline`` needs to reach its own return
+    at ``at`` divided by the real steps the method needs to reach it, with a 95% percentile
+    bootstrap interval (seeds of both methods resampled; a resample where the method never
+    reaches the target counts as ratio 0, and the share of resamples that reach it is given)."""
+    rng = np.random.default_rng(seed)
+    groups = group(runs)
+    grid = np.linspace(0.0, at, 401)
+    header = ["task", "algo", f"seeds (algo/{baseline})", f"{baseline} return @ {at / 1000:g}k"]
+    header += [f"{baseline} steps to it", "algo steps to it", "ratio [95% CI]"]
+    header.append("resamples reaching it")
+    rows = []
+    for (task, algo), rs in groups.items():
+        base = groups.get((task, baseline))
+        if algo == baseline or not base or min(r.col("real_steps")[-1] for r in base) < at:
+            continue  # no baseline, or it has not reached ``at``: no target
+        b = np.stack([on_grid(r, grid, window) for r in base])
+        o = np.stack([on_grid(r, grid, window) for r in rs])
+        target, n_base, n_other, ratio = efficiency_ratio(grid, b, o)
+        boots = bootstrap(lambda bb, oo: efficiency_ratio(grid, bb, oo)[3], [b, o], n_boot, rng)
+        lo, hi = np.percentile(boots, [2.5, 97.5])
+        other = f"{n_other:,.0f}" if np.isfinite(n_other) else f"not reached by {at:,.0f}"
+        point = f"{ratio:.2f}" if np.isfinite(n_other) else f"< {n_base / at:.2f}"
+        rows.append(
+            [task, algo, f"{len(rs)}/{len(base)}", f"{target:.0f}", f"{n_base:,.0f}", other]
+            + [f"{point} [{lo:.2f}, {hi:.2f}]", f"{np.mean(boots > 0):.0%}"]
+        )
+    return markdown_table(header, rows)
+
+
+def upscale_table(runs: list[Run], at: float = 100_000) -> str:
+    """Markdown: total (real + fictitious) / real samples of the MBPGE variants at ``at`` real
+    steps (mean [95% bootstrap CI] over seeds) next to the paper's Fig. 1e factor at 4e5."""
+    header = ["task", "algo", "seeds", f"upscale @ {at / 1000:g}k", "paper @ 400k (Fig. 1e)"]
+    rows = []
+    for (task, algo), rs in group(runs).items():
+        if not algo.startswith("mbpge"):
+            continue
+        ups = [
+            np.interp(at, r.col("real_steps"), r.col("total_steps")) / at
+            for r in rs
+            if r.col("real_steps")[-1] >= at
+        ]
+        if not ups:
+            continue
+        mean, lo, hi = bootstrap_band(np.array(ups)[:, None])
+        paper = f"{PAPER_UPSCALE[task]:.2f}" if task in PAPER_UPSCALE else "n/a"
+        band = f"{mean[0]:.2f} [{lo[0]:.2f}, {hi[0]:.2f}]"
+        rows.append([task, algo, str(len(ups)), band, paper])
+    return markdown_table(header, rows)
+
+
+def diagnostics_table(runs: list[Run]) -> str:
+    """Markdown: what the logs of the model-based enrichment say, per task and method, over the
+    first and the last quarter of each run's iterations (median over iterations and seeds):
+    the eq. 16 return ratio, the fictitious trajectories per real one, and the model's held-out
+    normalised RMSE and 1/2-sigma coverage (nominal 0.68 / 0.95)."""
+    cols = {
+        "return ratio (eq. 16)": "return_ratio",
+        "n_fict / n_real": None,
+        "model RMSE (normalised)": "model_rmse_normalized",
+        "coverage 1 sigma": "model_coverage_1sigma",
+        "coverage 2 sigma": "model_coverage_2sigma",
+    }
+    header = ["task", "algo", "seeds", *(f"{c} first / last quarter" for c in cols)]
+    rows = []
+    for (task, algo), rs in group(runs).items():
+        if not all("return_ratio" in r.columns for r in rs):
+            continue
+        cells = []
+        for name in cols.values():
+            parts = []
+            for quarter in (0, 3):
+                vals = []
+                for r in rs:
+                    v = (
+                        r.col("n_fict_k") / r.col("n_real_k").clip(min=1)
+                        if name is None
+                        else r.col(name)
+                    )
+                    q = np.array_split(v, 4)[quarter]
+                    vals.extend(q[np.isfinite(q)])
+                parts.append(f"{np.median(vals):.2f}" if vals else "n/a")
+            cells.append(" / ".join(parts))
+        rows.append([task, algo, str(len(rs)), *cells])
+    return markdown_table(header, rows)
+
+
+def report(
+    runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
+) -> str:
+    """Every table of a set of runs, in one markdown text: returns, sample efficiency against
+    PPO and upscale at the last of ``at``, and rliable's final-return statistics."""
+    last = max(at)
+    return "\n".join(
+        [
+            "## Return, upscale and cost\n",
+            summary_table(runs, at, window),
+            f"## Sample efficiency against PPO (at {last / 1000:g}k real steps)\n",
+            sample_efficiency_table(runs, last, window=window),
+            f"## Upscale (Fig. 1e) at {last / 1000:g}k real steps\n",
+            upscale_table(runs, last),
+            "## The model-based runs' logs: eq. 16 ratio, enrichment, model calibration\n",
+            diagnostics_table(runs),
+            "## Final return (rliable)\n",
+            rliable_table(runs, window=window),
+        ]
+    )
