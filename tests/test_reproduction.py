@@ -31,6 +31,8 @@ CASES = [  # (run folder under results/, iterations compared)
     ("figure1/runs/Hopper/mbpge/seed0", 11),
     ("figure1/runs/Hopper/mbmpo/seed0", 5),
     ("learned_heads_runs/Hopper/mbpge-learned/seed0", 5),
+    # made on an AMD EPYC (AVX2): the exact check where those above are skipped
+    ("screen_switches/runs/HalfCheetah/mbpge-rs/seed0", 5),
 ]
 UNTIMED = ("time_", "wall_s")
 
