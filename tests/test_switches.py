@@ -264,3 +264,26 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
         "initial",
         "all",
     )
+
+
+# --- epochs_by_real ------------------------------------------------------------------------------
+@pytest.mark.parametrize(("real_steps", "epochs"), [(200, 1), (1024, 5), (1100, 5), (3000, 10)])
+def test_epochs_scale_with_the_real_steps_of_the_update(real_steps, epochs):
+    agent = mbpge.MBPGE("Hopper", MBPGEConfig(epochs_by_real=True), seed=0)
+    # n_epochs 10, t_min 2048: 10 * 200 / 2048 = 0.98 -> 1; 5.0; 5.37 -> 5; 14.6 -> capped at 10
+    assert agent.update_epochs(real_steps) == epochs
+
+
+def test_an_update_makes_the_epochs_it_is_given():
+    def steps_taken(**kw):
+        ln = learner()
+        ln.config.minibatch_size = 2
+        ln.update(mixed_batch(), **kw)  # 5 steps: 3 minibatches per epoch
+        return int(ln.optimizer.state_dict()["state"][0]["step"])
+
+    assert steps_taken() == 3  # the config's 1 epoch
+    assert steps_taken(n_epochs=4) == 12
+    agent = mbpge.MBPGE("Hopper", tiny_config(epochs_by_real=True), seed=0)
+    h = agent.learn(300).history
+    assert all(row["update_epochs"] == agent.update_epochs(row["real_steps_iter"]) for row in h)
+    assert "update_epochs" not in mbpge.MBPGE("Hopper", tiny_config(), seed=0).learn(1).history[0]

@@ -68,9 +68,14 @@ class MBPGEConfig:
     value_targets: str = "all"
     """Beyond the paper: 'real' fits the value net on real steps only (imagined steps still get
     advantages from it and drive the policy loss); 'all': every step of U_PPO (Algorithm 2)."""
+    epochs_by_real: bool = False
+    """Beyond the paper: the update makes ``max(1, round(n_epochs * real steps in U /
+    ppo.t_min))`` passes (at most ``ppo.n_epochs``), so its gradient steps per real step stay
+    near PPO's (one PPO batch is t_min real steps) however few real trajectories an iteration
+    collects; False: ``ppo.n_epochs`` every iteration (Algorithm 2)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
-    ``t_min`` is unused: MBPGE's batch is N_r trajectories."""
+    ``t_min`` is unused (MBPGE's batch is N_r trajectories) but by ``epochs_by_real``."""
     model: DynamicsConfig = field(default_factory=lambda: DynamicsConfig(max_steps=100))
     """Dynamics model (anchored ensemble, K = 5, noise_var 1e-5; warm-started refits capped at
     ``max_steps`` gradient steps)."""
@@ -98,6 +103,7 @@ MBPGE_RULES = {
     "imagine_horizon": (lambda x: x is None or positive_int(x), "an integer >= 1, or null"),
     "imagine_start": (lambda x: x in ("initial", "visited"), "'initial' or 'visited'"),
     "ratio_scale": (lambda x: x in ("none", "real_std"), "'none' or 'real_std'"),
+    "epochs_by_real": (boolean, "true or false"),
     "value_targets": (lambda x: x in ("all", "real"), "'all' or 'real'"),
 }
 
@@ -247,11 +253,14 @@ class MBPGE(ModelBasedAlgorithm):
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
         n_fict_steps = fict.n_steps
         self.total_steps += n_real_steps + n_fict_steps
-        ppo_stats = self.learner.update(U, value_real_only=cfg.value_targets == "real")
+        epochs = self.update_epochs(n_real_steps) if cfg.epochs_by_real else None
+        ppo_stats = self.learner.update(U, cfg.value_targets == "real", epochs)
         t4 = time.perf_counter()
         # what eq. 16 compared, where it is not the real trajectories' whole return
         whole = self.imagine_horizon >= self.task.horizon and cfg.imagine_start == "initial"
         compared = {} if whole else {"return_real_compared": r_real}
+        if epochs is not None:
+            compared["update_epochs"] = epochs
         return {
             "n_real_k": n_k,
             "n_fict_k": n_fict_k,
@@ -274,6 +283,11 @@ class MBPGE(ModelBasedAlgorithm):
             "time_imagine_s": t3 - t2,
             "time_update_s": t4 - t3,
         }
+
+    def update_epochs(self, n_real_steps: int) -> int:
+        """Epochs of ``epochs_by_real``: ``n_epochs`` scaled by the real steps over ``t_min``."""
+        ppo = self.config.ppo
+        return min(ppo.n_epochs, max(1, round_half_up(ppo.n_epochs * n_real_steps / ppo.t_min)))
 
     def imagine_fictitious(self, real: list[Trajectory], n_fict: int):
         """Algorithm 2, line 9: ``n_fict`` fictitious trajectories with the current policy (as

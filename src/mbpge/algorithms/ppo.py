@@ -88,12 +88,16 @@ class PPOLearner:
         self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
 
     def update(
-        self, trajectories: TrajectoryBatch | list[Trajectory], value_real_only: bool = False
+        self,
+        trajectories: TrajectoryBatch | list[Trajectory],
+        value_real_only: bool = False,
+        n_epochs: int | None = None,
     ) -> dict[str, float]:
         """One update on whole trajectories of any source (a batch, or a list of them).
 
         ``value_real_only``: the value loss counts real steps only (imagined ones still get
-        advantages from V and drive the policy loss)."""
+        advantages from V and drive the policy loss). ``n_epochs``: this update's passes over
+        the batch instead of the config's."""
         batch = TrajectoryBatch.of(trajectories, self.device)
         adv, ret = batch.advantages(
             self.value, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_at_horizon
@@ -104,7 +108,7 @@ class PPOLearner:
         value_weight = None
         if value_real_only:
             value_weight = batch.is_real[:, None].expand_as(m)[m].float()
-        return self.update_flat(obs, act, logp_old, adv, ret, value_weight)
+        return self.update_flat(obs, act, logp_old, adv, ret, value_weight, n_epochs)
 
     def update_flat(
         self,
@@ -114,6 +118,7 @@ class PPOLearner:
         adv: torch.Tensor,
         ret: torch.Tensor,
         value_weight: torch.Tensor | None = None,
+        n_epochs: int | None = None,
     ) -> dict[str, float]:
         """The clipped-objective epochs on flat per-step tensors (advantages already computed).
 
@@ -125,7 +130,7 @@ class PPOLearner:
         n, mb = obs.shape[0], cfg.minibatch_size
         stats: dict[str, list[torch.Tensor]] = {"pg": [], "vf": [], "kl": [], "clip": []}
         stop = False
-        for _ in range(cfg.n_epochs):
+        for _ in range(cfg.n_epochs if n_epochs is None else n_epochs):
             perm = torch.randperm(n, generator=self.generator).to(self.device)
             # one gather per epoch; the minibatches are then contiguous slices (views), the
             # same rows in the same order as indexing each minibatch
