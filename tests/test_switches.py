@@ -84,7 +84,7 @@ def test_value_net_untouched_without_real_steps_and_equal_with_all_weights_one()
     before, after, _ = run("real-only")
     for p, q in zip(before, after, strict=True):  # an all-imagined batch: no value gradient
         torch.testing.assert_close(p, q, rtol=0, atol=0)
-    _, after_all, pol_all = run("all")
+    _, after_all, _ = run("all")
     assert any((p - q).abs().max() > 0 for p, q in zip(before, after_all, strict=True))
     # weights all 1 are the unweighted loss, bit for bit
     ln1, ln2, batch = learner(), learner(), mixed_batch()

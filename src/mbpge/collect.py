@@ -53,12 +53,12 @@ def run_episode(
     clipped for the simulator), or with ``deterministic`` the policy's mean (log-probability
     that of the mean; no random draw)."""
     low, high = env.action_space.low, env.action_space.high
+    mean_logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI  # log pi(mean | s)
     obs, _ = env.reset()
     observations, actions, rewards, log_probs = [obs], [], [], []
     while True:
         if deterministic:
-            action = policy.mean(obs)
-            logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI
+            action, logp = policy.mean(obs), mean_logp
         else:
             action, logp = policy.sample(obs, rng)
         obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))

@@ -10,6 +10,15 @@ One function serves every model-based algorithm:
 All trajectories are rolled out together: the only Python loop is over time steps, and the
 result is a :class:`~mbpge.data.TrajectoryBatch` (padded, masked) that the PPO, TRPO and
 MB-MPO updates consume as it is. (Real collection is :func:`mbpge.collect.collect_real`.)
+
+Actions are stored unclipped with their log-probabilities; the model and the reward see them
+clipped to the action box, as the simulator would. Rewards and terminations come from the
+task's functions, or from the model's learned heads where it has them
+(``model.learns_reward`` / ``learns_termination``). A trajectory stops at its first predicted
+termination (later steps masked out); one that reaches the horizon is truncated
+(bootstrapped). A trajectory whose state becomes non-finite or leaves ``|s| <= state_bound``
+has diverged: it is dropped, or with ``drop_diverged=False`` kept with length 0 and an empty
+mask (so the batch keeps its member-major layout).
 """
 
 from __future__ import annotations
@@ -72,16 +81,8 @@ def imagine(
       aligned with ``start_states``), for branching from states inside real trajectories: the
       first step then uses the second-order model too.
 
-    Actions are stored unclipped with their log-probabilities; the model and the reward see them
-    clipped to the action box, as the simulator would. Rewards and terminations come from the
-    task's functions, or from the model's learned heads where it has them
-    (``model.learns_reward`` / ``learns_termination``). A trajectory stops at its first predicted
-    termination; later steps are masked out. Trajectories that reach
-    ``horizon`` are truncated (bootstrapped). A trajectory whose state becomes non-finite or
-    leaves ``|s| <= state_bound`` has diverged: it is dropped, or with ``drop_diverged=False``
-    kept with length 0 and an empty mask (so the batch keeps its member-major layout).
+    Clipping, rewards, terminations and divergence: see the module docstring.
     """
-    # (long by its docstring, the API's reference; the body is ~45 lines)
     _check_call(model, n_trajectories, horizon, generator, members, policy_params)
     starts, prev = _checked_starts(task, start_states, start_prev)
     device = model.device
@@ -91,33 +92,23 @@ def imagine(
     idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
     s = starts.to(device)[idx]
     s_prev, a_prev = (None, None) if prev is None else (x.to(device)[idx] for x in prev)
-    # the model's learned heads where it has them (tasks without the function, or forced)
-    # (any object with step/device serves as a model; learned heads are optional)
-    reward_fn = model.reward if getattr(model, "learns_reward", False) else task.reward_fn
-    learned_done = getattr(model, "learns_termination", False)
-    termination_fn = model.terminated if learned_done else task.termination_fn
-    bound = (
-        None
-        if state_bound is None
-        else torch.as_tensor(state_bound, dtype=torch.float32, device=device)
-    )
+    act = _actor(policy, policy_params, groups)
+    step = _stepper(model, members, deterministic, generator)
     out = _Rollout(n, horizon, task.obs_dim, task.act_dim, device)
-    out.run(
-        s,
-        s_prev,
-        a_prev,
-        _actor(policy, policy_params, groups),
-        _stepper(model, members, deterministic, generator),
-        reward_fn,
-        termination_fn,
-        (task.action_low, task.action_high),
-        bound,
-        generator,
-    )
+    fns, box = _reward_and_termination(model, task), (task.action_low, task.action_high)
+    out.run((s, s_prev, a_prev), act, step, fns, box, state_bound, generator)
     batch = out.batch()
     keep = ~out.diverged
     batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding too
     return batch, ImagineInfo(n_diverged=int(out.diverged.sum()), steps=int(out.lengths.sum()))
+
+
+def _reward_and_termination(model, task):
+    """The model's learned heads where it has them (tasks without the function, or forced),
+    else the task's functions (any object with step/device serves as a model)."""
+    reward_fn = model.reward if getattr(model, "learns_reward", False) else task.reward_fn
+    learned_done = getattr(model, "learns_termination", False)
+    return reward_fn, model.terminated if learned_done else task.termination_fn
 
 
 def _check_call(model, n_trajectories, horizon, generator, members, policy_params) -> None:
@@ -167,9 +158,14 @@ class _Rollout:
         self.lengths = torch.full((n,), T, dtype=torch.long, device=device)
         self.terminated = torch.zeros(n, dtype=torch.bool, device=device)
 
-    def run(self, s, s_prev, a_prev, act, step, reward_fn, termination_fn, box, bound, generator):
-        """Step every trajectory from ``s`` until the horizon, or until none is alive."""
+    def run(self, start, act, step, fns, box, bound, generator) -> None:
+        """Step every trajectory from ``start = (s, s_prev, a_prev)`` until the horizon, or
+        until none is alive; ``fns = (reward_fn, termination_fn)``, ``box = (low, high)``."""
+        s, s_prev, a_prev = start
+        reward_fn, termination_fn = fns
         low, high = (torch.as_tensor(x, dtype=torch.float32, device=self.device) for x in box)
+        if bound is not None:
+            bound = torch.as_tensor(bound, dtype=torch.float32, device=self.device)
         self.obs[:, 0] = s
         with torch.no_grad():
             for t in range(self.T):

@@ -26,6 +26,8 @@ from mbpge.config import (
     ConfigError,
     boolean,
     check_config,
+    one_of,
+    optional,
     positive,
     positive_int,
     unit_interval,
@@ -100,11 +102,11 @@ MBPGE_RULES = {
     "alpha": (unit_interval, "a number in [0, 1]"),
     "state_bound_factor": (positive, "a number > 0"),
     "deterministic_model": (boolean, "true or false"),
-    "imagine_horizon": (lambda x: x is None or positive_int(x), "an integer >= 1, or null"),
-    "imagine_start": (lambda x: x in ("initial", "visited"), "'initial' or 'visited'"),
-    "ratio_scale": (lambda x: x in ("none", "real_std"), "'none' or 'real_std'"),
+    "imagine_horizon": (optional(positive_int), "an integer >= 1, or null"),
+    "imagine_start": (one_of("initial", "visited"), "'initial' or 'visited'"),
+    "ratio_scale": (one_of("none", "real_std"), "'none' or 'real_std'"),
     "epochs_by_real": (boolean, "true or false"),
-    "value_targets": (lambda x: x in ("all", "real"), "'all' or 'real'"),
+    "value_targets": (one_of("all", "real"), "'all' or 'real'"),
 }
 
 
@@ -257,8 +259,7 @@ class MBPGE(ModelBasedAlgorithm):
         ppo_stats = self.learner.update(U, cfg.value_targets == "real", epochs)
         t4 = time.perf_counter()
         # what eq. 16 compared, where it is not the real trajectories' whole return
-        whole = self.imagine_horizon >= self.task.horizon and cfg.imagine_start == "initial"
-        compared = {} if whole else {"return_real_compared": r_real}
+        compared = {} if self.whole_trajectories else {"return_real_compared": r_real}
         if epochs is not None:
             compared["update_epochs"] = epochs
         return {
@@ -310,6 +311,11 @@ class MBPGE(ModelBasedAlgorithm):
         return fict, info, r_real
 
     @property
+    def whole_trajectories(self) -> bool:
+        """True for Algorithm 2's imagination: whole trajectories from initial states."""
+        return self.imagine_horizon >= self.task.horizon and self.config.imagine_start == "initial"
+
+    @property
     def imagine_horizon(self) -> int:
         """H of the fictitious trajectories: the task's horizon unless the config cuts it."""
         return min(self.config.imagine_horizon or self.task.horizon, self.task.horizon)
@@ -324,7 +330,7 @@ class MBPGE(ModelBasedAlgorithm):
         steps from t (imagined starts are drawn uniformly from the same states)."""
         branch = [t for t in real if len(t) >= 2]
         if self.config.imagine_start == "initial" or not branch:
-            steps = None if H >= self.task.horizon else H
+            steps = None if self.whole_trajectories else H
             return self.dataset.initial_states(), None, mean_return(real, steps)
         low, high = self.task.action_low, self.task.action_high
         states = np.concatenate([t.observations[1 : len(t)] for t in branch])

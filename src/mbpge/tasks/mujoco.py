@@ -197,19 +197,28 @@ PAPER_SWIMMER_ID = "mbpge/PaperSwimmer-v5"
 def register_paper_tasks() -> None:
     """Register Hopper, Walker2d, HalfCheetah, Swimmer and Ant (idempotent), with the paper's
     variants of Swimmer and Ant (x but not y observed) for the 'paper' profile."""
-    # long only as a table: one register_task call per task and profile, no logic
     if PAPER_ANT_ID not in gym.registry:
         gym.register(PAPER_ANT_ID, entry_point=PaperAntEnv)
     if PAPER_SWIMMER_ID not in gym.registry:
         gym.register(PAPER_SWIMMER_ID, entry_point=PaperSwimmerEnv)
-    keep_x = {"exclude_current_positions_from_observation": False}
+    _register_walkers()
+    _register_runners()
+    _register_ant()
+
+
+KEEP_X = {"exclude_current_positions_from_observation": False}
+"""Gymnasium option that keeps the root x position in the observation (paper Appendix A.1)."""
+
+
+def _register_walkers() -> None:
+    """Hopper and Walker2d: terminate when unhealthy, velocities clipped in the observation."""
     register_task(
         "Hopper",
         "Hopper-v5",
         hopper_reward,
         hopper_termination,
         env_kwargs={
-            **keep_x,
+            **KEEP_X,
             "ctrl_cost_weight": HOPPER["ctrl"],
             "healthy_reward": HOPPER["healthy"],
             "healthy_z_range": HOPPER["z"],
@@ -229,7 +238,7 @@ def register_paper_tasks() -> None:
         walker_reward,
         walker_termination,
         env_kwargs={
-            **keep_x,
+            **KEEP_X,
             "ctrl_cost_weight": WALKER["ctrl"],
             "healthy_reward": WALKER["healthy"],
             "healthy_z_range": WALKER["z"],
@@ -241,12 +250,16 @@ def register_paper_tasks() -> None:
         clip_value=10.0,
         overwrite=True,
     )
+
+
+def _register_runners() -> None:
+    """HalfCheetah and Swimmer (both profiles): forward speed minus control cost, no end."""
     register_task(
         "HalfCheetah",
         "HalfCheetah-v5",
         partial(forward_minus_ctrl_reward, **CHEETAH),
         never_terminates,
-        env_kwargs={**keep_x, "ctrl_cost_weight": CHEETAH["ctrl"]},
+        env_kwargs={**KEEP_X, "ctrl_cost_weight": CHEETAH["ctrl"]},
         position_dims=(0,),
         overwrite=True,
     )
@@ -255,7 +268,7 @@ def register_paper_tasks() -> None:
         "Swimmer-v5",
         partial(forward_minus_ctrl_reward, **SWIMMER),
         never_terminates,
-        env_kwargs={**keep_x, "ctrl_cost_weight": SWIMMER["ctrl"]},
+        env_kwargs={**KEEP_X, "ctrl_cost_weight": SWIMMER["ctrl"]},
         notes="observation holds x and y (Gymnasium adds both root positions)",
         position_dims=(0, 1),
         overwrite=True,
@@ -271,6 +284,10 @@ def register_paper_tasks() -> None:
         overwrite=True,
         profile="paper",
     )
+
+
+def _register_ant() -> None:
+    """Ant in both profiles (the paper's observes x but not y)."""
     register_task(
         "Ant",
         PAPER_ANT_ID,
