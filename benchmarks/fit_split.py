@@ -29,6 +29,7 @@ import mbpge
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
 from mbpge.experiments.provenance import measured_on, write_report
+from mbpge.hardware import resolve_bf16
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
 from mbpge.nets import GaussianPolicy
 
@@ -82,51 +83,62 @@ def main() -> None:
     p.add_argument("--size", type=int, default=20_000, help="real transitions in D")
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results/fit_split.md"))
+    p.add_argument(
+        "--fp32-only",
+        action="store_true",
+        help="no bf16 column (on an AVX2-only CPU bf16 is ~12x slower and never the default)",
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     stamp = measured_on("cpu")
     print(stamp)
     task = mbpge.make_task("InvertedDoublePendulum-v5")
     D = dataset(task, args.size)
+    precisions = (False,) if args.fp32_only else (False, True)
     models = {}
-    for bf16 in (False, True):
+    for bf16 in precisions:
         cfg = DynamicsConfig(max_steps=100, learn_reward=True, learn_termination=True, bf16=bf16)
         gen = torch.Generator().manual_seed(0)
         models[bf16] = DynamicsModel(task.obs_dim, task.act_dim, cfg, task.position_dims, gen)
         models[bf16].fit(D)  # the first fit, to early stopping: later fits are warm refits
-    times: dict[bool, list[dict[str, float]]] = {False: [], True: []}
+    times: dict[bool, list[dict[str, float]]] = {b: [] for b in precisions}
     for _ in range(args.reps):  # precisions take turns: noise hits both alike
         for bf16, model in models.items():
             times[bf16].append(split_times(model, D))
     keys = list(times[False][0])
     med = {b: {k: statistics.median(r[k] for r in times[b]) for k in keys} for b in times}
-    over = {b: step_overhead(b) for b in (False, True)}
+    over = {b: step_overhead(b) for b in precisions}
+    both = len(precisions) == 2
     lines = [
         "# One refit of a model with learned reward and termination, by ensemble",
         "",
         stamp,
         "",
-        f"Command: `python benchmarks/fit_split.py --size {args.size} --reps {args.reps}`. "
+        f"Command: `python benchmarks/fit_split.py --size {args.size} --reps {args.reps}"
+        f"{'' if both else ' --fp32-only'}`. "
         f"InvertedDoublePendulum-v5, {len(D.transitions()[0])} real transitions of a random "
         "policy; MBPGE's default model (fast preset, heads 2 x 200, K = 5, 100 gradient steps "
         "per ensemble per refit). Medians of the timed refits, seconds.",
         "",
-        "| part | fp32 | bf16 training | bf16 / fp32 |",
-        "|---|---|---|---|",
+        "| part | fp32 | bf16 training | bf16 / fp32 |" if both else "| part | fp32 |",
+        "|---|---|---|---|" if both else "|---|---|",
     ]
     for k in keys:
-        lines.append(
-            f"| {k} | {med[False][k]:.3f} | {med[True][k]:.3f} | "
-            f"{med[True][k] / med[False][k]:.2f} |"
-        )
+        row = f"| {k} | {med[False][k]:.3f} |"
+        if both:
+            row += f" {med[True][k]:.3f} | {med[True][k] / med[False][k]:.2f} |"
+        lines.append(row)
     n_steps = 4 * 100
+    default = resolve_bf16("auto") if both else False  # the precision 'auto' runs here
+    name = "bf16" if default else "fp32"
+    fixed = ", ".join(f"{'bf16' if b else 'fp32'} {over[b] * 1e3:.2f} ms" for b in precisions)
     lines += [
         "",
-        f"Fixed cost of one gradient step (an ensemble of one hidden layer of 8): fp32 "
-        f"{over[False] * 1e3:.2f} ms, bf16 {over[True] * 1e3:.2f} ms. A refit takes {n_steps} "
-        f"steps over its four ensembles; stepping them together could save at most 3 of 4 fixed "
-        f"costs per step: {0.75 * n_steps * over[True]:.2f} s of a "
-        f"{med[True]['whole refit']:.2f} s bf16 refit.",
+        f"Fixed cost of one gradient step (an ensemble of one hidden layer of 8): {fixed}. A "
+        f"refit takes {n_steps} steps over its four ensembles; stepping them together could save "
+        f"at most 3 of 4 fixed costs per step: {0.75 * n_steps * over[default]:.2f} s of a "
+        f"{med[default]['whole refit']:.2f} s {name} refit (the precision `model.bf16=auto` "
+        "picks here).",
     ]
     write_report(lines, args.out)
 

@@ -59,6 +59,12 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--skip-paper-fp32", action="store_true", help="the slowest configuration")
+    p.add_argument("--skip-paper", action="store_true", help="no paper-preset rows at all")
+    p.add_argument(
+        "--fp32-only",
+        action="store_true",
+        help="no bf16 rows (on an AVX2-only CPU bf16 is ~12x slower and never the default)",
+    )
     p.add_argument(
         "--budgets",
         type=int,
@@ -90,14 +96,17 @@ def main() -> None:
     default_model = mbpge.MBPGE.default_config(args.task).model
     default_bf16 = resolve_bf16(default_model.bf16, dev)
     for preset, bf16 in variants:
-        if preset == "paper" and not bf16 and args.skip_paper_fp32:
+        if preset == "paper" and (args.skip_paper or (not bf16 and args.skip_paper_fp32)):
+            continue
+        if bf16 and args.fp32_only:
             continue
         cfg = mbpge.MBPGE.default_config(args.task)
         cfg.model.preset, cfg.model.bf16 = preset, bf16
         default = preset == default_model.preset and bf16 == default_bf16
         name = f"MBPGE {preset} {'bf16' if bf16 else 'fp32'}" + (" (default)" if default else "")
         agents[name] = ("mbpge", mbpge.MBPGE(task, cfg, seed=0, device=dev))
-    for bf16 in (False, True):  # the learned heads' extra cost, next to the exact functions
+    precisions = (False,) if args.fp32_only else (False, True)
+    for bf16 in precisions:  # the learned heads' extra cost, next to the exact functions
         cfg = mbpge.MBPGE.default_config(args.task)
         cfg.model.bf16 = bf16
         cfg.model.learn_reward = cfg.model.learn_termination = True
@@ -174,7 +183,7 @@ def main() -> None:
             f"{s / real * 1e4:.1f} |"
         )
     lines += ["", "Learned reward + termination over the exact functions, per iteration:"]
-    for prec in ("fp32", "bf16"):
+    for prec in ("fp32",) if args.fp32_only else ("fp32", "bf16"):
         exact = next(n for n in agents if n.startswith(f"MBPGE fast {prec}") and "," not in n)
         learned = f"MBPGE fast {prec}, learned reward + termination"
         ratio = med(learned, "time_iteration_s") / med(exact, "time_iteration_s")

@@ -166,16 +166,7 @@ class PPOLearner:
         """One gradient step of eq. 5 plus the value loss on one minibatch (weighted by ``w``
         where given); appends its statistics to ``stats`` and returns its KL estimate."""
         cfg = self.config
-        log_ratio = self.policy.log_prob(o, a_t) - lp_old
-        ratio = log_ratio.exp()
-        # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
-        pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
-        sq = (self.value(o) - r).pow(2)
-        # a weighted mean; a minibatch without weight (no real step) adds no value gradient
-        vf_loss = sq.mean() if w is None else (sq * w).sum() / w.sum().clamp(min=1.0)
-        loss = pg_loss + cfg.value_coef * vf_loss
-        if cfg.entropy_coef:
-            loss = loss - cfg.entropy_coef * self.policy.entropy()
+        loss, pg_loss, vf_loss, ratio, log_ratio = self.minibatch_loss(o, a_t, lp_old, a, r, w)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.max_grad_norm:
@@ -188,6 +179,22 @@ class PPOLearner:
             stats["kl"].append(kl)
             stats["clip"].append(((ratio - 1).abs() > cfg.clip_eps).float().mean())
         return kl
+
+    def minibatch_loss(self, o, a_t, lp_old, a, r, w=None):
+        """eq. 5's clipped surrogate plus the weighted value loss (and the entropy bonus) on one
+        minibatch: ``(loss, pg_loss, vf_loss, ratio, log_ratio)``."""
+        cfg = self.config
+        log_ratio = self.policy.log_prob(o, a_t) - lp_old
+        ratio = log_ratio.exp()
+        # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
+        pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
+        sq = (self.value(o) - r).pow(2)
+        # a weighted mean; a minibatch without weight (no real step) adds no value gradient
+        vf_loss = sq.mean() if w is None else (sq * w).sum() / w.sum().clamp(min=1.0)
+        loss = pg_loss + cfg.value_coef * vf_loss
+        if cfg.entropy_coef:
+            loss = loss - cfg.entropy_coef * self.policy.entropy()
+        return loss, pg_loss, vf_loss, ratio, log_ratio
 
     def state_dict(self) -> dict[str, Any]:
         return {"optimizer": self.optimizer.state_dict()}
