@@ -122,10 +122,16 @@ def run_sb3(algo: str, task, seed: int, steps: int) -> dict:
 
 
 def run_ours(
-    algo: str, task, seed: int, steps: int, init: str = "xavier", match_sb3_kl: bool = False
+    algo: str,
+    task,
+    seed: int,
+    steps: int,
+    init: str = "xavier",
+    match_sb3_kl: bool = False,
+    compile_loss: bool = False,
 ) -> dict:
     if algo == "ppo":
-        agent = mbpge.PPO(task, mbpge.PPOConfig(init=init), seed=seed)
+        agent = mbpge.PPO(task, mbpge.PPOConfig(init=init, compile_loss=compile_loss), seed=seed)
     else:
         kw = dict(max_kl=0.01 * task.act_dim, cg_damping=0.1 * task.act_dim) if match_sb3_kl else {}
         agent = mbpge.TRPO(task, mbpge.TRPOConfig(init=init, **kw), seed=seed)
@@ -147,21 +153,22 @@ def _sd(x: np.ndarray) -> str:
     return f" (sd {x.std(ddof=1):.1f})" if len(x) > 1 else ""
 
 
-def summary(rows: list[dict]) -> list[str]:
-    """Markdown summary: speed ratio and returns, mean (sd) [min, max] over seeds per library."""
+def summary(rows: list[dict], ours: str = "mbpge") -> list[str]:
+    """Markdown summary of ``ours`` (a lib label) against the peer: speed ratio and returns,
+    mean (sd) [min, max] over seeds per library."""
 
     def col(lib, key):
         return np.array([float(r[key]) for r in rows if r["lib"] == lib])
 
-    ours_t, sb3_t = col("mbpge", "s_per_10k").mean(), col("sb3", "s_per_10k").mean()
+    ours_t, sb3_t = col(ours, "s_per_10k").mean(), col("sb3", "s_per_10k").mean()
     lines = [
-        f"| summary ({len(col('mbpge', 'seed'))} seeds) | mbpge | peer |",
+        f"| summary ({len(col(ours, 'seed'))} seeds) | {ours} | peer |",
         "|---|---|---|",
         f"| mean s per 10k real steps | {ours_t:.2f} | {sb3_t:.2f} |",
         f"| speed-up (peer time / our time) | {sb3_t / ours_t:.2f}x | |",
     ]
     for key, label in (("eval_return", "eval return"), ("train_return_last10", "train return")):
-        o, s = col("mbpge", key), col("sb3", key)
+        o, s = col(ours, key), col("sb3", key)
         verdict = "within or above peer's seed range" if o.mean() >= s.min() else "BELOW peer range"
         lines.append(
             f"| {label}: mean [min, max] | {o.mean():.1f}{_sd(o)} "
@@ -205,6 +212,13 @@ def main() -> None:
         help="TRPO: bound the true KL at 0.01 * act_dim as sb3-contrib's target_kl=0.01 does",
     )
     p.add_argument(
+        "--compile-loss",
+        action="store_true",
+        help="PPO: also run ours with ppo.compile_loss=true (lib 'mbpge-compiled'), its compile "
+        "time included in its wall time",
+    )
+    p.add_argument("--suffix", default="", help="appended to the output files' names")
+    p.add_argument(
         "--combine",
         type=Path,
         nargs="+",
@@ -217,14 +231,25 @@ def main() -> None:
         return
     if args.match_sb3_kl and args.algo != "trpo":
         p.error("--match-sb3-kl applies to --algo trpo only")
+    if args.compile_loss and args.algo != "ppo":
+        p.error("--compile-loss applies to --algo ppo only")
     torch.set_num_threads(1)
     stamp = measured_on()  # before any work: the load average is that of other processes
     task = mbpge.make_task(args.task)
     rows = []
+    ours = ["mbpge"] + (["mbpge-compiled"] if args.compile_loss else [])
     for seed in args.seeds:
-        for lib in ("mbpge", "sb3"):
-            if lib == "mbpge":
-                r = run_ours(args.algo, task, seed, args.steps, args.init, args.match_sb3_kl)
+        for lib in (*ours, "sb3"):
+            if lib != "sb3":
+                r = run_ours(
+                    args.algo,
+                    task,
+                    seed,
+                    args.steps,
+                    args.init,
+                    args.match_sb3_kl,
+                    compile_loss=lib == "mbpge-compiled",
+                )
             else:
                 r = run_sb3(args.algo, task, seed, args.steps)
             r.update(lib=lib, seed=seed, s_per_10k=r["wall_s"] / r["steps"] * 1e4)
@@ -237,7 +262,9 @@ def main() -> None:
         "",
         f"Command: `python benchmarks/ppo_vs_sb3.py --algo {args.algo} --seeds "
         f"{' '.join(map(str, args.seeds))} --steps {args.steps} --init {args.init}"
-        f"{' --match-sb3-kl' if args.match_sb3_kl else ''}`  ",
+        f"{' --match-sb3-kl' if args.match_sb3_kl else ''}"
+        f"{' --compile-loss' if args.compile_loss else ''}"
+        f"{f' --suffix {args.suffix}' if args.suffix else ''}`  ",
         f"Our weight init: {args.init} (SB3's is orthogonal; the paper's, our default, xavier).  ",
         *(
             [
@@ -258,11 +285,12 @@ def main() -> None:
             f"| {r['lib']} | {r['seed']} | {r['steps']} | {r['wall_s']:.1f} | {r['s_per_10k']:.2f} "
             f"| {r['train_return_last10']:.1f} | {r['eval_return']:.1f} |"
         )
-    lines += [""] + summary(rows)
+    for lib in ours:
+        lines += [""] + summary(rows, lib)
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = f"{args.algo}_vs_sb3" + ("_matched_kl" if args.match_sb3_kl else "")
+    stem = f"{args.algo}_vs_sb3" + ("_matched_kl" if args.match_sb3_kl else "") + args.suffix
     (args.out / f"{stem}.md").write_text(text)
     with open(args.out / f"{stem}.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))

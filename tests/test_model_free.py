@@ -212,6 +212,39 @@ def test_save_load_round_trip(tmp_path, algo):
 
 
 @pytest.mark.slow
+def test_compiled_loss_matches_eager_loss():
+    """``ppo.compile_loss``: the compiled minibatch loss and its gradients equal the eager ones to
+    float32 rounding, on minibatches of two sizes (one compile with dynamic shapes), and a
+    compiled agent trains (its update moves the policy)."""
+    eager = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=300), seed=0)
+    compiled = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=300, compile_loss=True), seed=0)
+    trajs = collect_real(eager.env, eager.policy, eager.np_rng, min_steps=300)
+    batch = TrajectoryBatch.from_trajectories(trajs)
+    m = batch.mask
+    gen = torch.Generator().manual_seed(0)
+    flat = [batch.obs[:, :-1][m], batch.actions[m], batch.log_probs[m]]
+    flat += [torch.randn(len(flat[0]), generator=gen) for _ in range(2)]  # advantages, returns
+    for size in (64, 37):
+        mb = [x[:size] for x in flat]
+        out = []
+        for agent in (eager, compiled):
+            loss = agent.learner.loss_fn(*mb)
+            agent.learner.optimizer.zero_grad()
+            loss[0].backward()
+            out.append((loss, [p.grad.clone() for p in agent.learner.params]))
+        (le, ge), (lc, gc) = out
+        for a, b in zip(le, lc, strict=True):
+            torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+        for a, b in zip(ge, gc, strict=True):
+            torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
+    assert compiled.learner.loss_fn is not compiled.learner.minibatch_loss
+    before = [p.detach().clone() for p in compiled.policy.parameters()]
+    compiled.learn(600)
+    after = compiled.policy.parameters()
+    assert any(not torch.equal(b, p) for b, p in zip(before, after, strict=True))
+
+
+@pytest.mark.slow
 def test_ppo_learns_inverted_pendulum_quickly(inverted_pendulum):
     """A short PPO run (12k steps, seconds) lifts the return from ~26 to near the horizon."""
     task = inverted_pendulum

@@ -287,3 +287,24 @@ def test_an_update_makes_the_epochs_it_is_given():
     h = agent.learn(300).history
     assert all(row["update_epochs"] == agent.update_epochs(row["real_steps_iter"]) for row in h)
     assert "update_epochs" not in mbpge.MBPGE("Hopper", tiny_config(), seed=0).learn(1).history[0]
+
+
+# --- fict_multiplier ------------------------------------------------------------------------------
+def test_fict_multiplier_imagines_m_per_slot_and_leaves_the_schedule():
+    def run(m):
+        agent = mbpge.MBPGE("Hopper", tiny_config(fict_multiplier=m), seed=0)
+        agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
+        agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
+        agent.task.termination_fn = agent.model.terminated
+        return agent.learn(10**9, callback=lambda a, _: a.iteration < 3).history
+
+    one, three = run(1), run(3)
+    for a, b in zip(one, three, strict=True):
+        assert b["n_fict_used"] == 3 * b["n_fict_k"] and a["n_fict_used"] == a["n_fict_k"]
+        assert b["fict_steps_iter"] == 200 * b["n_fict_used"]  # whole imagined trajectories
+    # iteration 1's real batch and schedule input are Algorithm 2's
+    assert (three[0]["n_real_k"], three[0]["n_fict_k"]) == (one[0]["n_real_k"], 1)
+    assert three[0]["return_real_mean"] == one[0]["return_real_mean"]
+    with pytest.raises(ValueError, match="fict_multiplier"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(fict_multiplier=0))
+    assert MBPGEConfig().fict_multiplier == 1

@@ -75,6 +75,10 @@ class MBPGEConfig:
     ppo.t_min))`` passes (at most ``ppo.n_epochs``), so its gradient steps per real step stay
     near PPO's (one PPO batch is t_min real steps) however few real trajectories an iteration
     collects; False: ``ppo.n_epochs`` every iteration (Algorithm 2)."""
+    fict_multiplier: int = 1
+    """Beyond the paper: U_PPO holds ``m * ñ`` fictitious trajectories (this many per slot of
+    eq. 16's ñ) instead of ñ; eq. 16-17 are unchanged, so the real trajectories ``n`` are those
+    of Algorithm 2's schedule. 1: Algorithm 2."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused (MBPGE's batch is N_r trajectories) but by ``epochs_by_real``."""
@@ -106,6 +110,7 @@ MBPGE_RULES = {
     "imagine_start": (one_of("initial", "visited"), "'initial' or 'visited'"),
     "ratio_scale": (one_of("none", "real_std"), "'none' or 'real_std'"),
     "epochs_by_real": (boolean, "true or false"),
+    "fict_multiplier": (positive_int, "an integer >= 1"),
     "value_targets": (one_of("all", "real"), "'all' or 'real'"),
 }
 
@@ -243,8 +248,9 @@ class MBPGE(ModelBasedAlgorithm):
         # line 8: train the anchored ensemble on D (warm start)
         model_stats = self.model.fit(self.dataset)
         t2 = time.perf_counter()
-        # line 9: imagine ñ_k trajectories with the current policy into U
-        fict, info, r_real = self.imagine_fictitious(real, n_fict_k)
+        # line 9: imagine ñ_k trajectories with the current policy into U (m ñ_k with the
+        # fict_multiplier switch)
+        fict, info, r_real = self.imagine_fictitious(real, n_fict_k * cfg.fict_multiplier)
         t3 = time.perf_counter()
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
         r_fict = mean_return(fict)

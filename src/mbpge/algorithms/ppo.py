@@ -47,6 +47,12 @@ class PPOConfig(PolicyConfig):
     """Normalise advantages over the whole batch to zero mean and unit std."""
     target_kl: float | None = None
     """Stop the epochs early when the approximate KL exceeds this (None: never)."""
+    compile_loss: bool = False
+    """Speed only, beyond the paper: run each minibatch's loss (forward and backward) through
+    ``torch.compile`` (inductor, which needs a C++ compiler). The same arithmetic in fused
+    kernels: about 40% less time per minibatch loss on CPU after a one-off compile of seconds
+    per process (``benchmarks/speed_bounds.py``), but other rounding, so a run is not bit for
+    bit the eager run of the same seed. False: eager PyTorch."""
 
 
 PAPER_PPO: dict[str, Any] = {
@@ -68,6 +74,7 @@ PPO_RULES = {
     "max_grad_norm": (non_negative, "a number >= 0 (0 disables)"),
     "normalize_advantages": (boolean, "true or false"),
     "target_kl": (lambda x: x is None or positive(x), "a number > 0, or null (never stop)"),
+    "compile_loss": (boolean, "true or false"),
 }
 
 
@@ -86,6 +93,12 @@ class PPOLearner:
         self.params = params
         # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
         self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
+        # dynamic shapes: the last minibatch of an epoch is smaller, and one compile serves all
+        self.loss_fn = (
+            torch.compile(self.minibatch_loss, dynamic=True)
+            if config.compile_loss
+            else self.minibatch_loss
+        )
 
     def update(
         self,
@@ -166,7 +179,7 @@ class PPOLearner:
         """One gradient step of eq. 5 plus the value loss on one minibatch (weighted by ``w``
         where given); appends its statistics to ``stats`` and returns its KL estimate."""
         cfg = self.config
-        loss, pg_loss, vf_loss, ratio, log_ratio = self.minibatch_loss(o, a_t, lp_old, a, r, w)
+        loss, pg_loss, vf_loss, ratio, log_ratio = self.loss_fn(o, a_t, lp_old, a, r, w)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.max_grad_norm:
