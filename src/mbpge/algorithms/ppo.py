@@ -50,9 +50,10 @@ class PPOConfig(PolicyConfig):
     compile_loss: bool = False
     """Speed only, beyond the paper: run each minibatch's loss (forward and backward) through
     ``torch.compile`` (inductor, which needs a C++ compiler). The same arithmetic in fused
-    kernels: about 40% less time per minibatch loss on CPU after a one-off compile of seconds
-    per process (``benchmarks/speed_bounds.py``), but other rounding, so a run is not bit for
-    bit the eager run of the same seed. False: eager PyTorch."""
+    kernels, with other rounding, so a run is not bit for bit the eager run of its seed. On an
+    AMD EPYC with inductor's cache warm, loss + backward take 40% less time and whole 100k
+    Hopper PPO runs 8-16% less. A cold compile costs more than a 100k run saves
+    (``results/speed_bounds_amd.md``, ``results/ppo_vs_sb3_amd.md``). False: eager PyTorch."""
 
 
 PAPER_PPO: dict[str, Any] = {
