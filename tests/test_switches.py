@@ -291,8 +291,9 @@ def test_an_update_makes_the_epochs_it_is_given():
 
 # --- fict_multiplier ------------------------------------------------------------------------------
 def test_fict_multiplier_imagines_m_per_slot_and_leaves_the_schedule():
-    def run(m):
-        agent = mbpge.MBPGE("Hopper", tiny_config(fict_multiplier=m), seed=0)
+    def run(m, cap=None):
+        cfg = tiny_config(fict_multiplier=m, fict_per_real_max=cap)
+        agent = mbpge.MBPGE("Hopper", cfg, seed=0)
         agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
         agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
         agent.task.termination_fn = agent.model.terminated
@@ -305,6 +306,30 @@ def test_fict_multiplier_imagines_m_per_slot_and_leaves_the_schedule():
     # iteration 1's real batch and schedule input are Algorithm 2's
     assert (three[0]["n_real_k"], three[0]["n_fict_k"]) == (one[0]["n_real_k"], 1)
     assert three[0]["return_real_mean"] == one[0]["return_real_mean"]
+    from mbpge.algorithms.mbpge import n_imagined
+
+    for row in run(3, cap=0.5):  # the cap, floor(0.5 n), binds where 3 ñ exceeds it
+        assert row["n_fict_used"] == n_imagined(row["n_real_k"], row["n_fict_k"], 3, 0.5)
+        assert row["n_fict_used"] <= max(row["n_fict_k"], row["n_real_k"] // 2)
     with pytest.raises(ValueError, match="fict_multiplier"):
         mbpge.MBPGE("Hopper", MBPGEConfig(fict_multiplier=0))
     assert MBPGEConfig().fict_multiplier == 1
+
+
+@pytest.mark.parametrize(
+    ("n_real", "n_fict", "m", "cap", "expected"),
+    [
+        (8, 7, 4, 14.0, 28),  # HalfCheetah-like: the cap (112) does not bind
+        (1, 14, 4, 14.0, 14),  # Hopper-like: capped at 14 per real one, Algorithm 2's extreme
+        (2, 13, 4, 5.0, 13),  # the cap (10) is below eq. 16's ñ: ñ stays
+        (3, 2, 4, 2.5, 7),  # floor(2.5 * 3) = 7 of 8
+        (1, 14, 4, None, 56),  # no cap
+        (5, 3, 1, None, 3),  # Algorithm 2
+    ],
+)
+def test_fictitious_count_with_multiplier_and_cap(n_real, n_fict, m, cap, expected):
+    from mbpge.algorithms.mbpge import n_imagined
+
+    assert n_imagined(n_real, n_fict, m, cap) == expected
+    with pytest.raises(ValueError, match="fict_per_real_max"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(fict_per_real_max=0))

@@ -79,6 +79,11 @@ class MBPGEConfig:
     """Beyond the paper: U_PPO holds ``m * ñ`` fictitious trajectories (this many per slot of
     eq. 16's ñ) instead of ñ; eq. 16-17 are unchanged, so the real trajectories ``n`` are those
     of Algorithm 2's schedule. 1: Algorithm 2."""
+    fict_per_real_max: float | None = None
+    """Beyond the paper: ``fict_multiplier`` adds trajectories only up to this many fictitious
+    per real one in U_PPO, and never goes below eq. 16's ñ (see :func:`n_imagined`). (N_r -
+    n_min) / n_min, 14 with Table 1's values, is the largest share Algorithm 2 reaches by
+    itself. None: no cap."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused (MBPGE's batch is N_r trajectories) but by ``epochs_by_real``."""
@@ -111,6 +116,7 @@ MBPGE_RULES = {
     "ratio_scale": (one_of("none", "real_std"), "'none' or 'real_std'"),
     "epochs_by_real": (boolean, "true or false"),
     "fict_multiplier": (positive_int, "an integer >= 1"),
+    "fict_per_real_max": (optional(positive), "a number > 0, or null (no cap)"),
     "value_targets": (one_of("all", "real"), "'all' or 'real'"),
 }
 
@@ -159,6 +165,15 @@ def schedule(
     n_fict = max(round_half_up(return_ratio(r_real, r_fict, scale) * alpha * n_r), 1)  # eq. 16
     n_real = max(n_r - n_fict, n_min)  # eq. 17
     return n_real, n_fict
+
+
+def n_imagined(n_real: int, n_fict: int, multiplier: int, per_real_max: float | None) -> int:
+    """Fictitious trajectories in U_PPO: ``multiplier * ñ``, capped at ``floor(per_real_max *
+    n)`` when a cap is given, but never fewer than eq. 16's ñ (Algorithm 2: ñ)."""
+    m_n = multiplier * n_fict
+    if per_real_max is None:
+        return m_n
+    return max(n_fict, min(m_n, math.floor(per_real_max * n_real)))
 
 
 def mean_return(
@@ -249,8 +264,9 @@ class MBPGE(ModelBasedAlgorithm):
         model_stats = self.model.fit(self.dataset)
         t2 = time.perf_counter()
         # line 9: imagine ñ_k trajectories with the current policy into U (m ñ_k with the
-        # fict_multiplier switch)
-        fict, info, r_real = self.imagine_fictitious(real, n_fict_k * cfg.fict_multiplier)
+        # fict_multiplier switch, up to its cap)
+        n_imagine = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
+        fict, info, r_real = self.imagine_fictitious(real, n_imagine)
         t3 = time.perf_counter()
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
         r_fict = mean_return(fict)
