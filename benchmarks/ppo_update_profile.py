@@ -25,7 +25,6 @@ from torch.profiler import profile
 
 import mbpge
 from mbpge.collect import collect_real
-from mbpge.data import TrajectoryBatch
 from mbpge.experiments.provenance import measured_on, write_report
 
 warnings.filterwarnings("ignore")
@@ -50,10 +49,7 @@ def main() -> None:
     agent = mbpge.PPO("Hopper", seed=0).learn(args.ppo_steps)
     trajs = collect_real(agent.env, agent.policy, agent.np_rng, min_steps=agent.config.t_min)
     learner, cfg = agent.learner, agent.config
-    batch = TrajectoryBatch.of(trajs, learner.device)
-    adv, ret = batch.advantages(learner.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
-    m = batch.mask
-    flat = (batch.obs[:, :-1][m], batch.actions[m], batch.log_probs[m], adv[m], ret[m])
+    flat = learner.flatten(trajs)[:5]  # no value weights
     start = copy.deepcopy(
         (learner.policy.state_dict(), learner.value.state_dict(), learner.optimizer.state_dict())
     )

@@ -33,7 +33,6 @@ import torch
 
 import mbpge
 from mbpge.collect import collect_real
-from mbpge.data import TrajectoryBatch
 from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.hardware import cpu_name
 from mbpge.models import AnchoredEnsemble
@@ -102,11 +101,7 @@ def ppo_part(reps: int, ppo_steps: int) -> dict[str, float]:
     def collect():
         return collect_real(agent.env, agent.policy, agent.np_rng, min_steps=cfg.t_min)
 
-    trajs = collect()
-    batch = TrajectoryBatch.of(trajs, learner.device)
-    adv, ret = batch.advantages(learner.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
-    m = batch.mask
-    flat = (batch.obs[:, :-1][m], batch.actions[m], batch.log_probs[m], adv[m], ret[m])
+    flat = learner.flatten(collect())[:5]  # no value weights
     n = flat[0].shape[0]
     minibatches = cfg.n_epochs * -(-n // cfg.minibatch_size)
     mb = [x[: cfg.minibatch_size] for x in flat]

@@ -237,7 +237,9 @@ def test_compiled_loss_matches_eager_loss():
             torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
         for a, b in zip(ge, gc, strict=True):
             torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
-    assert compiled.learner.loss_fn is not compiled.learner.minibatch_loss
+    # (bound methods compare equal when they are the same function of the same object)
+    assert eager.learner.loss_fn == eager.learner.minibatch_loss
+    assert compiled.learner.loss_fn != compiled.learner.minibatch_loss
     before = [p.detach().clone() for p in compiled.policy.parameters()]
     compiled.learn(600)
     after = compiled.policy.parameters()

@@ -77,8 +77,8 @@ class MBPGEConfig:
     collects; False: ``ppo.n_epochs`` every iteration (Algorithm 2)."""
     fict_multiplier: int = 1
     """Beyond the paper: U_PPO holds ``m * ñ`` fictitious trajectories (this many per slot of
-    eq. 16's ñ) instead of ñ; eq. 16-17 are unchanged, so the real trajectories ``n`` are those
-    of Algorithm 2's schedule. 1: Algorithm 2."""
+    eq. 16's ñ) instead of ñ, up to ``fict_per_real_max``; eq. 16-17 are unchanged, so the real
+    trajectories ``n`` are those of Algorithm 2's schedule. 1: Algorithm 2."""
     fict_per_real_max: float | None = None
     """Beyond the paper: ``fict_multiplier`` adds trajectories only up to this many fictitious
     per real one in U_PPO, and never goes below eq. 16's ñ (see :func:`n_imagined`). (N_r -

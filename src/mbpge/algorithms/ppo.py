@@ -112,6 +112,15 @@ class PPOLearner:
         ``value_real_only``: the value loss counts real steps only (imagined ones still get
         advantages from V and drive the policy loss). ``n_epochs``: this update's passes over
         the batch instead of the config's."""
+        return self.update_flat(*self.flatten(trajectories, value_real_only), n_epochs=n_epochs)
+
+    def flatten(
+        self, trajectories: TrajectoryBatch | list[Trajectory], value_real_only: bool = False
+    ) -> tuple[torch.Tensor, ...]:
+        """:meth:`update_flat`'s inputs from whole trajectories: the valid steps' ``(obs, act,
+        logp_old, adv, ret, value_weight)``, advantages and returns by GAE with the current V
+        (``value_weight``: 1 on real steps, 0 on imagined ones with ``value_real_only``, else
+        None)."""
         batch = TrajectoryBatch.of(trajectories, self.device)
         adv, ret = batch.advantages(
             self.value, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_at_horizon
@@ -122,7 +131,7 @@ class PPOLearner:
         value_weight = None
         if value_real_only:
             value_weight = batch.is_real[:, None].expand_as(m)[m].float()
-        return self.update_flat(obs, act, logp_old, adv, ret, value_weight, n_epochs)
+        return obs, act, logp_old, adv, ret, value_weight
 
     def update_flat(
         self,
