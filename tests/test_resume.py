@@ -1,6 +1,7 @@
 """Exact resume after a real SIGTERM, and checkpoints that are safe to open."""
 
 import csv
+import json
 import os
 import pickle
 import signal
@@ -215,3 +216,40 @@ def test_finished_run_is_skipped_only_when_it_is_the_run_asked_for(tmp_path):
     assert main(tiny(600)) == 2  # more steps than the finished run had: refused
     assert main(tiny(300, "lr=1e-4")) == 2  # other settings: refused
     assert {f: (folder / f).read_text() for f in before} == before
+
+
+@pytest.mark.slow
+def test_resume_with_more_steps_extends_a_finished_run_exactly(tmp_path):
+    """A finished run continued to more steps equals the longer run made in one go."""
+
+    def args(out, steps, *extra):
+        a = train_args("mbpge", out, *extra)
+        a[a.index("--steps") + 1] = str(steps)
+        return a
+
+    half = STEPS["mbpge"] // 2
+    assert main(args(tmp_path / "once", STEPS["mbpge"])) == 0
+    assert main(args(tmp_path / "b", half)) == 0
+    folder_b = tmp_path / "b" / "Hopper" / "mbpge" / "seed3"
+    short = (folder_b / "summary.json").read_text()
+    rows_short = progress_rows(folder_b)
+    assert main(args(tmp_path / "b", STEPS["mbpge"])) == 2  # more steps without --resume: refused
+    assert (folder_b / "summary.json").read_text() == short
+    assert main(args(tmp_path / "b", STEPS["mbpge"], "--resume")) == 0
+    assert (folder_b / f"summary_{half}.json").read_text() == short  # the shorter run's, kept
+    folder_a = tmp_path / "once" / "Hopper" / "mbpge" / "seed3"
+    rows_a, rows_b = progress_rows(folder_a), progress_rows(folder_b)
+    assert len(rows_short) < len(rows_a)
+    assert rows_a == rows_b
+    a = load_checkpoint(folder_a / "checkpoints" / "latest.pt")
+    b = load_checkpoint(folder_b / "checkpoints" / "latest.pt")
+    for part in ("policy", "value"):
+        for k in a[part]:
+            torch.testing.assert_close(a[part][k], b[part][k], rtol=0, atol=0)
+    for k, v in a["extra"]["model"].items():
+        torch.testing.assert_close(v, b["extra"]["model"][k], rtol=0, atol=0)
+    untimed = ("wall_s", "s_per_10k_real_steps", "provenance")
+    summaries = [json.loads((f / "summary.json").read_text()) for f in (folder_a, folder_b)]
+    assert [{k: v for k, v in s.items() if k not in untimed} for s in summaries] == [
+        {k: v for k, v in summaries[0].items() if k not in untimed}
+    ] * 2

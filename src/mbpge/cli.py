@@ -96,7 +96,8 @@ def add_train(sub) -> None:
     t.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in its folder from its newest readable checkpoint",
+        help="continue the run in its folder from its newest readable checkpoint; with more "
+        "--steps than a finished run had, extend it (its summary is kept as summary_<steps>.json)",
     )
     t.add_argument("--checkpoint-every", type=int, default=10, help="iterations per checkpoint")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -3,7 +3,8 @@ record (``config.yaml``, ``summary.json``), its single-writer lock and its check
 
 Its files: ``config.yaml`` (what ran), ``progress.csv`` (one row per iteration),
 ``tensorboard/``, ``checkpoints/latest.pt`` and ``previous.pt``, ``summary.json`` once
-finished, and ``.lock`` (held by the process that writes the folder).
+finished (``summary_<steps>.json``: a shorter run's, kept when it was extended), and ``.lock``
+(held by the process that writes the folder).
 """
 
 from __future__ import annotations
@@ -130,6 +131,15 @@ class RunFolder:
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_text_atomic(self.summary_path, json.dumps(summary, indent=2))
+
+    def set_summary_aside(self, steps: int) -> Path:
+        """Keep the summary of the run to ``steps`` as ``summary_<steps>.json`` before the run is
+        extended (the folder is unfinished again until the longer run writes its own)."""
+        kept = self.path / f"summary_{steps}.json"
+        if kept.exists():
+            raise ConfigError(f"{kept} already exists; move it away to extend {self.path}")
+        self.summary_path.rename(kept)
+        return kept
 
     # --- checkpoints --------------------------------------------------------------------------
     def save_checkpoint(self, state: dict[str, Any]) -> Path:

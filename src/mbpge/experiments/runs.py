@@ -210,8 +210,12 @@ def train_run(
         )
     with folder.lock():
         if folder.finished:
-            check_finished(plan, folder)
-            return folder.path
+            if not (resume and extends(plan, folder)):
+                check_finished(plan, folder)
+                return folder.path
+            # a longer run is the finished one continued: learn() is cumulative and the final
+            # checkpoint precedes the evaluation, which leaves training randomness untouched
+            folder.set_summary_aside(folder.read_record()["steps"])
         agent, walls, resumed_from = open_run(plan, folder, resume)
         prov = provenance(device)
         if resumed_from is not None:
@@ -225,13 +229,21 @@ def train_run(
     return folder.path
 
 
+def extends(plan: RunPlan, folder: RunFolder) -> bool:
+    """The finished run in ``folder`` is this plan's run, asked for more real steps."""
+    stored = folder.read_record()
+    steps = stored.get("steps")
+    return plan.same_run(stored) and isinstance(steps, int) and steps < plan.steps
+
+
 def check_finished(plan: RunPlan, folder: RunFolder) -> None:
     stored = folder.read_record()
     if not plan.same_run(stored) or stored.get("steps") != plan.steps:
         raise ConfigError(
             f"{folder.path} holds a finished run with other settings (steps "
             f"{stored.get('steps')} vs {plan.steps}, or its config.yaml differs); choose another "
-            "--out or --label (nothing was overwritten)"
+            "--out or --label, or pass --resume with the same settings and more --steps to "
+            "extend it (nothing was overwritten)"
         )
 
 
