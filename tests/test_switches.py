@@ -266,6 +266,24 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
     )
 
 
+def test_the_capped_multiplier_variant_is_mbpge_plus_with_two_more_switches():
+    from dataclasses import asdict
+
+    from mbpge.experiments.runs import resolve_config
+
+    # the screen's runs were made as mbpge-plus with these --set values
+    by_hand = {"fict_multiplier": 4, "fict_per_real_max": 14}
+    _, variant = resolve_config("mbpge-plus-fm4-cap14", task="Hopper", device="cpu")
+    _, screened = resolve_config("mbpge-plus", by_hand, task="Hopper", device="cpu")
+    _, plus = resolve_config("mbpge-plus", task="Hopper", device="cpu")
+    assert asdict(variant) == asdict(screened)
+    assert (variant.fict_multiplier, variant.fict_per_real_max) == (4, 14)
+    assert (plus.fict_multiplier, plus.fict_per_real_max) == (1, None)
+    assert {k: v for k, v in asdict(variant).items() if k not in by_hand} == {
+        k: v for k, v in asdict(plus).items() if k not in by_hand
+    }
+
+
 # --- epochs_by_real ------------------------------------------------------------------------------
 @pytest.mark.parametrize(("real_steps", "epochs"), [(200, 1), (1024, 5), (1100, 5), (3000, 10)])
 def test_epochs_scale_with_the_real_steps_of_the_update(real_steps, epochs):

@@ -102,6 +102,18 @@ MBPGE on all four tasks, and on HalfCheetah sampled imagination diverges after ~
 (``results/diagnosis``); HalfCheetah's returns cross zero while it learns, where eq. 16's ratio
 falls to 0 and the fictitious share swings between 1 and 14 (``results/screen_switches``)."""
 
+PLUS_FM_SETTINGS: dict[str, Any] = {
+    **PLUS_SETTINGS,
+    "fict_multiplier": 4,  # 4 imagined trajectories per slot of eq. 16's ñ ...
+    "fict_per_real_max": 14,  # ... but never more than (N_r - n_min) / n_min per real one
+}
+"""``--algo mbpge-plus-fm4-cap14`` (beyond the paper, issue 23): ``mbpge-plus`` with more imagined
+trajectories where eq. 16 gives few. With mbpge-plus, HalfCheetah's ratio keeps ñ at ~1-2 per
+real trajectory and MB-MPO, which uses the model ~50x more, wins there; 4 per slot without a cap
+lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, and the cap at
+Algorithm 2's own largest share stops that (``results/screen_switches``,
+``results/mbpge_plus_fm4_cap14``)."""
+
 PAPER_ALPHA = {"Walker2d": 0.8}
 """Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""
 

@@ -24,7 +24,7 @@ import torch
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.algorithms.mbpge import PLUS_SETTINGS
+from mbpge.algorithms.mbpge import PLUS_FM_SETTINGS, PLUS_SETTINGS
 from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
 from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
@@ -41,6 +41,7 @@ ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "mbpge": ("mbpge", {}),
     "mbpge-det": ("mbpge", {"deterministic_model": True}),
     "mbpge-plus": ("mbpge", PLUS_SETTINGS),  # beyond the paper: its switches, in one place
+    "mbpge-plus-fm4-cap14": ("mbpge", PLUS_FM_SETTINGS),  # beyond the paper: plus, 4x imagined
     "mbmpo": ("mbmpo", {}),
 }
 
