@@ -249,7 +249,8 @@ def test_resume_with_more_steps_extends_a_finished_run_exactly(tmp_path):
     for k, v in a["extra"]["model"].items():
         torch.testing.assert_close(v, b["extra"]["model"][k], rtol=0, atol=0)
     untimed = ("wall_s", "s_per_10k_real_steps", "provenance")
-    summaries = [json.loads((f / "summary.json").read_text()) for f in (folder_a, folder_b)]
-    assert [{k: v for k, v in s.items() if k not in untimed} for s in summaries] == [
-        {k: v for k, v in summaries[0].items() if k not in untimed}
-    ] * 2
+    summary_a, summary_b = (
+        {k: v for k, v in json.loads((f / "summary.json").read_text()).items() if k not in untimed}
+        for f in (folder_a, folder_b)
+    )
+    assert summary_a == summary_b
