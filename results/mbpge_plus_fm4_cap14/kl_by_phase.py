@@ -1,0 +1,57 @@
+"""KL per PPO update by phase of a Hopper run, and what the return does after the largest ones.
+
+Reads committed ``progress.csv`` files (``approx_kl``: the KL of one iteration's update on its
+own batch, ``return_real_mean``: that iteration's real episodes) and prints a markdown table:
+per run and 100k span, the iterations, the median KL, how many updates have KL > 0.5, and the
+mean change of the real return from the 3 iterations before such an update to the 3 after it.
+
+    python results/mbpge_plus_fm4_cap14/kl_by_phase.py > results/mbpge_plus_fm4_cap14/kl_by_phase.md
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = [
+    *sorted((ROOT / "hopper400k/runs/Hopper").glob("*/seed*")),
+    *sorted((ROOT / "mbpge_plus_fm4_cap14/hopper400k_partial/Hopper").glob("*/seed*")),
+]
+SPANS = [(0, 100_000), (100_000, 200_000), (200_000, 300_000), (300_000, 400_001)]
+BIG = 0.5
+
+
+def columns(folder: Path) -> dict[str, np.ndarray]:
+    with open(folder / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    keys = ("real_steps", "approx_kl", "return_real_mean")
+    return {k: np.array([float(r[k]) for r in rows]) for k in keys}
+
+
+def span_cell(c: dict[str, np.ndarray], lo: int, hi: int) -> str:
+    inside = (c["real_steps"] >= lo) & (c["real_steps"] < hi)
+    if not inside.any():
+        return "not reached"
+    ret = c["return_real_mean"]
+    big = [i for i in np.flatnonzero(inside & (c["approx_kl"] > BIG)) if 3 <= i < len(ret) - 3]
+    change = [ret[i + 1 : i + 4].mean() - ret[i - 3 : i].mean() for i in big]
+    after = f"{np.mean(change):+.0f}" if change else "n/a"
+    median = np.median(c["approx_kl"][inside])
+    return f"{inside.sum()} / {median:.3f} / {len(big)} / {after}"
+
+
+def main() -> None:
+    print(f"KL > {BIG}: updates per span. Cell: iterations / median KL / updates with KL > {BIG} /")
+    print("mean real-return change from the 3 iterations before to the 3 after them.\n")
+    spans = [f"{lo // 1000}-{min(hi, 400_000) // 1000}k" for lo, hi in SPANS]
+    print("| run | " + " | ".join(spans) + " |")
+    print("|---" * (len(SPANS) + 1) + "|")
+    for folder in RUNS:
+        c = columns(folder)
+        name = f"{folder.parent.name} {folder.name} (to {c['real_steps'][-1] / 1000:.0f}k)"
+        print(f"| {name} | " + " | ".join(span_cell(c, lo, hi) for lo, hi in SPANS) + " |")
+
+
+if __name__ == "__main__":
+    main()
