@@ -211,12 +211,13 @@ def train_run(
         )
     with folder.lock():
         if folder.finished:
-            if not (resume and extends(plan, folder)):
-                check_finished(plan, folder)
+            stored = folder.read_record()
+            if not (resume and extends(plan, stored)):
+                check_finished(plan, folder.path, stored)
                 return folder.path
             # a longer run is the finished one continued: learn() is cumulative and the final
             # checkpoint precedes the evaluation, which leaves training randomness untouched
-            folder.set_summary_aside(folder.read_record()["steps"])
+            folder.set_summary_aside(stored["steps"])
         agent, walls, resumed_from = open_run(plan, folder, resume)
         prov = provenance(device)
         if resumed_from is not None:
@@ -230,18 +231,16 @@ def train_run(
     return folder.path
 
 
-def extends(plan: RunPlan, folder: RunFolder) -> bool:
-    """The finished run in ``folder`` is this plan's run, asked for more real steps."""
-    stored = folder.read_record()
+def extends(plan: RunPlan, stored: dict[str, Any]) -> bool:
+    """The finished run recorded in ``stored`` is this plan's run, asked for more real steps."""
     steps = stored.get("steps")
     return plan.same_run(stored) and isinstance(steps, int) and steps < plan.steps
 
 
-def check_finished(plan: RunPlan, folder: RunFolder) -> None:
-    stored = folder.read_record()
+def check_finished(plan: RunPlan, path: Path, stored: dict[str, Any]) -> None:
     if not plan.same_run(stored) or stored.get("steps") != plan.steps:
         raise ConfigError(
-            f"{folder.path} holds a finished run with other settings (steps "
+            f"{path} holds a finished run with other settings (steps "
             f"{stored.get('steps')} vs {plan.steps}, or its config.yaml differs); choose another "
             "--out or --label, or pass --resume with the same settings and more --steps to "
             "extend it (nothing was overwritten)"
