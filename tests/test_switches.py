@@ -351,3 +351,46 @@ def test_fictitious_count_with_multiplier_and_cap(n_real, n_fict, m, cap, expect
     assert n_imagined(n_real, n_fict, m, cap) == expected
     with pytest.raises(ValueError, match="fict_per_real_max"):
         mbpge.MBPGE("Hopper", MBPGEConfig(fict_per_real_max=0))
+
+
+# --- ppo.policy_std_min ------------------------------------------------------------------------
+def test_std_floor_is_a_projection_of_the_gradient_step_onto_log_std_min():
+    """One step on a batch whose advantages narrow action dim 0 and widen dim 1: with the floor,
+    log_std is the step's own ``max(log_std, log(policy_std_min))``, per dimension, and every
+    other parameter is the unfloored step's, bit for bit."""
+
+    def one_step(floor):
+        g = torch.Generator().manual_seed(0)
+        policy, value = GaussianPolicy(3, 2, generator=g), ValueNet(3, generator=g)
+        cfg = mbpge.PPOConfig(n_epochs=1, minibatch_size=1000, policy_std_min=floor)
+        ln = PPOLearner(policy, value, cfg, torch.Generator().manual_seed(1), torch.device("cpu"))
+        obs = torch.randn(8, 3, generator=torch.Generator().manual_seed(2))
+        with torch.no_grad():  # std is 1: z is the action's distance from the mean in stds
+            near_far = torch.tensor([[0.1, 3.0]] * 4 + [[3.0, 0.1]] * 4)
+            act = policy(obs)[0] + near_far
+            logp = policy.log_prob(obs, act)
+        adv = torch.tensor([1.0] * 4 + [-1.0] * 4)  # rewarded: near in dim 0, far in dim 1
+        ln.update_flat(obs, act, logp, adv, torch.zeros(8))
+        return ln
+
+    free = one_step(None)
+    log_std = free.policy.log_std.detach()
+    assert log_std[0] < 0 < log_std[1]  # the step narrows dim 0 and widens dim 1
+    floor = math.exp(float(log_std[0]) / 2)  # between the two: it binds on dim 0 only
+    floored = one_step(floor)
+    expected = torch.maximum(log_std, torch.tensor(math.log(floor)))
+    torch.testing.assert_close(floored.policy.log_std.detach(), expected, rtol=0, atol=0)
+    assert floored.policy.log_std[0] > log_std[0]
+    for (name, p), q in zip(
+        free.policy.named_parameters(), floored.policy.parameters(), strict=True
+    ):
+        if name != "log_std":
+            torch.testing.assert_close(p, q, rtol=0, atol=0)
+    for p, q in zip(free.value.parameters(), floored.value.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_std_floor_is_off_by_default_and_checked():
+    assert mbpge.PPOConfig().policy_std_min is None
+    with pytest.raises(ValueError, match="policy_std_min"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(policy_std_min=0.0))

@@ -6,6 +6,7 @@ imagined); MBPGE calls it with its enriched batch U_PPO.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +48,11 @@ class PPOConfig(PolicyConfig):
     """Normalise advantages over the whole batch to zero mean and unit std."""
     target_kl: float | None = None
     """Stop the epochs early when the approximate KL exceeds this (None: never)."""
+    policy_std_min: float | None = None
+    """Beyond the paper: after every gradient step the policy's std is projected up to at least
+    this, per action dimension (``log_std`` clamped at ``log(policy_std_min)``; it can rise
+    again). MBPGE makes ~10x more updates per real step than PPO, and on Hopper its std is 0.27
+    at 100k against PPO's 0.82 (``results/diagnosis``). None: no floor (the paper)."""
     compile_loss: bool = False
     """Speed only, beyond the paper: run each minibatch's loss (forward and backward) through
     ``torch.compile`` (inductor, which needs a C++ compiler). The same arithmetic in fused
@@ -75,6 +81,7 @@ PPO_RULES = {
     "max_grad_norm": (non_negative, "a number >= 0 (0 disables)"),
     "normalize_advantages": (boolean, "true or false"),
     "target_kl": (lambda x: x is None or positive(x), "a number > 0, or null (never stop)"),
+    "policy_std_min": (lambda x: x is None or positive(x), "a number > 0, or null (no floor)"),
     "compile_loss": (boolean, "true or false"),
 }
 
@@ -195,6 +202,9 @@ class PPOLearner:
         if cfg.max_grad_norm:
             torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
         self.optimizer.step()
+        if cfg.policy_std_min is not None:
+            with torch.no_grad():  # projected gradient step: the floor binds only where crossed
+                self.policy.log_std.clamp_(min=math.log(cfg.policy_std_min))
         with torch.no_grad():  # kept as tensors: no per-minibatch sync with .item()
             kl = ((ratio - 1) - log_ratio).mean()  # Schulman's k3 estimator
             stats["pg"].append(pg_loss.detach())
