@@ -62,6 +62,20 @@ def test_sample_efficiency_table_gives_the_hand_computed_ratio():
     assert "not reached by 100,000" in trpo and "| 0% |" in trpo
 
 
+def test_a_sample_efficiency_cell_does_not_depend_on_the_other_runs_in_the_table():
+    def mbpge_row(table):
+        return next(line for line in table.splitlines() if "| Hopper | mbpge |" in line)
+
+    hopper = [linear_run("ppo", s, (1.0 + 0.1 * s) * 1e-3) for s in range(3)]
+    hopper += [linear_run("mbpge", s, (1.8 + 0.2 * s) * 1e-3) for s in range(3)]
+    others = [linear_run("ppo", s, 1e-3 * (1 + s), task="Ant") for s in range(3)]
+    others += [linear_run("trpo", s, 1e-3 * (2 - 0.3 * s), task="Ant") for s in range(3)]
+    alone = sample_efficiency_table(hopper, at=100_000, window=1, n_boot=200)
+    beside = sample_efficiency_table(others + hopper, at=100_000, window=1, n_boot=200)
+    assert "| Ant | trpo |" in beside  # a cell that resamples before Hopper's
+    assert mbpge_row(alone) == mbpge_row(beside)
+
+
 def test_upscale_table_reads_total_over_real_and_the_papers_factor():
     runs = [linear_run("mbpge", s, 1e-3, upscale=u) for s, u in enumerate((3.0, 5.0))]
     runs.append(linear_run("ppo", 0, 1e-3))

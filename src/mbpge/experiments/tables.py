@@ -105,8 +105,9 @@ def sample_efficiency_table(
     """Markdown: per task and method, the real steps ``baseline`` needs to reach its own return
     at ``at`` divided by the real steps the method needs to reach it, with a 95% percentile
     bootstrap interval (seeds of both methods resampled; a resample where the method never
-    reaches the target counts as ratio 0, and the share of resamples that reach it is given)."""
-    rng = np.random.default_rng(seed)
+    reaches the target counts as ratio 0, and the share of resamples that reach it is given).
+    Each cell resamples with its own generator of ``seed``, so its interval does not depend on
+    which other runs the table holds."""
     groups = group(runs)
     grid = np.linspace(0.0, at, 401)
     header = ["task", "algo", f"seeds (algo/{baseline})", f"{baseline} return @ {at / 1000:g}k"]
@@ -120,6 +121,7 @@ def sample_efficiency_table(
         b = np.stack([on_grid(r, grid, window) for r in base])
         o = np.stack([on_grid(r, grid, window) for r in rs])
         target, n_base, n_other, ratio = efficiency_ratio(grid, b, o)
+        rng = np.random.default_rng(seed)
         boots = bootstrap(lambda bb, oo: efficiency_ratio(grid, bb, oo)[3], [b, o], n_boot, rng)
         lo, hi = np.percentile(boots, [2.5, 97.5])
         other = f"{n_other:,.0f}" if np.isfinite(n_other) else f"not reached by {at:,.0f}"
