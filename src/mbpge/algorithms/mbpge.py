@@ -81,9 +81,9 @@ class MBPGEConfig:
     trajectories ``n`` are those of Algorithm 2's schedule. 1: Algorithm 2."""
     fict_per_real_max: float | None = None
     """Beyond the paper: ``fict_multiplier`` adds trajectories only up to this many fictitious
-    per real one in U_PPO, and never goes below eq. 16's ñ (see :func:`n_imagined`). (N_r -
-    n_min) / n_min, 14 with Table 1's values, is the largest share Algorithm 2 reaches by
-    itself. None: no cap."""
+    per real one in U_PPO, and never goes below eq. 16's ñ (see :func:`n_imagined`). With Table
+    1's values Algorithm 2 itself reaches 14 per real one (ñ = 14, n = 1) and, where eq. 16's
+    ratio rounds to 1, 15 (ñ = N_r, n = n_min = 1); both are common on Hopper. None: no cap."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused (MBPGE's batch is N_r trajectories) but by ``epochs_by_real``."""
@@ -105,14 +105,14 @@ falls to 0 and the fictitious share swings between 1 and 14 (``results/screen_sw
 PLUS_FM_SETTINGS: dict[str, Any] = {
     **PLUS_SETTINGS,
     "fict_multiplier": 4,  # 4 imagined trajectories per slot of eq. 16's ñ ...
-    "fict_per_real_max": 14,  # ... but never more than (N_r - n_min) / n_min per real one
+    "fict_per_real_max": 14,  # ... but never more than 14 per real one (nor fewer than ñ)
 }
 """``--algo mbpge-plus-fm4-cap14`` (beyond the paper, issue 23): ``mbpge-plus`` with more imagined
 trajectories where eq. 16 gives few. With mbpge-plus, HalfCheetah's ratio keeps ñ at ~1-2 per
 real trajectory and MB-MPO, which uses the model ~50x more, wins there; 4 per slot without a cap
-lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, and the cap at
-Algorithm 2's own largest share stops that (``results/screen_switches``,
-``results/mbpge_plus_fm4_cap14``)."""
+lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, and a cap at
+the share Algorithm 2 reaches by itself (14-15 imagined per real trajectory) stops that
+(``results/screen_switches``, ``results/mbpge_plus_fm4_cap14``)."""
 
 PAPER_ALPHA = {"Walker2d": 0.8}
 """Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""

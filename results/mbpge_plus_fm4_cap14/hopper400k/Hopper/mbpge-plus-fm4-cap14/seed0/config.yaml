@@ -3,7 +3,7 @@ label: mbpge-plus-fm4-cap14
 task: Hopper
 profile: default
 obs_dim: 12
-seed: 2
+seed: 0
 device: cpu
 horizon: 200
 config:
@@ -85,7 +85,7 @@ provenance:
   device: cpu
   threads: 1
   resumed_from:
-    commit: 89f89c0b10000c7faaec05cd125fc88ebb182727
+    commit: 378612c7c858629dd9a7f9c37cb6d6a0d04b535f
     dirty: false
     versions:
       mbpge: 0.1.0
@@ -96,3 +96,27 @@ provenance:
     hardware: AMD EPYC (AVX2; torch 2.13.0+cpu)
     device: cpu
     threads: 1
+    resumed_from:
+      commit: 378612c7c858629dd9a7f9c37cb6d6a0d04b535f
+      dirty: false
+      versions:
+        mbpge: 0.1.0
+        torch: 2.13.0+cpu
+        gymnasium: 1.4.0
+        mujoco: 4.1.0
+        numpy: 2.4.6
+      hardware: AMD EPYC (AVX2; torch 2.13.0+cpu)
+      device: cpu
+      threads: 1
+      resumed_from:
+        commit: 7e60de93be4e0a2f71395f63ea060e8db944932e
+        dirty: false
+        versions:
+          mbpge: 0.1.0
+          torch: 2.13.0+cpu
+          gymnasium: 1.4.0
+          mujoco: 4.1.0
+          numpy: 2.4.6
+        hardware: AMD EPYC (AVX2; torch 2.13.0+cpu)
+        device: cpu
+        threads: 1

@@ -85,7 +85,7 @@ provenance:
   device: cpu
   threads: 1
   resumed_from:
-    commit: 89f89c0b10000c7faaec05cd125fc88ebb182727
+    commit: 378612c7c858629dd9a7f9c37cb6d6a0d04b535f
     dirty: false
     versions:
       mbpge: 0.1.0
@@ -96,3 +96,27 @@ provenance:
     hardware: AMD EPYC (AVX2; torch 2.13.0+cpu)
     device: cpu
     threads: 1
+    resumed_from:
+      commit: 378612c7c858629dd9a7f9c37cb6d6a0d04b535f
+      dirty: false
+      versions:
+        mbpge: 0.1.0
+        torch: 2.13.0+cpu
+        gymnasium: 1.4.0
+        mujoco: 4.1.0
+        numpy: 2.4.6
+      hardware: AMD EPYC (AVX2; torch 2.13.0+cpu)
+      device: cpu
+      threads: 1
+      resumed_from:
+        commit: 89f89c0b10000c7faaec05cd125fc88ebb182727
+        dirty: false
+        versions:
+          mbpge: 0.1.0
+          torch: 2.13.0+cpu
+          gymnasium: 1.4.0
+          mujoco: 4.1.0
+          numpy: 2.4.6
+        hardware: AMD EPYC (AVX2; torch 2.13.0+cpu)
+        device: cpu
+        threads: 1
