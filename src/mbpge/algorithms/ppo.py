@@ -20,7 +20,14 @@ from mbpge.algorithms.base import (
     register_algorithm,
 )
 from mbpge.algorithms.functional import normalized
-from mbpge.config import boolean, check_config, non_negative, positive, positive_int
+from mbpge.config import (
+    boolean,
+    check_config,
+    non_negative,
+    optional,
+    positive,
+    positive_int,
+)
 from mbpge.data import Trajectory, TrajectoryBatch
 
 
@@ -80,8 +87,8 @@ PPO_RULES = {
     "entropy_coef": (non_negative, "a number >= 0"),
     "max_grad_norm": (non_negative, "a number >= 0 (0 disables)"),
     "normalize_advantages": (boolean, "true or false"),
-    "target_kl": (lambda x: x is None or positive(x), "a number > 0, or null (never stop)"),
-    "policy_std_min": (lambda x: x is None or positive(x), "a number > 0, or null (no floor)"),
+    "target_kl": (optional(positive), "a number > 0, or null (never stop)"),
+    "policy_std_min": (optional(positive), "a number > 0, or null (no floor)"),
     "compile_loss": (boolean, "true or false"),
 }
 
