@@ -66,11 +66,25 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     from mbpge.tasks.base import PROFILES
 
     p.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
-    p.add_argument("--task", default="Hopper", help="a paper task or a Gymnasium id")
+    p.add_argument(
+        "--task",
+        default="Hopper",
+        help="a paper task, a Gymnasium id, or module:id (imports module, which registers id)",
+    )
+    add_horizon(p)
     p.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--config", help="YAML file of config overrides (a mapping)")
     add_set(p, "config overrides on top of --config, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper")
+
+
+def add_horizon(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--horizon",
+        type=int,
+        help="episode length in steps (default: 200 for the paper's tasks, a Gymnasium id's own "
+        "max_episode_steps, e.g. Hopper-v5 1000, Reacher-v5 50)",
+    )
 
 
 def add_set(p: argparse.ArgumentParser, help: str) -> None:
@@ -100,6 +114,17 @@ def add_train(sub) -> None:
         "--steps than a finished run had, extend it (its summary is kept as summary_<steps>.json)",
     )
     t.add_argument("--checkpoint-every", type=int, default=10, help="iterations per checkpoint")
+    t.add_argument(
+        "--eval-every",
+        type=int,
+        metavar="STEPS",
+        help="evaluate every STEPS real steps into evaluations.csv: --eval-episodes episodes of "
+        "the mean action on a separate env whose steps are not counted (default: no periodic "
+        "evaluation)",
+    )
+    t.add_argument(
+        "--eval-episodes", type=int, default=10, help="episodes of each evaluation (and the final)"
+    )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument(
         "--threads",
@@ -248,6 +273,9 @@ def cmd_train(args: argparse.Namespace) -> None:
         checkpoint_every=args.checkpoint_every,
         label=args.label,
         profile=args.profile,
+        horizon=args.horizon,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
     )
     print(f"run folder: {folder}")
 
@@ -281,7 +309,17 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_config(args: argparse.Namespace) -> None:
     from mbpge.experiments.runs import plan_run
 
-    plan = plan_run(args.algo, args.task, 1, 0, overrides_of(args), args.device, None, args.profile)
+    plan = plan_run(
+        args.algo,
+        args.task,
+        1,
+        0,
+        overrides_of(args),
+        args.device,
+        None,
+        args.profile,
+        horizon=args.horizon,
+    )
     record = {k: v for k, v in plan.record.items() if k not in ("label", "seed")}
     print(yaml.safe_dump(record, sort_keys=False))
 

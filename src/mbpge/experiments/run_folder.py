@@ -2,6 +2,7 @@
 record (``config.yaml``, ``summary.json``), its single-writer lock and its checkpoint rotation.
 
 Its files: ``config.yaml`` (what ran), ``progress.csv`` (one row per iteration),
+``evaluations.csv`` (with ``--eval-every``: one row per periodic evaluation),
 ``tensorboard/``, ``checkpoints/latest.pt`` and ``previous.pt``, ``summary.json`` once
 finished (``summary_<steps>.json``: a shorter run's, kept when it was extended), and ``.lock``
 (held by the process that writes the folder).
@@ -56,6 +57,7 @@ class RunFolder:
         self.path = Path(path)
         self.record_path = self.path / "config.yaml"
         self.progress_path = self.path / "progress.csv"
+        self.evaluations_path = self.path / "evaluations.csv"
         self.summary_path = self.path / "summary.json"
         self.tensorboard_path = self.path / "tensorboard"
         self.checkpoints = self.path / "checkpoints"

@@ -7,6 +7,7 @@ arrays and torch tensors alike (paper, Appendix A.1).
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +23,8 @@ RewardFn = Callable[[Array, Array, Array], Array]
 TerminationFn = Callable[[Array], Array]
 
 DEFAULT_HORIZON = 200
+"""Episode length of the paper's tasks (Appendix A.1) unless a horizon is asked for; a bare
+Gymnasium id defaults to its env's own ``max_episode_steps``."""
 PROFILES = ("default", "paper")
 """Setting profiles: 'default' (this project's measured choices) and 'paper' (every setting the
 paper states). A task may register a variant per profile (the paper's Swimmer and Ant observe
@@ -227,8 +230,42 @@ def available_tasks() -> list[str]:
 
 
 def is_task(name: str) -> bool:
-    """True for a registered task name or any registered Gymnasium id (see :func:`make_task`)."""
-    return isinstance(name, str) and ((name, "default") in _REGISTRY or name in gym.registry)
+    """True for a registered task name or any registered Gymnasium id, ``module:id`` included
+    (see :func:`make_task`); a ``module:id`` whose module fails to import raises ValueError."""
+    if not isinstance(name, str):
+        return False
+    return (name, "default") in _REGISTRY or gym_id(name) in gym.registry
+
+
+def gym_id(name: str) -> str:
+    """The Gymnasium id of ``name``. ``module:id`` (Gymnasium's own form of ``gym.make``)
+    imports ``module`` first, whose import registers ``id``; a failing import is a ValueError
+    of one line."""
+    if ":" not in name or (name, "default") in _REGISTRY:
+        return name
+    module, env_id = name.split(":", 1)
+    if not module or not env_id:
+        raise ValueError(f"task {name!r}: expected module:id, e.g. my_package.envs:MyEnv-v0")
+    try:
+        importlib.import_module(module)
+    except Exception as e:  # any error of the user's module is theirs to see, in one line
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise ValueError(
+            f"task {name!r}: importing module {module!r} failed ({type(e).__name__}: {first})"
+        ) from None
+    return env_id
+
+
+def own_horizon(env_id: str) -> int:
+    """``max_episode_steps`` of a registered Gymnasium id; a ValueError asking for a horizon
+    where the env sets none."""
+    steps = gym.spec(env_id).max_episode_steps
+    if steps is None:
+        raise ValueError(
+            f"{env_id!r} registers no max_episode_steps; give the episode length: "
+            "horizon=N (--horizon N on the command line)"
+        )
+    return int(steps)
 
 
 def _spec_of(
@@ -243,35 +280,43 @@ def _spec_of(
                 "termination_fn only with a bare Gymnasium id"
             )
         return _REGISTRY.get((name, profile), _REGISTRY[(name, "default")])
-    if isinstance(name, str) and name in gym.registry:
+    env_id = gym_id(name) if isinstance(name, str) else name
+    if isinstance(env_id, str) and env_id in gym.registry:
         for fn, what in ((reward_fn, "reward_fn"), (termination_fn, "termination_fn")):
             if fn is not None and not callable(fn):
                 raise TypeError(f"{what} must be callable or None (learned), got {fn!r}")
-        return TaskSpec(name, reward_fn, termination_fn, {})  # type: ignore[arg-type]
+        return TaskSpec(env_id, reward_fn, termination_fn, {})  # type: ignore[arg-type]
     raise ValueError(
         f"unknown task {name!r}; available tasks: {', '.join(available_tasks())}, or any "
-        "registered Gymnasium id with Box observation and action spaces"
+        "registered Gymnasium id with Box observation and action spaces (module:id imports "
+        "module first)"
     )
 
 
 def make_task(
     name: str,
-    horizon: int = DEFAULT_HORIZON,
+    horizon: int | None = None,
     profile: str = "default",
     reward_fn: RewardFn | None = None,
     termination_fn: TerminationFn | None = None,
 ) -> Task:
     """Build the registered task ``name`` with episodes truncated at ``horizon`` steps, in the
-    variant of ``profile`` where the task has one (else its default variant).
+    variant of ``profile`` where the task has one (else its default variant). ``horizon=None``:
+    :data:`DEFAULT_HORIZON` (200) for the paper's tasks, the env's own ``max_episode_steps``
+    for a bare Gymnasium id (Hopper-v5 1000, Reacher-v5 50).
 
-    ``name`` may also be any registered Gymnasium id (e.g. ``"InvertedDoublePendulum-v5"``)
-    with continuous observation and action boxes: the task then has the given ``reward_fn`` and
-    ``termination_fn``, and where one is None (the default) a model-based algorithm learns it
-    from the real transitions."""
-    if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
-        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+    ``name`` may also be any registered Gymnasium id (e.g. ``"InvertedDoublePendulum-v5"``),
+    or ``"module:id"`` to import the module that registers it, with continuous observation and
+    action boxes: the task then has the given ``reward_fn`` and ``termination_fn``, and where
+    one is None (the default) a model-based algorithm learns it from the real transitions."""
+    if horizon is not None and (
+        not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1
+    ):
+        raise ValueError(f"horizon must be a positive integer (or None), got {horizon!r}")
     check_profile(profile)
     spec = _spec_of(name, profile, reward_fn, termination_fn)
+    if horizon is None:
+        horizon = DEFAULT_HORIZON if (name, "default") in _REGISTRY else own_horizon(spec.env_id)
     try:
         env = gym.make(spec.env_id, **spec.env_kwargs)
     except gym.error.Error as e:  # e.g. DependencyNotInstalled: an optional extra is missing
