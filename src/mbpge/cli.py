@@ -149,7 +149,13 @@ def add_analysis(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     pl.add_argument("runs", nargs="+", help="run folders or folders that contain them")
-    pl.add_argument("--out", default="curves.png", help="PNG to write")
+    pl.add_argument("--out", default="curves.png", help="PNG to write (--evaluations: a folder)")
+    pl.add_argument(
+        "--evaluations",
+        action="store_true",
+        help="the standard benchmark's report from the runs' evaluations.csv (ours and the "
+        "peers'): OUT/<task>.md and OUT/<task>.png",
+    )
     pl.add_argument("--table", help="also write a markdown summary table here")
     pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
     pl.add_argument(
@@ -175,15 +181,23 @@ def add_reproduce(sub) -> None:
         help="the paper's experiments, multi-seed, then plots",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    r.add_argument("experiment", choices=["figure1", "figure2"])
-    r.add_argument("--seeds", type=int, default=5)
-    r.add_argument("--steps", type=int, default=400_000, help="real steps per run (paper: 4e5)")
+    r.add_argument(
+        "experiment",
+        choices=["figure1", "figure2", "standard"],
+        help="standard: Hopper, Walker2d, HalfCheetah with 1000-step episodes, ours and the "
+        "SB3 peers (extra 'bench'), scored by an evaluation every 5k real steps",
+    )
+    r.add_argument("--seeds", type=int, help="seeds 0..N-1 (default: 5; standard: 3)")
+    r.add_argument(
+        "--steps", type=int, help="real steps per run (default: the paper's 4e5; standard: 1e5)"
+    )
     r.add_argument(
         "--tasks",
         nargs="*",
         help="default: Hopper Walker2d HalfCheetah Swimmer (figure1) or Hopper (figure2)",
     )
     r.add_argument("--out", default="runs/reproduce")
+    add_horizon(r)
     r.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
     r.add_argument("--launcher", choices=["local", "ray"], default="local")
     r.add_argument("--workers", type=int, default=1, help="local launcher: parallel processes")
@@ -228,14 +242,18 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from mbpge.experiments.plots import plot_curves
     from mbpge.experiments.tables import report
 
+    standard = args.experiment == "standard"
+    seeds = args.seeds or (3 if standard else 5)
+    steps = args.steps or (100_000 if standard else 400_000)
     specs, notes = plan(
         args.experiment,
-        args.seeds,
-        args.steps,
+        seeds,
+        steps,
         args.out,
         tuple(args.tasks) if args.tasks else None,
         parse_set(args.set),
         args.profile,
+        args.horizon,
     )
     for n in notes:
         print(f"note: {n}")
@@ -244,12 +262,16 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         folders = launch_ray(specs, address=args.address)
     else:
         folders = launch_local(specs, workers=args.workers)
-    runs = find_runs(folders)
     out = Path(args.out)
+    if standard:
+        from mbpge.experiments.standard import report_standard
+
+        for path in report_standard(folders, out):
+            print(f"written: {path}")
+        return
+    runs = find_runs(folders)
     png = plot_curves(runs, out / f"{args.experiment}.png")
-    table = report(
-        runs, at=tuple(a for a in (25_000, 50_000, 100_000) if a < args.steps) + (args.steps,)
-    )
+    table = report(runs, at=tuple(a for a in (25_000, 50_000, 100_000) if a < steps) + (steps,))
     (out / f"{args.experiment}.md").write_text(table)
     print(table)
     print(f"figure: {png}\ntables: {out / (args.experiment + '.md')}")
@@ -347,6 +369,15 @@ def cmd_plot(args: argparse.Namespace) -> None:
         raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
     if args.window < 1:
         raise ConfigError(f"--window must be an integer >= 1 (episodes), got {args.window}")
+    if args.evaluations:
+        from mbpge.experiments.standard import report_standard
+
+        written = report_standard(args.runs, args.out)
+        if not written:
+            raise ConfigError(f"no run folder with evaluations.csv under {args.runs}")
+        for path in written:
+            print(f"written: {path}")
+        return
     runs = find_runs(args.runs, label_by=args.label_by)
     if not runs:
         raise ConfigError(f"no readable run folders (with progress.csv) under {args.runs}")

@@ -26,6 +26,14 @@ FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")
 FIGURE1_ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det")
 FIGURE2_ALPHAS = (1.0, 0.8, 0.6)
 PAPER_STEPS = 400_000
+STANDARD_TASKS = ("Hopper", "Walker2d", "HalfCheetah")
+STANDARD_ALGOS = ("ppo", "mbpge", "mbpge-plus")
+STANDARD_PEERS = ("sb3-ppo", "sb3-sac")
+STANDARD_HORIZON = 1000
+STANDARD_EVAL_EVERY = 5000
+"""The field's benchmark (issue 31): Gymnasium v5's own 1000-step episodes, every run scored by
+a periodic evaluation (10 episodes of the mean action every 5k real steps)."""
+EXPERIMENTS = ("figure1", "figure2", "standard")
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,10 @@ class RunSpec:
     label: str
     overrides: dict[str, Any] = field(default_factory=dict)
     profile: str = "default"
+    horizon: int | None = None
+    """Episode length (None: the task's own, 200 for the paper's tasks)."""
+    eval_every: int | None = None
+    """Real steps between periodic evaluations (None: none)."""
 
     def __hash__(self) -> int:
         return hash((self.algo, self.task, self.seed, self.label))
@@ -53,23 +65,31 @@ def plan(
     tasks: tuple[str, ...] | None = None,
     overrides: dict[str, Any] | None = None,
     profile: str = "default",
+    horizon: int | None = None,
 ) -> tuple[list[RunSpec], list[str]]:
-    """The runs of ``figure1`` or ``figure2`` in ``profile``; returns (specs, notes about what
-    was left out)."""
-    if experiment not in ("figure1", "figure2"):
-        raise ConfigError(f"unknown experiment {experiment!r}; allowed: figure1, figure2")
+    """The runs of ``figure1``, ``figure2`` or ``standard`` in ``profile`` (episodes of
+    ``horizon`` steps; None: the experiment's own); returns (specs, notes about what was left
+    out). (8 parameters: the reproduce command's options.)"""
+    if experiment not in EXPERIMENTS:
+        raise ConfigError(
+            f"unknown experiment {experiment!r}; allowed: {', '.join(EXPERIMENTS)}"
+        )
     require(seeds, positive_int, "seeds", "an integer >= 1")
     require(steps, positive_int, "steps", "an integer >= 1")
     out = str(Path(out).resolve())
     notes: list[str] = []
     specs: list[RunSpec] = []
+    if experiment == "standard":
+        return standard_plan(seeds, steps, out, tasks, overrides, profile, horizon)
     if experiment == "figure1":
         tasks = tasks or FIGURE1_TASKS
         for algo in FIGURE1_ALGOS:
             for task in tasks:
-                resolve_config(algo, overrides, task, profile=profile)  # fail before training
+                resolve_config(algo, overrides, task, profile=profile, horizon=horizon)
                 specs += [
-                    RunSpec(algo, task, s, steps, out, algo, dict(overrides or {}), profile)
+                    RunSpec(
+                        algo, task, s, steps, out, algo, dict(overrides or {}), profile, horizon
+                    )
                     for s in range(seeds)
                 ]
     else:
@@ -77,7 +97,7 @@ def plan(
         for alpha in FIGURE2_ALPHAS:
             o = {**(overrides or {}), "alpha": alpha}
             for task in tasks:
-                resolve_config("mbpge", o, task, profile=profile)
+                resolve_config("mbpge", o, task, profile=profile, horizon=horizon)
                 specs += [
                     RunSpec(
                         "mbpge",
@@ -88,9 +108,54 @@ def plan(
                         variant_label("mbpge", "alpha", alpha),
                         o,
                         profile,
+                        horizon,
                     )
                     for s in range(seeds)
                 ]
+    return specs, notes
+
+
+def standard_plan(
+    seeds: int,
+    steps: int,
+    out: str,
+    tasks: tuple[str, ...] | None,
+    overrides: dict[str, Any] | None,
+    profile: str,
+    horizon: int | None,
+) -> tuple[list[RunSpec], list[str]]:
+    """``standard``: :data:`STANDARD_ALGOS` and, where the ``bench`` extra is installed,
+    :data:`STANDARD_PEERS` on :data:`STANDARD_TASKS` with 1000-step episodes and the periodic
+    evaluation; ``overrides`` apply to our algorithms only (the peers run the zoo's values).
+    (7 parameters: :func:`plan`'s, less the experiment.)"""
+    from mbpge.experiments.peers import ZOO
+
+    horizon = horizon or STANDARD_HORIZON
+    tasks = tasks or STANDARD_TASKS
+    notes: list[str] = []
+    specs: list[RunSpec] = []
+    for algo in STANDARD_ALGOS:
+        for task in tasks:
+            resolve_config(algo, overrides, task, profile=profile, horizon=horizon)
+            specs += [
+                RunSpec(algo, task, s, steps, out, algo, dict(overrides or {}), profile, horizon,
+                        STANDARD_EVAL_EVERY)  # fmt: skip
+                for s in range(seeds)
+            ]
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        notes.append("peers left out: pip install 'mbpge[bench]' runs SB3 PPO and SAC beside ours")
+        return specs, notes
+    for peer in STANDARD_PEERS:
+        for task in tasks:
+            if task not in ZOO[peer]:
+                notes.append(f"{peer} left out on {task}: the zoo has no tuned values for it")
+                continue
+            specs += [
+                RunSpec(peer, task, s, steps, out, peer, {}, profile, horizon, STANDARD_EVAL_EVERY)
+                for s in range(seeds)
+            ]
     return specs, notes
 
 
@@ -98,6 +163,13 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
     import torch
 
     torch.set_num_threads(1)  # one thread per run: runs side by side do not oversubscribe cores
+    if spec.algo.startswith("sb3-"):
+        from mbpge.experiments.peers import train_peer
+
+        return str(
+            train_peer(spec.algo, spec.task, spec.steps, spec.seed, spec.out, spec.eval_every,
+                       horizon=spec.horizon)  # fmt: skip
+        )
     folder = train_run(
         spec.algo,
         spec.task,
@@ -110,6 +182,8 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
         resume=_resumable(spec),
         on_iteration=on_iteration,
         profile=spec.profile,
+        horizon=spec.horizon,
+        eval_every=spec.eval_every,
     )
     return str(folder)
 

@@ -1,0 +1,246 @@
+"""The peers a user would pick instead, from their own libraries, scored as our runs are.
+
+Stable-Baselines3 PPO and SAC (optional extra ``mbpge[bench]``) on the plain Gymnasium env of a
+task (``Hopper-v5``: the same simulator, reward, termination and step limit as our ``Hopper``
+with ``--horizon 1000``, which only adds x to the observation), with rl-baselines3-zoo's tuned
+hyperparameters for that task (:data:`ZOO`, file and commit cited there). Every ``eval_every``
+real steps the deterministic policy plays ``eval_episodes`` episodes on a separate env whose
+steps are not counted (SB3's ``evaluate_policy``, the normalisation statistics synced first as
+SB3's ``EvalCallback`` does), written to ``evaluations.csv`` in the columns our runs write.
+
+A peer run folder ``OUT/<task>/<sb3-ppo|sb3-sac>/seed<seed>`` holds ``config.yaml`` (the
+hyperparameters, their source, the library versions), ``progress.csv`` (one row per finished
+training episode), ``evaluations.csv`` and ``summary.json``; ``mbpge plot`` reads it like ours.
+A peer run does not resume: an unfinished folder is started again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import yaml
+
+from mbpge.config import ConfigError
+from mbpge.experiments.provenance import provenance
+from mbpge.tasks import make_task
+
+ZOO_SOURCE = {
+    "sb3-ppo": "DLR-RM/rl-baselines3-zoo hyperparams/ppo.yml at 208b6fdf (entries Hopper-v4, "
+    "Walker2d-v4, HalfCheetah-v4: 'Tuned')",
+    "sb3-sac": "DLR-RM/rl-baselines3-zoo hyperparams/sac.yml at c94924e5 (entries Hopper-v3, "
+    "Walker2d-v3, HalfCheetah-v3: '&mujoco-defaults', SB3's SAC defaults with "
+    "learning_starts 10000)",
+}
+"""Where :data:`ZOO`'s values come from (the zoo has no v5 entries; v5 is the same task with
+Gymnasium's later fixes)."""
+
+_PPO_NET = {"log_std_init": -2, "ortho_init": False, "activation_fn": "ReLU",
+            "net_arch": {"pi": [256, 256], "vf": [256, 256]}}  # fmt: skip
+
+ZOO: dict[str, dict[str, dict[str, Any]]] = {
+    "sb3-ppo": {
+        "Hopper": dict(
+            normalize=True, batch_size=32, n_steps=512, gamma=0.999, learning_rate=9.80828e-05,
+            ent_coef=0.00229519, clip_range=0.2, n_epochs=5, gae_lambda=0.99, max_grad_norm=0.7,
+            vf_coef=0.835671, policy_kwargs=_PPO_NET,
+        ),
+        "Walker2d": dict(
+            normalize=True, batch_size=32, n_steps=512, gamma=0.99, learning_rate=5.05041e-05,
+            ent_coef=0.000585045, clip_range=0.1, n_epochs=20, gae_lambda=0.95, max_grad_norm=1,
+            vf_coef=0.871923,
+        ),
+        "HalfCheetah": dict(
+            normalize=True, batch_size=64, n_steps=512, gamma=0.98, learning_rate=2.0633e-05,
+            ent_coef=0.000401762, clip_range=0.1, n_epochs=20, gae_lambda=0.92,
+            max_grad_norm=0.8, vf_coef=0.58096, policy_kwargs=_PPO_NET,
+        ),
+    },
+    "sb3-sac": {t: {"learning_starts": 10_000} for t in ("Hopper", "Walker2d", "HalfCheetah")},
+}  # fmt: skip
+"""rl-baselines3-zoo's hyperparameters per peer and task (:data:`ZOO_SOURCE`), as keyword
+arguments of the SB3 class (``normalize``: VecNormalize of observations and rewards;
+``activation_fn`` names a ``torch.nn`` class). All use ``n_envs: 1`` and ``MlpPolicy``."""
+
+PEERS = tuple(ZOO)
+
+
+def _require_sb3():
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise ConfigError(
+            "the peers need the optional extra: pip install 'mbpge[bench]' (stable-baselines3)"
+        ) from None
+
+
+def _kwargs(hyper: dict[str, Any]) -> dict[str, Any]:
+    """The SB3 constructor's keyword arguments of a :data:`ZOO` entry."""
+    out = {k: v for k, v in hyper.items() if k != "normalize"}
+    if "policy_kwargs" in out:
+        pk = dict(out["policy_kwargs"])
+        if "activation_fn" in pk:
+            pk["activation_fn"] = getattr(torch.nn, pk["activation_fn"])
+        out["policy_kwargs"] = pk
+    return out
+
+
+def plain_env_id(task: str) -> str:
+    """The plain Gymnasium id of one of our tasks (``Hopper`` -> ``Hopper-v5``)."""
+    return make_task(task).env_id
+
+
+def peer_record(algo: str, task: str, seed: int, steps: int, horizon: int, eval_every: int,
+                eval_episodes: int) -> dict[str, Any]:  # fmt: skip
+    """``config.yaml`` of a peer run (checked: an unknown peer or task is a ConfigError)."""
+    if algo not in ZOO:
+        raise ConfigError(f"unknown peer {algo!r}; allowed: {', '.join(PEERS)}")
+    if task not in ZOO[algo]:
+        raise ConfigError(
+            f"{algo} has no tuned hyperparameters for {task!r}; allowed: {', '.join(ZOO[algo])}"
+        )
+    versions = {p: version(p) for p in ("stable-baselines3", "gymnasium", "mujoco", "torch")}
+    return {
+        "algo": algo,
+        "label": algo,
+        "task": task,
+        "env_id": plain_env_id(task),
+        "seed": seed,
+        "horizon": horizon,
+        "eval_every": eval_every,
+        "eval_episodes": eval_episodes,
+        "hyperparameters": ZOO[algo][task],
+        "hyperparameters_source": ZOO_SOURCE[algo],
+        "versions": versions,
+        "steps": steps,
+    }
+
+
+def _make_envs(record: dict[str, Any]):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    def make():
+        return Monitor(gym.make(record["env_id"], max_episode_steps=record["horizon"]))
+
+    env, eval_env = DummyVecEnv([make]), DummyVecEnv([make])
+    if record["hyperparameters"].get("normalize"):
+        gamma = record["hyperparameters"].get("gamma", 0.99)
+        env = VecNormalize(env, gamma=gamma)
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False, gamma=gamma)
+    eval_env.seed(record["seed"] + 1_000_003)  # the seed our evaluations use
+    return env, eval_env
+
+
+def train_peer(algo: str, task: str, steps: int, seed: int, out: str | Path,
+               eval_every: int = 5000, eval_episodes: int = 10,
+               horizon: int = 1000) -> Path:  # fmt: skip
+    """Train one peer run into ``OUT/<task>/<algo>/seed<seed>`` and return the folder; a
+    finished run of the same record is skipped. (7 parameters: one run's options.)"""
+    _require_sb3()
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
+    record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)
+    folder = Path(out) / task / algo / f"seed{seed}"
+    if (folder / "summary.json").exists():
+        stored = yaml.safe_load((folder / "config.yaml").read_text()) or {}
+        if {k: v for k, v in stored.items() if k != "provenance"} == json.loads(
+            json.dumps(record)
+        ):
+            return folder
+        raise ConfigError(f"{folder} holds a finished peer run with other settings")
+    folder.mkdir(parents=True, exist_ok=True)
+    record["provenance"] = provenance("cpu")
+    (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+    env, eval_env = _make_envs(record)
+    cls = {"sb3-ppo": PPO, "sb3-sac": SAC}[algo]
+    model = cls("MlpPolicy", env, seed=seed, device="cpu", **_kwargs(record["hyperparameters"]))
+    episodes, evaluations = [], []
+    t0, eval_s = time.perf_counter(), 0.0
+
+    class Log(BaseCallback):
+        def _on_step(self) -> bool:
+            nonlocal eval_s
+            n = self.num_timesteps
+            for info in self.locals.get("infos", []):
+                if "episode" in info:
+                    row = {"iteration": len(episodes) + 1, "real_steps": n}
+                    row["return_real_mean"] = info["episode"]["r"]
+                    row["length_real_mean"] = info["episode"]["l"]
+                    row["wall_s"] = time.perf_counter() - t0 - eval_s
+                    episodes.append(row)
+            if n % eval_every == 0:
+                t = time.perf_counter()
+                sync_envs_normalization(self.training_env, eval_env)
+                rets, lens = evaluate_policy(
+                    self.model, eval_env, eval_episodes, deterministic=True,
+                    return_episode_rewards=True,
+                )  # fmt: skip
+                dt = time.perf_counter() - t
+                eval_s += dt
+                evaluations.append({"iteration": len(episodes), "real_steps": n,
+                                    "eval_return_mean": float(np.mean(rets)),
+                                    "eval_return_std": float(np.std(rets)),
+                                    "eval_length_mean": float(np.mean(lens)),
+                                    "time_eval_s": dt})  # fmt: skip
+            return True
+
+    model.learn(total_timesteps=steps, callback=Log(), progress_bar=False)
+    wall = time.perf_counter() - t0 - eval_s
+    _write_csv(folder / "progress.csv", episodes)
+    _write_csv(folder / "evaluations.csv", evaluations)
+    summary = {
+        "algo": algo, "task": task, "seed": seed, "real_steps": int(model.num_timesteps),
+        "wall_s": wall, "s_per_10k_real_steps": wall / max(model.num_timesteps, 1) * 1e4,
+        "eval_return_mean": evaluations[-1]["eval_return_mean"] if evaluations else None,
+    }  # fmt: skip
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
+    return folder
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    with open(path, "w", newline="") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mbpge.experiments.peers", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--algo", choices=PEERS, required=True)
+    p.add_argument("--task", required=True, help="Hopper, Walker2d or HalfCheetah")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--out", default="runs")
+    p.add_argument("--eval-every", type=int, default=5000)
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--horizon", type=int, default=1000)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    try:
+        folder = train_peer(a.algo, a.task, a.steps, a.seed, a.out, a.eval_every,
+                            a.eval_episodes, a.horizon)  # fmt: skip
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"run folder: {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,178 @@
+"""The standard benchmark's report (issue 31): every run, ours and the peers', scored the same
+way, by its periodic evaluation (``evaluations.csv``: the mean action, 10 episodes on a separate
+env, every 5k real steps), with published reference rows beside them.
+
+Per task a table (evaluation return at 25k/50k/75k/100k real steps, mean [95% percentile
+bootstrap CI] over seeds; the real steps SB3 PPO needs to reach its own 100k return divided by
+the method's; wall-clock seconds per 10k real steps, evaluations excluded) and a figure.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from mbpge.experiments.statistics import bootstrap, bootstrap_band, efficiency_ratio
+from mbpge.experiments.tables import markdown_table
+
+MARKS = (25_000, 50_000, 75_000, 100_000)
+
+PUBLISHED_SOURCE = (
+    "4kubo/erl_lib results/main/gym/<method>/<Task>.csv at 6d23b5b6 (Gymnasium v4, "
+    "1000-step episodes; the mean over the file's seeds of the test return at the logged step "
+    "nearest the mark)"
+)
+PUBLISHED: dict[str, dict[str, dict[int, float]]] = {
+    "MBPO (published)": {
+        "Hopper": {100_000: 3315.0},
+        "Walker2d": {100_000: 3476.0},
+        "HalfCheetah": {100_000: 9553.0},
+    },
+}
+"""Published rows, not re-run (:data:`PUBLISHED_SOURCE`), per method, task and real steps."""
+
+
+@dataclass
+class EvalCurve:
+    """One run's periodic evaluations: real steps and the mean evaluation return there."""
+
+    folder: Path
+    task: str
+    label: str
+    seed: int
+    steps: np.ndarray
+    returns: np.ndarray
+    s_per_10k: float
+    """Training wall-clock seconds per 10k real steps (evaluations excluded); NaN if unknown."""
+
+
+def load_eval_curves(paths: list[str | Path]) -> list[EvalCurve]:
+    """Every run folder with an ``evaluations.csv`` under ``paths`` (ours and the peers')."""
+    folders = set()
+    for p in map(Path, paths):
+        if (p / "evaluations.csv").exists():
+            folders.add(p)
+        folders.update(f.parent for f in p.rglob("evaluations.csv"))
+    curves = []
+    for f in sorted(folders):
+        meta = yaml.safe_load((f / "config.yaml").read_text())
+        with open(f / "evaluations.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            continue
+        steps = np.array([float(r["real_steps"]) for r in rows])
+        rets = np.array([float(r["eval_return_mean"]) for r in rows])
+        curves.append(
+            EvalCurve(f, meta["task"], meta.get("label", meta["algo"]), int(meta["seed"]), steps,
+                      rets, _seconds_per_10k(f))  # fmt: skip
+        )
+    return curves
+
+
+def _seconds_per_10k(folder: Path) -> float:
+    with open(folder / "progress.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return float("nan")
+    return float(rows[-1]["wall_s"]) / float(rows[-1]["real_steps"]) * 1e4
+
+
+def on_marks(curve: EvalCurve, marks: np.ndarray) -> np.ndarray:
+    """The evaluation return at each mark, interpolated between the evaluations around it
+    (ours evaluate at the first iteration's end past a multiple of 5k, the peers at it); NaN
+    past the run's last evaluation."""
+    x = np.concatenate([[0.0], curve.steps]) if curve.steps[0] > 0 else curve.steps
+    y = np.concatenate([[curve.returns[0]], curve.returns]) if curve.steps[0] > 0 else curve.returns
+    v = np.interp(marks, x, y)
+    v[marks > curve.steps[-1]] = np.nan
+    return v
+
+
+def by_label(curves: list[EvalCurve], task: str) -> dict[str, list[EvalCurve]]:
+    out: dict[str, list[EvalCurve]] = {}
+    for c in curves:
+        if c.task == task:
+            out.setdefault(c.label, []).append(c)
+    return dict(sorted(out.items()))
+
+
+def standard_table(curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo") -> str:
+    """Markdown: per method of ``task``, the evaluation return at :data:`MARKS`, the steps
+    ratio against ``baseline`` at 100k and the seconds per 10k real steps; then the published
+    rows."""
+    marks = np.array(MARKS, dtype=float)
+    grid = np.linspace(0.0, MARKS[-1], 401)
+    groups = by_label(curves, task)
+    header = ["method", "seeds", *(f"eval return @ {m // 1000}k" for m in MARKS)]
+    header += [f"{baseline} steps to its 100k return / method's [95% CI]", "s per 10k real steps"]
+    rows = []
+    base = groups.get(baseline)
+    for label, cs in groups.items():
+        vals = np.stack([on_marks(c, marks) for c in cs])
+        mean, lo, hi = bootstrap_band(vals)
+        cells = [f"{m:.0f} [{a:.0f}, {b:.0f}]" if np.isfinite(m) else "n/a"
+                 for m, a, b in zip(mean, lo, hi, strict=True)]  # fmt: skip
+        ratio = "-"
+        if base and label != baseline and all(c.steps[-1] >= MARKS[-1] for c in cs + base):
+            b = np.stack([on_marks(c, grid) for c in base])
+            o = np.stack([on_marks(c, grid) for c in cs])
+            _, _, n_other, r = efficiency_ratio(grid, b, o)
+            boots = bootstrap(lambda bb, oo: efficiency_ratio(grid, bb, oo)[3], [b, o], 2000,
+                              np.random.default_rng(0))  # fmt: skip
+            lo_r, hi_r = np.percentile(boots, [2.5, 97.5])
+            ratio = f"{r:.2f} [{lo_r:.2f}, {hi_r:.2f}]" if np.isfinite(n_other) else "not reached"
+        wall = np.nanmean([c.s_per_10k for c in cs])
+        rows.append([label, str(len(cs)), *cells, ratio, f"{wall:.0f}"])
+    for method, tasks in PUBLISHED.items():
+        if task in tasks:
+            cells = [f"{tasks[task][m]:.0f}" if m in tasks[task] else "" for m in MARKS]
+            rows.append([method, "", *cells, "", ""])
+    return markdown_table(header, rows)
+
+
+def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
+    """Evaluation return vs real steps of every method on ``task`` (mean, 95% bootstrap band),
+    the published rows as markers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    grid = np.linspace(5_000, MARKS[-1], 20)
+    for i, (label, cs) in enumerate(by_label(curves, task).items()):
+        mean, lo, hi = bootstrap_band(np.stack([on_marks(c, grid) for c in cs]))
+        ax.plot(grid, mean, color=f"C{i}", label=f"{label} (n={len(cs)})")
+        ax.fill_between(grid, lo, hi, color=f"C{i}", alpha=0.2)
+    for j, (method, tasks) in enumerate(PUBLISHED.items()):
+        if task in tasks:
+            xs = sorted(tasks[task])
+            ax.plot(xs, [tasks[task][x] for x in xs], "k" + "s^vD"[j % 4], ls="", label=method)
+    ax.set(title=f"{task} (1000-step episodes)", xlabel="real environment steps",
+           ylabel="evaluation return (10 episodes, mean action)")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
+    """``<Task>.md`` and ``<Task>.png`` per task in ``out_dir``; returns the files written."""
+    curves = load_eval_curves(paths)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for task in sorted({c.task for c in curves}):
+        md = out_dir / f"{task}.md"
+        md.write_text(f"# {task}: the standard benchmark\n\n{standard_table(curves, task)}\n"
+                      f"Published rows: {PUBLISHED_SOURCE}.\n")  # fmt: skip
+        written += [md, plot_standard(curves, task, out_dir / f"{task}.png")]
+    return written
