@@ -149,8 +149,13 @@ def test_module_id_from_the_command_line(tmp_path):
     record = yaml.safe_load((folder / "config.yaml").read_text())
     assert record["task"] == task and record["horizon"] == 25
     assert record["config"]["model"]["learn_reward"]  # a bare id: reward learned
-    ev = subprocess.run([*cmd, "evaluate", str(folder), "--episodes", "1"], env=env,
-                        capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    ev = subprocess.run(
+        [*cmd, "evaluate", str(folder), "--episodes", "1"],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert ev.returncode == 0, ev.stderr
     bad = [*cmd, "config", "--task", "mbpge_no_such_module:X-v0"]
     done = subprocess.run(bad, env=env, capture_output=True, text=True, cwd=tmp_path)
@@ -166,8 +171,15 @@ def untimed(path):
 
 
 def test_the_periodic_evaluation_leaves_training_untouched_and_resumes(tmp_path):
-    common = dict(algo="ppo", task="InvertedPendulum-v5", steps=1200, seed=0, progress=False,
-                  tensorboard=False, horizon=50)  # fmt: skip
+    common = dict(
+        algo="ppo",
+        task="InvertedPendulum-v5",
+        steps=1200,
+        seed=0,
+        progress=False,
+        tensorboard=False,
+        horizon=50,
+    )
     common["overrides"] = {"t_min": 128, "hidden": [16]}
     plain = train_run(out=tmp_path / "plain", **common)
     evald = train_run(out=tmp_path / "eval", eval_every=300, eval_episodes=2, **common)
@@ -178,8 +190,13 @@ def test_the_periodic_evaluation_leaves_training_untouched_and_resumes(tmp_path)
     assert all(float(r["eval_length_mean"]) <= 50 for r in evals)
     assert not (plain / "evaluations.csv").exists()
     # stopped after its second checkpoint (resumed from it), the run rebuilds the same rows
-    cut = train_run(out=tmp_path / "cut", eval_every=300, eval_episodes=2, checkpoint_every=3,
-                    **{**common, "steps": 700})  # fmt: skip
+    cut = train_run(
+        out=tmp_path / "cut",
+        eval_every=300,
+        eval_episodes=2,
+        checkpoint_every=3,
+        **{**common, "steps": 700},
+    )
     (cut / "summary.json").unlink()  # as if it had been killed after its last checkpoint
     with open(cut / "evaluations.csv", "a") as f:
         f.write("99,9999,0,0,0,0\n")  # a row the checkpoint never saw
@@ -208,8 +225,9 @@ def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
 
 def write_evals(folder, task, label, seed, points, wall_per_10k):
     folder.mkdir(parents=True)
-    (folder / "config.yaml").write_text(yaml.safe_dump({"algo": label, "label": label,
-                                                        "task": task, "seed": seed}))  # fmt: skip
+    (folder / "config.yaml").write_text(
+        yaml.safe_dump({"algo": label, "label": label, "task": task, "seed": seed})
+    )
     with open(folder / "evaluations.csv", "w") as f:
         f.write("iteration,real_steps,eval_return_mean\n")
         f.writelines(f"{i},{s},{r}\n" for i, (s, r) in enumerate(points))
@@ -224,11 +242,23 @@ def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
 
     marks = [0, 25_000, 50_000, 75_000, 100_000]
     for seed, scale in ((0, 1.0), (1, 3.0)):  # sb3-ppo: a straight line to 100 (or 300)
-        write_evals(tmp_path / f"p{seed}", "Hopper", "sb3-ppo", seed,
-                    [(m, scale * m / 1000) for m in marks], 20.0)  # fmt: skip
+        write_evals(
+            tmp_path / f"p{seed}",
+            "Hopper",
+            "sb3-ppo",
+            seed,
+            [(m, scale * m / 1000) for m in marks],
+            20.0,
+        )
         # ours evaluate past the marks (at 25.5k etc.) and reach 200 at 50.5k
-        write_evals(tmp_path / f"m{seed}", "Hopper", "mbpge-plus", seed,
-                    [(m + 500, min(4 * m / 1000, 200)) for m in marks], 300.0)  # fmt: skip
+        write_evals(
+            tmp_path / f"m{seed}",
+            "Hopper",
+            "mbpge-plus",
+            seed,
+            [(m + 500, min(4 * m / 1000, 200)) for m in marks],
+            300.0,
+        )
     curves = load_eval_curves([tmp_path])
     m0 = next(c for c in curves if c.label == "mbpge-plus" and c.seed == 0)
     v = on_marks(m0, np.array([25_000.0, 100_000.0, 101_000.0]))

@@ -298,7 +298,12 @@ def test_every_cli_mistake_is_one_line_and_writes_nothing(tmp_path):
 
 
 @pytest.mark.parametrize("damage", ["corrupt", "empty", "missing", "a list"])
-def test_resume_with_a_damaged_config_yaml_is_one_line(tmp_path, uninterrupted, damage, capsys):
+def test_resume_with_a_damaged_config_yaml_rebuilds_it_from_the_checkpoint(
+    tmp_path, uninterrupted, damage, capsys, caplog
+):
+    """Issue 32: the checkpoint holds the run, so --resume rebuilds its record (with one
+    warning line) and finishes it as the run made in one go; without --resume the damaged
+    record is one line that names the way out, and nothing is written."""
     out = tmp_path / "c"
     shutil.copytree(uninterrupted.parents[2], out)
     folder = folder_of(out)
@@ -309,10 +314,18 @@ def test_resume_with_a_damaged_config_yaml_is_one_line(tmp_path, uninterrupted, 
     else:
         record.write_text({"corrupt": "algo: [ppo\n", "empty": "", "a list": "- 1\n"}[damage])
     before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
-    assert main(ppo_args(out, 8000, "--resume")) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and "\n" not in err and "config.yaml" in err
-    assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()} == before
+    if damage != "missing":  # a folder without its record is not a run to start over
+        assert main(ppo_args(out, 8000)) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: ") and "\n" not in err and "config.yaml" in err
+        assert "--resume rebuilds it" in err
+        assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()} == before
+    assert main(ppo_args(out, 8000, "--resume")) == 0
+    warned = [r.getMessage() for r in caplog.records if "rebuilt from" in r.getMessage()]
+    assert len(warned) == 1 and "config.yaml" in warned[0] and "\n" not in warned[0]
+    own = yaml.safe_load((uninterrupted / "config.yaml").read_text())
+    assert yaml.safe_load(record.read_text())["config"] == own["config"]
+    assert rows(folder) == rows(uninterrupted)
 
 
 def test_python_api_mistakes_are_config_errors(tmp_path):

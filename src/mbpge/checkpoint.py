@@ -58,9 +58,24 @@ def write_atomic(
         if keep_old_as is not None and path.exists():
             os.replace(path, keep_old_as)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
-        raise
+        reason = os_error_of(e)
+        if reason is None or isinstance(e, KeyboardInterrupt):
+            raise
+        # torch wraps the OS's refusal (disk full, file size limit) in its own errors
+        raise OSError(reason.errno, reason.strerror, str(path)) from None
+
+
+def os_error_of(e: BaseException) -> OSError | None:
+    """The OSError an exception is, or was raised from (its cause or context chain)."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, OSError) and e.strerror:
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike, keep_old_as: Path | None = None) -> None:
@@ -80,6 +95,11 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """Read a checkpoint with ``weights_only=True``: tensors and plain containers only, so opening
     a file never runs code from it."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(
+            f"{str(path)!r} is a folder, not a checkpoint file (a run folder keeps its "
+            "checkpoints as checkpoints/latest.pt and previous.pt)"
+        )
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:

@@ -14,13 +14,14 @@ import yaml
 from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
+from mbpge.errors import NonFiniteError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
     """``key=value`` pairs (dotted keys for nested configs, YAML values) -> nested dict, parsed
     by OmegaConf's dot-list grammar (``1e-4`` is a float, ``null`` is None, ``[16, 16]`` a
-    list)."""
+    list), the one value parser ``--config`` files share; anything else is a ConfigError."""
     from omegaconf import OmegaConf
 
     for item in items:
@@ -29,7 +30,11 @@ def parse_set(items: list[str]) -> dict[str, Any]:
             raise ConfigError(
                 f"--set expects key=value (dotted keys for nested ones), got {item!r}"
             )
-    return OmegaConf.to_container(OmegaConf.from_dotlist(list(items)))
+    try:
+        return OmegaConf.to_container(OmegaConf.from_dotlist(list(items)))
+    except Exception as e:  # YAML and OmegaConf grammar errors of a value
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        raise ConfigError(f"--set {' '.join(items)}: a value does not parse ({first})") from None
 
 
 def train_epilog() -> str:
@@ -303,23 +308,26 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def read_config_file(path: str) -> dict[str, Any]:
-    """The overrides of a ``--config`` YAML file: a mapping (an empty file: none)."""
+    """The overrides of a ``--config`` YAML file: a mapping (an empty file: none), its values
+    parsed as ``--set`` parses them (OmegaConf's YAML: ``1e-4`` is a number)."""
+    from omegaconf import DictConfig, OmegaConf
+
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"--config {path}: {'a folder' if p.is_dir() else 'no such file'}")
     try:
-        values = yaml.safe_load(p.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
-        first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ConfigError(f"--config {path} is not valid YAML ({first})") from None
-    if values is None:
-        return {}
-    if not isinstance(values, dict):
+        values = OmegaConf.load(p)
+    except Exception as e:  # YAML errors, undecodable bytes, a top level that is no mapping
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        if "Invalid loaded object type" in first:
+            values = None
+        else:
+            raise ConfigError(f"--config {path} is not valid YAML ({first})") from None
+    if not isinstance(values, DictConfig):
         raise ConfigError(
-            f"--config {path} must hold a mapping of config keys (e.g. 'ppo: {{lr: 1e-4}}'), "
-            f"got a {type(values).__name__}"
+            f"--config {path} must hold a mapping of config keys (e.g. 'ppo: {{lr: 1e-4}}')"
         )
-    return values
+    return OmegaConf.to_container(values)
 
 
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
@@ -369,6 +377,9 @@ def cmd_plot(args: argparse.Namespace) -> None:
         raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
     if args.window < 1:
         raise ConfigError(f"--window must be an integer >= 1 (episodes), got {args.window}")
+    out = Path(args.out)
+    if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):
+        raise ConfigError(f"--out {args.out}: give the path of a .png file to write")
     if args.evaluations:
         from mbpge.experiments.standard import report_standard
 
@@ -458,6 +469,24 @@ def main(argv: list[str] | None = None) -> int:
     except RunInterrupted as e:
         print(str(e), file=sys.stderr)
         return 128 + e.signum
+    except NonFiniteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except OSError as e:  # a write the OS refused (disk full, file size limit, permissions)
+        where = f" {e.filename}" if e.filename else ""
+        print(
+            f"error: cannot write{where}: {e.strerror or e}; the run stopped, its last "
+            "complete checkpoint is kept (--resume continues from it)",
+            file=sys.stderr,
+        )
+        return 3
+    except KeyboardInterrupt:
+        print(
+            "interrupted: stopped without a checkpoint of the moment; --resume continues from "
+            "the run's last checkpoint, if it wrote one",
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 

@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from mbpge.data import Trajectory
+from mbpge.errors import NonFiniteError
 from mbpge.nets import LOG_2PI, GaussianPolicy, NumpyPolicy
 
 
@@ -55,13 +56,17 @@ def run_episode(
     low, high = env.action_space.low, env.action_space.high
     mean_logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI  # log pi(mean | s)
     obs, _ = env.reset()
+    check_finite(env, 0, "observation of reset()", obs)
     observations, actions, rewards, log_probs = [obs], [], [], []
     while True:
         if deterministic:
             action, logp = policy.mean(obs), mean_logp
         else:
             action, logp = policy.sample(obs, rng)
+        check_finite(env, len(actions), "action of the policy", action)
         obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
+        check_finite(env, len(actions) + 1, "observation", obs)
+        check_finite(env, len(actions) + 1, "reward", reward)
         observations.append(obs)
         actions.append(action)
         rewards.append(reward)
@@ -76,4 +81,19 @@ def run_episode(
         terminated=bool(terminated),
         truncated=bool(truncated and not terminated),
         source="real",
+    )
+
+
+def check_finite(env: gym.Env, step: int, field: str, x) -> None:
+    """:class:`NonFiniteError` naming the env, the step of the episode and the field where
+    ``x`` holds a NaN or inf: a real transition that no update may learn from."""
+    x = np.asarray(x, dtype=np.float64)
+    if np.isfinite(x).all():
+        return
+    bad = np.flatnonzero(~np.isfinite(x.ravel()))
+    where = f" at index {int(bad[0])}" if x.ndim else ""
+    name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    raise NonFiniteError(
+        f"env {name!r} gave a non-finite {field} at step {step} of an episode "
+        f"({x.ravel()[bad[0]]}{where}); the run stops, its last checkpoint is kept"
     )

@@ -5,6 +5,7 @@ that names the field and what is allowed, raised before any work starts."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -23,6 +24,7 @@ __all__ = [
     "positive_int",
     "boolean",
     "non_negative",
+    "number",
     "open_unit_interval",
     "require",
     "unit_interval",
@@ -72,16 +74,21 @@ def one_of(*values: Any) -> Callable[[Any], bool]:
     )
 
 
+def number(x: Any) -> bool:
+    """A finite int or float (not a bool): NaN and inf are no setting's value."""
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
 def positive(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and x > 0
+    return number(x) and x > 0
 
 
 def non_negative(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and x >= 0
+    return number(x) and x >= 0
 
 
 def open_unit_interval(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 < x < 1.0
+    return number(x) and 0.0 < x < 1.0
 
 
 def boolean(x: Any) -> bool:
@@ -89,7 +96,7 @@ def boolean(x: Any) -> bool:
 
 
 def unit_interval(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and 0.0 <= x <= 1.0
+    return number(x) and 0.0 <= x <= 1.0
 
 
 def check_sections(config: Any) -> None:

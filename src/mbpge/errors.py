@@ -3,3 +3,9 @@
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and what is allowed."""
+
+
+class NonFiniteError(RuntimeError):
+    """A NaN or inf where training needs finite numbers (an env's observation, reward or action,
+    a loss, a network's weights, a model's prediction on real data). The run stops where it
+    is found, before anything non-finite is saved: its last checkpoint stays the latest."""

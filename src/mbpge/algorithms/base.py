@@ -39,6 +39,7 @@ from mbpge.config import (
     unit_interval,
 )
 from mbpge.data import Trajectory
+from mbpge.errors import NonFiniteError
 from mbpge.nets import GaussianPolicy, ValueNet
 from mbpge.tasks import Task, make_task
 from mbpge.tasks.base import check_profile
@@ -258,6 +259,7 @@ class Algorithm:
             while self.real_steps < total_steps:
                 t0 = time.perf_counter()
                 stats = self.iterate()
+                self.check_finite(stats)  # before anything of the iteration is kept
                 self.iteration += 1
                 stats = {
                     "iteration": self.iteration,
@@ -275,6 +277,32 @@ class Algorithm:
             if bar is not None:
                 bar.close()
         return self
+
+    def networks(self) -> dict[str, torch.nn.Module]:
+        """Every network an iteration trains (model-based algorithms add their model)."""
+        return {"policy": self.policy, "value": self.value}
+
+    def check_finite(self, stats: dict[str, float]) -> None:
+        """:class:`NonFiniteError` after an iteration whose losses, model error on held-out
+        real data, or trained weights are NaN or inf (a non-finite loss or gradient shows in
+        one of them), so the run stops before the iteration is logged or checkpointed."""
+        for key, value in stats.items():
+            checked = key.endswith("_loss") or (
+                key.endswith("holdout_mse") and stats.get("model_n_holdout", 1) > 0
+            )
+            if checked and not np.isfinite(value):
+                raise NonFiniteError(
+                    f"iteration {self.iteration + 1} of {self.name} on {self.task.name}: {key} "
+                    f"= {value}; the run stops, its last checkpoint is kept"
+                )
+        for net, module in self.networks().items():
+            for name, p in module.named_parameters():
+                if not bool(torch.isfinite(p).all()):
+                    raise NonFiniteError(
+                        f"iteration {self.iteration + 1} of {self.name} on {self.task.name} "
+                        f"made {net} weights non-finite ({name}); the run stops, its last "
+                        "checkpoint is kept"
+                    )
 
     # --- acting -------------------------------------------------------------------------------
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:

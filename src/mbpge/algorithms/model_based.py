@@ -54,6 +54,9 @@ class ModelBasedAlgorithm(Algorithm):
         self.dataset = TransitionDataset()
         self.state_abs_max = np.zeros(self.task.obs_dim)
 
+    def networks(self) -> dict[str, torch.nn.Module]:
+        return {**super().networks(), "model": self.model}
+
     def add_real(self, real: list[Trajectory]) -> int:
         """Add real trajectories to D, widen the state bound, count the real steps."""
         self.dataset.add(real, self.task.action_low, self.task.action_high)

@@ -71,9 +71,7 @@ def plan(
     ``horizon`` steps; None: the experiment's own); returns (specs, notes about what was left
     out). (8 parameters: the reproduce command's options.)"""
     if experiment not in EXPERIMENTS:
-        raise ConfigError(
-            f"unknown experiment {experiment!r}; allowed: {', '.join(EXPERIMENTS)}"
-        )
+        raise ConfigError(f"unknown experiment {experiment!r}; allowed: {', '.join(EXPERIMENTS)}")
     require(seeds, positive_int, "seeds", "an integer >= 1")
     require(steps, positive_int, "steps", "an integer >= 1")
     out = str(Path(out).resolve())
@@ -138,8 +136,18 @@ def standard_plan(
         for task in tasks:
             resolve_config(algo, overrides, task, profile=profile, horizon=horizon)
             specs += [
-                RunSpec(algo, task, s, steps, out, algo, dict(overrides or {}), profile, horizon,
-                        STANDARD_EVAL_EVERY)  # fmt: skip
+                RunSpec(
+                    algo,
+                    task,
+                    s,
+                    steps,
+                    out,
+                    algo,
+                    dict(overrides or {}),
+                    profile,
+                    horizon,
+                    STANDARD_EVAL_EVERY,
+                )
                 for s in range(seeds)
             ]
     try:
@@ -167,8 +175,15 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
         from mbpge.experiments.peers import train_peer
 
         return str(
-            train_peer(spec.algo, spec.task, spec.steps, spec.seed, spec.out, spec.eval_every,
-                       horizon=spec.horizon)  # fmt: skip
+            train_peer(
+                spec.algo,
+                spec.task,
+                spec.steps,
+                spec.seed,
+                spec.out,
+                spec.eval_every,
+                horizon=spec.horizon,
+            )
         )
     folder = train_run(
         spec.algo,

@@ -55,8 +55,10 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
             why = (str(e).splitlines() or [""])[0]
             log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, why)
             continue
-        if run is not None:
-            runs.append(run)
+        if run is None:
+            log.warning("warning: skipped %s (progress.csv has no rows yet)", f)
+            continue
+        runs.append(run)
     return runs
 
 

@@ -44,29 +44,59 @@ ZOO_SOURCE = {
 """Where :data:`ZOO`'s values come from (the zoo has no v5 entries; v5 is the same task with
 Gymnasium's later fixes)."""
 
-_PPO_NET = {"log_std_init": -2, "ortho_init": False, "activation_fn": "ReLU",
-            "net_arch": {"pi": [256, 256], "vf": [256, 256]}}  # fmt: skip
+_PPO_NET = {
+    "log_std_init": -2,
+    "ortho_init": False,
+    "activation_fn": "ReLU",
+    "net_arch": {"pi": [256, 256], "vf": [256, 256]},
+}
 
 ZOO: dict[str, dict[str, dict[str, Any]]] = {
     "sb3-ppo": {
         "Hopper": dict(
-            normalize=True, batch_size=32, n_steps=512, gamma=0.999, learning_rate=9.80828e-05,
-            ent_coef=0.00229519, clip_range=0.2, n_epochs=5, gae_lambda=0.99, max_grad_norm=0.7,
-            vf_coef=0.835671, policy_kwargs=_PPO_NET,
+            normalize=True,
+            batch_size=32,
+            n_steps=512,
+            gamma=0.999,
+            learning_rate=9.80828e-05,
+            ent_coef=0.00229519,
+            clip_range=0.2,
+            n_epochs=5,
+            gae_lambda=0.99,
+            max_grad_norm=0.7,
+            vf_coef=0.835671,
+            policy_kwargs=_PPO_NET,
         ),
         "Walker2d": dict(
-            normalize=True, batch_size=32, n_steps=512, gamma=0.99, learning_rate=5.05041e-05,
-            ent_coef=0.000585045, clip_range=0.1, n_epochs=20, gae_lambda=0.95, max_grad_norm=1,
+            normalize=True,
+            batch_size=32,
+            n_steps=512,
+            gamma=0.99,
+            learning_rate=5.05041e-05,
+            ent_coef=0.000585045,
+            clip_range=0.1,
+            n_epochs=20,
+            gae_lambda=0.95,
+            max_grad_norm=1,
             vf_coef=0.871923,
         ),
         "HalfCheetah": dict(
-            normalize=True, batch_size=64, n_steps=512, gamma=0.98, learning_rate=2.0633e-05,
-            ent_coef=0.000401762, clip_range=0.1, n_epochs=20, gae_lambda=0.92,
-            max_grad_norm=0.8, vf_coef=0.58096, policy_kwargs=_PPO_NET,
+            normalize=True,
+            batch_size=64,
+            n_steps=512,
+            gamma=0.98,
+            learning_rate=2.0633e-05,
+            ent_coef=0.000401762,
+            clip_range=0.1,
+            n_epochs=20,
+            gae_lambda=0.92,
+            max_grad_norm=0.8,
+            vf_coef=0.58096,
+            policy_kwargs=_PPO_NET,
         ),
     },
     "sb3-sac": {t: {"learning_starts": 10_000} for t in ("Hopper", "Walker2d", "HalfCheetah")},
-}  # fmt: skip
+}
 """rl-baselines3-zoo's hyperparameters per peer and task (:data:`ZOO_SOURCE`), as keyword
 arguments of the SB3 class (``normalize``: VecNormalize of observations and rewards;
 ``activation_fn`` names a ``torch.nn`` class). All use ``n_envs: 1`` and ``MlpPolicy``."""
@@ -99,8 +129,9 @@ def plain_env_id(task: str) -> str:
     return make_task(task).env_id
 
 
-def peer_record(algo: str, task: str, seed: int, steps: int, horizon: int, eval_every: int,
-                eval_episodes: int) -> dict[str, Any]:  # fmt: skip
+def peer_record(
+    algo: str, task: str, seed: int, steps: int, horizon: int, eval_every: int, eval_episodes: int
+) -> dict[str, Any]:
     """``config.yaml`` of a peer run (checked: an unknown peer or task is a ConfigError)."""
     if algo not in ZOO:
         raise ConfigError(f"unknown peer {algo!r}; allowed: {', '.join(PEERS)}")
@@ -141,9 +172,16 @@ def _make_envs(record: dict[str, Any]):
     return env, eval_env
 
 
-def train_peer(algo: str, task: str, steps: int, seed: int, out: str | Path,
-               eval_every: int = 5000, eval_episodes: int = 10,
-               horizon: int = 1000) -> Path:  # fmt: skip
+def train_peer(
+    algo: str,
+    task: str,
+    steps: int,
+    seed: int,
+    out: str | Path,
+    eval_every: int = 5000,
+    eval_episodes: int = 10,
+    horizon: int = 1000,
+) -> Path:
     """Train one peer run into ``OUT/<task>/<algo>/seed<seed>`` and return the folder; a
     finished run of the same record is skipped. (7 parameters: one run's options.)"""
     _require_sb3()
@@ -156,9 +194,7 @@ def train_peer(algo: str, task: str, steps: int, seed: int, out: str | Path,
     folder = Path(out) / task / algo / f"seed{seed}"
     if (folder / "summary.json").exists():
         stored = yaml.safe_load((folder / "config.yaml").read_text()) or {}
-        if {k: v for k, v in stored.items() if k != "provenance"} == json.loads(
-            json.dumps(record)
-        ):
+        if {k: v for k, v in stored.items() if k != "provenance"} == json.loads(json.dumps(record)):
             return folder
         raise ConfigError(f"{folder} holds a finished peer run with other settings")
     folder.mkdir(parents=True, exist_ok=True)
@@ -185,16 +221,24 @@ def train_peer(algo: str, task: str, steps: int, seed: int, out: str | Path,
                 t = time.perf_counter()
                 sync_envs_normalization(self.training_env, eval_env)
                 rets, lens = evaluate_policy(
-                    self.model, eval_env, eval_episodes, deterministic=True,
+                    self.model,
+                    eval_env,
+                    eval_episodes,
+                    deterministic=True,
                     return_episode_rewards=True,
-                )  # fmt: skip
+                )
                 dt = time.perf_counter() - t
                 eval_s += dt
-                evaluations.append({"iteration": len(episodes), "real_steps": n,
-                                    "eval_return_mean": float(np.mean(rets)),
-                                    "eval_return_std": float(np.std(rets)),
-                                    "eval_length_mean": float(np.mean(lens)),
-                                    "time_eval_s": dt})  # fmt: skip
+                evaluations.append(
+                    {
+                        "iteration": len(episodes),
+                        "real_steps": n,
+                        "eval_return_mean": float(np.mean(rets)),
+                        "eval_return_std": float(np.std(rets)),
+                        "eval_length_mean": float(np.mean(lens)),
+                        "time_eval_s": dt,
+                    }
+                )
             return True
 
     model.learn(total_timesteps=steps, callback=Log(), progress_bar=False)
@@ -202,10 +246,14 @@ def train_peer(algo: str, task: str, steps: int, seed: int, out: str | Path,
     _write_csv(folder / "progress.csv", episodes)
     _write_csv(folder / "evaluations.csv", evaluations)
     summary = {
-        "algo": algo, "task": task, "seed": seed, "real_steps": int(model.num_timesteps),
-        "wall_s": wall, "s_per_10k_real_steps": wall / max(model.num_timesteps, 1) * 1e4,
+        "algo": algo,
+        "task": task,
+        "seed": seed,
+        "real_steps": int(model.num_timesteps),
+        "wall_s": wall,
+        "s_per_10k_real_steps": wall / max(model.num_timesteps, 1) * 1e4,
         "eval_return_mean": evaluations[-1]["eval_return_mean"] if evaluations else None,
-    }  # fmt: skip
+    }
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
     return folder
 
@@ -219,8 +267,11 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mbpge.experiments.peers", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m mbpge.experiments.peers",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--algo", choices=PEERS, required=True)
     p.add_argument("--task", required=True, help="Hopper, Walker2d or HalfCheetah")
     p.add_argument("--seed", type=int, default=0)
@@ -233,8 +284,9 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
     try:
-        folder = train_peer(a.algo, a.task, a.steps, a.seed, a.out, a.eval_every,
-                            a.eval_episodes, a.horizon)  # fmt: skip
+        folder = train_peer(
+            a.algo, a.task, a.steps, a.seed, a.out, a.eval_every, a.eval_episodes, a.horizon
+        )
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -14,6 +14,7 @@ import contextlib
 import fcntl
 import json
 import logging
+import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -132,14 +133,37 @@ class RunFolder:
         write_text_atomic(self.record_path, yaml.safe_dump(record, sort_keys=False))
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        write_text_atomic(self.summary_path, json.dumps(summary, indent=2))
+        """``summary.json``, strict JSON: a value that is not finite is written as null and
+        named under ``not_finite`` with what it was."""
+        bad = {
+            k: repr(v) for k, v in summary.items() if isinstance(v, float) and not math.isfinite(v)
+        }
+        if bad:
+            summary = {
+                **{k: (None if k in bad else v) for k, v in summary.items()},
+                "not_finite": bad,
+            }
+        write_text_atomic(self.summary_path, json.dumps(summary, indent=2, allow_nan=False))
+
+    def read_summary(self) -> dict[str, Any]:
+        """``summary.json`` as a dict ({} where it cannot be read)."""
+        try:
+            summary = json.loads(self.summary_path.read_text())
+        except (OSError, ValueError):
+            return {}
+        return summary if isinstance(summary, dict) else {}
+
+    def check_summary_aside(self, steps: int) -> None:
+        """:class:`ConfigError` where :meth:`set_summary_aside` could not keep the summary."""
+        kept = self.path / f"summary_{steps}.json"
+        if kept.exists():
+            raise ConfigError(f"{kept} already exists; move it away to extend {self.path}")
 
     def set_summary_aside(self, steps: int) -> Path:
         """Keep the summary of the run to ``steps`` as ``summary_<steps>.json`` before the run is
         extended (the folder is unfinished again until the longer run writes its own)."""
+        self.check_summary_aside(steps)
         kept = self.path / f"summary_{steps}.json"
-        if kept.exists():
-            raise ConfigError(f"{kept} already exists; move it away to extend {self.path}")
         self.summary_path.rename(kept)
         return kept
 
@@ -165,7 +189,7 @@ class RunFolder:
                 continue
             if path != self.latest:
                 why = errors[0] if errors else f"{self.latest} does not exist"
-                log.warning("warning: %s; resuming from %s", why, path)
+                log.warning("warning: %s; using %s", why, path)
             return state
         if errors:
             raise CheckpointError(

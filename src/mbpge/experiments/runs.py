@@ -26,6 +26,7 @@ from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
 from mbpge.algorithms.mbpge import PLUS_FM_SETTINGS, PLUS_SETTINGS
 from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
+from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
@@ -44,6 +45,21 @@ ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "mbpge-plus-fm4-cap14": ("mbpge", PLUS_FM_SETTINGS),  # beyond the paper: plus, 4x imagined
     "mbmpo": ("mbmpo", {}),
 }
+
+
+def check_label(label: str | None) -> None:
+    """:class:`ConfigError` unless ``label`` names one folder inside ``OUT/<task>``."""
+    if label is None:
+        return
+    if (
+        not isinstance(label, str)
+        or label in ("", ".", "..")
+        or any(c in label for c in "/\\\0")
+    ):
+        raise ConfigError(
+            f"--label {label!r} is not a folder name; allowed: a name without '/', '\\' or "
+            "NUL that is not '.' or '..' (it names OUT/<task>/<label>)"
+        )
 
 
 def run_dir(out: str | Path, task: str, algo: str, seed: int) -> Path:
@@ -152,6 +168,7 @@ def plan_run(
     """Every input of a run checked and resolved (nothing written): ``horizon`` steps an
     episode (None: the task's own), a periodic evaluation every ``eval_every`` real steps
     (None: none). (11 parameters: the CLI's options of one run, each checked here once.)"""
+    check_label(label)
     for name, value, low in (("steps", steps, 1), ("seed", seed, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -248,15 +265,27 @@ def train_run(
             "start it without --resume"
         )
     with folder.lock():
+        # every read and check comes first: a refusal leaves the folder as it was
+        stored = read_record(plan, folder, resume) if folder.started else None
+        extending = None
         if folder.finished:
-            stored = folder.read_record()
             if not (resume and extends(plan, stored)):
                 check_finished(plan, folder.path, stored)
+                if resume:
+                    rebuild_logs(plan, folder)
+                log.warning(
+                    "note: %s is finished (%s real steps); nothing to do",
+                    folder.path,
+                    f"{stored['steps']:,}",
+                )
                 return folder.path
             # a longer run is the finished one continued: learn() is cumulative and the final
             # checkpoint precedes the evaluation, which leaves training randomness untouched
-            folder.set_summary_aside(stored["steps"])
-        agent, run_log, resumed_from = open_run(plan, folder, resume)
+            extending = stored["steps"]
+            folder.check_summary_aside(extending)
+        agent, run_log, resumed_from = open_run(plan, folder, resume, stored)
+        if extending is not None:
+            folder.set_summary_aside(extending)  # the first write
         prov = provenance(device)
         if resumed_from is not None:
             prov["resumed_from"] = resumed_from  # the code that made the first part of the run
@@ -269,6 +298,30 @@ def train_run(
     return folder.path
 
 
+def read_record(plan: RunPlan, folder: RunFolder, resume: bool) -> dict[str, Any] | None:
+    """The folder's ``config.yaml``; with ``resume``, one that is missing or damaged is rebuilt
+    from a checkpoint of this very run (with a warning), else None is returned for a folder
+    whose run never wrote one."""
+    try:
+        return folder.read_record()
+    except ConfigError as e:
+        if not resume or not folder.checkpoint_files():
+            if not folder.record_path.exists() and not folder.finished:
+                return None  # stopped before its record (e.g. a progress.csv alone)
+            raise ConfigError(f"{e}; --resume rebuilds it from the run's checkpoint") from None
+        loaded = load_agent(plan, folder)  # refuses a checkpoint of another run
+        if loaded is None:
+            raise
+        steps = plan.steps
+        if folder.finished:
+            done = folder.read_summary().get("real_steps")
+            steps = min(plan.steps, done) if isinstance(done, int) and done < plan.steps else steps
+        log.warning("warning: %s; rebuilt from %s", e, loaded[2])
+        record = {**plan.record, "steps": steps}
+        folder.write_record(record)  # the run's own record: what the checkpoint holds
+        return record
+
+
 def extends(plan: RunPlan, stored: dict[str, Any]) -> bool:
     """The finished run recorded in ``stored`` is this plan's run, asked for more real steps."""
     steps = stored.get("steps")
@@ -279,10 +332,34 @@ def check_finished(plan: RunPlan, path: Path, stored: dict[str, Any]) -> None:
     if not plan.same_run(stored) or stored.get("steps") != plan.steps:
         raise ConfigError(
             f"{path} holds a finished run with other settings (steps "
-            f"{stored.get('steps')} vs {plan.steps}, or its config.yaml differs); choose another "
-            "--out or --label, or pass --resume with the same settings and more --steps to "
-            "extend it (nothing was overwritten)"
+            f"{stored.get('steps')} vs {plan.steps}, or its config.yaml differs"
+            f"{differences_note(plan, stored)}); choose another --out or --label, or pass "
+            "--resume with the same settings and more --steps to extend it (nothing was "
+            "overwritten)"
         )
+
+
+def differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted keys where two plain records differ, with both values (``a`` first)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            out += differences(a.get(k), b.get(k), f"{prefix}{k}.")
+        return out
+    return [] if a == b else [f"{prefix.rstrip('.')}: {a!r} vs {b!r}"]
+
+
+def differences_note(plan: RunPlan, stored: dict[str, Any]) -> str:
+    """``: key: stored vs asked, ...`` for the first differing keys of a record (compared as
+    resolved), or nothing."""
+    mine = {k: v for k, v in stored.items() if k not in ("steps", "provenance", "label")}
+    asked = {k: v for k, v in plan.record.items() if k != "label"}
+    with contextlib.suppress(ConfigError, KeyError, TypeError):
+        config = config_from_dict(plan.cls.config_cls, mine["config"])
+        resolved = plan.cls.resolve_config(config, plan.task, plan.record["device"])
+        mine["config"] = plain(dataclasses.asdict(resolved))
+    diff = differences(mine, asked)
+    return f": {'; '.join(diff[:4])}" if diff else ""
 
 
 @dataclasses.dataclass
@@ -298,10 +375,13 @@ class RunLog:
         return {"wall_s": list(self.wall_s), "evaluations": [dict(e) for e in self.evaluations]}
 
 
-def open_run(plan: RunPlan, folder: RunFolder, resume: bool) -> tuple[Algorithm, RunLog, Any]:
-    """(agent, its :class:`RunLog` so far, provenance of the run's first part).
-    A new run, or the one in ``folder`` continued from its newest readable checkpoint (from
-    iteration 0 when it was stopped before its first checkpoint: runs are deterministic)."""
+def open_run(
+    plan: RunPlan, folder: RunFolder, resume: bool, stored: dict[str, Any] | None
+) -> tuple[Algorithm, RunLog, Any]:
+    """(agent, its :class:`RunLog` so far, provenance of the run's first part). A new run, or
+    the one in ``folder`` (its record ``stored``) continued from its newest usable checkpoint
+    (from iteration 0 when it was stopped before its first checkpoint: runs are
+    deterministic)."""
     if not resume:
         if folder.started:
             raise ConfigError(
@@ -309,22 +389,128 @@ def open_run(plan: RunPlan, folder: RunFolder, resume: bool) -> tuple[Algorithm,
                 "or choose another --out (nothing was overwritten)"
             )
         return plan.new_agent(), RunLog(), None
-    record = folder.read_record()
-    if not plan.same_run(record):
+    if stored is not None and not plan.same_run(stored):
         raise ConfigError(
-            f"--resume: the resolved config differs from {folder.record_path}; resume with the "
-            "same --algo/--task/--profile/--seed/--set as the original (model.bf16 'auto' "
-            "resolves per machine: --set model.bf16=true or false to match it)"
+            f"--resume: the resolved config differs from {folder.record_path}"
+            f"{differences_note(plan, stored)}; resume with the same --algo/--task/--horizon/"
+            "--profile/--seed/--set as the original (model.bf16 'auto' resolves per machine: "
+            "--set model.bf16=true or false to match it)"
         )
-    state = folder.load_checkpoint()
-    if state is None:
+    prov = (stored or {}).get("provenance")
+    loaded = load_agent(plan, folder)
+    if loaded is None:
         log.warning("warning: %s has no checkpoint; starting it from iteration 0", folder.path)
-        return plan.new_agent(), RunLog(), record.get("provenance")
-    agent = plan.cls.from_state(state, plan.record["device"], plan.task, str(folder.latest))
+        return plan.new_agent(), RunLog(), prov
+    agent, run_log, _ = loaded
+    return agent, run_log, prov
+
+
+def load_agent(plan: RunPlan, folder: RunFolder) -> tuple[Algorithm, RunLog, Path] | None:
+    """The agent and run log of the folder's newest usable checkpoint (``latest.pt``, else
+    ``previous.pt`` with a warning) and its path; None without checkpoint files. A checkpoint
+    that cannot be read or does not hold a consistent agent is passed over; one of another
+    run (its algorithm, task, horizon, seed or config) is refused: a :class:`ConfigError`."""
+    files = folder.checkpoint_files()
+    errors = []
+    for path in files:
+        try:
+            state = load_checkpoint(path)
+        except CheckpointError as e:
+            errors.append(str(e))
+            continue
+        check_own_checkpoint(plan, state, path)
+        try:
+            agent = plan.cls.from_state(state, plan.record["device"], plan.task, str(path))
+            run_log = run_log_of(state, agent, folder)
+        except (CheckpointError, ConfigError, KeyError, TypeError, ValueError, IndexError) as e:
+            errors.append(f"{path} does not hold a consistent run ({type(e).__name__}: {e})")
+            continue
+        if path != folder.latest:
+            why = errors[0] if errors else f"{folder.latest} does not exist"
+            log.warning("warning: %s; resuming from %s", why, path)
+        return agent, run_log, path
+    if errors:
+        raise CheckpointError(f"no usable checkpoint in {folder.checkpoints}: " + "; ".join(errors))
+    return None
+
+
+def check_own_checkpoint(plan: RunPlan, state: dict[str, Any], path: Path) -> None:
+    """:class:`ConfigError` unless the checkpoint at ``path`` is of this plan's run: the same
+    algorithm, task, profile, horizon, seed and resolved config."""
+    r = plan.record
+    asked = {
+        "algo": plan.cls.name,
+        "task": r["task"],
+        "profile": r["profile"],
+        "horizon": r["horizon"],
+        "seed": r["seed"],
+        "config": r["config"],
+    }
+    try:
+        config = config_from_dict(plan.cls.config_cls, state["config"])
+        resolved = plan.cls.resolve_config(config, plan.task, r["device"])
+        held = {
+            "algo": state["algo"],
+            "task": state["task"],
+            "profile": state.get("task_profile", "default"),
+            "horizon": int(state["horizon"]),
+            "seed": int(state["seed"]),
+            "config": plain(dataclasses.asdict(resolved)),
+        }
+    except (ConfigError, KeyError, TypeError, ValueError) as e:
+        raise ConfigError(
+            f"--resume: {path} is not a checkpoint of this run ({type(e).__name__}: {e}); "
+            "refused (nothing was changed)"
+        ) from None
+    diff = differences(held, asked)
+    if diff:
+        raise ConfigError(
+            f"--resume: {path} was made by another run ({'; '.join(diff[:4])}: the "
+            "checkpoint's vs this folder's); refused (nothing was changed)"
+        )
+
+
+def run_log_of(state: dict[str, Any], agent: Algorithm, folder: RunFolder) -> RunLog:
+    """The :class:`RunLog` a checkpoint saved, checked against the agent's history (a
+    ValueError where their lengths disagree)."""
     run = state.get("run") or {}
+    if len(agent.history) != agent.iteration:
+        raise ValueError(f"{len(agent.history)} history rows for {agent.iteration} iterations")
     walls = run.get("wall_s") or logged_walls(folder, agent.history)
+    if len(walls) != len(agent.history):
+        raise ValueError(f"{len(walls)} wall times for {len(agent.history)} iterations")
     evaluations = [dict(e) for e in run.get("evaluations") or []]
-    return agent, RunLog([float(w) for w in walls], evaluations), record.get("provenance")
+    if any(not isinstance(e.get("real_steps"), int | float) for e in evaluations):
+        raise ValueError("an evaluation row without real_steps")
+    return RunLog([float(w) for w in walls], evaluations)
+
+
+def rebuild_logs(plan: RunPlan, folder: RunFolder) -> None:
+    """``progress.csv`` (and ``evaluations.csv``) of a finished run rebuilt from its last
+    checkpoint where either is missing or does not hold one row per iteration."""
+    loaded = load_agent(plan, folder)
+    if loaded is None:
+        return
+    agent, run_log, _ = loaded
+    if logged_rows(folder.progress_path) != len(agent.history):
+        log.warning(
+            "warning: %s is missing or torn; rebuilt from the checkpoint", folder.progress_path
+        )
+        rows = [{"wall_s": w, **h} for w, h in zip(run_log.wall_s, agent.history, strict=True)]
+        CSVLogger(folder.progress_path, rows)
+    if plan.eval_every and logged_rows(folder.evaluations_path) != len(run_log.evaluations):
+        CSVLogger(folder.evaluations_path, run_log.evaluations)
+
+
+def logged_rows(path: Path) -> int:
+    """Complete rows of a CSV log (-1 when it is missing or cannot be read)."""
+    try:
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader)
+            return sum(1 for row in reader if len(row) == len(header))
+    except (OSError, StopIteration, csv.Error, UnicodeDecodeError):
+        return -1
 
 
 def logged_walls(folder: RunFolder, history: list[dict[str, float]]) -> list[float]:
@@ -348,7 +534,13 @@ def stop_on_signals() -> Iterator[list[int]]:
     stop: list[int] = []
     in_main = threading.current_thread() is threading.main_thread()
     sigs = (signal.SIGTERM, signal.SIGINT) if in_main else ()
-    old = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum)) for sig in sigs}
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop:  # a second signal forces the quit: no checkpoint of the iteration in progress
+            raise KeyboardInterrupt
+        stop.append(signum)
+
+    old = {sig: signal.signal(sig, handler) for sig in sigs}
     try:
         yield stop
     finally:

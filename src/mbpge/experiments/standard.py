@@ -67,8 +67,15 @@ def load_eval_curves(paths: list[str | Path]) -> list[EvalCurve]:
         steps = np.array([float(r["real_steps"]) for r in rows])
         rets = np.array([float(r["eval_return_mean"]) for r in rows])
         curves.append(
-            EvalCurve(f, meta["task"], meta.get("label", meta["algo"]), int(meta["seed"]), steps,
-                      rets, _seconds_per_10k(f))  # fmt: skip
+            EvalCurve(
+                f,
+                meta["task"],
+                meta.get("label", meta["algo"]),
+                int(meta["seed"]),
+                steps,
+                rets,
+                _seconds_per_10k(f),
+            )
         )
     return curves
 
@@ -114,15 +121,21 @@ def standard_table(curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo"
     for label, cs in groups.items():
         vals = np.stack([on_marks(c, marks) for c in cs])
         mean, lo, hi = bootstrap_band(vals)
-        cells = [f"{m:.0f} [{a:.0f}, {b:.0f}]" if np.isfinite(m) else "n/a"
-                 for m, a, b in zip(mean, lo, hi, strict=True)]  # fmt: skip
+        cells = [
+            f"{m:.0f} [{a:.0f}, {b:.0f}]" if np.isfinite(m) else "n/a"
+            for m, a, b in zip(mean, lo, hi, strict=True)
+        ]
         ratio = "-"
         if base and label != baseline and all(c.steps[-1] >= MARKS[-1] for c in cs + base):
             b = np.stack([on_marks(c, grid) for c in base])
             o = np.stack([on_marks(c, grid) for c in cs])
             _, _, n_other, r = efficiency_ratio(grid, b, o)
-            boots = bootstrap(lambda bb, oo: efficiency_ratio(grid, bb, oo)[3], [b, o], 2000,
-                              np.random.default_rng(0))  # fmt: skip
+            boots = bootstrap(
+                lambda bb, oo: efficiency_ratio(grid, bb, oo)[3],
+                [b, o],
+                2000,
+                np.random.default_rng(0),
+            )
             lo_r, hi_r = np.percentile(boots, [2.5, 97.5])
             ratio = f"{r:.2f} [{lo_r:.2f}, {hi_r:.2f}]" if np.isfinite(n_other) else "not reached"
         wall = np.nanmean([c.s_per_10k for c in cs])
@@ -152,8 +165,11 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
         if task in tasks:
             xs = sorted(tasks[task])
             ax.plot(xs, [tasks[task][x] for x in xs], "k" + "s^vD"[j % 4], ls="", label=method)
-    ax.set(title=f"{task} (1000-step episodes)", xlabel="real environment steps",
-           ylabel="evaluation return (10 episodes, mean action)")  # fmt: skip
+    ax.set(
+        title=f"{task} (1000-step episodes)",
+        xlabel="real environment steps",
+        ylabel="evaluation return (10 episodes, mean action)",
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -172,7 +188,9 @@ def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
     written = []
     for task in sorted({c.task for c in curves}):
         md = out_dir / f"{task}.md"
-        md.write_text(f"# {task}: the standard benchmark\n\n{standard_table(curves, task)}\n"
-                      f"Published rows: {PUBLISHED_SOURCE}.\n")  # fmt: skip
+        md.write_text(
+            f"# {task}: the standard benchmark\n\n{standard_table(curves, task)}\n"
+            f"Published rows: {PUBLISHED_SOURCE}.\n"
+        )
         written += [md, plot_standard(curves, task, out_dir / f"{task}.png")]
     return written

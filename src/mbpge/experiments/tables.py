@@ -4,6 +4,8 @@ final-return statistics; :func:`report` puts them together."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from mbpge.experiments.loading import Run, group
@@ -74,12 +76,14 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
             if (task, algo) not in scores:
                 continue
             s = scores[(task, algo)][:, None]
-            point, ci = rly.get_interval_estimates(
-                {algo: s},
-                lambda x: np.array([metrics.aggregate_iqm(x)]),
-                reps=2000,
-                random_state=np.random.RandomState(0),
-            )
+            with warnings.catch_warnings():  # rliable passes arch a RandomState it deprecates
+                warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+                point, ci = rly.get_interval_estimates(
+                    {algo: s},
+                    lambda x: np.array([metrics.aggregate_iqm(x)]),
+                    reps=2000,
+                    random_state=np.random.RandomState(0),
+                )
             p_imp = "n/a"
             if algo != baseline and (task, baseline) in scores:
                 b = scores[(task, baseline)][:, None]
