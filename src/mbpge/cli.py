@@ -93,7 +93,9 @@ def add_horizon(p: argparse.ArgumentParser) -> None:
 
 
 def add_set(p: argparse.ArgumentParser, help: str) -> None:
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help=help)
+    p.add_argument(
+        "--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE", help=help
+    )
 
 
 def add_train(sub) -> None:

@@ -76,7 +76,9 @@ def one_of(*values: Any) -> Callable[[Any], bool]:
 
 def number(x: Any) -> bool:
     """A finite int or float (not a bool): NaN and inf are no setting's value."""
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    return isinstance(x, int) or math.isfinite(x)  # an int of any size is finite
 
 
 def positive(x: Any) -> bool:
