@@ -1,0 +1,61 @@
+"""Record the bit-for-bit guard: the first iterations of every algorithm and named variant on
+every paper task (and the learned heads), on this CPU, as run folders that
+``tests/test_reproduction.py`` replays and compares value for value (issue 33).
+
+Each case is a run made as ``mbpge train`` would make it (the same config resolution and
+record), stopped after ``--iterations`` iterations; only its ``config.yaml`` (with provenance:
+commit, CPU, threads) and ``progress.csv`` are kept. Record it from a clean tree, before a
+refactor, on the CPU the tests will run on; a CPU with other kernels skips the exact check.
+
+Run: python benchmarks/record_guard.py [--out results/guard] [--iterations 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import torch
+import yaml
+
+from mbpge.callbacks import CSVLogger
+from mbpge.experiments.provenance import provenance
+from mbpge.experiments.runs import plain, plan_run
+
+TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant")
+ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det", "mbpge-plus", "mbpge-plus-fm4-cap14")
+LEARNED = {"model": {"learn_reward": True, "learn_termination": True}}
+CASES = [(a, t, None, {}) for t in TASKS for a in ALGOS] + [
+    ("mbpge", "Hopper", "mbpge-learned", LEARNED),  # learned reward and termination heads
+    ("mbpge", "InvertedDoublePendulum-v5", None, {}),  # a bare id: heads learned, own horizon
+]
+"""(algo, task, label, overrides) of every guard case."""
+
+
+def record_case(algo: str, task: str, label: str | None, overrides: dict, out: Path,
+                iterations: int) -> Path:  # fmt: skip
+    plan = plan_run(algo, task, 10**9, 0, overrides, "cpu", label, "default")
+    agent = plan.new_agent()
+    agent.learn(10**9, callback=lambda a, _: a.iteration < iterations)
+    folder = out / task / plan.record["label"] / "seed0"
+    folder.mkdir(parents=True, exist_ok=True)
+    record = {**plan.record, "steps": agent.real_steps, "provenance": provenance("cpu")}
+    record["config"] = plain(dataclasses.asdict(plan.config))
+    (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+    CSVLogger(folder / "progress.csv", agent.history)
+    return folder
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="results/guard")
+    p.add_argument("--iterations", type=int, default=3)
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    for algo, task, label, overrides in CASES:
+        print(record_case(algo, task, label, overrides, Path(a.out), a.iterations), flush=True)
+
+
+if __name__ == "__main__":
+    main()
