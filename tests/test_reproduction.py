@@ -21,6 +21,7 @@ import yaml
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.config import config_from_dict
+from mbpge.experiments.runs import ALGO_VARIANTS
 from mbpge.hardware import describe
 from mbpge.tasks import make_task
 
@@ -33,6 +34,9 @@ CASES = [  # (run folder under results/, iterations compared)
     ("learned_heads_runs/Hopper/mbpge-learned/seed0", 5),
     # made on an AMD EPYC (AVX2): the exact check where those above are skipped
     ("screen_switches/runs/HalfCheetah/mbpge-rs/seed0", 5),
+] + [  # the guard (benchmarks/record_guard.py): every algorithm and variant on every task
+    (str(f.parent.relative_to(RESULTS)), 3)
+    for f in sorted((RESULTS / "guard").glob("*/*/seed0/config.yaml"))
 ]
 UNTIMED = ("time_", "wall_s")
 
@@ -53,15 +57,15 @@ def same(a: float, b: float) -> bool:
 @pytest.mark.parametrize(
     ("run", "iterations"),
     CASES,
-    ids=[c[0].split("/")[-3] + "-" + c[0].split("/")[-2] for c in CASES],
+    ids=[c[0].rsplit("/seed", 1)[0] for c in CASES],
 )
 def test_committed_run_reproduces_bit_for_bit(run: str, iterations: int):
     folder = RESULTS / run
     record = yaml.safe_load((folder / "config.yaml").read_text())
     expected = committed_rows(folder, iterations)
     assert len(expected) == iterations, f"{run} has fewer than {iterations} rows"
-    cls = ALGORITHMS[record["algo"]]
-    task = make_task(record["task"], profile=record["profile"])
+    cls = ALGORITHMS[ALGO_VARIANTS[record["algo"]][0]]  # a variant runs its algorithm
+    task = make_task(record["task"], horizon=record["horizon"], profile=record["profile"])
     config = config_from_dict(cls.config_cls, record["config"])
     recorded, here = record["provenance"]["hardware"], describe(torch.device("cpu"))
     # elsewhere one iteration shows the same algorithm ran; the exact check needs the CPU

@@ -394,3 +394,26 @@ def test_std_floor_is_off_by_default_and_checked():
     assert mbpge.PPOConfig().policy_std_min is None
     with pytest.raises(ValueError, match="policy_std_min"):
         mbpge.PPO("Hopper", mbpge.PPOConfig(policy_std_min=0.0))
+
+
+def test_a_named_variant_is_usable_from_python_as_the_cli_resolves_it():
+    """``MBPGE(task, variant=name)`` runs exactly the config ``mbpge train --algo name``
+    records, for every named variant; a variant and a config together, or an unknown name,
+    are refused."""
+    import dataclasses
+
+    import pytest
+
+    import mbpge
+    from mbpge.config import ConfigError
+    from mbpge.experiments.runs import resolve_config
+
+    for name in mbpge.MBPGE.variants:
+        agent = mbpge.MBPGE("Walker2d", seed=0, variant=name)
+        _, cli = resolve_config(name, task="Walker2d", device="cpu")
+        assert dataclasses.asdict(agent.config) == dataclasses.asdict(cli), name
+    assert mbpge.MBPGE("Hopper", variant="mbpge-det").config.deterministic_model
+    with pytest.raises(ConfigError, match="not both"):
+        mbpge.MBPGE("Hopper", config=mbpge.MBPGEConfig(), variant="mbpge-plus")
+    with pytest.raises(ConfigError, match="no variant 'mbpge-fast'"):
+        mbpge.MBPGE("Hopper", variant="mbpge-fast")

@@ -118,6 +118,8 @@ class Algorithm:
 
     name: ClassVar[str] = "algorithm"
     config_cls: ClassVar[type]
+    variants: ClassVar[dict[str, dict[str, Any]]] = {}
+    """Named forms of the algorithm: config values laid over its defaults (``variant=``)."""
 
     def __init__(
         self,
@@ -126,8 +128,17 @@ class Algorithm:
         seed: int = 0,
         device: str | torch.device = "cpu",
         profile: str = "default",
+        variant: str | None = None,
     ) -> None:
         self.profile = check_profile(profile)
+        if variant is not None:
+            if config is not None:
+                raise ConfigError(
+                    "give a config or a variant, not both (the variant's config: "
+                    f"{type(self).__name__}.variant_config({variant!r}, task, profile))"
+                )
+            task_name = task if isinstance(task, str) else getattr(task, "name", None)
+            config = self.variant_config(variant, task_name, profile)
         if isinstance(task, str):
             task = make_task(task, profile=profile)
         if not isinstance(task, Task):
@@ -191,6 +202,16 @@ class Algorithm:
         if profile == "paper":
             values = deep_update(values, cls.paper_settings(task))
         return config_from_dict(cls.config_cls, values)
+
+    @classmethod
+    def variant_config(cls, variant: str, task: str | None = None, profile: str = "default"):
+        """The config of a named variant (:attr:`variants`): :meth:`default_config` with the
+        variant's values laid over it, as ``mbpge train --algo VARIANT`` builds it."""
+        if variant not in cls.variants:
+            allowed = ", ".join(cls.variants) or "none"
+            raise ConfigError(f"{cls.__name__} has no variant {variant!r}; allowed: {allowed}")
+        values = dataclasses.asdict(cls.default_config(task, profile))
+        return config_from_dict(cls.config_cls, deep_update(values, cls.variants[variant]))
 
     @classmethod
     def task_settings(cls, task: str | None) -> dict[str, Any]:

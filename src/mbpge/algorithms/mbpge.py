@@ -114,6 +114,15 @@ lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, 
 the share Algorithm 2 reaches by itself (14-15 imagined per real trajectory) stops that
 (``results/screen_switches``, ``results/mbpge_plus_fm4_cap14``)."""
 
+VARIANTS: dict[str, dict[str, Any]] = {
+    "mbpge": {},  # Algorithm 2
+    "mbpge-det": {"deterministic_model": True},  # the paper's MBPGE-Deterministic
+    "mbpge-plus": PLUS_SETTINGS,  # beyond the paper
+    "mbpge-plus-fm4-cap14": PLUS_FM_SETTINGS,  # beyond the paper
+}
+"""The named forms of MBPGE: each is Algorithm 2's config with these values laid over it
+(``MBPGE(task, variant=name)``, ``mbpge train --algo name``)."""
+
 PAPER_ALPHA = {"Walker2d": 0.8}
 """Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""
 
@@ -220,6 +229,7 @@ class MBPGE(ModelBasedAlgorithm):
 
     name = "mbpge"
     config_cls = MBPGEConfig
+    variants = VARIANTS
 
     @classmethod
     def task_settings(cls, task: str | None) -> dict[str, Any]:

@@ -24,7 +24,6 @@ import torch
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.algorithms.mbpge import PLUS_FM_SETTINGS, PLUS_SETTINGS
 from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
 from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.config import ConfigError, config_from_dict
@@ -35,16 +34,13 @@ from mbpge.tasks.base import check_profile, is_task
 
 log = logging.getLogger("mbpge")
 
-# CLI names -> (registered algorithm, config overrides that define the variant)
 ALGO_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "ppo": ("ppo", {}),
-    "trpo": ("trpo", {}),
-    "mbpge": ("mbpge", {}),
-    "mbpge-det": ("mbpge", {"deterministic_model": True}),
-    "mbpge-plus": ("mbpge", PLUS_SETTINGS),  # beyond the paper: its switches, in one place
-    "mbpge-plus-fm4-cap14": ("mbpge", PLUS_FM_SETTINGS),  # beyond the paper: plus, 4x imagined
+    **{name: (name, {}) for name in ("ppo", "trpo", "mbpge")},
+    **{v: (name, values) for name, cls in ALGORITHMS.items() for v, values in cls.variants.items()},
     "mbmpo": ("mbmpo", {}),
 }
+"""CLI names -> (registered algorithm, the config values that define the variant): each
+algorithm and its named variants, declared beside it (``MBPGE.variants``)."""
 
 
 def check_label(label: str | None) -> None:
@@ -257,7 +253,20 @@ def train_run(
         horizon,
         eval_every,
     )
-    folder = RunFolder(run_dir(out, task, plan.record["label"], seed))
+    return train_plan(plan, out, progress, resume, tensorboard, on_iteration)
+
+
+def train_plan(
+    plan: RunPlan,
+    out: str | Path,
+    progress: bool = True,
+    resume: bool = False,
+    tensorboard: bool = True,
+    on_iteration: Callable[[dict[str, float]], None] | None = None,
+) -> Path:
+    """:func:`train_run` of a checked :class:`RunPlan` into ``OUT/<task>/<label>/seed<seed>``."""
+    steps, device = plan.steps, plan.record["device"]
+    folder = RunFolder(run_dir(out, plan.record["task"], plan.record["label"], plan.seed))
     check_writable(folder.path)
     if resume and not folder.started:
         raise ConfigError(
