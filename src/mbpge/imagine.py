@@ -1,6 +1,7 @@
 """The imagination engine: fictitious trajectories on a learned dynamics model, never the simulator.
 
-One function serves every model-based algorithm:
+One engine (:class:`Imagination`, or :func:`imagine` for a single call) serves every
+model-based algorithm:
 
 * MBPGE: next states *sampled* from the whole ensemble's predictive Gaussian (eq. 14-15);
 * MBPGE-Deterministic: the predictive mean;
@@ -47,6 +48,100 @@ class ImagineInfo:
     """Imagined steps in the kept trajectories."""
 
 
+PROPAGATIONS = ("sample", "mean", "per_member")
+"""How an imagined state steps: 'sample' draws it from the ensemble's predictive Gaussian (eq.
+14-15; MBPGE), 'mean' takes its mean (MBPGE-Deterministic), 'per_member' steps each listed
+member's group of trajectories on that member alone (MB-MPO's tasks)."""
+
+
+class Imagination:
+    """The imagination engine of one iteration (mbrl-lib's ``ModelEnv`` holds the same state):
+    the dynamics model, the task's reward and termination functions (or the model's learned
+    heads), the propagation mode (:data:`PROPAGATIONS`), the state bound beyond which a
+    trajectory has diverged, and the generator of every draw. :meth:`rollout` does the rest.
+
+    ``state_bound``: imagined states must keep ``|s| <= state_bound`` (elementwise), else the
+    trajectory has diverged; None: no bound."""
+
+    def __init__(
+        self,
+        model: DynamicsModel,
+        task: Task,
+        generator: torch.Generator,
+        propagation: str = "sample",
+        state_bound: np.ndarray | torch.Tensor | float | None = None,
+    ) -> None:
+        if propagation not in PROPAGATIONS:
+            raise ValueError(
+                f"propagation must be one of {', '.join(PROPAGATIONS)}, got {propagation!r}"
+            )
+        if generator.device.type != model.device.type:
+            raise ValueError(
+                f"generator is on {generator.device}, the model on {model.device}: imagine needs "
+                "a generator on the model's device (Algorithm.device_gen)"
+            )
+        self.model, self.task, self.generator = model, task, generator
+        self.propagation, self.state_bound = propagation, state_bound
+
+    def rollout(
+        self,
+        policy: GaussianPolicy,
+        start_states: np.ndarray | torch.Tensor,
+        n_trajectories: int,
+        horizon: int,
+        *,
+        start_prev: tuple[np.ndarray, np.ndarray] | None = None,
+        members: Sequence[int] | None = None,
+        policy_params: dict[str, torch.Tensor] | None = None,
+        drop_diverged: bool = True,
+    ) -> tuple[TrajectoryBatch, ImagineInfo]:
+        """Roll out fictitious trajectories of up to ``horizon`` steps with ``policy``, all at
+        once; returns them with an :class:`ImagineInfo`.
+
+        Start states are drawn (with replacement, by the generator) from ``start_states``:
+        initial states observed in real episodes. Step 0 uses the first-step model f0, later
+        steps the second-order model; ``start_prev = (s_prev, a_prev)``, each start state's
+        predecessor state and action (rows aligned with ``start_states``), branches from states
+        inside real trajectories: the first step then uses the second-order model too.
+
+        * 'sample' and 'mean': ``n_trajectories`` trajectories;
+        * 'per_member': ``n_trajectories`` trajectories on *each* of ``members``, member k
+          stepping its own group; the batch is member-major (row ``j * n_trajectories + i`` is
+          trajectory i of ``members[j]``); ``policy_params`` gives one parameter set of
+          ``policy`` per member group (leading dimension ``len(members)``, e.g. adapted
+          policies), None acts with ``policy`` itself.
+
+        Clipping, rewards, terminations and divergence: see the module docstring.
+        """
+        per_member = self.propagation == "per_member"
+        if per_member != (members is not None):
+            raise ValueError("members go with propagation='per_member', and only with it")
+        if policy_params is not None and members is None:
+            raise ValueError("policy_params (one policy per member) needs members")
+        if n_trajectories < 1 or horizon < 1:
+            raise ValueError(
+                f"n_trajectories and horizon must be >= 1, got {n_trajectories}, {horizon}"
+            )
+        task, model, generator = self.task, self.model, self.generator
+        starts, prev = _checked_starts(task, start_states, start_prev)
+        device = model.device
+        groups = 1 if members is None else len(members)
+        n = groups * n_trajectories
+        # start indices are drawn on the CPU generator's stream when the model is on the CPU
+        idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
+        s = starts.to(device)[idx]
+        s_prev, a_prev = (None, None) if prev is None else (x.to(device)[idx] for x in prev)
+        act = _actor(policy, policy_params, groups)
+        step = _stepper(model, members, self.propagation == "mean", generator)
+        out = _Rollout(n, horizon, task.obs_dim, task.act_dim, device)
+        fns, box = _reward_and_termination(model, task), (task.action_low, task.action_high)
+        out.run((s, s_prev, a_prev), act, step, fns, box, self.state_bound, generator)
+        batch = out.batch()
+        keep = ~out.diverged
+        batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding
+        return batch, ImagineInfo(n_diverged=int(out.diverged.sum()), steps=int(out.lengths.sum()))
+
+
 def imagine(
     model: DynamicsModel,
     task: Task,
@@ -63,44 +158,22 @@ def imagine(
     drop_diverged: bool = True,
     start_prev: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[TrajectoryBatch, ImagineInfo]:
-    """Roll out fictitious trajectories of up to ``horizon`` steps, all at once; returns them
-    with an :class:`ImagineInfo`.
-
-    Start states are drawn (with replacement, by ``generator``) from ``start_states``: initial
-    states observed in real episodes. Step 0 uses the first-step model f0, later steps the
-    second-order model.
-
-    * ``members=None``: ``n_trajectories`` trajectories whose next state is sampled from the
-      ensemble's predictive Gaussian, or is its mean when ``deterministic``.
-    * ``members=[k, ...]``: ``n_trajectories`` trajectories on *each* listed member, member k
-      stepping its own group with its own prediction (MB-MPO's tasks); the batch is member-major
-      (row ``j * n_trajectories + i`` is trajectory i of ``members[j]``).
-    * ``policy_params``: one parameter set of ``policy`` per member group (leading dimension
-      ``len(members)``, e.g. adapted policies); None acts with ``policy`` itself.
-    * ``start_prev = (s_prev, a_prev)``: each start state's predecessor state and action (rows
-      aligned with ``start_states``), for branching from states inside real trajectories: the
-      first step then uses the second-order model too.
-
-    Clipping, rewards, terminations and divergence: see the module docstring.
-    """
-    _check_call(model, n_trajectories, horizon, generator, members, policy_params)
-    starts, prev = _checked_starts(task, start_states, start_prev)
-    device = model.device
-    groups = 1 if members is None else len(members)
-    n = groups * n_trajectories
-    # start indices are drawn on the CPU generator's stream when the model is on the CPU
-    idx = torch.randint(0, len(starts), (n,), generator=generator, device=device)
-    s = starts.to(device)[idx]
-    s_prev, a_prev = (None, None) if prev is None else (x.to(device)[idx] for x in prev)
-    act = _actor(policy, policy_params, groups)
-    step = _stepper(model, members, deterministic, generator)
-    out = _Rollout(n, horizon, task.obs_dim, task.act_dim, device)
-    fns, box = _reward_and_termination(model, task), (task.action_low, task.action_high)
-    out.run((s, s_prev, a_prev), act, step, fns, box, state_bound, generator)
-    batch = out.batch()
-    keep = ~out.diverged
-    batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding too
-    return batch, ImagineInfo(n_diverged=int(out.diverged.sum()), steps=int(out.lengths.sum()))
+    """One :meth:`Imagination.rollout` in a call: propagation 'per_member' where ``members``
+    are given, else 'mean' with ``deterministic``, else 'sample'. (13 parameters: the
+    engine's and the rollout's together, for one-off calls; an algorithm builds an
+    :class:`Imagination` once per iteration.)"""
+    propagation = "per_member" if members is not None else "mean" if deterministic else "sample"
+    engine = Imagination(model, task, generator, propagation, state_bound)
+    return engine.rollout(
+        policy,
+        start_states,
+        n_trajectories,
+        horizon,
+        start_prev=start_prev,
+        members=members,
+        policy_params=policy_params,
+        drop_diverged=drop_diverged,
+    )
 
 
 def _reward_and_termination(model, task):
@@ -109,21 +182,6 @@ def _reward_and_termination(model, task):
     reward_fn = model.reward if getattr(model, "learns_reward", False) else task.reward_fn
     learned_done = getattr(model, "learns_termination", False)
     return reward_fn, model.terminated if learned_done else task.termination_fn
-
-
-def _check_call(model, n_trajectories, horizon, generator, members, policy_params) -> None:
-    """:func:`imagine`'s checks of its counts, its generator and its per-member policies."""
-    if n_trajectories < 1 or horizon < 1:
-        raise ValueError(
-            f"n_trajectories and horizon must be >= 1, got {n_trajectories}, {horizon}"
-        )
-    if generator.device.type != model.device.type:
-        raise ValueError(
-            f"generator is on {generator.device}, the model on {model.device}: imagine needs a "
-            "generator on the model's device (Algorithm.device_gen)"
-        )
-    if policy_params is not None and members is None:
-        raise ValueError("policy_params (one policy per member) needs members")
 
 
 def _checked_starts(

@@ -51,7 +51,7 @@ from mbpge.algorithms.trpo import TRUST_REGION_RULES, TrustRegionConfig
 from mbpge.collect import collect_real
 from mbpge.config import check_config, non_negative, positive, positive_int
 from mbpge.data import TrajectoryBatch, gae
-from mbpge.imagine import imagine
+from mbpge.imagine import Imagination
 from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy, NumpyPolicy, gaussian_log_prob
 
@@ -287,15 +287,14 @@ class MBMPO(ModelBasedAlgorithm):
         """``n_imagined`` trajectories on each member k (member k steps its own group) through
         the one imagination engine, with the current policy (``params=None``) or one adapted
         parameter set per member (leading dim K, then the batch carries their log-probs)."""
-        batch, info = imagine(
-            self.model,
-            self.task,
+        engine = Imagination(
+            self.model, self.task, self.device_gen, "per_member", self.state_bound()
+        )
+        batch, info = engine.rollout(
             self.policy,
             self.dataset.initial_states(),
             self.config.n_imagined,
             self.task.horizon,
-            self.device_gen,
-            state_bound=self.state_bound(),
             members=list(range(self.K)),
             policy_params=params,
             drop_diverged=False,  # keep the [K, n] layout; diverged rows have an empty mask

@@ -33,7 +33,7 @@ from mbpge.config import (
     unit_interval,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
-from mbpge.imagine import imagine
+from mbpge.imagine import Imagination
 from mbpge.models import DynamicsConfig
 
 
@@ -122,6 +122,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 """The named forms of MBPGE: each is Algorithm 2's config with these values laid over it
 (``MBPGE(task, variant=name)``, ``mbpge train --algo name``)."""
+
+PHASES = ("collect", "model_fit", "imagine", "update")
+"""The timed phases of an iteration, in order (``time_<phase>_s`` in the log)."""
 
 PAPER_ALPHA = {"Walker2d": 0.8}
 """Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""
@@ -223,6 +226,55 @@ def segment_returns(rewards: list[np.ndarray], H: int) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros(0)
 
 
+class InitialStarts:
+    """``imagine_start='initial'`` (Algorithm 2, line 9): imagination starts from the initial
+    states in D; eq. 16's R is the real trajectories' whole return (their first H steps' when
+    ``imagine_horizon`` cuts the imagined ones at H < T)."""
+
+    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
+        """(start states, their predecessors or None, the real mean return R of eq. 16)."""
+        steps = None if algo.whole_trajectories else H
+        return algo.dataset.initial_states(), None, mean_return(real, steps)
+
+    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
+        """The real returns over D that R averages (``ratio_scale='real_std'`` takes their
+        std): each trajectory's first H steps."""
+        return np.array([t.rewards[:H].sum(dtype=np.float64) for t in algo.dataset.trajectories])
+
+
+class VisitedStarts:
+    """``imagine_start='visited'`` (beyond the paper, MBPO-style branching): imagination starts
+    from every s_t, t >= 1, of this iteration's real trajectories, with (s_{t-1}, a_{t-1}) for
+    the second-order model; eq. 16's R is the mean over those states of the real return of the
+    H steps from t (imagined starts are drawn uniformly from the same states)."""
+
+    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
+        branch = [t for t in real if len(t) >= 2]
+        if not branch:  # no state inside a trajectory to branch from
+            return InitialStarts().starts(algo, real, H)
+        low, high = algo.task.action_low, algo.task.action_high
+        states = np.concatenate([t.observations[1 : len(t)] for t in branch])
+        prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
+        prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
+        rets = segment_returns([t.rewards for t in branch], H)
+        return states, (prev_s, prev_a), float(rets.mean())
+
+    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
+        rewards = [t.rewards for t in algo.dataset.trajectories]
+        return segment_returns([r for r in rewards if len(r) >= 2], H)
+
+
+IMAGINE_STARTS = {"initial": InitialStarts(), "visited": VisitedStarts()}
+"""Where imagination starts, by the name ``MBPGEConfig.imagine_start`` gives."""
+
+RATIO_SCALES = {
+    "none": lambda returns: 0.0,  # eq. 16 as printed
+    "real_std": lambda returns: float(np.nanstd(returns())) if returns().size else 0.0,
+}
+"""How eq. 16 is read, by the name ``MBPGEConfig.ratio_scale`` gives: the ``scale`` of
+:func:`return_ratio` from (a callable giving) the real returns over D that R averages."""
+
+
 @register_algorithm
 class MBPGE(ModelBasedAlgorithm):
     """Algorithm 2. ``learn(total_steps)`` counts real steps only."""
@@ -275,58 +327,61 @@ class MBPGE(ModelBasedAlgorithm):
         self.n_real, self.n_fict = cfg.n_r, 1  # Algorithm 2, lines 3-4: n_0 = N_r, ñ_0 = 1
 
     def iterate(self) -> dict[str, float]:
-        cfg = self.config
+        cfg, H, t = self.config, self.imagine_horizon, [time.perf_counter()]
         n_k, n_fict_k = self.n_real, self.n_fict
-        t0 = time.perf_counter()
         # line 7: collect n_k real trajectories into U and D
         real = collect_real(self.env, self.policy, self.np_rng, n_trajectories=n_k)
         n_real_steps = self.add_real(real)
-        t1 = time.perf_counter()
+        t.append(time.perf_counter())
         # line 8: train the anchored ensemble on D (warm start)
         model_stats = self.model.fit(self.dataset)
-        t2 = time.perf_counter()
-        # line 9: imagine ñ_k trajectories with the current policy into U (m ñ_k with the
-        # fict_multiplier switch, up to its cap)
-        n_imagine = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
-        fict, info, r_real = self.imagine_fictitious(real, n_imagine)
-        t3 = time.perf_counter()
+        t.append(time.perf_counter())
+        # line 9: imagine ñ_k trajectories with the current policy into U (from where and how
+        # many: the config's strategies; Algorithm 2: ñ_k whole ones from initial states)
+        starts, prev, r_real = self.imagination_starts(real, H)
+        n_fict = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
+        fict, info = self.imagination().rollout(
+            self.policy, starts, n_fict * self.segments, H, start_prev=prev
+        )
+        t.append(time.perf_counter())
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
-        r_fict = mean_return(fict)
-        scale = self.return_scale(self.imagine_horizon)
+        r_fict, scale = mean_return(fict), self.return_scale(H)
         ratio = return_ratio(r_real, r_fict, scale)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min, scale)
         # line 12: one PPO update on U = real + fictitious
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
-        n_fict_steps = fict.n_steps
-        self.total_steps += n_real_steps + n_fict_steps
+        self.total_steps += n_real_steps + fict.n_steps
         epochs = self.update_epochs(n_real_steps) if cfg.epochs_by_real else None
         ppo_stats = self.learner.update(U, cfg.value_targets == "real", epochs)
-        t4 = time.perf_counter()
+        t.append(time.perf_counter())
+        v = dict(n_k=n_k, n_fict_k=n_fict_k, info=info, r_real=r_real, r_fict=r_fict)
+        v.update(ratio=ratio, n_real_steps=n_real_steps, epochs=epochs)
+        return self._stats(real, fict, v, {**model_stats, **ppo_stats}, t)
+
+    def _stats(self, real, fict, v: dict[str, Any], learned: dict, t: list[float]) -> dict:
+        """The iteration's log row from :meth:`iterate`'s values ``v`` and the model's and the
+        update's statistics ``learned``; ``t`` the clock at each phase's end."""
         # what eq. 16 compared, where it is not the real trajectories' whole return
-        compared = {} if self.whole_trajectories else {"return_real_compared": r_real}
-        if epochs is not None:
-            compared["update_epochs"] = epochs
+        compared = {} if self.whole_trajectories else {"return_real_compared": v["r_real"]}
+        if v["epochs"] is not None:
+            compared["update_epochs"] = v["epochs"]
         return {
-            "n_real_k": n_k,
-            "n_fict_k": n_fict_k,
+            "n_real_k": v["n_k"],
+            "n_fict_k": v["n_fict_k"],
             "n_fict_used": fict.n_trajectories,
-            "n_fict_diverged": info.n_diverged,
+            "n_fict_diverged": v["info"].n_diverged,
             "n_real_next": self.n_real,
             "n_fict_next": self.n_fict,
             "return_real_mean": mean_return(real),
             **compared,
-            "return_fict_mean": r_fict,
-            "return_ratio": ratio,
-            "real_steps_iter": n_real_steps,
-            "fict_steps_iter": n_fict_steps,
+            "return_fict_mean": v["r_fict"],
+            "return_ratio": v["ratio"],
+            "real_steps_iter": v["n_real_steps"],
+            "fict_steps_iter": fict.n_steps,
             "upscale": self.total_steps / max(self.real_steps, 1),
-            **{k: v for k, v in return_stats(real, "real").items() if k != "return_real_mean"},
-            **model_stats,
-            **ppo_stats,
-            "time_collect_s": t1 - t0,
-            "time_model_fit_s": t2 - t1,
-            "time_imagine_s": t3 - t2,
-            "time_update_s": t4 - t3,
+            **{k: x for k, x in return_stats(real, "real").items() if k != "return_real_mean"},
+            **learned,
+            **{f"time_{k}_s": b - a for k, a, b in zip(PHASES, t[:-1], t[1:], strict=True)},
         }
 
     def update_epochs(self, n_real_steps: int) -> int:
@@ -334,25 +389,17 @@ class MBPGE(ModelBasedAlgorithm):
         ppo = self.config.ppo
         return min(ppo.n_epochs, max(1, round_half_up(ppo.n_epochs * n_real_steps / ppo.t_min)))
 
-    def imagine_fictitious(self, real: list[Trajectory], n_fict: int):
-        """Algorithm 2, line 9: ``n_fict`` fictitious trajectories with the current policy (as
-        ceil(T / H) segments each when the horizon is cut), their :class:`ImagineInfo`, and the
-        real mean return eq. 16 compares them with."""
-        cfg, H = self.config, self.imagine_horizon
-        starts, start_prev, r_real = self.imagination_starts(real, H)
-        fict, info = imagine(
-            self.model,
-            self.task,
-            self.policy,
-            starts,
-            n_fict * math.ceil(self.task.horizon / H),  # n_fict when H = T (Algorithm 2)
-            H,
-            self.device_gen,
-            deterministic=cfg.deterministic_model,
-            state_bound=self.state_bound(),
-            start_prev=start_prev,
-        )
-        return fict, info, r_real
+    def imagination(self) -> Imagination:
+        """This iteration's imagination engine: the ensemble's predictive Gaussian sampled
+        (Algorithm 2) or its mean (``deterministic_model``), within the state bound."""
+        mode = "mean" if self.config.deterministic_model else "sample"
+        return Imagination(self.model, self.task, self.device_gen, mode, self.state_bound())
+
+    @property
+    def segments(self) -> int:
+        """Imagined trajectories per one of eq. 16's: ceil(T / H) segments of H steps when the
+        horizon is cut (as many imagined steps), 1 in Algorithm 2."""
+        return math.ceil(self.task.horizon / self.imagine_horizon)
 
     @property
     def whole_trajectories(self) -> bool:
@@ -365,37 +412,15 @@ class MBPGE(ModelBasedAlgorithm):
         return min(self.config.imagine_horizon or self.task.horizon, self.task.horizon)
 
     def imagination_starts(self, real: list[Trajectory], H: int):
-        """(start states, their predecessors or None, the real mean return R of eq. 16 over
-        what the fictitious trajectories cover).
-
-        'initial': D's initial states; R over the real trajectories' first H steps (their whole
-        return when H = T). 'visited': every s_t, t >= 1, of this iteration's real trajectories
-        with (s_{t-1}, a_{t-1}); R is the mean over those states of the real return of the H
-        steps from t (imagined starts are drawn uniformly from the same states)."""
-        branch = [t for t in real if len(t) >= 2]
-        if self.config.imagine_start == "initial" or not branch:
-            steps = None if self.whole_trajectories else H
-            return self.dataset.initial_states(), None, mean_return(real, steps)
-        low, high = self.task.action_low, self.task.action_high
-        states = np.concatenate([t.observations[1 : len(t)] for t in branch])
-        prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
-        prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
-        rets = segment_returns([t.rewards for t in branch], H)
-        return states, (prev_s, prev_a), float(rets.mean())
+        """(start states, their predecessors or None, eq. 16's real mean return R) of the
+        config's ``imagine_start`` (:data:`IMAGINE_STARTS`)."""
+        return IMAGINE_STARTS[self.config.imagine_start].starts(self, real, H)
 
     def return_scale(self, H: int) -> float:
-        """sigma of ``ratio_scale='real_std'``: the std over D of the real returns that R
-        averages (whole or first-H-step returns, or H-step returns from every s_t, t >= 1);
-        0 (eq. 16 as printed) for 'none'."""
-        cfg = self.config
-        if cfg.ratio_scale == "none":
-            return 0.0
-        rewards = [t.rewards for t in self.dataset.trajectories]
-        if cfg.imagine_start == "visited":
-            rets = segment_returns([r for r in rewards if len(r) >= 2], H)
-        else:
-            rets = np.array([r[:H].sum(dtype=np.float64) for r in rewards])
-        return float(np.nanstd(rets)) if rets.size else 0.0
+        """The ``scale`` of :func:`return_ratio` that ``ratio_scale`` names: 0 (eq. 16 as
+        printed) for 'none'; for 'real_std' the std over D of the real returns R averages."""
+        start = IMAGINE_STARTS[self.config.imagine_start]
+        return RATIO_SCALES[self.config.ratio_scale](lambda: start.returns_over_d(self, H))
 
     # --- persistence --------------------------------------------------------------------------
     def extra_state(self) -> dict[str, Any]:

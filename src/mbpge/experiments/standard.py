@@ -22,18 +22,124 @@ from mbpge.experiments.tables import markdown_table
 MARKS = (25_000, 50_000, 75_000, 100_000)
 
 PUBLISHED_SOURCE = (
-    "4kubo/erl_lib results/main/gym/<method>/<Task>.csv at 6d23b5b6 (Gymnasium v4, "
-    "1000-step episodes; the mean over the file's seeds of the test return at the logged step "
-    "nearest the mark)"
+    "4kubo/erl_lib, results/main/gym/{mbpo,sac,esvg}/<Task>.csv at commit 6d23b5b6 (the "
+    "DHMBPO paper's Figure 2 and Table 1; Gymnasium v4, 1000-step episodes, test returns), not "
+    "re-run here: per method and mark, the mean over the file's 'seed' rows at the logged step "
+    "nearest the mark (ties to the earlier). SAC and DHMBPO ('esvg') log 8 seeds every 10k "
+    "steps; MBPO's files hold 5 curves evenly spaced around their middle one (a mean and "
+    "bands, not 5 seeds), whose mean is that middle curve"
 )
-PUBLISHED: dict[str, dict[str, dict[int, float]]] = {
-    "MBPO (published)": {
-        "Hopper": {100_000: 3315.0},
-        "Walker2d": {100_000: 3476.0},
-        "HalfCheetah": {100_000: 9553.0},
-    },
+PUBLISHED_RUNS: dict[tuple[str, str, int], tuple[float, ...]] = {
+    ("DHMBPO", "HalfCheetah", 50000): (
+        10037.44,
+        4648.02,
+        11114.62,
+        6970.98,
+        4065.88,
+        9874.85,
+        9808.87,
+        2330.15,
+    ),
+    ("DHMBPO", "HalfCheetah", 100000): (
+        12017.95,
+        9110.05,
+        10146.99,
+        11501.17,
+        9962.54,
+        12160.09,
+        11721.66,
+        2406.54,
+    ),
+    ("DHMBPO", "Hopper", 50000): (
+        3584.34,
+        3242.33,
+        3508.4,
+        3565.04,
+        3685.04,
+        3306.34,
+        3371.64,
+        3494.15,
+    ),
+    ("DHMBPO", "Hopper", 100000): (
+        3650.84,
+        3400.16,
+        3650.93,
+        3766.44,
+        2126.87,
+        3573.3,
+        3500.36,
+        3522.63,
+    ),
+    ("DHMBPO", "Walker2d", 50000): (
+        4278.15,
+        5021.42,
+        1165.48,
+        5083.78,
+        3992.86,
+        6017.56,
+        3916.25,
+        4633.12,
+    ),
+    ("DHMBPO", "Walker2d", 100000): (
+        5249.91,
+        6953.45,
+        8394.12,
+        5527.97,
+        6571.09,
+        6284.68,
+        7350.05,
+        5323.95,
+    ),
+    ("MBPO", "HalfCheetah", 50000): (7962.94,),
+    ("MBPO", "HalfCheetah", 100000): (9553.35,),
+    ("MBPO", "Hopper", 50000): (571.55, 1136.79, 1702.04, 2267.28, 2832.53),
+    ("MBPO", "Hopper", 100000): (2842.74, 3078.93, 3315.12, 3551.31, 3787.51),
+    ("MBPO", "Walker2d", 50000): (835.66,),
+    ("MBPO", "Walker2d", 100000): (3475.53,),
+    ("SAC", "HalfCheetah", 50000): (
+        6377.67,
+        5451.65,
+        5187.15,
+        5985.13,
+        6059.89,
+        5234.92,
+        6471.64,
+        5092.16,
+    ),
+    ("SAC", "HalfCheetah", 100000): (
+        7598.6,
+        6617.96,
+        6529.88,
+        7350.05,
+        8080.53,
+        6609.49,
+        7156.54,
+        6369.31,
+    ),
+    ("SAC", "Hopper", 50000): (811.42, 769.3, 2027.93, 172.05, 399.38, 2742.68, 933.52, 1145.95),
+    ("SAC", "Hopper", 100000): (
+        3073.9,
+        2843.35,
+        2466.85,
+        764.26,
+        2847.68,
+        3075.84,
+        3191.06,
+        3074.61,
+    ),
+    ("SAC", "Walker2d", 50000): (2119.71, 367.91, 302.32, 336.8, 1943.57, 2627.61, 233.23, 118.11),
+    ("SAC", "Walker2d", 100000): (540.82, 13.0, 356.99, 228.61, 3622.12, 995.17, 800.33, 1802.19),
 }
-"""Published rows, not re-run (:data:`PUBLISHED_SOURCE`), per method, task and real steps."""
+"""The published rows' values, transcribed by hand from :data:`PUBLISHED_SOURCE` (rounded to
+0.01): per (method, task, real steps), the value of each 'seed' row. Where a MBPO file's middle
+curve was not read, the mean of its two curves around it (the curves are evenly spaced)."""
+
+PUBLISHED: dict[str, dict[str, dict[int, float]]] = {}
+for (_method, _task, _steps), _values in PUBLISHED_RUNS.items():
+    PUBLISHED.setdefault(f"{_method} (published)", {}).setdefault(_task, {})[_steps] = float(
+        np.mean(_values)
+    )
+"""Published rows, not re-run: method -> task -> real steps -> mean return."""
 
 
 @dataclass
