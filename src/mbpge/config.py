@@ -27,13 +27,30 @@ __all__ = [
     "number",
     "open_unit_interval",
     "require",
+    "rules_of",
+    "setting",
     "unit_interval",
 ]
 
 
-def check_config(config: Any, rules: dict[str, tuple[Callable[[Any], bool], str]]) -> None:
-    """Raise :class:`ConfigError` for the first field of ``config`` that breaks its rule."""
-    for name, (ok, allowed) in rules.items():
+Rule = tuple[Callable[[Any], bool], str]
+"""``(ok, allowed)``: ``ok(value)`` holds for a valid value; ``allowed`` says in words which are."""
+
+
+def setting(default: Any, ok: Callable[[Any], bool], allowed: str) -> Any:
+    """A config dataclass field declared with its rule beside it (read by :func:`rules_of`)."""
+    return dataclasses.field(default=default, metadata={"rule": (ok, allowed)})
+
+
+def rules_of(config: Any) -> dict[str, Rule]:
+    """The rules of a config dataclass's fields (its bases' included), in field order."""
+    return {f.name: f.metadata["rule"] for f in dataclasses.fields(config) if "rule" in f.metadata}
+
+
+def check_config(config: Any, rules: dict[str, Rule] | None = None) -> None:
+    """Raise :class:`ConfigError` for the first field of ``config`` that breaks its rule (the
+    rules declared with its fields unless ``rules`` are given)."""
+    for name, (ok, allowed) in (rules_of(config) if rules is None else rules).items():
         value = getattr(config, name)
         if not ok(value):
             raise ConfigError(

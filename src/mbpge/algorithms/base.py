@@ -29,13 +29,16 @@ from mbpge.checkpoint import (
 from mbpge.collect import collect_real, run_episode
 from mbpge.config import (
     ConfigError,
+    boolean,
     check_sections,
     config_from_dict,
     layer_sizes,
     non_negative_int,
+    one_of,
     positive,
     positive_int,
     require,
+    setting,
     unit_interval,
 )
 from mbpge.data import Trajectory
@@ -49,20 +52,22 @@ from mbpge.tasks.base import check_profile
 class PolicyConfig:
     """Fields every policy-gradient config shares: returns, advantages and the networks."""
 
-    gamma: float = 0.99
+    gamma: float = setting(0.99, unit_interval, "a number in [0, 1]")
     """Discount factor."""
-    gae_lambda: float = 0.95
+    gae_lambda: float = setting(0.95, unit_interval, "a number in [0, 1]")
     """lambda of GAE."""
-    hidden: tuple[int, ...] = (128, 128)
+    hidden: tuple[int, ...] = setting(
+        (128, 128), layer_sizes, "a non-empty list of positive integers"
+    )
     """Hidden layers of the policy mean and the value net (2 x 128 tanh, Appendix A.2)."""
-    init_std: float = 1.0
+    init_std: float = setting(1.0, positive, "a number > 0")
     """Initial standard deviation of the Gaussian policy (Appendix A.2: 1)."""
-    init: str = "xavier"
+    init: str = setting("xavier", one_of("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')")
     """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
-    policy_output_scale: float = 0.01
+    policy_output_scale: float = setting(0.01, positive, "a number > 0")
     """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
     0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
-    bootstrap_at_horizon: bool = True
+    bootstrap_at_horizon: bool = setting(True, boolean, "true or false")
     """True: a trajectory cut by the 200-step horizon adds V(s_T) to its returns (the
     infinite-horizon view of GAE; SB3's). False: the paper's finite-horizon return (eq. 2),
     rewards after T count as 0."""
@@ -88,18 +93,6 @@ def deep_update(base: dict, override: dict) -> dict:
             deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
         )
     return out
-
-
-# fields every policy-gradient config has (policy/value nets, returns, advantages)
-POLICY_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "gamma": (unit_interval, "a number in [0, 1]"),
-    "gae_lambda": (unit_interval, "a number in [0, 1]"),
-    "init_std": (positive, "a number > 0"),
-    "init": (lambda x: x in ("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')"),
-    "hidden": (layer_sizes, "a non-empty list of positive integers"),
-    "policy_output_scale": (positive, "a number > 0"),
-    "bootstrap_at_horizon": (lambda x: isinstance(x, bool), "true or false"),
-}
 
 
 class Algorithm:

@@ -47,9 +47,15 @@ from mbpge.algorithms.functional import (
     weighted_surrogate,
 )
 from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
-from mbpge.algorithms.trpo import TRUST_REGION_RULES, TrustRegionConfig
+from mbpge.algorithms.trpo import TrustRegionConfig
 from mbpge.collect import collect_real
-from mbpge.config import check_config, non_negative, positive, positive_int
+from mbpge.config import (
+    check_config,
+    non_negative,
+    positive,
+    positive_int,
+    setting,
+)
 from mbpge.data import TrajectoryBatch, gae
 from mbpge.imagine import Imagination
 from mbpge.models import DynamicsConfig
@@ -60,33 +66,23 @@ from mbpge.nets import GaussianPolicy, NumpyPolicy, gaussian_log_prob
 class MBMPOConfig(TrustRegionConfig):
     """MB-MPO settings; defaults are the paper's Table 3 and Clavera et al. 2018."""
 
-    n_real_trajectories: int = 20
+    n_real_trajectories: int = setting(20, positive_int, "an integer >= 1")
     """Real trajectories per iteration, split evenly over the members' adapted policies."""
-    meta_steps: int = 5
+    meta_steps: int = setting(5, positive_int, "an integer >= 1")
     """Meta-optimisation steps per iteration."""
-    n_imagined: int = 40
+    n_imagined: int = setting(40, positive_int, "an integer >= 1")
     """Imagined trajectories per member for the inner step and for the meta objective."""
-    inner_lr: float = 0.001
+    inner_lr: float = setting(0.001, non_negative, "a number >= 0")
     """alpha: step size of the inner vanilla policy-gradient step."""
-    cg_iters: int = 10
+    cg_iters: int = setting(10, positive_int, "an integer >= 1")
     """Conjugate-gradient iterations of the outer step (the KL it bounds is that of the
     adapted policies)."""
-    state_bound_factor: float = 10.0
+    state_bound_factor: float = setting(10.0, positive, "a number > 0")
     """Imagined trajectories leaving |s| <= factor * max|s in D| + 1 get zero weight."""
     model: DynamicsConfig = field(
         default_factory=lambda: DynamicsConfig(anchored=False, weight_decay=1e-4, max_steps=100)
     )
     """Dynamics ensemble: same sizes as MBPGE's, point estimates with weight decay 1e-4."""
-
-
-MBMPO_RULES = {
-    **TRUST_REGION_RULES,
-    "n_real_trajectories": (positive_int, "an integer >= 1"),
-    "meta_steps": (positive_int, "an integer >= 1"),
-    "n_imagined": (positive_int, "an integer >= 1"),
-    "inner_lr": (non_negative, "a number >= 0"),
-    "state_bound_factor": (positive, "a number > 0"),
-}
 
 
 # --- functional pieces (shared by the algorithm and the tests) ---------------------------------
@@ -271,7 +267,7 @@ class MBMPO(ModelBasedAlgorithm):
 
     @classmethod
     def validate_config(cls, config: MBMPOConfig) -> None:
-        check_config(config, MBMPO_RULES)
+        check_config(config)
         config.model.validate()
 
     def setup(self) -> None:

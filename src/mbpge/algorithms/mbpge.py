@@ -20,7 +20,7 @@ from mbpge.algorithms.base import (
     return_stats,
 )
 from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
-from mbpge.algorithms.ppo import PAPER_PPO, PPO_RULES, PPOConfig, PPOLearner
+from mbpge.algorithms.ppo import PAPER_PPO, PPOConfig, PPOLearner
 from mbpge.collect import collect_real
 from mbpge.config import (
     ConfigError,
@@ -30,6 +30,7 @@ from mbpge.config import (
     optional,
     positive,
     positive_int,
+    setting,
     unit_interval,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
@@ -37,49 +38,102 @@ from mbpge.imagine import Imagination
 from mbpge.models import DynamicsConfig
 
 
+class InitialStarts:
+    """``imagine_start='initial'`` (Algorithm 2, line 9): imagination starts from the initial
+    states in D; eq. 16's R is the real trajectories' whole return (their first H steps' when
+    ``imagine_horizon`` cuts the imagined ones at H < T)."""
+
+    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
+        """(start states, their predecessors or None, the real mean return R of eq. 16)."""
+        steps = None if algo.whole_trajectories else H
+        return algo.dataset.initial_states(), None, mean_return(real, steps)
+
+    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
+        """The real returns over D that R averages (``ratio_scale='real_std'`` takes their
+        std): each trajectory's first H steps."""
+        return np.array([t.rewards[:H].sum(dtype=np.float64) for t in algo.dataset.trajectories])
+
+
+class VisitedStarts:
+    """``imagine_start='visited'`` (beyond the paper, MBPO-style branching): imagination starts
+    from every s_t, t >= 1, of this iteration's real trajectories, with (s_{t-1}, a_{t-1}) for
+    the second-order model; eq. 16's R is the mean over those states of the real return of the
+    H steps from t (imagined starts are drawn uniformly from the same states)."""
+
+    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
+        branch = [t for t in real if len(t) >= 2]
+        if not branch:  # no state inside a trajectory to branch from
+            return InitialStarts().starts(algo, real, H)
+        low, high = algo.task.action_low, algo.task.action_high
+        states = np.concatenate([t.observations[1 : len(t)] for t in branch])
+        prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
+        prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
+        rets = segment_returns([t.rewards for t in branch], H)
+        return states, (prev_s, prev_a), float(rets.mean())
+
+    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
+        rewards = [t.rewards for t in algo.dataset.trajectories]
+        return segment_returns([r for r in rewards if len(r) >= 2], H)
+
+
+IMAGINE_STARTS = {"initial": InitialStarts(), "visited": VisitedStarts()}
+"""Where imagination starts, by the name ``MBPGEConfig.imagine_start`` gives."""
+
+RATIO_SCALES = {
+    "none": lambda returns: 0.0,  # eq. 16 as printed
+    "real_std": lambda returns: float(np.nanstd(returns())) if returns().size else 0.0,
+}
+"""How eq. 16 is read, by the name ``MBPGEConfig.ratio_scale`` gives: the ``scale`` of
+:func:`return_ratio` from (a callable giving) the real returns over D that R averages."""
+
+
 @dataclass
 class MBPGEConfig:
     """MBPGE settings; defaults are the paper's Table 1."""
 
-    n_r: int = 15
+    n_r: int = setting(15, positive_int, "an integer >= 1")
     """N_r: trajectories per PPO update (real + fictitious)."""
-    n_min: int = 1
+    n_min: int = setting(1, positive_int, "an integer >= 1")
     """n_min: minimum real trajectories per update (eq. 17)."""
-    alpha: float = 1.0
+    alpha: float = setting(1.0, unit_interval, "a number in [0, 1]")
     """alpha in [0, 1]: cap on the fictitious share (eq. 16); the paper uses 0.8 for Walker2d."""
-    deterministic_model: bool = False
+    deterministic_model: bool = setting(False, boolean, "true or false")
     """True: MBPGE-Deterministic, imagined next state = the ensemble mean (paper's ablation)."""
-    state_bound_factor: float = 10.0
+    state_bound_factor: float = setting(10.0, positive, "a number > 0")
     """Imagined trajectories leaving |s| <= factor * (max |s| seen in D) + 1 are dropped as
     diverged (counted in the log)."""
-    imagine_horizon: int | None = None
+    imagine_horizon: int | None = setting(None, optional(positive_int), "an integer >= 1, or null")
     """Beyond the paper: fictitious trajectories stop after H steps and V(s_H) bootstraps the
     cut (needs ``ppo.bootstrap_at_horizon``); each of eq. 16's ñ trajectories becomes
     ceil(T / H) segments of H steps (as many imagined steps), and eq. 16 compares them with the
     real return over H steps. None: the task's horizon T (Algorithm 2)."""
-    imagine_start: str = "initial"
+    imagine_start: str = setting(
+        "initial", one_of(*IMAGINE_STARTS), " or ".join(map(repr, IMAGINE_STARTS))
+    )
     """Beyond the paper: 'visited' branches the fictitious trajectories from states of this
     iteration's real trajectories (t >= 1, with their predecessor for the second-order model),
     and eq. 16 compares them with the real return over the same next steps; 'initial': from the
     initial states in D (Algorithm 2)."""
-    ratio_scale: str = "none"
+    ratio_scale: str = setting("none", one_of(*RATIO_SCALES), " or ".join(map(repr, RATIO_SCALES)))
     """Beyond the paper: 'real_std' reads eq. 16 as ``max(0, 1 - |R - R~| / max(|R|, |R~|,
     sigma))``, sigma the std of the same real returns over D: eq. 16 itself wherever R and R~
     share a sign and exceed sigma, and defined near zero and across signs (where eq. 16 gives
     0). 'none': eq. 16 (Algorithm 2)."""
-    value_targets: str = "all"
+    value_targets: str = setting("all", one_of("all", "real"), "'all' or 'real'")
     """Beyond the paper: 'real' fits the value net on real steps only (imagined steps still get
     advantages from it and drive the policy loss); 'all': every step of U_PPO (Algorithm 2)."""
-    epochs_by_real: bool = False
+    epochs_by_real: bool = setting(False, boolean, "true or false")
     """Beyond the paper: the update makes ``max(1, round(n_epochs * real steps in U /
     ppo.t_min))`` passes (at most ``ppo.n_epochs``), so its gradient steps per real step stay
     near PPO's (one PPO batch is t_min real steps) however few real trajectories an iteration
     collects; False: ``ppo.n_epochs`` every iteration (Algorithm 2)."""
-    fict_multiplier: int = 1
+    fict_multiplier: int = setting(1, positive_int, "an integer >= 1")
     """Beyond the paper: U_PPO holds ``m * ñ`` fictitious trajectories (this many per slot of
     eq. 16's ñ) instead of ñ, up to ``fict_per_real_max``; eq. 16-17 are unchanged, so the real
     trajectories ``n`` are those of Algorithm 2's schedule. 1: Algorithm 2."""
-    fict_per_real_max: float | None = None
+    fict_per_real_max: float | None = setting(
+        None, optional(positive), "a number > 0, or null (no cap)"
+    )
     """Beyond the paper: ``fict_multiplier`` adds trajectories only up to this many fictitious
     per real one in U_PPO, and never goes below eq. 16's ñ (see :func:`n_imagined`). With Table
     1's values Algorithm 2 itself reaches 14 per real one (ñ = 14, n = 1) and, where eq. 16's
@@ -128,21 +182,6 @@ PHASES = ("collect", "model_fit", "imagine", "update")
 
 PAPER_ALPHA = {"Walker2d": 0.8}
 """Per-task alpha of the paper's Table 1 (tasks not listed: 1)."""
-
-MBPGE_RULES = {
-    "n_r": (positive_int, "an integer >= 1"),
-    "n_min": (positive_int, "an integer >= 1"),
-    "alpha": (unit_interval, "a number in [0, 1]"),
-    "state_bound_factor": (positive, "a number > 0"),
-    "deterministic_model": (boolean, "true or false"),
-    "imagine_horizon": (optional(positive_int), "an integer >= 1, or null"),
-    "imagine_start": (one_of("initial", "visited"), "'initial' or 'visited'"),
-    "ratio_scale": (one_of("none", "real_std"), "'none' or 'real_std'"),
-    "epochs_by_real": (boolean, "true or false"),
-    "fict_multiplier": (positive_int, "an integer >= 1"),
-    "fict_per_real_max": (optional(positive), "a number > 0, or null (no cap)"),
-    "value_targets": (one_of("all", "real"), "'all' or 'real'"),
-}
 
 
 def return_ratio(r_real: float, r_fict: float, scale: float = 0.0) -> float:
@@ -226,55 +265,6 @@ def segment_returns(rewards: list[np.ndarray], H: int) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros(0)
 
 
-class InitialStarts:
-    """``imagine_start='initial'`` (Algorithm 2, line 9): imagination starts from the initial
-    states in D; eq. 16's R is the real trajectories' whole return (their first H steps' when
-    ``imagine_horizon`` cuts the imagined ones at H < T)."""
-
-    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
-        """(start states, their predecessors or None, the real mean return R of eq. 16)."""
-        steps = None if algo.whole_trajectories else H
-        return algo.dataset.initial_states(), None, mean_return(real, steps)
-
-    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
-        """The real returns over D that R averages (``ratio_scale='real_std'`` takes their
-        std): each trajectory's first H steps."""
-        return np.array([t.rewards[:H].sum(dtype=np.float64) for t in algo.dataset.trajectories])
-
-
-class VisitedStarts:
-    """``imagine_start='visited'`` (beyond the paper, MBPO-style branching): imagination starts
-    from every s_t, t >= 1, of this iteration's real trajectories, with (s_{t-1}, a_{t-1}) for
-    the second-order model; eq. 16's R is the mean over those states of the real return of the
-    H steps from t (imagined starts are drawn uniformly from the same states)."""
-
-    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
-        branch = [t for t in real if len(t) >= 2]
-        if not branch:  # no state inside a trajectory to branch from
-            return InitialStarts().starts(algo, real, H)
-        low, high = algo.task.action_low, algo.task.action_high
-        states = np.concatenate([t.observations[1 : len(t)] for t in branch])
-        prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
-        prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
-        rets = segment_returns([t.rewards for t in branch], H)
-        return states, (prev_s, prev_a), float(rets.mean())
-
-    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
-        rewards = [t.rewards for t in algo.dataset.trajectories]
-        return segment_returns([r for r in rewards if len(r) >= 2], H)
-
-
-IMAGINE_STARTS = {"initial": InitialStarts(), "visited": VisitedStarts()}
-"""Where imagination starts, by the name ``MBPGEConfig.imagine_start`` gives."""
-
-RATIO_SCALES = {
-    "none": lambda returns: 0.0,  # eq. 16 as printed
-    "real_std": lambda returns: float(np.nanstd(returns())) if returns().size else 0.0,
-}
-"""How eq. 16 is read, by the name ``MBPGEConfig.ratio_scale`` gives: the ``scale`` of
-:func:`return_ratio` from (a callable giving) the real returns over D that R averages."""
-
-
 @register_algorithm
 class MBPGE(ModelBasedAlgorithm):
     """Algorithm 2. ``learn(total_steps)`` counts real steps only."""
@@ -302,13 +292,13 @@ class MBPGE(ModelBasedAlgorithm):
 
     @classmethod
     def validate_config(cls, config: MBPGEConfig) -> None:
-        check_config(config, MBPGE_RULES)
+        check_config(config)
         if config.n_min > config.n_r:
             raise ConfigError(
                 f"MBPGEConfig.n_min = {config.n_min} is invalid; allowed: an integer in "
                 f"[1, n_r = {config.n_r}]"
             )
-        check_config(config.ppo, PPO_RULES)
+        check_config(config.ppo)
         config.model.validate()
         if config.imagine_horizon is not None and not config.ppo.bootstrap_at_horizon:
             raise ConfigError(

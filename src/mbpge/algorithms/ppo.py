@@ -14,7 +14,6 @@ import torch
 
 from mbpge.algorithms.base import (
     PAPER_POLICY,
-    POLICY_RULES,
     OnPolicyAlgorithm,
     PolicyConfig,
     register_algorithm,
@@ -27,6 +26,7 @@ from mbpge.config import (
     optional,
     positive,
     positive_int,
+    setting,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
 
@@ -35,32 +35,36 @@ from mbpge.data import Trajectory, TrajectoryBatch
 class PPOConfig(PolicyConfig):
     """PPO settings; defaults are the paper's Table 2 (and SB3's where the paper is silent)."""
 
-    t_min: int = 2048
+    t_min: int = setting(2048, positive_int, "an integer >= 1")
     """T_min: collect whole real trajectories until the batch has at least this many steps."""
-    n_epochs: int = 10
+    n_epochs: int = setting(10, positive_int, "an integer >= 1")
     """Passes over the batch per update (paper silent; SB3 default)."""
-    minibatch_size: int = 64
+    minibatch_size: int = setting(64, positive_int, "an integer >= 1")
     """M: minibatch size."""
-    lr: float = 3e-4
+    lr: float = setting(3e-4, positive, "a number > 0")
     """Adam step size (policy and value)."""
-    clip_eps: float = 0.2
+    clip_eps: float = setting(0.2, positive, "a number > 0")
     """epsilon of the clipped objective (eq. 5)."""
-    value_coef: float = 0.5
+    value_coef: float = setting(0.5, non_negative, "a number >= 0")
     """Weight of the value loss."""
-    entropy_coef: float = 0.0
+    entropy_coef: float = setting(0.0, non_negative, "a number >= 0")
     """Weight of the entropy bonus (0: none)."""
-    max_grad_norm: float = 0.5
+    max_grad_norm: float = setting(0.5, non_negative, "a number >= 0 (0 disables)")
     """Global gradient-norm clip (0 disables)."""
-    normalize_advantages: bool = True
+    normalize_advantages: bool = setting(True, boolean, "true or false")
     """Normalise advantages over the whole batch to zero mean and unit std."""
-    target_kl: float | None = None
+    target_kl: float | None = setting(
+        None, optional(positive), "a number > 0, or null (never stop)"
+    )
     """Stop the epochs early when the approximate KL exceeds this (None: never)."""
-    policy_std_min: float | None = None
+    policy_std_min: float | None = setting(
+        None, optional(positive), "a number > 0, or null (no floor)"
+    )
     """Beyond the paper: after every gradient step the policy's std is projected up to at least
     this, per action dimension (``log_std`` clamped at ``log(policy_std_min)``; it can rise
     again). MBPGE makes ~10x more updates per real step than PPO, and on Hopper its std is 0.27
     at 100k against PPO's 0.82 (``results/diagnosis``). None: no floor (the paper)."""
-    compile_loss: bool = False
+    compile_loss: bool = setting(False, boolean, "true or false")
     """Speed only, beyond the paper: run each minibatch's loss (forward and backward) through
     ``torch.compile`` (inductor, which needs a C++ compiler). The same arithmetic in fused
     kernels, with other rounding, so a run is not bit for bit the eager run of its seed. On an
@@ -75,22 +79,6 @@ PAPER_PPO: dict[str, Any] = {
     "lr": 3e-4,  # Tables 1-2: Adam step size
 }
 """PPO settings of the paper's Tables 1-2 (PPO alone also has T_min = 2048)."""
-
-PPO_RULES = {
-    **POLICY_RULES,
-    "t_min": (positive_int, "an integer >= 1"),
-    "n_epochs": (positive_int, "an integer >= 1"),
-    "minibatch_size": (positive_int, "an integer >= 1"),
-    "lr": (positive, "a number > 0"),
-    "clip_eps": (positive, "a number > 0"),
-    "value_coef": (non_negative, "a number >= 0"),
-    "entropy_coef": (non_negative, "a number >= 0"),
-    "max_grad_norm": (non_negative, "a number >= 0 (0 disables)"),
-    "normalize_advantages": (boolean, "true or false"),
-    "target_kl": (optional(positive), "a number > 0, or null (never stop)"),
-    "policy_std_min": (optional(positive), "a number > 0, or null (no floor)"),
-    "compile_loss": (boolean, "true or false"),
-}
 
 
 def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
@@ -257,7 +245,7 @@ class PPO(OnPolicyAlgorithm):
 
     @classmethod
     def validate_config(cls, config: PPOConfig) -> None:
-        check_config(config, PPO_RULES)
+        check_config(config)
 
     def setup(self) -> None:
         self.learner = PPOLearner(self.policy, self.value, self.config, self.torch_gen, self.device)

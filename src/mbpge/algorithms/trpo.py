@@ -15,7 +15,6 @@ from torch.nn.utils import vector_to_parameters
 
 from mbpge.algorithms.base import (
     PAPER_POLICY,
-    POLICY_RULES,
     OnPolicyAlgorithm,
     PolicyConfig,
     register_algorithm,
@@ -35,6 +34,7 @@ from mbpge.config import (
     open_unit_interval,
     positive,
     positive_int,
+    setting,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.nets import gaussian_log_prob
@@ -44,53 +44,33 @@ from mbpge.nets import gaussian_log_prob
 class TrustRegionConfig(PolicyConfig):
     """The trust-region step of eq. 4, shared by TRPO and MB-MPO's outer step."""
 
-    max_kl: float = 0.01
+    max_kl: float = setting(0.01, positive, "a number > 0")
     """delta of eq. 4: bound on the mean KL of the joint action Gaussian (not sb3-contrib's
     per-dimension average: its target_kl is a true-KL bound of target_kl * act_dim)."""
-    cg_iters: int = 15
+    cg_iters: int = setting(15, positive_int, "an integer >= 1")
     """Conjugate-gradient iterations."""
-    cg_damping: float = 0.1
+    cg_damping: float = setting(0.1, non_negative, "a number >= 0")
     """Damping added to the Fisher-vector product."""
-    line_search_steps: int = 10
+    line_search_steps: int = setting(10, positive_int, "an integer >= 1")
     """Maximum backtracking steps."""
-    line_search_shrink: float = 0.8
+    line_search_shrink: float = setting(0.8, open_unit_interval, "a number in (0, 1)")
     """Step fraction multiplier per backtracking step."""
-
-
-TRUST_REGION_RULES = {
-    **POLICY_RULES,
-    "max_kl": (positive, "a number > 0"),
-    "cg_iters": (positive_int, "an integer >= 1"),
-    "cg_damping": (non_negative, "a number >= 0"),
-    "line_search_steps": (positive_int, "an integer >= 1"),
-    "line_search_shrink": (open_unit_interval, "a number in (0, 1)"),
-}
 
 
 @dataclass
 class TRPOConfig(TrustRegionConfig):
     """TRPO settings; defaults are the paper's Table 2 (sb3-contrib's where the paper is silent)."""
 
-    t_min: int = 2048
+    t_min: int = setting(2048, positive_int, "an integer >= 1")
     """T_min: collect whole real trajectories until the batch has at least this many steps."""
-    value_lr: float = 1e-3
+    value_lr: float = setting(1e-3, positive, "a number > 0")
     """Adam step size of the value net."""
-    value_epochs: int = 10
+    value_epochs: int = setting(10, positive_int, "an integer >= 1")
     """Passes over the batch fitting the value net per iteration."""
-    value_minibatch_size: int = 128
+    value_minibatch_size: int = setting(128, positive_int, "an integer >= 1")
     """Minibatch size of the value fit."""
-    normalize_advantages: bool = True
+    normalize_advantages: bool = setting(True, boolean, "true or false")
     """Normalise advantages to zero mean and unit std."""
-
-
-TRPO_RULES = {
-    **TRUST_REGION_RULES,
-    "t_min": (positive_int, "an integer >= 1"),
-    "value_lr": (positive, "a number > 0"),
-    "value_epochs": (positive_int, "an integer >= 1"),
-    "value_minibatch_size": (positive_int, "an integer >= 1"),
-    "normalize_advantages": (boolean, "true or false"),
-}
 
 
 @register_algorithm
@@ -107,7 +87,7 @@ class TRPO(OnPolicyAlgorithm):
 
     @classmethod
     def validate_config(cls, config: TRPOConfig) -> None:
-        check_config(config, TRPO_RULES)
+        check_config(config)
 
     def setup(self) -> None:
         self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=self.config.value_lr)

@@ -31,6 +31,7 @@ from mbpge.config import (
     optional,
     positive,
     positive_int,
+    setting,
 )
 from mbpge.data import TransitionDataset
 from mbpge.hardware import resolve_bf16
@@ -64,65 +65,73 @@ class DynamicsConfig:
 
     preset: str = "fast"
     """Main ensemble size: 'paper' (1000/900/800/700 ReLU) or 'fast' (4 x 200, CPU default)."""
-    hidden: tuple[int, ...] | None = None
+    hidden: tuple[int, ...] | None = setting(
+        None, optional(layer_sizes), "a non-empty list of positive integers"
+    )
     """Explicit main-ensemble hidden layers (overrides preset)."""
-    first_hidden: tuple[int, ...] = (50, 50, 50)
+    first_hidden: tuple[int, ...] = setting(
+        (50, 50, 50), layer_sizes, "a non-empty list of positive integers"
+    )
     """Hidden layers of the first-step ensemble f0 (paper: 3 x 50)."""
-    ensemble_size: int = 5
+    ensemble_size: int = setting(5, positive_int, "an integer >= 1")
     """K, members per ensemble (Table 1)."""
-    noise_var: float = 1e-5
+    noise_var: float = setting(1e-5, positive, "a number > 0")
     """sigma_epsilon^2, data-noise variance estimate in normalised target units (Table 1)."""
-    lr: float = 1e-3
+    lr: float = setting(1e-3, positive, "a number > 0")
     """Adam step size."""
-    batch_size: int = 256
+    batch_size: int = setting(256, positive_int, "an integer >= 1")
     """Minibatch size per member."""
-    max_epochs: int = 100
+    max_epochs: int = setting(100, positive_int, "an integer >= 1")
     """Epoch cap of one fit."""
-    max_steps: int | None = None
+    max_steps: int | None = setting(
+        None, optional(positive_int), "an integer >= 1, or null (no cap)"
+    )
     """Gradient-step cap of one fit after the first (warm-started refits); None: epochs only."""
-    gl_threshold: float = 5.0
+    gl_threshold: float = setting(5.0, non_negative, "a number >= 0")
     """Prechelt's GL_alpha (percent): a member is over-fitting when its GL exceeds it."""
-    gl_strips: int = 3
+    gl_strips: int = setting(3, positive_int, "an integer >= 1")
     """Stop once every member's GL has exceeded ``gl_threshold`` for this many consecutive epochs
     (a single noisy epoch early in training does not end the fit; best weights are restored)."""
-    holdout_every: int = 10
+    holdout_every: int = setting(10, positive_int, "an integer >= 1")
     """Every n-th real trajectory is held out (validation, early stopping, calibration)."""
-    exclude_position_inputs: bool = True
+    exclude_position_inputs: bool = setting(True, boolean, "true or false")
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
-    bf16: bool | str = "auto"
+    bf16: bool | str = setting("auto", one_of(True, False, "auto"), "true, false or 'auto'")
     """Run the training steps of the main ensemble and the learned heads under bfloat16
     autocast (f0 stays fp32; predictions, hold-out passes and imagination stay fp32): false,
     true, or 'auto' = true exactly on CPUs with AMX, where it is faster (on AVX2-only CPUs bf16
     is 12x slower, so 'auto' is fp32 there). A run resolves 'auto' when it starts and records
     the choice in config.yaml."""
-    variance: str = "per_dim"
+    variance: str = setting("per_dim", one_of(*VARIANCES), f"one of {VARIANCES}")
     """Predictive variance of both ensembles (eq. 15): 'per_dim' (each output dimension its
     own member spread, Pearce et al. 2018) or 'isotropic' (eq. 15 as printed: the spread summed
     over all dimensions, one scalar added to each)."""
-    clip_obs: bool = False
+    clip_obs: bool = setting(False, boolean, "true or false")
     """Clip predicted next states to the bounds of the task's observation function (Hopper and
     Walker2d observe velocities clipped to [-10, 10]), so imagined states stay where real ones
     can be."""
-    learn_reward: bool = False
+    learn_reward: bool = setting(False, boolean, "true or false")
     """Learn a reward head ``r(s_t, a_t, s_{t+1})`` on D (regression) and score imagined steps
     with it instead of the task's function; always on for a task without a reward function."""
-    learn_termination: bool = False
+    learn_termination: bool = setting(False, boolean, "true or false")
     """Learn a termination head on D (a regression on the 0/1 ``terminated`` flag, never on
     truncation; terminal where it predicts > 0.5); always on for a task without a termination
     function."""
-    head_hidden: tuple[int, ...] = (200, 200)
+    head_hidden: tuple[int, ...] = setting(
+        (200, 200), layer_sizes, "a non-empty list of positive integers"
+    )
     """Hidden layers of the learned reward and termination heads (each an ensemble of K)."""
-    anchored: bool = True
+    anchored: bool = setting(True, boolean, "true or false")
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
-    weight_decay: float = 0.0
+    weight_decay: float = setting(0.0, non_negative, "a number >= 0")
     """L2 weight decay when ``anchored=False`` (MB-MPO: 1e-4, Appendix A.2)."""
 
     def validate(self) -> None:
         """Raise :class:`~mbpge.errors.ConfigError` naming the first invalid field."""
         if self.hidden is None and self.preset not in PRESETS:
             check_config(self, {"preset": (lambda _: False, f"one of {sorted(PRESETS)}")})
-        check_config(self, DYNAMICS_RULES)
+        check_config(self)
 
     def main_hidden(self) -> tuple[int, ...]:
         if self.hidden is not None:
@@ -134,32 +143,6 @@ class DynamicsConfig:
         return PRESETS[self.preset]
 
 
-DYNAMICS_RULES = {
-    "hidden": (optional(layer_sizes), "a non-empty list of positive integers"),
-    "first_hidden": (layer_sizes, "a non-empty list of positive integers"),
-    "head_hidden": (layer_sizes, "a non-empty list of positive integers"),
-    **{
-        name: (positive_int, "an integer >= 1")
-        for name in ("ensemble_size", "batch_size", "max_epochs", "holdout_every", "gl_strips")
-    },
-    "max_steps": (optional(positive_int), "an integer >= 1, or null (no cap)"),
-    "noise_var": (positive, "a number > 0"),
-    "lr": (positive, "a number > 0"),
-    "gl_threshold": (non_negative, "a number >= 0"),
-    "weight_decay": (non_negative, "a number >= 0"),
-    "bf16": (one_of(True, False, "auto"), "true, false or 'auto'"),
-    "variance": (one_of(*VARIANCES), f"one of {VARIANCES}"),
-    **{
-        name: (boolean, "true or false")
-        for name in (
-            "exclude_position_inputs",
-            "anchored",
-            "clip_obs",
-            "learn_reward",
-            "learn_termination",
-        )
-    },
-}
 """What each :class:`DynamicsConfig` field allows (checked by ``validate``)."""
 
 
