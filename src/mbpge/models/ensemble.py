@@ -243,87 +243,14 @@ class AnchoredEnsemble(nn.Module):
         max_steps: int | None = None,
         early_stopping: EarlyStopping | None = None,
         fused: bool = True,
-    ) -> dict[str, Any]:
-        """Minimise eq. 13 for every member with Adam; each member sees its own shuffle.
-
-        (Long on purpose: this is the one model trainer, and its epoch loop, step budget,
-        validation and early stopping read as one sequence; the per-step work is already
-        delegated to :meth:`data_loss` / :meth:`loss` and the GL tracker.)
-
-        Runs at most ``epochs`` epochs and ``max_steps`` gradient steps. With ``validation=(Xv,
-        Yv)`` each epoch ends with every member's validation MSE; with ``early_stopping`` too,
-        Prechelt's GL criterion ends the fit and every member gets back its best weights.
-        ``fused=False`` differentiates :meth:`loss` as written (the reference the fast path is
-        tested against). Returns ``train`` (mean minibatch loss per epoch, averaged over members:
-        the data term, or all of eq. 13 with ``fused=False``),
-        ``val`` (per-member validation MSE per epoch), ``epochs``, ``steps`` and, with
-        validation, ``best_val`` (``[K]``, the restored weights' error under early stopping).
-        """
-        N = X.shape[0]
-        if X.shape != (N, self.in_dim) or Y.shape != (N, self.out_dim):
-            raise ValueError(
-                f"X must be [N, {self.in_dim}] and Y [N, {self.out_dim}], "
-                f"got {tuple(X.shape)} and {tuple(Y.shape)}"
-            )
-        if N == 0:
-            raise ValueError("cannot fit on an empty dataset")
-        if early_stopping is not None and validation is None:
-            raise ValueError("early_stopping needs validation data")
-        opt = optimizer or self.make_optimizer(lr)
-        anchor_consts = self._fuse_anchor_into(opt, N) if fused else None
-        if anchor_consts is None and self._layered(opt):
-            for group in opt.param_groups:  # the reference path: eq. 13 by autograd
-                group["weight_decay"] = self.weight_decay
-        params = [p for layer in zip(self.weights, self.biases, strict=True) for p in layer]
-        X, Y = X.to(self.device), Y.to(self.device)
-        stop = early_stopping.start(self, *validation) if early_stopping is not None else None
-        history: dict[str, Any] = {"train": [], "val": []}
-        steps = epochs_run = 0
-        budget_left = True
-        for _ in range(epochs):
-            # one permutation per member, drawn outside any compiled region (a generator draw inside
-            # a compiled function fails in torch 2.13.0 on the CPU)
-            perm = torch.argsort(torch.rand(self.K, N, generator=generator), dim=1).to(self.device)
-            total = torch.zeros((), device=self.device)
-            n_batches = 0
-            for start in range(0, N, batch_size):
-                idx = perm[:, start : start + batch_size]
-                xb, yb = X[idx], Y[idx]
-                opt.zero_grad(set_to_none=True)
-                if anchor_consts is None:
-                    loss = self.loss(xb, yb, N).sum()  # eq. 13; members are independent
-                    loss.backward()
-                    data = loss
-                else:  # the same eq. 13 step: Adam's weight_decay adds c theta, -c theta_0 here
-                    data = self.data_loss(xb, yb).sum()
-                    data.backward()
-                    with torch.no_grad():
-                        torch._foreach_add_([p.grad for p in params], anchor_consts)
-                opt.step()
-                total += data.detach()
-                n_batches += 1
-                steps += 1
-                if max_steps is not None and steps >= max_steps:
-                    budget_left = False
-                    break
-            epochs_run += 1
-            history["train"].append(float(total) / n_batches / self.K)
-            if validation is not None:
-                val, f = self.member_mse(*validation, keep_predictions=True)
-                history["val"].append(val)
-                if stop is not None and stop.update(val, f):
-                    break
-            if not budget_left:
-                break
-        if stop is not None:
-            history["best_val"] = stop.restore()
-            # each member's hold-out predictions with the weights it was given back: what a
-            # pass over the hold-out after the fit would compute, without the pass
-            history["best_predictions"] = stop.best_predictions
-        elif validation is not None:
-            history["best_val"] = history["val"][-1] if history["val"] else None
-        history["epochs"], history["steps"] = epochs_run, steps
-        return history
+    ) -> FitResult:
+        """One :meth:`EnsembleTrainer.fit` of this ensemble (a new trainer, on ``optimizer`` or
+        a fresh Adam of ``lr``). (11 parameters: the trainer's and the fit's, for one-off fits;
+        a model that refits keeps an :class:`EnsembleTrainer`.)"""
+        trainer = EnsembleTrainer(
+            self, optimizer or self.make_optimizer(lr), batch_size, early_stopping, fused
+        )
+        return trainer.fit(X, Y, epochs, validation, generator, max_steps)
 
     def member_mse(
         self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192, keep_predictions: bool = False
@@ -343,6 +270,125 @@ class AnchoredEnsemble(nn.Module):
         if not keep_predictions:
             return mse
         return mse, torch.cat(kept, dim=1) if kept else Y.new_zeros((self.K, 0, self.out_dim))
+
+
+@dataclass
+class FitResult:
+    """What one fit did: per epoch the mean minibatch loss (members averaged: the data term, or
+    all of eq. 13 on the reference path) and every member's validation MSE; the epochs and
+    gradient steps run; with validation, each member's error with the weights it ends with
+    (``best_val [K]``) and, under early stopping, its hold-out predictions with those weights
+    (``best_predictions [K, N_val, out]``: what a pass over the hold-out would compute)."""
+
+    train: list[float]
+    val: list[torch.Tensor]
+    epochs: int
+    steps: int
+    best_val: torch.Tensor | None = None
+    best_predictions: torch.Tensor | None = None
+
+    def __getitem__(self, key: str) -> Any:  # the mapping a fit returned before
+        return getattr(self, key)
+
+
+class EnsembleTrainer:
+    """The one trainer of an :class:`AnchoredEnsemble` (mbrl-lib's ``ModelTrainer`` holds the
+    same state): its optimiser, whose Adam state carries over from fit to fit (warm start), the
+    minibatch size, GL early stopping, and the fused anchor step. Each :meth:`fit` minimises
+    eq. 13 for every member, each member on its own shuffle."""
+
+    def __init__(
+        self,
+        ens: AnchoredEnsemble,
+        optimizer: torch.optim.Optimizer,
+        batch_size: int,
+        early_stopping: EarlyStopping | None = None,
+        fused: bool = True,
+    ) -> None:
+        self.ens, self.optimizer, self.batch_size = ens, optimizer, batch_size
+        self.early_stopping, self.fused = early_stopping, fused
+
+    def fit(
+        self,
+        X: torch.Tensor,
+        Y: torch.Tensor,
+        epochs: int,
+        validation: tuple[torch.Tensor, torch.Tensor] | None = None,
+        generator: torch.Generator | None = None,
+        max_steps: int | None = None,
+    ) -> FitResult:
+        """At most ``epochs`` epochs and ``max_steps`` gradient steps. With ``validation=(Xv,
+        Yv)`` each epoch ends with every member's validation MSE; with early stopping too,
+        Prechelt's GL criterion ends the fit and every member gets back its best weights.
+        ``fused=False`` differentiates :meth:`AnchoredEnsemble.loss` as written (the reference
+        the fast path is tested against)."""
+        ens, opt = self.ens, self.optimizer
+        N = X.shape[0]
+        if X.shape != (N, ens.in_dim) or Y.shape != (N, ens.out_dim):
+            raise ValueError(
+                f"X must be [N, {ens.in_dim}] and Y [N, {ens.out_dim}], "
+                f"got {tuple(X.shape)} and {tuple(Y.shape)}"
+            )
+        if N == 0:
+            raise ValueError("cannot fit on an empty dataset")
+        if self.early_stopping is not None and validation is None:
+            raise ValueError("early_stopping needs validation data")
+        anchor_consts = ens._fuse_anchor_into(opt, N) if self.fused else None
+        if anchor_consts is None and ens._layered(opt):
+            for group in opt.param_groups:  # the reference path: eq. 13 by autograd
+                group["weight_decay"] = ens.weight_decay
+        X, Y = X.to(ens.device), Y.to(ens.device)
+        stop = self.early_stopping.start(ens, *validation) if self.early_stopping else None
+        result = FitResult(train=[], val=[], epochs=0, steps=0)
+        for _ in range(epochs):
+            budget_left = self._epoch(X, Y, anchor_consts, generator, max_steps, result)
+            result.epochs += 1
+            if validation is not None:
+                val, f = ens.member_mse(*validation, keep_predictions=True)
+                result.val.append(val)
+                if stop is not None and stop.update(val, f):
+                    break
+            if not budget_left:
+                break
+        if stop is not None:
+            result.best_val = stop.restore()
+            result.best_predictions = stop.best_predictions
+        elif validation is not None:
+            result.best_val = result.val[-1] if result.val else None
+        return result
+
+    def _epoch(self, X, Y, anchor_consts, generator, max_steps, result: FitResult) -> bool:
+        """One pass over a fresh shuffle per member; False once the step budget is spent."""
+        ens, opt, N, K = self.ens, self.optimizer, X.shape[0], self.ens.K
+        params = [p for layer in zip(ens.weights, ens.biases, strict=True) for p in layer]
+        # one permutation per member, drawn outside any compiled region (a generator draw inside
+        # a compiled function fails in torch 2.13.0 on the CPU)
+        perm = torch.argsort(torch.rand(K, N, generator=generator), dim=1).to(ens.device)
+        total = torch.zeros((), device=ens.device)
+        n_batches = 0
+        budget_left = True
+        for start in range(0, N, self.batch_size):
+            idx = perm[:, start : start + self.batch_size]
+            xb, yb = X[idx], Y[idx]
+            opt.zero_grad(set_to_none=True)
+            if anchor_consts is None:
+                loss = ens.loss(xb, yb, N).sum()  # eq. 13; members are independent
+                loss.backward()
+                data = loss
+            else:  # the same eq. 13 step: Adam's weight_decay adds c theta, -c theta_0 here
+                data = ens.data_loss(xb, yb).sum()
+                data.backward()
+                with torch.no_grad():
+                    torch._foreach_add_([p.grad for p in params], anchor_consts)
+            opt.step()
+            total += data.detach()
+            n_batches += 1
+            result.steps += 1
+            if max_steps is not None and result.steps >= max_steps:
+                budget_left = False
+                break
+        result.train.append(float(total) / n_batches / K)
+        return budget_left
 
 
 @dataclass(frozen=True)

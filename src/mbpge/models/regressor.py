@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from mbpge.models.ensemble import AnchoredEnsemble, EarlyStopping
+from mbpge.models.ensemble import AnchoredEnsemble, EarlyStopping, EnsembleTrainer
 
 if TYPE_CHECKING:
     from mbpge.models.dynamics import DynamicsConfig
@@ -56,8 +56,16 @@ class EnsembleRegressor(torch.nn.Module):
         if not cfg.anchored:
             self.ens.unanchor(cfg.weight_decay)
         self.x_norm, self.y_norm = Normalizer(in_dim).to(device), Normalizer(out_dim).to(device)
-        self.optimizer = self.ens.make_optimizer(cfg.lr)
+        stopping = EarlyStopping(cfg.gl_threshold, cfg.gl_strips)
+        self.trainer = EnsembleTrainer(
+            self.ens, self.ens.make_optimizer(cfg.lr), cfg.batch_size, stopping
+        )
         self.n_fits = 0
+
+    @property
+    def optimizer(self) -> torch.optim.Optimizer:
+        """The trainer's Adam (its state is part of a checkpoint: refits are warm)."""
+        return self.trainer.optimizer
 
     def fit(
         self, X, Y, Xv, Yv, cfg: DynamicsConfig, generator, max_steps: int | None = None
@@ -70,24 +78,17 @@ class EnsembleRegressor(torch.nn.Module):
             max_steps = cfg.max_steps if self.n_fits > 0 else None
         self.x_norm.update(X)
         self.y_norm.update(Y)
-        h = self.ens.fit(
+        h = self.trainer.fit(
             self.x_norm(X),
             self.y_norm(Y),
-            epochs=cfg.max_epochs,
-            batch_size=cfg.batch_size,
-            validation=(self.x_norm(Xv), self.y_norm(Yv)),
-            generator=generator,
-            optimizer=self.optimizer,
-            max_steps=max_steps,
-            early_stopping=EarlyStopping(cfg.gl_threshold, cfg.gl_strips),
+            cfg.max_epochs,
+            (self.x_norm(Xv), self.y_norm(Yv)),
+            generator,
+            max_steps,
         )
         self.n_fits += 1
-        self.holdout_predictions = h["best_predictions"]  # [K, N_val, out], normalised units
-        return {
-            "epochs": h["epochs"],
-            "steps": h["steps"],
-            "holdout_mse": float(h["best_val"].mean()),
-        }
+        self.holdout_predictions = h.best_predictions  # [K, N_val, out], normalised units
+        return {"epochs": h.epochs, "steps": h.steps, "holdout_mse": float(h.best_val.mean())}
 
     def member_delta(self, x: torch.Tensor, members: list[int] | None = None) -> torch.Tensor:
         """Each member's own prediction for its own batch: ``x [M, B, in] -> [M, B, out]`` for
