@@ -12,7 +12,7 @@ profile). The variance form changes only the predictive distribution, not the fi
 scored on the same weights.
 
 Run: python benchmarks/dynamics_quality.py [--ppo-steps 30000] [--steps 15000] [--epochs 20]
-Writes results/dynamics_quality.md.
+Writes results/beyond/dynamics_quality/dynamics_quality.md.
 """
 
 from __future__ import annotations
@@ -62,7 +62,9 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=15_000)
     p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("results/dynamics_quality.md"))
+    p.add_argument(
+        "--out", type=Path, default=Path("results/beyond/dynamics_quality/dynamics_quality.md")
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     stamp = measured_on()  # before any work: the load average is that of other processes

@@ -21,7 +21,7 @@ throughput of one large GEMM (same thread count) measured in the same run: the c
 implementation at these shapes.
 
 Run: python benchmarks/ensemble_speed.py [--reps 3] [--steps 30] [--threads 1] [--out PATH]
-Writes results/ensemble_speed.md.
+Writes results/speed/ensemble_speed/ensemble_speed.md.
 """
 
 from __future__ import annotations
@@ -195,7 +195,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--steps", type=int, default=30, help="minibatch steps per timed training run")
-    p.add_argument("--out", type=Path, default=Path("results/ensemble_speed.md"))
+    p.add_argument(
+        "--out", type=Path, default=Path("results/speed/ensemble_speed/ensemble_speed.md")
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads for every implementation")
     args = p.parse_args()
     torch.set_num_threads(args.threads)

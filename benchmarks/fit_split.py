@@ -11,7 +11,7 @@ The fixed cost of a step: the same trainer on an ensemble of one hidden unit lay
 (compute ~0), per step.
 
 Run: python benchmarks/fit_split.py [--size 20000] [--reps 3]
-Writes results/fit_split.md.
+Writes results/speed/fit_split/fit_split.md.
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--size", type=int, default=20_000, help="real transitions in D")
     p.add_argument("--reps", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("results/fit_split.md"))
+    p.add_argument("--out", type=Path, default=Path("results/speed/fit_split/fit_split.md"))
     p.add_argument(
         "--fp32-only",
         action="store_true",

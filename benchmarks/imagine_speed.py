@@ -8,7 +8,7 @@ actually imagined (the batch keeps stepping finished rows until all are done, wh
 included in the time).
 
 Run: python benchmarks/imagine_speed.py [--reps 3]
-Writes results/imagine_speed.md.
+Writes results/speed/imagine_speed/imagine_speed.md.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--task", default="Hopper")
-    p.add_argument("--out", type=Path, default=Path("results/imagine_speed.md"))
+    p.add_argument("--out", type=Path, default=Path("results/speed/imagine_speed/imagine_speed.md"))
     args = p.parse_args()
     torch.set_num_threads(1)
     stamp = measured_on()  # before any work: the load average is that of other processes

@@ -17,7 +17,8 @@ Steady state means what a long run spends its time on, not the first iterations:
   shows medians.
 
 One torch thread. The output names the CPU (model and AVX2 / AVX-512 / AVX512-BF16 / AMX) or
-GPU, the torch version and the commit, and is written to ``results/iteration_speed.md``.
+GPU, the torch version and the commit, and is written to
+``results/speed/iteration_speed/iteration_speed.md``.
 
 Run: python benchmarks/iteration_speed.py [--device cuda] [--reps 3] [--skip-paper-fp32]
 """
@@ -72,7 +73,9 @@ def main() -> None:
         default=[25, 50, 200],
         help="extra rows: the default MBPGE with these refit budgets (model.max_steps)",
     )
-    p.add_argument("--out", type=Path, default=Path("results/iteration_speed.md"))
+    p.add_argument(
+        "--out", type=Path, default=Path("results/speed/iteration_speed/iteration_speed.md")
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     dev = args.device

@@ -4,7 +4,8 @@ Same steady state as ``iteration_speed.py``: a PPO policy trained for ``--ppo-st
 agent, D holds ``--prefill`` real transitions and the model is pre-fitted. Then ``--reps`` meta
 steps are timed piece by piece (the same calls ``MBMPO.meta_step`` makes) and once whole.
 
-Run: python benchmarks/mbmpo_profile.py [--reps 3]; writes results/mbmpo_profile.md.
+Run: python benchmarks/mbmpo_profile.py [--reps 3]
+Writes results/speed/mbmpo_profile/mbmpo_profile.md.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def main() -> None:
     p.add_argument("--prefill", type=int, default=20_000)
     p.add_argument("--pretrain-steps", type=int, default=1500)
     p.add_argument("--reps", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("results/mbmpo_profile.md"))
+    p.add_argument("--out", type=Path, default=Path("results/speed/mbmpo_profile/mbmpo_profile.md"))
     args = p.parse_args()
     torch.set_num_threads(1)
     stamp = measured_on()  # before any work: the load average is that of other processes

@@ -8,7 +8,7 @@ The batch is one iteration collected by a PPO policy trained for ``--ppo-steps``
 update starts from the same weights, optimizer state and generator state.
 
 Run: python benchmarks/ppo_update_profile.py [--ppo-steps 6000] [--reps 5]
-Writes results/ppo_update_profile.md.
+Writes results/speed/ppo_update_profile/ppo_update_profile.md.
 """
 
 from __future__ import annotations
@@ -41,7 +41,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--ppo-steps", type=int, default=6000)
     p.add_argument("--reps", type=int, default=5)
-    p.add_argument("--out", type=Path, default=Path("results/ppo_update_profile.md"))
+    p.add_argument(
+        "--out", type=Path, default=Path("results/speed/ppo_update_profile/ppo_update_profile.md")
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     stamp = measured_on("cpu")

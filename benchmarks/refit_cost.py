@@ -12,7 +12,7 @@ cProfile (cumulative time of the named functions; profiling adds a little overhe
 pieces are shown as shares of that profiled refit).
 
 Run: python benchmarks/refit_cost.py [--sizes 25000 100000 200000 400000] [--reps 3]
-Writes results/refit_cost.md.
+Writes results/speed/refit_cost/refit_cost.md.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def main() -> None:
     p.add_argument("--ppo-steps", type=int, default=20_000)
     p.add_argument("--first-steps", type=int, default=300)
     p.add_argument("--reps", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("results/refit_cost.md"))
+    p.add_argument("--out", type=Path, default=Path("results/speed/refit_cost/refit_cost.md"))
     args = p.parse_args()
     if sorted(args.sizes) != args.sizes or args.sizes[0] < 1000:
         p.error("--sizes must be increasing and each >= 1000 real transitions")

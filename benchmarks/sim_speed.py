@@ -1,9 +1,9 @@
 """Simulator steps/s per task with a random policy (single env, as the algorithms use it).
 
 Run: python benchmarks/sim_speed.py [--steps 5000]
-Prints and writes (``--out``, default results/sim_speed.md) a markdown table: raw env.step
-throughput, and the throughput of reward_fn and termination_fn on the same transitions batched
-afterwards (their cost per transition).
+Prints and writes (``--out``, default results/speed/sim_speed/sim_speed.md) a markdown table:
+raw env.step throughput, and the throughput of reward_fn and termination_fn on the same
+transitions batched afterwards (their cost per transition).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def measure(name: str, steps: int, seed: int = 0) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=5000)
-    parser.add_argument("--out", type=Path, default=Path("results/sim_speed.md"))
+    parser.add_argument("--out", type=Path, default=Path("results/speed/sim_speed/sim_speed.md"))
     args = parser.parse_args()
     torch.set_num_threads(1)  # as the training runs use it (named in the stamp)
     stamp = measured_on()  # before any work: the load average is that of other processes

@@ -18,7 +18,7 @@ One torch thread. Random inputs for part 1 (the time of a dense step does not de
 values). Medians of ``--reps`` repetitions, parts interleaved.
 
 Run: python benchmarks/speed_bounds.py [--reps 5] [--ppo-steps 20000]
-Writes results/speed_bounds_<cpu>.md (``--out`` to choose) and prints it.
+Writes results/speed/speed_bounds/speed_bounds_<cpu>.md (``--out`` to choose) and prints it.
 """
 
 from __future__ import annotations
@@ -243,7 +243,7 @@ def main() -> None:
     print(stamp)
     model = model_part(args.reps)
     ppo = ppo_part(args.reps, args.ppo_steps)
-    out = args.out or Path(f"results/speed_bounds_{cpu_tag()}.md")
+    out = args.out or Path(f"results/speed/speed_bounds/speed_bounds_{cpu_tag()}.md")
     write_report(report(model, ppo, args, stamp), out)
 
 

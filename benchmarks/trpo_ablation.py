@@ -17,7 +17,7 @@ Train return = mean of the last 10 completed episodes (as SB3's Monitor reports)
 eval = 10 deterministic episodes on a separate env. All variants use SB3's orthogonal init.
 
 Run: python benchmarks/trpo_ablation.py [--variants ...] [--seeds 0 1 ...] [--steps 100000]
-Writes results/trpo_ablation.md and .csv (rows appended as they finish).
+Writes results/speed/trpo_vs_sb3/trpo_ablation.md and .csv (rows appended as they finish).
 """
 
 from __future__ import annotations

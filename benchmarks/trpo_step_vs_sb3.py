@@ -10,7 +10,7 @@ for sb3-contrib's effective one (``max_kl = 0.01 * act_dim``, ``cg_damping = 0.1
 sb3-contrib averages its KL over the action dimensions, see ``benchmarks/ppo_vs_sb3.py``).
 
 Run (needs the bench extra): python benchmarks/trpo_step_vs_sb3.py [--seed 0]
-Writes results/trpo_step_vs_sb3.md.
+Writes results/speed/trpo_vs_sb3/trpo_step_vs_sb3.md.
 """
 
 from __future__ import annotations
@@ -96,7 +96,9 @@ def load_sb3_weights(agent, state) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("results/trpo_step_vs_sb3.md"))
+    p.add_argument(
+        "--out", type=Path, default=Path("results/speed/trpo_vs_sb3/trpo_step_vs_sb3.md")
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     stamp = measured_on()  # before any work: the load average is that of other processes

@@ -27,13 +27,13 @@ from mbpge.tasks import make_task
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 CASES = [  # (run folder under results/, iterations compared)
-    ("figure1/runs/Hopper/ppo/seed0", 24),
-    ("figure1/runs/Hopper/trpo/seed0", 10),
-    ("figure1/runs/Hopper/mbpge/seed0", 11),
-    ("figure1/runs/Hopper/mbmpo/seed0", 5),
-    ("learned_heads_runs/Hopper/mbpge-learned/seed0", 5),
+    ("paper/figure1/runs/Hopper/ppo/seed0", 24),
+    ("paper/figure1/runs/Hopper/trpo/seed0", 10),
+    ("paper/figure1/runs/Hopper/mbpge/seed0", 11),
+    ("paper/figure1/runs/Hopper/mbmpo/seed0", 5),
+    ("beyond/learned_heads/runs/Hopper/mbpge-learned/seed0", 5),
     # made on an AMD EPYC (AVX2): the exact check where those above are skipped
-    ("screen_switches/runs/HalfCheetah/mbpge-rs/seed0", 5),
+    ("beyond/screen_switches/runs/HalfCheetah/mbpge-rs/seed0", 5),
 ] + [  # the guard (benchmarks/record_guard.py): every algorithm and variant on every task
     (str(f.parent.relative_to(RESULTS)), 3)
     for f in sorted((RESULTS / "guard").glob("*/*/seed0/config.yaml"))

@@ -233,6 +233,22 @@ def add_diagnose(sub) -> None:
     )
 
 
+def add_index(sub) -> None:
+    i = sub.add_parser(
+        "index",
+        help="write results/README.md from the header of each study's README.md",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    i.add_argument("--results", default="results", help="the results folder")
+    i.add_argument("--check", action="store_true", help="only say whether it is up to date")
+
+
+def cmd_index(args: argparse.Namespace) -> int:
+    from mbpge.experiments.results_index import main as index_main
+
+    return index_main(["--results", args.results, *(["--check"] if args.check else [])])
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
@@ -240,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_analysis(sub)
     add_reproduce(sub)
     add_diagnose(sub)
+    add_index(sub)
     return p
 
 
@@ -458,13 +475,14 @@ COMMANDS = {
     "evaluate": cmd_evaluate,
     "plot": cmd_plot,
     "reproduce": cmd_reproduce,
+    "index": cmd_index,
 }
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
     except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -489,7 +507,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

@@ -1,13 +1,9 @@
 """What this machine computes with: the CPU's vector extensions, the GPU, and the precision the
 dynamics ensemble should use on them.
 
-bf16 is only a speed-up where the hardware runs it natively: on a CPU with AMX (Intel Sapphire
-Rapids and later) the ensemble trains ~2x faster in bf16 with the same accuracy
-(``results/ensemble_speed.md``, ``results/dynamics_quality.md``), while on an AVX2-only CPU
-(AMD EPYC Zen 2) the paper-size ensemble trained 12x *slower* under bf16 autocast than in
-fp32 (this project's measurement of 2026-12-13). So ``"auto"``
-means bf16 exactly where AMX is present, fp32 everywhere else (CUDA included, until a GPU
-benchmark says otherwise).
+bf16 is only a speed-up where the hardware runs it natively (AMX); on an AVX2-only CPU it is
+far slower than fp32 (the measurements: docs/speed.md). So ``"auto"`` means bf16 exactly where
+AMX is present, fp32 everywhere else (CUDA included, until a GPU benchmark says otherwise).
 """
 
 from __future__ import annotations

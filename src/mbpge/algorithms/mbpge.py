@@ -151,10 +151,7 @@ PLUS_SETTINGS: dict[str, Any] = {
     "ratio_scale": "real_std",  # eq. 16 defined where returns are near zero or of both signs
 }
 """``--algo mbpge-plus`` (beyond the paper, issue 23): MBPGE with these switches, every other
-setting MBPGE's. Why each: in the Figure 1 runs MBPGE-Deterministic is as good as or better than
-MBPGE on all four tasks, and on HalfCheetah sampled imagination diverges after ~125 steps
-(``results/diagnosis``); HalfCheetah's returns cross zero while it learns, where eq. 16's ratio
-falls to 0 and the fictitious share swings between 1 and 14 (``results/screen_switches``)."""
+setting MBPGE's. Why each, and what it does: docs/results.md (mbpge-plus)."""
 
 PLUS_FM_SETTINGS: dict[str, Any] = {
     **PLUS_SETTINGS,
@@ -166,7 +163,7 @@ trajectories where eq. 16 gives few. With mbpge-plus, HalfCheetah's ratio keeps 
 real trajectory and MB-MPO, which uses the model ~50x more, wins there; 4 per slot without a cap
 lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, and a cap at
 the share Algorithm 2 reaches by itself (14-15 imagined per real trajectory) stops that
-(``results/screen_switches``, ``results/mbpge_plus_fm4_cap14``)."""
+(``results/beyond/screen_switches``, ``results/beyond/mbpge_plus_fm4_cap14``)."""
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge": {},  # Algorithm 2

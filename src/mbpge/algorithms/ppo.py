@@ -62,15 +62,12 @@ class PPOConfig(PolicyConfig):
     )
     """Beyond the paper: after every gradient step the policy's std is projected up to at least
     this, per action dimension (``log_std`` clamped at ``log(policy_std_min)``; it can rise
-    again). MBPGE makes ~10x more updates per real step than PPO, and on Hopper its std is 0.27
-    at 100k against PPO's 0.82 (``results/diagnosis``). None: no floor (the paper)."""
+    again). None: no floor (the paper). Why and what it did: docs/results.md."""
     compile_loss: bool = setting(False, boolean, "true or false")
     """Speed only, beyond the paper: run each minibatch's loss (forward and backward) through
-    ``torch.compile`` (inductor, which needs a C++ compiler). The same arithmetic in fused
-    kernels, with other rounding, so a run is not bit for bit the eager run of its seed. On an
-    AMD EPYC with inductor's cache warm, loss + backward take 40% less time and whole 100k
-    Hopper PPO runs 8-16% less. A cold compile costs more than a 100k run saves
-    (``results/speed_bounds_amd.md``, ``results/ppo_vs_sb3_amd.md``). False: eager PyTorch."""
+    ``torch.compile`` (inductor, which needs a C++ compiler): the same arithmetic in fused
+    kernels with other rounding, so a run is not bit for bit the eager run of its seed. False:
+    eager PyTorch. What it saves and costs: docs/speed.md."""
 
 
 PAPER_PPO: dict[str, Any] = {

@@ -1,0 +1,24 @@
+"""The results index is what ``mbpge index`` builds from the studies' own headers (issue 33)."""
+
+from pathlib import Path
+
+from mbpge.experiments.results_index import AREAS, build_index, read_header, studies
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def test_the_committed_index_is_up_to_date():
+    assert (RESULTS / "README.md").read_text() == build_index(RESULTS), (
+        "results/README.md is out of date: run `mbpge index`"
+    )
+
+
+def test_results_follow_one_scheme_and_every_study_has_a_header():
+    top = {p.name for p in RESULTS.iterdir()}
+    assert top <= {"README.md", "guard", *AREAS}, f"results/ holds {sorted(top)}"
+    for folders in studies(RESULTS).values():
+        for folder in folders:
+            for entry in read_header(folder / "README.md"):
+                assert entry["commit"] and entry["command"] and entry["machine"], folder
+    for area in AREAS:  # nothing beside the studies' folders
+        assert all(p.is_dir() for p in (RESULTS / area).iterdir()), area
