@@ -11,7 +11,7 @@ import mbpge
 from conftest import DriftModel, policy_for
 from mbpge.algorithms.mbpge import MBPGEConfig, mean_return
 from mbpge.algorithms.ppo import PPOLearner
-from mbpge.data import Trajectory, TrajectoryBatch
+from mbpge.data import Trajectory
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy, ValueNet
@@ -35,68 +35,6 @@ def trajectory(rewards, obs_dim=2, act_dim=1, source="real", start=0.0):
         truncated=True,
         source=source,
     )
-
-
-# --- value_targets = 'real' --------------------------------------------------------------------
-def learner(seed=0, **kw):
-    g = torch.Generator().manual_seed(seed)
-    policy, value = GaussianPolicy(2, 1, generator=g), ValueNet(2, generator=g)
-    cfg = mbpge.PPOConfig(n_epochs=1, minibatch_size=1000, max_grad_norm=0.0, **kw)
-    return PPOLearner(policy, value, cfg, torch.Generator().manual_seed(1), torch.device("cpu"))
-
-
-def mixed_batch():
-    real = TrajectoryBatch.from_trajectories([trajectory([1.0, 2.0, 3.0])], torch.device("cpu"))
-    fict = TrajectoryBatch.from_trajectories(
-        [trajectory([5.0, 0.0], source="model", start=10.0)], torch.device("cpu")
-    )
-    return TrajectoryBatch.cat([real, fict])
-
-
-def test_value_loss_on_real_steps_is_their_mean_squared_error():
-    ln, batch = learner(), mixed_batch()
-    cfg = ln.config
-    adv, ret = batch.advantages(ln.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
-    with torch.no_grad():  # hand reference: the real trajectory's 3 steps only
-        v = ln.value(batch.obs[0, :3])
-        expected = float((v - ret[0, :3]).pow(2).mean())
-        everything = float(
-            (ln.value(batch.obs[:, :-1][batch.mask]) - ret[batch.mask]).pow(2).mean()
-        )
-    stats = ln.update(batch, value_real_only=True)
-    assert stats["value_loss"] == pytest.approx(expected, rel=1e-6)
-    assert abs(expected - everything) > 1e-3  # the reference tells the two apart
-
-
-def test_value_net_untouched_without_real_steps_and_equal_with_all_weights_one():
-    def run(weight):
-        ln = learner()
-        batch = TrajectoryBatch.from_trajectories(
-            [trajectory([5.0, 0.0, 1.0], source="model")], torch.device("cpu")
-        )
-        before = [p.clone() for p in ln.value.parameters()]
-        if weight == "real-only":
-            ln.update(batch, value_real_only=True)
-        else:
-            ln.update(batch)
-        return before, list(ln.value.parameters()), list(ln.policy.parameters())
-
-    before, after, _ = run("real-only")
-    for p, q in zip(before, after, strict=True):  # an all-imagined batch: no value gradient
-        torch.testing.assert_close(p, q, rtol=0, atol=0)
-    _, after_all, _ = run("all")
-    assert any((p - q).abs().max() > 0 for p, q in zip(before, after_all, strict=True))
-    # weights all 1 are the unweighted loss, bit for bit
-    ln1, ln2, batch = learner(), learner(), mixed_batch()
-    ones = torch.ones(int(batch.mask.sum()))
-    cfg = ln1.config
-    adv, ret = batch.advantages(ln1.value, cfg.gamma, cfg.gae_lambda, cfg.bootstrap_at_horizon)
-    m = batch.mask
-    flat = (batch.obs[:, :-1][m], batch.actions[m], batch.log_probs[m], adv[m], ret[m])
-    ln1.update_flat(*flat)
-    ln2.update_flat(*flat, ones)
-    for p, q in zip(ln1.params, ln2.params, strict=True):
-        torch.testing.assert_close(p, q, rtol=0, atol=0)
 
 
 # --- imagination horizon and branched starts -----------------------------------------------
@@ -166,9 +104,7 @@ def test_branched_imagination_uses_the_predecessor_from_the_first_step():
 @pytest.mark.parametrize("start", ["initial", "visited"])
 def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
     # (with the other switches on too: every switch runs end to end)
-    cfg = tiny_config(
-        imagine_horizon=60, imagine_start=start, ratio_scale="real_std", value_targets="real"
-    )
+    cfg = tiny_config(imagine_horizon=60, imagine_start=start, ratio_scale="real_std")
     agent = mbpge.MBPGE("Hopper", cfg, seed=0)
     agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
     agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
@@ -191,7 +127,7 @@ def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
 
 def test_switches_are_off_by_default_and_checked():
     cfg = MBPGEConfig()
-    assert (cfg.imagine_horizon, cfg.imagine_start, cfg.value_targets) == (None, "initial", "all")
+    assert (cfg.imagine_horizon, cfg.imagine_start) == (None, "initial")
     assert cfg.ratio_scale == "none"
     with pytest.raises(ValueError, match="real_std"):
         mbpge.MBPGE("Hopper", MBPGEConfig(ratio_scale="dataset"))
@@ -204,8 +140,21 @@ def test_switches_are_off_by_default_and_checked():
         )
     with pytest.raises(ValueError, match="'initial' or 'visited'"):
         mbpge.MBPGE("Hopper", MBPGEConfig(imagine_start="random"))
-    with pytest.raises(ValueError, match="'all' or 'real'"):
-        mbpge.MBPGE("Hopper", MBPGEConfig(value_targets="imagined"))
+
+
+def test_a_removed_switch_loads_at_algorithm_2_and_is_refused_otherwise():
+    """value_targets and epochs_by_real were screened and removed (issue 33): records and
+    checkpoints that hold them at Algorithm 2's value still load; another value names the commit
+    that runs it."""
+    from dataclasses import asdict
+
+    from mbpge.config import ConfigError, config_from_dict
+
+    old = {**asdict(MBPGEConfig()), "value_targets": "all", "epochs_by_real": False}
+    assert asdict(config_from_dict(MBPGEConfig, old)) == asdict(MBPGEConfig())
+    for key, value in (("value_targets", "real"), ("epochs_by_real", True)):
+        with pytest.raises(ConfigError, match=rf"{key} = .* removed.*commit a241c06"):
+            config_from_dict(MBPGEConfig, {**old, key: value})
 
 
 # --- ratio_scale = 'real_std' ------------------------------------------------------------------
@@ -259,11 +208,7 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
     assert asdict(plus) == asdict(by_hand)
     assert (plus.deterministic_model, plus.ratio_scale) == (True, "real_std")
     assert (paper.deterministic_model, paper.ratio_scale) == (False, "none")
-    assert (paper.imagine_horizon, paper.imagine_start, paper.value_targets) == (
-        None,
-        "initial",
-        "all",
-    )
+    assert (paper.imagine_horizon, paper.imagine_start) == (None, "initial")
 
 
 def test_the_capped_multiplier_variant_is_mbpge_plus_with_two_more_switches():
@@ -282,29 +227,6 @@ def test_the_capped_multiplier_variant_is_mbpge_plus_with_two_more_switches():
     assert {k: v for k, v in asdict(variant).items() if k not in by_hand} == {
         k: v for k, v in asdict(plus).items() if k not in by_hand
     }
-
-
-# --- epochs_by_real ------------------------------------------------------------------------------
-@pytest.mark.parametrize(("real_steps", "epochs"), [(200, 1), (1024, 5), (1100, 5), (3000, 10)])
-def test_epochs_scale_with_the_real_steps_of_the_update(real_steps, epochs):
-    agent = mbpge.MBPGE("Hopper", MBPGEConfig(epochs_by_real=True), seed=0)
-    # n_epochs 10, t_min 2048: 10 * 200 / 2048 = 0.98 -> 1; 5.0; 5.37 -> 5; 14.6 -> capped at 10
-    assert agent.update_epochs(real_steps) == epochs
-
-
-def test_an_update_makes_the_epochs_it_is_given():
-    def steps_taken(**kw):
-        ln = learner()
-        ln.config.minibatch_size = 2
-        ln.update(mixed_batch(), **kw)  # 5 steps: 3 minibatches per epoch
-        return int(ln.optimizer.state_dict()["state"][0]["step"])
-
-    assert steps_taken() == 3  # the config's 1 epoch
-    assert steps_taken(n_epochs=4) == 12
-    agent = mbpge.MBPGE("Hopper", tiny_config(epochs_by_real=True), seed=0)
-    h = agent.learn(300).history
-    assert all(row["update_epochs"] == agent.update_epochs(row["real_steps_iter"]) for row in h)
-    assert "update_epochs" not in mbpge.MBPGE("Hopper", tiny_config(), seed=0).learn(1).history[0]
 
 
 # --- fict_multiplier ------------------------------------------------------------------------------

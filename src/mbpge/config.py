@@ -134,6 +134,32 @@ def check_sections(config: Any) -> None:
             check_sections(value)
 
 
+REMOVED: dict[str, dict[str, tuple[Any, str]]] = {
+    "MBPGEConfig": {"value_targets": ("all", "a241c06"), "epochs_by_real": (False, "a241c06")},
+}
+"""Switches screened and removed (issue 33), per config class: key -> (the value that is
+Algorithm 2, the last commit that had the switch). A record or checkpoint that holds the key at
+that value still loads (the run is Algorithm 2 there); any other value is refused, naming the
+commit that can run it."""
+
+
+def drop_removed(cls: type, values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` without the :data:`REMOVED` keys of ``cls`` that hold their default."""
+    removed = REMOVED.get(cls.__name__, {})
+    out = {}
+    for k, v in values.items():
+        if k in removed:
+            default, commit = removed[k]
+            if v != default:
+                raise ConfigError(
+                    f"{cls.__name__}.{k} = {v!r} was a screened switch that is removed; the code "
+                    f"that runs it is commit {commit}"
+                )
+            continue
+        out[k] = v
+    return out
+
+
 def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
     """Build config dataclass ``cls`` from a dict, rejecting unknown keys by name and a plain
     value given for a nested section."""
@@ -143,6 +169,7 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
             f"{values!r}"
         )
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = drop_removed(cls, values)
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise ConfigError(

@@ -119,14 +119,6 @@ class MBPGEConfig:
     sigma))``, sigma the std of the same real returns over D: eq. 16 itself wherever R and R~
     share a sign and exceed sigma, and defined near zero and across signs (where eq. 16 gives
     0). 'none': eq. 16 (Algorithm 2)."""
-    value_targets: str = setting("all", one_of("all", "real"), "'all' or 'real'")
-    """Beyond the paper: 'real' fits the value net on real steps only (imagined steps still get
-    advantages from it and drive the policy loss); 'all': every step of U_PPO (Algorithm 2)."""
-    epochs_by_real: bool = setting(False, boolean, "true or false")
-    """Beyond the paper: the update makes ``max(1, round(n_epochs * real steps in U /
-    ppo.t_min))`` passes (at most ``ppo.n_epochs``), so its gradient steps per real step stay
-    near PPO's (one PPO batch is t_min real steps) however few real trajectories an iteration
-    collects; False: ``ppo.n_epochs`` every iteration (Algorithm 2)."""
     fict_multiplier: int = setting(1, positive_int, "an integer >= 1")
     """Beyond the paper: U_PPO holds ``m * ñ`` fictitious trajectories (this many per slot of
     eq. 16's ñ) instead of ñ, up to ``fict_per_real_max``; eq. 16-17 are unchanged, so the real
@@ -140,7 +132,7 @@ class MBPGEConfig:
     ratio rounds to 1, 15 (ñ = N_r, n = n_min = 1); both are common on Hopper. None: no cap."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
-    ``t_min`` is unused (MBPGE's batch is N_r trajectories) but by ``epochs_by_real``."""
+    ``t_min`` is unused (MBPGE's batch is N_r trajectories)."""
     model: DynamicsConfig = field(default_factory=lambda: DynamicsConfig(max_steps=100))
     """Dynamics model (anchored ensemble, K = 5, noise_var 1e-5; warm-started refits capped at
     ``max_steps`` gradient steps)."""
@@ -338,11 +330,10 @@ class MBPGE(ModelBasedAlgorithm):
         # line 12: one PPO update on U = real + fictitious
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
         self.total_steps += n_real_steps + fict.n_steps
-        epochs = self.update_epochs(n_real_steps) if cfg.epochs_by_real else None
-        ppo_stats = self.learner.update(U, cfg.value_targets == "real", epochs)
+        ppo_stats = self.learner.update(U)
         t.append(time.perf_counter())
         v = dict(n_k=n_k, n_fict_k=n_fict_k, info=info, r_real=r_real, r_fict=r_fict)
-        v.update(ratio=ratio, n_real_steps=n_real_steps, epochs=epochs)
+        v.update(ratio=ratio, n_real_steps=n_real_steps)
         return self._stats(real, fict, v, {**model_stats, **ppo_stats}, t)
 
     def _stats(self, real, fict, v: dict[str, Any], learned: dict, t: list[float]) -> dict:
@@ -350,8 +341,6 @@ class MBPGE(ModelBasedAlgorithm):
         update's statistics ``learned``; ``t`` the clock at each phase's end."""
         # what eq. 16 compared, where it is not the real trajectories' whole return
         compared = {} if self.whole_trajectories else {"return_real_compared": v["r_real"]}
-        if v["epochs"] is not None:
-            compared["update_epochs"] = v["epochs"]
         return {
             "n_real_k": v["n_k"],
             "n_fict_k": v["n_fict_k"],
@@ -370,11 +359,6 @@ class MBPGE(ModelBasedAlgorithm):
             **learned,
             **{f"time_{k}_s": b - a for k, a, b in zip(PHASES, t[:-1], t[1:], strict=True)},
         }
-
-    def update_epochs(self, n_real_steps: int) -> int:
-        """Epochs of ``epochs_by_real``: ``n_epochs`` scaled by the real steps over ``t_min``."""
-        ppo = self.config.ppo
-        return min(ppo.n_epochs, max(1, round_half_up(ppo.n_epochs * n_real_steps / ppo.t_min)))
 
     def imagination(self) -> Imagination:
         """This iteration's imagination engine: the ensemble's predictive Gaussian sampled

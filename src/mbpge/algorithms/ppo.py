@@ -100,26 +100,13 @@ class PPOLearner:
             else self.minibatch_loss
         )
 
-    def update(
-        self,
-        trajectories: TrajectoryBatch | list[Trajectory],
-        value_real_only: bool = False,
-        n_epochs: int | None = None,
-    ) -> dict[str, float]:
-        """One update on whole trajectories of any source (a batch, or a list of them).
+    def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
+        """One update on whole trajectories of any source (a batch, or a list of them)."""
+        return self.update_flat(*self.flatten(trajectories))
 
-        ``value_real_only``: the value loss counts real steps only (imagined ones still get
-        advantages from V and drive the policy loss). ``n_epochs``: this update's passes over
-        the batch instead of the config's."""
-        return self.update_flat(*self.flatten(trajectories, value_real_only), n_epochs=n_epochs)
-
-    def flatten(
-        self, trajectories: TrajectoryBatch | list[Trajectory], value_real_only: bool = False
-    ) -> tuple[torch.Tensor, ...]:
+    def flatten(self, trajectories: TrajectoryBatch | list[Trajectory]) -> tuple[torch.Tensor, ...]:
         """:meth:`update_flat`'s inputs from whole trajectories: the valid steps' ``(obs, act,
-        logp_old, adv, ret, value_weight)``, advantages and returns by GAE with the current V
-        (``value_weight``: 1 on real steps, 0 on imagined ones with ``value_real_only``, else
-        None)."""
+        logp_old, adv, ret)``, advantages and returns by GAE with the current V."""
         batch = TrajectoryBatch.of(trajectories, self.device)
         adv, ret = batch.advantages(
             self.value, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_at_horizon
@@ -127,10 +114,7 @@ class PPOLearner:
         m = batch.mask
         obs, act = batch.obs[:, :-1][m], batch.actions[m]
         logp_old, adv, ret = batch.log_probs[m], adv[m], ret[m]
-        value_weight = None
-        if value_real_only:
-            value_weight = batch.is_real[:, None].expand_as(m)[m].float()
-        return obs, act, logp_old, adv, ret, value_weight
+        return obs, act, logp_old, adv, ret
 
     def update_flat(
         self,
@@ -139,27 +123,19 @@ class PPOLearner:
         logp_old: torch.Tensor,
         adv: torch.Tensor,
         ret: torch.Tensor,
-        value_weight: torch.Tensor | None = None,
-        n_epochs: int | None = None,
     ) -> dict[str, float]:
-        """The clipped-objective epochs on flat per-step tensors (advantages already computed).
-
-        ``value_weight``: per-step weights of the value loss (None: every step counts 1); a
-        minibatch's value loss is its weighted mean."""
+        """The clipped-objective epochs on flat per-step tensors (advantages already computed)."""
         cfg = self.config
         if cfg.normalize_advantages and adv.numel() > 1:
             adv = normalized(adv)
         n, mb = obs.shape[0], cfg.minibatch_size
         stats: dict[str, list[torch.Tensor]] = {"pg": [], "vf": [], "kl": [], "clip": []}
         stop = False
-        for _ in range(cfg.n_epochs if n_epochs is None else n_epochs):
+        for _ in range(cfg.n_epochs):
             perm = torch.randperm(n, generator=self.generator).to(self.device)
             # one gather per epoch; the minibatches are then contiguous slices (views), the
             # same rows in the same order as indexing each minibatch
-            columns = (obs, act, logp_old, adv, ret)
-            if value_weight is not None:
-                columns += (value_weight,)
-            epoch = [x.index_select(0, perm) for x in columns]
+            epoch = [x.index_select(0, perm) for x in (obs, act, logp_old, adv, ret)]
             for start in range(0, n, mb):
                 kl = self._minibatch_step(*(x[start : start + mb] for x in epoch), stats=stats)
                 if cfg.target_kl is not None and kl.item() > 1.5 * cfg.target_kl:
@@ -184,11 +160,11 @@ class PPOLearner:
             "update_samples": n,
         }
 
-    def _minibatch_step(self, o, a_t, lp_old, a, r, w=None, *, stats: dict[str, list]):
-        """One gradient step of eq. 5 plus the value loss on one minibatch (weighted by ``w``
-        where given); appends its statistics to ``stats`` and returns its KL estimate."""
+    def _minibatch_step(self, o, a_t, lp_old, a, r, *, stats: dict[str, list]):
+        """One gradient step of eq. 5 plus the value loss on one minibatch; appends its
+        statistics to ``stats`` and returns its KL estimate."""
         cfg = self.config
-        loss, pg_loss, vf_loss, ratio, log_ratio = self.loss_fn(o, a_t, lp_old, a, r, w)
+        loss, pg_loss, vf_loss, ratio, log_ratio = self.loss_fn(o, a_t, lp_old, a, r)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.max_grad_norm:
@@ -205,17 +181,15 @@ class PPOLearner:
             stats["clip"].append(((ratio - 1).abs() > cfg.clip_eps).float().mean())
         return kl
 
-    def minibatch_loss(self, o, a_t, lp_old, a, r, w=None):
-        """eq. 5's clipped surrogate plus the weighted value loss (and the entropy bonus) on one
+    def minibatch_loss(self, o, a_t, lp_old, a, r):
+        """eq. 5's clipped surrogate plus the value loss (and the entropy bonus) on one
         minibatch: ``(loss, pg_loss, vf_loss, ratio, log_ratio)``."""
         cfg = self.config
         log_ratio = self.policy.log_prob(o, a_t) - lp_old
         ratio = log_ratio.exp()
         # eq. 5: min(r A, clip(r, 1 - eps, 1 + eps) A)
         pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
-        sq = (self.value(o) - r).pow(2)
-        # a weighted mean; a minibatch without weight (no real step) adds no value gradient
-        vf_loss = sq.mean() if w is None else (sq * w).sum() / w.sum().clamp(min=1.0)
+        vf_loss = (self.value(o) - r).pow(2).mean()
         loss = pg_loss + cfg.value_coef * vf_loss
         if cfg.entropy_coef:
             loss = loss - cfg.entropy_coef * self.policy.entropy()
