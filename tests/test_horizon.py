@@ -299,3 +299,11 @@ def test_a_peer_run_writes_what_ours_write(tmp_path):
         train_peer("sb3-ppo", "Hopper", 2048, 0, tmp_path, 512, 2)
     with pytest.raises(ConfigError, match="no tuned hyperparameters"):
         train_peer("sb3-sac", "Swimmer", 1024, 0, tmp_path)
+
+
+def test_the_compounding_table_reaches_the_horizon():
+    from mbpge.experiments.diagnostics import PREFIXES, prefixes_for
+
+    assert prefixes_for(200) == PREFIXES  # the paper's tasks: the table as it was
+    assert prefixes_for(1000)[-4:] == (300, 500, 750, 1000)
+    assert prefixes_for(50)[-1] == 50

@@ -68,7 +68,7 @@ class PolicyConfig:
     """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
     0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
     bootstrap_at_horizon: bool = setting(True, boolean, "true or false")
-    """True: a trajectory cut by the 200-step horizon adds V(s_T) to its returns (the
+    """True: a trajectory cut by the horizon T adds V(s_T) to its returns (the
     infinite-horizon view of GAE; SB3's). False: the paper's finite-horizon return (eq. 2),
     rewards after T count as 0."""
 

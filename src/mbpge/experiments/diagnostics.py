@@ -29,6 +29,14 @@ from mbpge.experiments.tables import markdown_table
 from mbpge.imagine import imagine
 
 PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
+"""Prefix lengths of the compounding table on the paper's 200-step tasks; longer horizons add
+300, 500, 750, every 1000 and the horizon itself (:func:`prefixes_for`)."""
+
+
+def prefixes_for(horizon: int) -> tuple[int, ...]:
+    """The table's prefix lengths for episodes of ``horizon`` steps (:data:`PREFIXES` at 200)."""
+    longer = (*PREFIXES, 300, 500, 750, *range(1000, horizon + 1, 1000), horizon)
+    return tuple(sorted({t for t in longer if t <= horizon}))
 
 
 @dataclass
@@ -161,7 +169,7 @@ def open_loop_error(model, task, real, n_copies, deterministic, gen) -> np.ndarr
         return total / count[:, None]
 
 
-def compounding_table(c: Compounding, prefixes=PREFIXES) -> list[str]:
+def compounding_table(c: Compounding, prefixes: tuple[int, ...] | None = None) -> list[str]:
     lines = [
         f"{c.n_episodes} real episodes, {c.n_copies} imagined copies each. Value net error "
         f"(RMSE / std of the return-to-go): real {c.value_error['real']:.2f}, imagined "
@@ -173,7 +181,7 @@ def compounding_table(c: Compounding, prefixes=PREFIXES) -> list[str]:
     header += ["ratio sampled (eq. 16 form)", "state error sampled", "state error mean"]
     header += ["real alive", "imagined alive (sampled)"]
     rows = []
-    for t in prefixes:
+    for t in prefixes or prefixes_for(len(c.real_return)):
         if t > len(c.real_return):
             continue
         i = t - 1
