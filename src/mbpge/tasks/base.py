@@ -172,6 +172,7 @@ def register_task(
     env_id: str,
     reward_fn: RewardFn,
     termination_fn: TerminationFn | None = None,
+    *,
     env_kwargs: dict[str, Any] | None = None,
     notes: str = "",
     overwrite: bool = False,
@@ -188,6 +189,8 @@ def register_task(
     observation indices of absolute positions a dynamics model may leave out of its inputs;
     ``clipped_dims`` those the env's observation clips to ``[-clip_value, clip_value]``.
     ``profile='paper'`` registers the paper's variant of an already registered task.
+    (11 parameters: the functions positional, every description of the env a keyword, as a
+    task registry entry is written once per task.)
     """
     if not isinstance(name, str) or not name:
         raise ValueError("task name must be a non-empty string")
