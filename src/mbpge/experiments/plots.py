@@ -64,9 +64,16 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
         ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    return save_figure(fig, out, dpi=110)
+
+
+def save_figure(fig, out: str | Path, dpi: int = 110) -> Path:
+    """Lay ``fig`` out, write it to ``out`` (its folder made), close it, return the path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out

@@ -16,9 +16,9 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
@@ -31,6 +31,7 @@ from mbpge.checkpoint import (
 from mbpge.config import ConfigError
 
 log = logging.getLogger("mbpge")
+T = TypeVar("T")
 
 
 class FolderInUse(ConfigError):
@@ -179,21 +180,28 @@ class RunFolder:
         damaged latest, or a crash between the two renames of :meth:`save_checkpoint`) with
         a one-line warning. None if the folder has no checkpoint file;
         :class:`CheckpointError` if none of them can be read."""
-        files = self.checkpoint_files()
+        found = self.first_usable(lambda state, path: state, "using")
+        return None if found is None else found[0]
+
+    def first_usable(self, use: Callable[[dict[str, Any], Path], T], verb: str):
+        """``(use(state, path), path)`` of the newest checkpoint file that loads and that
+        ``use`` accepts (it raises :class:`CheckpointError` for one it does not), with a
+        one-line warning ('...; VERB previous.pt') when that is not ``latest.pt``; None without
+        checkpoint files; :class:`CheckpointError` naming every failure when none will do."""
         errors = []
-        for path in files:
+        for path in self.checkpoint_files():
             try:
-                state = load_checkpoint(path)
+                value = use(load_checkpoint(path), path)
             except CheckpointError as e:
                 errors.append(str(e))
                 continue
             if path != self.latest:
                 why = errors[0] if errors else f"{self.latest} does not exist"
-                log.warning("warning: %s; using %s", why, path)
-            return state
+                log.warning("warning: %s; %s %s", why, verb, path)
+            return value, path
         if errors:
             raise CheckpointError(
-                f"no readable checkpoint in {self.checkpoints}: " + "; ".join(errors)
+                f"no usable checkpoint in {self.checkpoints}: " + "; ".join(errors)
             )
         return None
 

@@ -25,7 +25,7 @@ import torch
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
 from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
-from mbpge.checkpoint import CheckpointError, load_checkpoint
+from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
@@ -419,28 +419,22 @@ def load_agent(plan: RunPlan, folder: RunFolder) -> tuple[Algorithm, RunLog, Pat
     ``previous.pt`` with a warning) and its path; None without checkpoint files. A checkpoint
     that cannot be read or does not hold a consistent agent is passed over; one of another
     run (its algorithm, task, horizon, seed or config) is refused: a :class:`ConfigError`."""
-    files = folder.checkpoint_files()
-    errors = []
-    for path in files:
-        try:
-            state = load_checkpoint(path)
-        except CheckpointError as e:
-            errors.append(str(e))
-            continue
-        check_own_checkpoint(plan, state, path)
+
+    def use(state: dict[str, Any], path: Path) -> tuple[Algorithm, RunLog]:
+        check_own_checkpoint(plan, state, path)  # another run's: refused, not passed over
         try:
             agent = plan.cls.from_state(state, plan.record["device"], plan.task, str(path))
-            run_log = run_log_of(state, agent, folder)
+            return agent, run_log_of(state, agent, folder)
         except (CheckpointError, ConfigError, KeyError, TypeError, ValueError, IndexError) as e:
-            errors.append(f"{path} does not hold a consistent run ({type(e).__name__}: {e})")
-            continue
-        if path != folder.latest:
-            why = errors[0] if errors else f"{folder.latest} does not exist"
-            log.warning("warning: %s; resuming from %s", why, path)
-        return agent, run_log, path
-    if errors:
-        raise CheckpointError(f"no usable checkpoint in {folder.checkpoints}: " + "; ".join(errors))
-    return None
+            raise CheckpointError(
+                f"{path} does not hold a consistent run ({type(e).__name__}: {e})"
+            ) from None
+
+    found = folder.first_usable(use, "resuming from")
+    if found is None:
+        return None
+    (agent, run_log), path = found
+    return agent, run_log, path
 
 
 def check_own_checkpoint(plan: RunPlan, state: dict[str, Any], path: Path) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mbpge.experiments.plots import save_figure
 from mbpge.experiments.statistics import bootstrap, bootstrap_band, efficiency_ratio
 from mbpge.experiments.tables import markdown_table
 
@@ -278,12 +279,7 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
     )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=120)
 
 
 def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
