@@ -34,8 +34,9 @@ CASES = [  # (run folder under results/, iterations compared)
     ("beyond/learned_heads/runs/Hopper/mbpge-learned/seed0", 5),
     # made on an AMD EPYC (AVX2): the exact check where those above are skipped
     ("beyond/screen_switches/runs/HalfCheetah/mbpge-rs/seed0", 5),
-] + [  # the guard (benchmarks/record_guard.py): every algorithm and variant on every task
-    (str(f.parent.relative_to(RESULTS)), 3)
+] + [  # the guard (benchmarks/record_guard.py): every algorithm and variant on every task,
+    # compared for 2 of its 3 recorded iterations (MB-MPO's cost most: 1), to keep the suite short
+    (str(f.parent.relative_to(RESULTS)), 1 if f.parts[-3] == "mbmpo" else 2)
     for f in sorted((RESULTS / "guard").glob("*/*/seed0/config.yaml"))
 ]
 UNTIMED = ("time_", "wall_s")

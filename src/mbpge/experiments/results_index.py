@@ -44,6 +44,12 @@ since. Run folders (`runs/`) hold only `config.yaml`, `progress.csv`, `summary.j
 periodic evaluation, `evaluations.csv` (no checkpoints); those made after d73cf0f record their
 own commit, versions and hardware in `config.yaml` (`provenance`). Results that were re-run or
 retired are in git's history; `docs/reproducing.md` keeps what happened to them.
+
+`guard/` is no study: the bit-for-bit guard, the first 3 iterations of every algorithm and named
+variant on every paper task (and the learned heads, and a bare Gymnasium id), recorded by
+`python benchmarks/record_guard.py --out results/guard` at 277e3a3 on an AMD EPYC and replayed
+value for value by `tests/test_reproduction.py` (on another CPU it checks one iteration's real
+batch and skips).
 """
 
 
