@@ -240,27 +240,8 @@ def test_a_failed_checkpoint_write_is_one_line_and_resume_is_exact(
 def test_a_file_size_limit_is_one_line_from_the_os(tmp_path):
     """A real refusal by the OS (``ulimit -f``): the checkpoint write fails, the run says why
     in one line and exits 3."""
-    cmd = " ".join(
-        [
-            sys.executable,
-            "-m",
-            "mbpge.cli",
-            "train",
-            "--algo",
-            "ppo",
-            "--task",
-            "Hopper",
-            "--steps",
-            "300",
-            "--out",
-            str(tmp_path),
-            "--no-progress",
-            "--checkpoint-every",
-            "1",
-            "--set",
-            "t_min=128",
-        ]
-    )
+    cmd = f"{sys.executable} -m mbpge.cli train --algo ppo --task Hopper --steps 300 --out "
+    cmd += f"{tmp_path} --no-progress --checkpoint-every 1 --set t_min=128"
     done = subprocess.run(
         ["bash", "-c", f"ulimit -f 64; {cmd}"], capture_output=True, text=True, timeout=120
     )

@@ -234,12 +234,8 @@ def add_diagnose(sub) -> None:
 
 
 def add_index(sub) -> None:
-    i = sub.add_parser(
-        "index",
-        help="write results/README.md from the header of each study's README.md",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    i.add_argument("--results", default="results", help="the results folder")
+    i = sub.add_parser("index", help="write results/README.md from the studies' own headers")
+    i.add_argument("--results", default="results", help="the results folder (default: results)")
     i.add_argument("--check", action="store_true", help="only say whether it is up to date")
 
 

@@ -42,13 +42,8 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
     trained under. Figure 2 uses ``alpha``, so that a default-profile ``mbpge`` run shows as
     the alpha its task resolved to (Hopper 1, Walker2d 0.8) next to the ``--set alpha=X`` runs.
     """
-    folders = set()
-    for p in map(Path, paths):
-        if (p / "progress.csv").exists():
-            folders.add(p)
-        folders.update(f.parent for f in p.rglob("progress.csv"))
     runs = []
-    for f in sorted(folders):
+    for f in run_folders(paths, "progress.csv"):
         try:
             run = load_run(f, label_by)
         except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError) as e:
@@ -60,6 +55,16 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
             continue
         runs.append(run)
     return runs
+
+
+def run_folders(paths: list[str | Path], marker: str) -> list[Path]:
+    """The folders at or under ``paths`` that hold a file named ``marker``, sorted."""
+    folders = set()
+    for p in map(Path, paths):
+        if (p / marker).exists():
+            folders.add(p)
+        folders.update(f.parent for f in p.rglob(marker))
+    return sorted(folders)
 
 
 def load_run(folder: Path, label_by: str | None = None) -> Run | None:

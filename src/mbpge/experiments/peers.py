@@ -51,49 +51,23 @@ _PPO_NET = {
     "net_arch": {"pi": [256, 256], "vf": [256, 256]},
 }
 
+_PPO_KEYS = ("batch_size", "n_steps", "gamma", "learning_rate", "ent_coef", "clip_range",
+             "n_epochs", "gae_lambda", "max_grad_norm", "vf_coef")  # fmt: skip
+_PPO_TUNED = {  # the zoo's values, in the order of _PPO_KEYS
+    "Hopper": (32, 512, 0.999, 9.80828e-05, 0.00229519, 0.2, 5, 0.99, 0.7, 0.835671),
+    "Walker2d": (32, 512, 0.99, 5.05041e-05, 0.000585045, 0.1, 20, 0.95, 1, 0.871923),
+    "HalfCheetah": (64, 512, 0.98, 2.0633e-05, 0.000401762, 0.1, 20, 0.92, 0.8, 0.58096),
+}
+_PPO_NET_TASKS = ("Hopper", "HalfCheetah")  # the zoo's Walker2d entry keeps SB3's networks
+
 ZOO: dict[str, dict[str, dict[str, Any]]] = {
     "sb3-ppo": {
-        "Hopper": dict(
-            normalize=True,
-            batch_size=32,
-            n_steps=512,
-            gamma=0.999,
-            learning_rate=9.80828e-05,
-            ent_coef=0.00229519,
-            clip_range=0.2,
-            n_epochs=5,
-            gae_lambda=0.99,
-            max_grad_norm=0.7,
-            vf_coef=0.835671,
-            policy_kwargs=_PPO_NET,
-        ),
-        "Walker2d": dict(
-            normalize=True,
-            batch_size=32,
-            n_steps=512,
-            gamma=0.99,
-            learning_rate=5.05041e-05,
-            ent_coef=0.000585045,
-            clip_range=0.1,
-            n_epochs=20,
-            gae_lambda=0.95,
-            max_grad_norm=1,
-            vf_coef=0.871923,
-        ),
-        "HalfCheetah": dict(
-            normalize=True,
-            batch_size=64,
-            n_steps=512,
-            gamma=0.98,
-            learning_rate=2.0633e-05,
-            ent_coef=0.000401762,
-            clip_range=0.1,
-            n_epochs=20,
-            gae_lambda=0.92,
-            max_grad_norm=0.8,
-            vf_coef=0.58096,
-            policy_kwargs=_PPO_NET,
-        ),
+        task: {
+            "normalize": True,
+            **dict(zip(_PPO_KEYS, values, strict=True)),
+            **({"policy_kwargs": _PPO_NET} if task in _PPO_NET_TASKS else {}),
+        }
+        for task, values in _PPO_TUNED.items()
     },
     "sb3-sac": {t: {"learning_starts": 10_000} for t in ("Hopper", "Walker2d", "HalfCheetah")},
 }

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mbpge.experiments.loading import run_folders
 from mbpge.experiments.plots import save_figure
 from mbpge.experiments.statistics import bootstrap, bootstrap_band, efficiency_ratio
 from mbpge.experiments.tables import markdown_table
@@ -159,13 +160,8 @@ class EvalCurve:
 
 def load_eval_curves(paths: list[str | Path]) -> list[EvalCurve]:
     """Every run folder with an ``evaluations.csv`` under ``paths`` (ours and the peers')."""
-    folders = set()
-    for p in map(Path, paths):
-        if (p / "evaluations.csv").exists():
-            folders.add(p)
-        folders.update(f.parent for f in p.rglob("evaluations.csv"))
     curves = []
-    for f in sorted(folders):
+    for f in run_folders(paths, "evaluations.csv"):
         meta = yaml.safe_load((f / "config.yaml").read_text())
         with open(f / "evaluations.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
