@@ -103,33 +103,24 @@ class MBPGEConfig:
     """Imagined trajectories leaving |s| <= factor * (max |s| seen in D) + 1 are dropped as
     diverged (counted in the log)."""
     imagine_horizon: int | None = setting(None, optional(positive_int), "an integer >= 1, or null")
-    """Beyond the paper: fictitious trajectories stop after H steps and V(s_H) bootstraps the
-    cut (needs ``ppo.bootstrap_at_horizon``); each of eq. 16's ñ trajectories becomes
-    ceil(T / H) segments of H steps (as many imagined steps), and eq. 16 compares them with the
-    real return over H steps. None: the task's horizon T (Algorithm 2)."""
+    """Beyond the paper: imagined trajectories stop after H steps, V bootstraps the cut; None:
+    the task's horizon T (Algorithm 2). In full: docs/switches.md."""
     imagine_start: str = setting(
         "initial", one_of(*IMAGINE_STARTS), " or ".join(map(repr, IMAGINE_STARTS))
     )
-    """Beyond the paper: 'visited' branches the fictitious trajectories from states of this
-    iteration's real trajectories (t >= 1, with their predecessor for the second-order model),
-    and eq. 16 compares them with the real return over the same next steps; 'initial': from the
-    initial states in D (Algorithm 2)."""
+    """Where imagination starts: 'initial', D's initial states (Algorithm 2); 'visited' (beyond
+    the paper), this iteration's real states. In full: docs/switches.md."""
     ratio_scale: str = setting("none", one_of(*RATIO_SCALES), " or ".join(map(repr, RATIO_SCALES)))
-    """Beyond the paper: 'real_std' reads eq. 16 as ``max(0, 1 - |R - R~| / max(|R|, |R~|,
-    sigma))``, sigma the std of the same real returns over D: eq. 16 itself wherever R and R~
-    share a sign and exceed sigma, and defined near zero and across signs (where eq. 16 gives
-    0). 'none': eq. 16 (Algorithm 2)."""
+    """How eq. 16 is read: 'none', as printed (Algorithm 2); 'real_std' (beyond the paper),
+    defined near zero and across signs. In full: docs/switches.md."""
     fict_multiplier: int = setting(1, positive_int, "an integer >= 1")
-    """Beyond the paper: U_PPO holds ``m * ñ`` fictitious trajectories (this many per slot of
-    eq. 16's ñ) instead of ñ, up to ``fict_per_real_max``; eq. 16-17 are unchanged, so the real
-    trajectories ``n`` are those of Algorithm 2's schedule. 1: Algorithm 2."""
+    """Beyond the paper: m imagined trajectories per slot of eq. 16's ñ (up to
+    ``fict_per_real_max``); 1: Algorithm 2. In full: docs/switches.md."""
     fict_per_real_max: float | None = setting(
         None, optional(positive), "a number > 0, or null (no cap)"
     )
-    """Beyond the paper: ``fict_multiplier`` adds trajectories only up to this many fictitious
-    per real one in U_PPO, and never goes below eq. 16's ñ (see :func:`n_imagined`). With Table
-    1's values Algorithm 2 itself reaches 14 per real one (ñ = 14, n = 1) and, where eq. 16's
-    ratio rounds to 1, 15 (ñ = N_r, n = n_min = 1); both are common on Hopper. None: no cap."""
+    """Beyond the paper: ``fict_multiplier`` adds imagined trajectories up to this many per real
+    one, never below ñ (:func:`n_imagined`); None: no cap. In full: docs/switches.md."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused (MBPGE's batch is N_r trajectories)."""

@@ -61,13 +61,10 @@ class PPOConfig(PolicyConfig):
         None, optional(positive), "a number > 0, or null (no floor)"
     )
     """Beyond the paper: after every gradient step the policy's std is projected up to at least
-    this, per action dimension (``log_std`` clamped at ``log(policy_std_min)``; it can rise
-    again). None: no floor (the paper). Why and what it did: docs/results.md."""
+    this (log_std clamped); None: no floor (the paper). In full: docs/switches.md."""
     compile_loss: bool = setting(False, boolean, "true or false")
-    """Speed only, beyond the paper: run each minibatch's loss (forward and backward) through
-    ``torch.compile`` (inductor, which needs a C++ compiler): the same arithmetic in fused
-    kernels with other rounding, so a run is not bit for bit the eager run of its seed. False:
-    eager PyTorch. What it saves and costs: docs/speed.md."""
+    """Speed only: each minibatch's loss through ``torch.compile`` (other rounding, so not bit for
+    bit the eager run); False: eager PyTorch. Its costs: docs/speed.md."""
 
 
 PAPER_PPO: dict[str, Any] = {

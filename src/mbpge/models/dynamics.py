@@ -98,15 +98,11 @@ class DynamicsConfig:
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
     bf16: bool | str = setting("auto", one_of(True, False, "auto"), "true, false or 'auto'")
-    """Run the training steps of the main ensemble and the learned heads under bfloat16
-    autocast (f0 stays fp32; predictions, hold-out passes and imagination stay fp32): false,
-    true, or 'auto' = true exactly on CPUs with AMX, where it is faster (on AVX2-only CPUs bf16
-    is 12x slower, so 'auto' is fp32 there). A run resolves 'auto' when it starts and records
-    the choice in config.yaml."""
+    """bfloat16 autocast for the training steps of the main ensemble and the heads: 'auto' = true
+    exactly on CPUs with AMX (resolved and recorded when a run starts). Costs: docs/speed.md."""
     variance: str = setting("per_dim", one_of(*VARIANCES), f"one of {VARIANCES}")
-    """Predictive variance of both ensembles (eq. 15): 'per_dim' (each output dimension its
-    own member spread, Pearce et al. 2018) or 'isotropic' (eq. 15 as printed: the spread summed
-    over all dimensions, one scalar added to each)."""
+    """Predictive variance (eq. 15): 'per_dim', each output's own member spread (Pearce et al.
+    2018), or 'isotropic', eq. 15 as printed (the spread summed over the outputs)."""
     clip_obs: bool = setting(False, boolean, "true or false")
     """Clip predicted next states to the bounds of the task's observation function (Hopper and
     Walker2d observe velocities clipped to [-10, 10]), so imagined states stay where real ones
