@@ -286,8 +286,11 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     if standard:
         from mbpge.experiments.standard import report_standard
 
-        for path in report_standard(folders, out):
+        written = report_standard(folders, out)
+        for path in written:
             print(f"written: {path}")
+        if not written:
+            print("no evaluation yet: the runs evaluate every 5,000 real steps")
         return
     runs = find_runs(folders)
     png = plot_curves(runs, out / f"{args.experiment}.png")
