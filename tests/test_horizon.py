@@ -213,7 +213,7 @@ def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
     peers = [s for s in specs if s.algo.startswith("sb3-")]
     tasks = ("Hopper", "Walker2d", "HalfCheetah")
     assert {(s.algo, s.task) for s in ours} == {
-        (a, t) for a in ("ppo", "mbpge", "mbpge-plus") for t in tasks
+        (a, t) for a in ("ppo", "mbpge", "mbpge-plus", "mbpge-plus-nr5") for t in tasks
     }
     assert {s.seed for s in specs} == {0, 1}
     assert all(s.horizon == 1000 and s.eval_every == 5000 for s in specs)

@@ -339,3 +339,19 @@ def test_a_named_variant_is_usable_from_python_as_the_cli_resolves_it():
         mbpge.MBPGE("Hopper", config=mbpge.MBPGEConfig(), variant="mbpge-plus")
     with pytest.raises(ConfigError, match="no variant 'mbpge-fast'"):
         mbpge.MBPGE("Hopper", variant="mbpge-fast")
+
+
+def test_the_long_episode_variant_is_mbpge_plus_with_n_r_5():
+    """mbpge-plus-nr5 resolves to the config of the screened form (``--algo mbpge-plus --set
+    n_r=5``, which made the committed 1000-step runs) and differs from mbpge-plus in n_r only."""
+    from dataclasses import asdict
+
+    from mbpge.experiments.runs import resolve_config
+
+    _, variant = resolve_config("mbpge-plus-nr5", task="HalfCheetah", device="cpu", horizon=1000)
+    _, screened = resolve_config("mbpge-plus", {"n_r": 5}, "HalfCheetah", "cpu", horizon=1000)
+    _, plus = resolve_config("mbpge-plus", task="HalfCheetah", device="cpu", horizon=1000)
+    assert asdict(variant) == asdict(screened) and variant.n_r == 5 and plus.n_r == 15
+    assert {k: v for k, v in asdict(variant).items() if k != "n_r"} == {
+        k: v for k, v in asdict(plus).items() if k != "n_r"
+    }

@@ -148,11 +148,19 @@ lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, 
 the share Algorithm 2 reaches by itself (14-15 imagined per real trajectory) stops that
 (``results/beyond/screen_switches``, ``results/beyond/mbpge_plus_fm4_cap14``)."""
 
+PLUS_NR5_SETTINGS: dict[str, Any] = {**PLUS_SETTINGS, "n_r": 5}
+"""``--algo mbpge-plus-nr5`` (beyond the paper, issue 31): ``mbpge-plus`` with N_r = 5, for
+long episodes. Eq. 16-17 count whole trajectories: at 1000 steps, N_r = 15 makes HalfCheetah's
+iterations collect 3-7 episodes each (15 in the first), and 50k real steps buy 6-7 policy
+updates where the 200-step tasks get 28-35 (``benchmarks/update_budget.py``). Why and what it
+did: docs/results.md (standard benchmarks)."""
+
 VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge": {},  # Algorithm 2
     "mbpge-det": {"deterministic_model": True},  # the paper's MBPGE-Deterministic
     "mbpge-plus": PLUS_SETTINGS,  # beyond the paper
     "mbpge-plus-fm4-cap14": PLUS_FM_SETTINGS,  # beyond the paper
+    "mbpge-plus-nr5": PLUS_NR5_SETTINGS,  # beyond the paper: for long episodes
 }
 """The named forms of MBPGE: each is Algorithm 2's config with these values laid over it
 (``MBPGE(task, variant=name)``, ``mbpge train --algo name``)."""
