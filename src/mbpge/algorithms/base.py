@@ -124,22 +124,7 @@ class Algorithm:
         variant: str | None = None,
     ) -> None:
         self.profile = check_profile(profile)
-        if variant is not None:
-            if config is not None:
-                raise ConfigError(
-                    "give a config or a variant, not both (the variant's config: "
-                    f"{type(self).__name__}.variant_config({variant!r}, task, profile))"
-                )
-            task_name = task if isinstance(task, str) else getattr(task, "name", None)
-            config = self.variant_config(variant, task_name, profile)
-        if isinstance(task, str):
-            task = make_task(task, profile=profile)
-        if not isinstance(task, Task):
-            raise ConfigError(
-                f"task must be a task name (e.g. 'Hopper') or a Task from make_task, "
-                f"got {type(task).__name__} {task!r}"
-            )
-        self.task = task
+        self.task, config = self._task_and_config(task, config, profile, variant)
         self.device = torch.device(device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ConfigError("device='cuda' was asked for but torch.cuda.is_available() is False")
@@ -178,6 +163,27 @@ class Algorithm:
         self.iteration = 0
         self.history: list[dict[str, float]] = []
         self.setup()
+
+    @classmethod
+    def _task_and_config(cls, task: Task | str, config: Any, profile: str, variant: str | None):
+        """The :class:`Task` (built by name in ``profile``) and the config asked for: ``config``,
+        or the named ``variant``'s (never both), or None for the defaults."""
+        if variant is not None:
+            if config is not None:
+                raise ConfigError(
+                    "give a config or a variant, not both (the variant's config: "
+                    f"{cls.__name__}.variant_config({variant!r}, task, profile))"
+                )
+            task_name = task if isinstance(task, str) else getattr(task, "name", None)
+            config = cls.variant_config(variant, task_name, profile)
+        if isinstance(task, str):
+            task = make_task(task, profile=profile)
+        if not isinstance(task, Task):
+            raise ConfigError(
+                f"task must be a task name (e.g. 'Hopper') or a Task from make_task, "
+                f"got {type(task).__name__} {task!r}"
+            )
+        return task, config
 
     # --- hooks for subclasses ---------------------------------------------------------------
     def policy_config(self) -> PolicyConfig:

@@ -160,9 +160,6 @@ def train_peer(
     finished run of the same record is skipped. (7 parameters: one run's options.)"""
     _require_sb3()
     from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.vec_env import sync_envs_normalization
 
     record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)
     folder = Path(out) / task / algo / f"seed{seed}"
@@ -177,48 +174,11 @@ def train_peer(
     env, eval_env = _make_envs(record)
     cls = {"sb3-ppo": PPO, "sb3-sac": SAC}[algo]
     model = cls("MlpPolicy", env, seed=seed, device="cpu", **_kwargs(record["hyperparameters"]))
-    episodes, evaluations = [], []
-    t0, eval_s = time.perf_counter(), 0.0
-
-    class Log(BaseCallback):
-        def _on_step(self) -> bool:
-            nonlocal eval_s
-            n = self.num_timesteps
-            for info in self.locals.get("infos", []):
-                if "episode" in info:
-                    row = {"iteration": len(episodes) + 1, "real_steps": n}
-                    row["return_real_mean"] = info["episode"]["r"]
-                    row["length_real_mean"] = info["episode"]["l"]
-                    row["wall_s"] = time.perf_counter() - t0 - eval_s
-                    episodes.append(row)
-            if n % eval_every == 0:
-                t = time.perf_counter()
-                sync_envs_normalization(self.training_env, eval_env)
-                rets, lens = evaluate_policy(
-                    self.model,
-                    eval_env,
-                    eval_episodes,
-                    deterministic=True,
-                    return_episode_rewards=True,
-                )
-                dt = time.perf_counter() - t
-                eval_s += dt
-                evaluations.append(
-                    {
-                        "iteration": len(episodes),
-                        "real_steps": n,
-                        "eval_return_mean": float(np.mean(rets)),
-                        "eval_return_std": float(np.std(rets)),
-                        "eval_length_mean": float(np.mean(lens)),
-                        "time_eval_s": dt,
-                    }
-                )
-            return True
-
-    model.learn(total_timesteps=steps, callback=Log(), progress_bar=False)
-    wall = time.perf_counter() - t0 - eval_s
-    _write_csv(folder / "progress.csv", episodes)
-    _write_csv(folder / "evaluations.csv", evaluations)
+    log = _logger(eval_env, eval_every, eval_episodes)
+    model.learn(total_timesteps=steps, callback=log, progress_bar=False)
+    wall = log.training_seconds()
+    _write_csv(folder / "progress.csv", log.episodes)
+    _write_csv(folder / "evaluations.csv", log.evaluations)
     summary = {
         "algo": algo,
         "task": task,
@@ -226,10 +186,57 @@ def train_peer(
         "real_steps": int(model.num_timesteps),
         "wall_s": wall,
         "s_per_10k_real_steps": wall / max(model.num_timesteps, 1) * 1e4,
-        "eval_return_mean": evaluations[-1]["eval_return_mean"] if evaluations else None,
+        "eval_return_mean": log.evaluations[-1]["eval_return_mean"] if log.evaluations else None,
     }
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
     return folder
+
+
+def _logger(eval_env, eval_every: int, eval_episodes: int):
+    """An SB3 callback that logs every finished training episode and, every ``eval_every``
+    steps, the periodic evaluation, in the rows our runs write; its evaluation seconds are kept
+    apart from the training seconds."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
+    class Log(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.episodes: list[dict[str, Any]] = []
+            self.evaluations: list[dict[str, Any]] = []
+            self.t0, self.eval_s = time.perf_counter(), 0.0
+
+        def training_seconds(self) -> float:
+            return time.perf_counter() - self.t0 - self.eval_s
+
+        def _on_step(self) -> bool:
+            n = self.num_timesteps
+            for info in self.locals.get("infos", []):
+                if "episode" in info:
+                    row = {"iteration": len(self.episodes) + 1, "real_steps": n}
+                    row["return_real_mean"] = info["episode"]["r"]
+                    row["length_real_mean"] = info["episode"]["l"]
+                    row["wall_s"] = self.training_seconds()
+                    self.episodes.append(row)
+            if n % eval_every == 0:
+                t = time.perf_counter()
+                sync_envs_normalization(self.training_env, eval_env)
+                rets, lens = evaluate_policy(
+                    self.model, eval_env, eval_episodes, deterministic=True,
+                    return_episode_rewards=True,
+                )  # fmt: skip
+                dt = time.perf_counter() - t
+                self.eval_s += dt
+                self.evaluations.append(
+                    {"iteration": len(self.episodes), "real_steps": n,
+                     "eval_return_mean": float(np.mean(rets)),
+                     "eval_return_std": float(np.std(rets)),
+                     "eval_length_mean": float(np.mean(lens)), "time_eval_s": dt}
+                )  # fmt: skip
+            return True
+
+    return Log()
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -320,6 +320,11 @@ def make_task(
     spec = _spec_of(name, profile, reward_fn, termination_fn)
     if horizon is None:
         horizon = DEFAULT_HORIZON if (name, "default") in _REGISTRY else own_horizon(spec.env_id)
+    return _task_from_env(name, spec, horizon, profile)
+
+
+def _task_from_env(name: str, spec: TaskSpec, horizon: int, profile: str) -> Task:
+    """The :class:`Task` of ``spec``, its dimensions and bounds read off one env of it."""
     try:
         env = gym.make(spec.env_id, **spec.env_kwargs)
     except gym.error.Error as e:  # e.g. DependencyNotInstalled: an optional extra is missing
