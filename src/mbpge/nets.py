@@ -45,8 +45,51 @@ def mlp(
 INITS = ("xavier", "orthogonal")
 
 
+class ObsNorm(nn.Module):
+    """Observations standardised by the running mean and variance of the real observations seen
+    so far, clipped to [-clip, clip] (beyond the paper; the VecNormalize of Stable-Baselines3
+    that rl-baselines3-zoo's MuJoCo entries use). The statistics are buffers, so they are saved
+    with the networks; only :meth:`update` changes them (the algorithm calls it once per
+    iteration, after the update, so one iteration's acting and learning see the same statistics).
+    """
+
+    def __init__(self, obs_dim: int, clip: float = 10.0, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("mean", torch.zeros(obs_dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(obs_dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        mean, std = self.mean.to(obs.dtype), (self.var + self.eps).sqrt().to(obs.dtype)
+        return ((obs - mean) / std).clamp(-self.clip, self.clip)
+
+    @torch.no_grad()
+    def update(self, obs: torch.Tensor | np.ndarray) -> None:
+        """Merge the batch ``obs [N, obs_dim]`` into the statistics (the pairwise update of
+        Chan, Golub & LeVeque 1979): afterwards they are the mean and the population variance
+        of every row ever passed in."""
+        x = torch.as_tensor(obs, dtype=torch.float64, device=self.mean.device)
+        n = x.shape[0]
+        if n == 0:
+            return
+        b_mean, b_var = x.mean(0), x.var(0, correction=0)
+        total = self.count + n
+        delta = b_mean - self.mean
+        m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
+        self.mean += delta * n / total
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def numpy(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(mean, std, clip)`` for :class:`NumpyPolicy`."""
+        std = (self.var + self.eps).sqrt()
+        return self.mean.cpu().numpy().copy(), std.cpu().numpy().copy(), self.clip
+
+
 class GaussianPolicy(nn.Module):
-    """Diagonal Gaussian policy with a state-independent log standard deviation."""
+    """Diagonal Gaussian policy with a state-independent log standard deviation; with an
+    :class:`ObsNorm` its mean sees standardised observations."""
 
     def __init__(
         self,
@@ -57,16 +100,21 @@ class GaussianPolicy(nn.Module):
         generator: torch.Generator | None = None,
         output_scale: float = 1.0,
         init: str = "xavier",
+        obs_norm: ObsNorm | None = None,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.mu = mlp(obs_dim, act_dim, hidden, nn.Tanh, generator, init)
+        if obs_norm is not None:  # no attribute otherwise: the paper's networks' keys unchanged
+            self.obs_norm = obs_norm
         with torch.no_grad():  # a near-zero initial mean keeps early actions off the box limits
             self.mu[-1].weight.mul_(output_scale)
         self.log_std = nn.Parameter(torch.full((act_dim,), math.log(init_std)))
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean ``[..., act_dim]`` and log-std ``[act_dim]``."""
+        if hasattr(self, "obs_norm"):
+            obs = self.obs_norm(obs)
         return self.mu(obs), self.log_std
 
     def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -96,6 +144,7 @@ class GaussianPolicy(nn.Module):
             [array(p[f"{n}.weight"]).T.copy() for n in linears],
             [array(p[f"{n}.bias"]).copy() for n in linears],
             array(p["log_std"]).copy(),
+            self.obs_norm.numpy() if hasattr(self, "obs_norm") else None,
         )
 
 
@@ -125,12 +174,22 @@ class NumpyPolicy:
     more than the whole matmul for one 12-dimensional state, and the simulator loop acts one state
     at a time. Log-probabilities for updates are recomputed in torch from the stored actions."""
 
-    def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray], log_std: np.ndarray):
+    def __init__(
+        self,
+        weights: list[np.ndarray],
+        biases: list[np.ndarray],
+        log_std: np.ndarray,
+        obs_norm: tuple[np.ndarray, np.ndarray, float] | None = None,
+    ):
         self.weights, self.biases, self.log_std = weights, biases, log_std
         self.std = np.exp(log_std)
+        self.obs_norm = obs_norm  # (mean, std, clip) of ObsNorm.numpy(), or None
 
     def mean(self, obs: np.ndarray) -> np.ndarray:
         h = obs
+        if self.obs_norm is not None:
+            mean, std, clip = self.obs_norm
+            h = np.clip((obs - mean) / std, -clip, clip)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             h = h @ w + b
@@ -155,9 +214,14 @@ class ValueNet(nn.Module):
         hidden: tuple[int, ...] = (128, 128),
         generator: torch.Generator | None = None,
         init: str = "xavier",
+        obs_norm: ObsNorm | None = None,
     ) -> None:
         super().__init__()
         self.v = mlp(obs_dim, 1, hidden, nn.Tanh, generator, init)
+        if obs_norm is not None:  # the policy's statistics, shared
+            self.obs_norm = obs_norm
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if hasattr(self, "obs_norm"):
+            obs = self.obs_norm(obs)
         return self.v(obs).squeeze(-1)

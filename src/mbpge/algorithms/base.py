@@ -43,7 +43,7 @@ from mbpge.config import (
 )
 from mbpge.data import Trajectory
 from mbpge.errors import NonFiniteError
-from mbpge.nets import GaussianPolicy, ValueNet
+from mbpge.nets import GaussianPolicy, ObsNorm, ValueNet
 from mbpge.tasks import Task, make_task
 from mbpge.tasks.base import check_profile
 
@@ -71,6 +71,11 @@ class PolicyConfig:
     """True: a trajectory cut by the horizon T adds V(s_T) to its returns (the
     infinite-horizon view of GAE; SB3's). False: the paper's finite-horizon return (eq. 2),
     rewards after T count as 0."""
+    obs_norm: bool = setting(False, boolean, "true or false")
+    """Beyond the paper: the policy and value nets see observations standardised by the running
+    mean and variance of every real observation so far, clipped to +-10 (SB3's VecNormalize of
+    observations, as rl-baselines3-zoo's MuJoCo entries use), updated after each iteration's
+    update; False: raw observations (the paper). In full: docs/switches.md."""
 
 
 PAPER_POLICY: dict[str, Any] = {
@@ -148,6 +153,7 @@ class Algorithm:
         self.env = self.task.make_env(seed=seed)
         net = self.policy_config()
         hidden = tuple(net.hidden)
+        norm = ObsNorm(self.task.obs_dim) if net.obs_norm else None
         self.policy = GaussianPolicy(
             self.task.obs_dim,
             self.task.act_dim,
@@ -156,8 +162,10 @@ class Algorithm:
             self.torch_gen,
             output_scale=net.policy_output_scale,
             init=net.init,
+            obs_norm=norm,
         ).to(self.device)
-        self.value = ValueNet(self.task.obs_dim, hidden, self.torch_gen, net.init).to(self.device)
+        self.value = ValueNet(self.task.obs_dim, hidden, self.torch_gen, net.init, norm)
+        self.value.to(self.device)
         self.real_steps = 0
         self.total_steps = 0  # real + fictitious samples used in updates
         self.iteration = 0
@@ -297,6 +305,13 @@ class Algorithm:
             if bar is not None:
                 bar.close()
         return self
+
+    def observe_real(self, trajectories: list[Trajectory]) -> None:
+        """Merge this iteration's real observations into the policy's :class:`ObsNorm` (when
+        ``obs_norm`` is on; a no-op otherwise). Every algorithm calls it after its update."""
+        norm = getattr(self.policy, "obs_norm", None)
+        if norm is not None and trajectories:
+            norm.update(np.concatenate([t.observations for t in trajectories]))
 
     def networks(self) -> dict[str, torch.nn.Module]:
         """Every network an iteration trains (model-based algorithms add their model)."""
@@ -466,6 +481,7 @@ class OnPolicyAlgorithm(Algorithm):
         self.real_steps += n
         self.total_steps += n
         stats = self.update(trajs)
+        self.observe_real(trajs)
         return {
             **return_stats(trajs, "real"),
             **stats,

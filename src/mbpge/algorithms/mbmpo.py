@@ -385,6 +385,7 @@ class MBMPO(ModelBasedAlgorithm):
         model_stats = self.model.fit(self.dataset)
         t2 = time.perf_counter()
         meta = [self.meta_step() for _ in range(cfg.meta_steps)]
+        self.observe_real(real)
         t3 = time.perf_counter()
         mean = {k: float(np.mean([m[k] for m in meta])) for k in meta[0]}
         return {

@@ -330,6 +330,7 @@ class MBPGE(ModelBasedAlgorithm):
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
         self.total_steps += n_real_steps + fict.n_steps
         ppo_stats = self.learner.update(U)
+        self.observe_real(real)
         t.append(time.perf_counter())
         v = dict(n_k=n_k, n_fict_k=n_fict_k, info=info, r_real=r_real, r_fict=r_fict)
         v.update(ratio=ratio, n_real_steps=n_real_steps)
