@@ -6,6 +6,8 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import mbpge
 from conftest import DriftModel, policy_for
@@ -14,7 +16,7 @@ from mbpge.algorithms.ppo import PPOLearner
 from mbpge.data import Trajectory
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
-from mbpge.nets import GaussianPolicy, ValueNet
+from mbpge.nets import GaussianPolicy, ObsNorm, ValueNet
 
 
 def tiny_config(**kw):
@@ -355,3 +357,83 @@ def test_the_long_episode_variant_is_mbpge_plus_with_n_r_5():
     assert {k: v for k, v in asdict(variant).items() if k != "n_r"} == {
         k: v for k, v in asdict(plus).items() if k != "n_r"
     }
+
+
+# --- observation normalisation (obs_norm, issue 31) -------------------------------------------
+@settings(max_examples=30, deadline=None)
+@given(
+    sizes=st.lists(st.integers(1, 9), min_size=1, max_size=5),
+    scale=st.floats(0.1, 100.0),
+    seed=st.integers(0, 2**16),
+)
+def test_obs_norm_statistics_are_those_of_every_row_passed_in(sizes, scale, seed):
+    """Merged batch by batch, the statistics equal numpy's mean and population variance of all
+    rows at once; the forward pass standardises by them and clips at +-10."""
+    rng = np.random.default_rng(seed)
+    batches = [rng.normal(3.0, scale, size=(n, 4)) for n in sizes]
+    norm = ObsNorm(4)
+    for b in batches:
+        norm.update(b)
+    rows = np.concatenate(batches)
+    np.testing.assert_allclose(norm.mean.numpy(), rows.mean(0), rtol=1e-9, atol=1e-9 * scale)
+    np.testing.assert_allclose(norm.var.numpy(), rows.var(0), rtol=1e-7, atol=1e-12 * scale**2)
+    assert norm.count.item() == len(rows)
+    x = torch.as_tensor(rows[:3])
+    expected = ((rows[:3] - rows.mean(0)) / np.sqrt(rows.var(0) + 1e-8)).clip(-10, 10)
+    np.testing.assert_allclose(norm(x).numpy(), expected, rtol=1e-7, atol=1e-9)
+
+
+def test_obs_norm_is_off_by_default_and_leaves_the_networks_as_they_were():
+    assert not mbpge.PPOConfig().obs_norm and not MBPGEConfig().ppo.obs_norm
+    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,)), seed=0)
+    keys = set(agent.policy.state_dict()) | set(agent.value.state_dict())
+    assert not any("obs_norm" in k for k in keys)
+    with pytest.raises(ValueError, match="obs_norm"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(obs_norm="yes"))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "mbpge"])
+def test_obs_norm_learns_from_real_observations_after_the_update(algo):
+    """Each iteration's acting and update see the statistics from before it; afterwards they
+    hold every real observation so far (never imagined ones), shared by policy and value, and
+    the numpy acting path applies them as the torch one does."""
+    if algo == "ppo":
+        agent = mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,), t_min=150, obs_norm=True), 0)
+    else:
+        cfg = tiny_config()
+        cfg.ppo.obs_norm = True
+        agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    seen, before = [], []
+    observe = agent.observe_real
+
+    def recording(trajectories):
+        before.append(agent.policy.obs_norm.count.item())
+        seen.extend(trajectories)
+        observe(trajectories)
+
+    agent.observe_real = recording
+    agent.learn(400)
+    rows = np.concatenate([t.observations for t in seen])
+    assert before[0] == 0 and len(before) == agent.iteration >= 2
+    assert sum(t.source == "real" for t in seen) == len(seen)
+    norm = agent.policy.obs_norm
+    assert agent.value.obs_norm is norm and norm.count.item() == len(rows)
+    np.testing.assert_allclose(norm.mean.numpy(), rows.mean(0), rtol=1e-9, atol=1e-12)
+    obs = rows[:5] * 3.0
+    torch_mean = agent.policy(torch.as_tensor(obs, dtype=torch.float32))[0].detach().numpy()
+    np.testing.assert_allclose(agent.policy.numpy_snapshot().mean(obs), torch_mean, atol=1e-5)
+
+
+def test_obs_norm_statistics_survive_save_and_load_exactly(tmp_path):
+    """Trained in two halves with a save and load between, the run equals one in one go."""
+    cfg = mbpge.PPOConfig(hidden=(8,), t_min=150, obs_norm=True)
+    once = mbpge.PPO("Hopper", cfg, seed=1).learn(600)
+    half = mbpge.PPO("Hopper", cfg, seed=1).learn(300)
+    half.save(tmp_path / "half.pt")
+    resumed = mbpge.PPO.load(tmp_path / "half.pt").learn(600)
+    for k, v in once.policy.state_dict().items():
+        torch.testing.assert_close(resumed.policy.state_dict()[k], v, rtol=0, atol=0)
+    strip = [{k: v for k, v in r.items() if not k.startswith("time_")} for r in once.history]
+    assert strip == [
+        {k: v for k, v in r.items() if not k.startswith("time_")} for r in resumed.history
+    ]
