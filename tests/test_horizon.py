@@ -18,7 +18,7 @@ import yaml
 import mbpge
 from conftest import TINY_MB, TINY_PPO, DriftModel, policy_for
 from mbpge.cli import main
-from mbpge.experiments.runs import train_run
+from mbpge.experiments.runs import resolve_config, train_run
 from mbpge.imagine import imagine
 
 
@@ -212,9 +212,16 @@ def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
     ours = [s for s in specs if not s.algo.startswith("sb3-")]
     peers = [s for s in specs if s.algo.startswith("sb3-")]
     tasks = ("Hopper", "Walker2d", "HalfCheetah")
-    assert {(s.algo, s.task) for s in ours} == {
+    assert {(s.algo, s.task) for s in ours if s.label == s.algo} == {
         (a, t) for a in ("ppo", "mbpge", "mbpge-plus", "mbpge-plus-nr5") for t in tasks
     }
+    tuned = {(s.task, s.label): s for s in ours if s.label != s.algo}
+    assert set(tuned) == {("HalfCheetah", "ppo-lowstd"), ("HalfCheetah", "mbpge-plus-nr5-lowstd")}
+    _, ppo = resolve_config("ppo", tuned["HalfCheetah", "ppo-lowstd"].overrides, "HalfCheetah")
+    assert ppo.obs_norm and ppo.init_std == 0.135 and ppo.target_kl is None
+    s = tuned["HalfCheetah", "mbpge-plus-nr5-lowstd"]
+    _, mb = resolve_config(s.algo, s.overrides, "HalfCheetah", horizon=1000)
+    assert (mb.ppo.obs_norm, mb.ppo.init_std, mb.ppo.target_kl, mb.n_r) == (True, 0.135, 0.05, 5)
     assert {s.seed for s in specs} == {0, 1}
     assert all(s.horizon == 1000 and s.eval_every == 5000 for s in specs)
     pytest.importorskip("stable_baselines3")

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.experiments.loading import variant_label
 from mbpge.experiments.runs import resolve_config, train_run
@@ -28,6 +29,22 @@ FIGURE2_ALPHAS = (1.0, 0.8, 0.6)
 PAPER_STEPS = 400_000
 STANDARD_TASKS = ("Hopper", "Walker2d", "HalfCheetah")
 STANDARD_ALGOS = ("ppo", "mbpge", "mbpge-plus", "mbpge-plus-nr5")
+STANDARD_TUNED: dict[str, tuple[tuple[str, str, dict[str, Any]], ...]] = {
+    "HalfCheetah": (
+        ("ppo", "ppo-lowstd", {"obs_norm": True, "init_std": 0.135}),
+        (
+            "mbpge-plus-nr5",
+            "mbpge-plus-nr5-lowstd",
+            {"ppo": {"obs_norm": True, "init_std": 0.135, "target_kl": 0.05}},
+        ),
+    ),
+}
+"""Per task, ``(algo, label, overrides)`` of ours with exploration settings chosen for that task
+on the screen seed 10 (``results/beyond/standard_exploration``), as the zoo's entries carry
+theirs per task (its ``log_std_init: -2``, std 0.135, and VecNormalize on HalfCheetah): the
+initial policy std 0.135 with observation normalisation (and for MBPGE's many updates at that
+std, PPO's KL stop). The same settings made Hopper and Walker2d worse in that screen, so they
+are HalfCheetah's only."""
 STANDARD_PEERS = ("sb3-ppo", "sb3-sac")
 STANDARD_HORIZON = 1000
 STANDARD_EVAL_EVERY = 5000
@@ -132,24 +149,20 @@ def standard_plan(
     tasks = tasks or STANDARD_TASKS
     notes: list[str] = []
     specs: list[RunSpec] = []
+
+    def ours(algo: str, task: str, label: str, values: dict[str, Any]) -> list[RunSpec]:
+        resolve_config(algo, values, task, profile=profile, horizon=horizon)  # checked first
+        return [
+            RunSpec(algo, task, s, steps, out, label, values, profile, horizon, STANDARD_EVAL_EVERY)
+            for s in range(seeds)
+        ]
+
     for algo in STANDARD_ALGOS:
         for task in tasks:
-            resolve_config(algo, overrides, task, profile=profile, horizon=horizon)
-            specs += [
-                RunSpec(
-                    algo,
-                    task,
-                    s,
-                    steps,
-                    out,
-                    algo,
-                    dict(overrides or {}),
-                    profile,
-                    horizon,
-                    STANDARD_EVAL_EVERY,
-                )
-                for s in range(seeds)
-            ]
+            specs += ours(algo, task, algo, dict(overrides or {}))
+    for task in tasks:
+        for algo, label, tuned in STANDARD_TUNED.get(task, ()):
+            specs += ours(algo, task, label, deep_update(tuned, overrides or {}))
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
