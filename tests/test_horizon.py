@@ -4,6 +4,7 @@ of a bare Gymnasium id is its own, ``--horizon`` goes through train, config and 
 periodic evaluation leaves training untouched."""
 
 import csv
+import dataclasses
 import os
 import subprocess
 import sys
@@ -314,3 +315,21 @@ def test_the_compounding_table_reaches_the_horizon():
     assert prefixes_for(200) == PREFIXES  # the paper's tasks: the table as it was
     assert prefixes_for(1000)[-4:] == (300, 500, 750, 1000)
     assert prefixes_for(50)[-1] == 50
+
+
+def test_the_committed_exploration_runs_are_the_plans():
+    """The committed HalfCheetah runs of STANDARD_TUNED (made with ``--set``) ran the config
+    that ``mbpge reproduce standard`` gives them, so the one command remakes them."""
+    from pathlib import Path
+
+    from mbpge.experiments.launch import plan
+    from mbpge.experiments.runs import plain
+
+    runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs/HalfCheetah"
+    specs, _ = plan("standard", 1, 100_000, "/tmp/x", ("HalfCheetah",))
+    for label in ("ppo-lowstd", "mbpge-plus-nr5-lowstd"):
+        spec = next(s for s in specs if s.label == label)
+        _, config = resolve_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
+        recorded = yaml.safe_load((runs / label / "seed0" / "config.yaml").read_text())
+        assert recorded["algo"] == spec.algo and recorded["horizon"] == 1000
+        assert recorded["config"] == plain(dataclasses.asdict(config)), label
