@@ -392,17 +392,33 @@ def test_obs_norm_is_off_by_default_and_leaves_the_networks_as_they_were():
         mbpge.PPO("Hopper", mbpge.PPOConfig(obs_norm="yes"))
 
 
-@pytest.mark.parametrize("algo", ["ppo", "mbpge"])
+OBS_NORM_TINY = {
+    "ppo": {"hidden": [8], "t_min": 150, "obs_norm": True},
+    "trpo": {"hidden": [8], "t_min": 150, "obs_norm": True},
+    "mbpge": {
+        "n_r": 4,
+        "ppo": {"hidden": [16, 16], "n_epochs": 2, "obs_norm": True},
+        "model": {"hidden": [32, 32], "first_hidden": [16], "max_epochs": 3, "max_steps": 5},
+    },
+    "mbmpo": {
+        "n_real_trajectories": 2,
+        "meta_steps": 1,
+        "hidden": [8],
+        "obs_norm": True,
+        "model": {"hidden": [16], "first_hidden": [8], "max_epochs": 2, "max_steps": 3},
+    },
+}
+
+
+@pytest.mark.parametrize("algo", list(OBS_NORM_TINY))
 def test_obs_norm_learns_from_real_observations_after_the_update(algo):
     """Each iteration's acting and update see the statistics from before it; afterwards they
     hold every real observation so far (never imagined ones), shared by policy and value, and
     the numpy acting path applies them as the torch one does."""
-    if algo == "ppo":
-        agent = mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,), t_min=150, obs_norm=True), 0)
-    else:
-        cfg = tiny_config()
-        cfg.ppo.obs_norm = True
-        agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    from mbpge.experiments.runs import resolve_config
+
+    cls, config = resolve_config(algo, OBS_NORM_TINY[algo], "Hopper", "cpu")
+    agent = cls("Hopper", config, seed=0)
     seen, before = [], []
     observe = agent.observe_real
 
