@@ -320,6 +320,47 @@ def test_std_floor_is_off_by_default_and_checked():
         mbpge.PPO("Hopper", mbpge.PPOConfig(policy_std_min=0.0))
 
 
+# --- ppo.log_std_lr -----------------------------------------------------------------------------
+def _one_adam_step(log_std_lr):
+    """One PPO gradient step (one epoch, one minibatch) on a fixed batch; the learner after it."""
+    g = torch.Generator().manual_seed(0)
+    policy, value = GaussianPolicy(3, 2, generator=g), ValueNet(3, generator=g)
+    cfg = mbpge.PPOConfig(n_epochs=1, minibatch_size=1000, log_std_lr=log_std_lr)
+    ln = PPOLearner(policy, value, cfg, torch.Generator().manual_seed(1), torch.device("cpu"))
+    data = torch.Generator().manual_seed(2)
+    obs, noise = torch.randn(8, 3, generator=data), torch.randn(8, 2, generator=data)
+    with torch.no_grad():
+        act = policy(obs)[0] + noise
+        logp = policy.log_prob(obs, act)
+    ln.update_flat(obs, act, logp, torch.linspace(-1.0, 1.0, 8), torch.zeros(8))
+    return ln
+
+
+def test_log_std_step_size_moves_log_std_alone_by_its_own_first_adam_step():
+    """Adam's first step is ``lr * g / (|g| + eps)`` per element (bias-corrected moments are g
+    and g^2): with ``log_std_lr`` the log std moves by that step size times the sign of its
+    gradient, and every other parameter is the one-group step's, bit for bit."""
+    start = GaussianPolicy(3, 2, generator=torch.Generator().manual_seed(0)).log_std.detach()
+    base, fast = _one_adam_step(None), _one_adam_step(0.05)
+    moved = base.policy.log_std.detach() - start
+    assert torch.all(moved.abs() > 1e-4)  # the batch does push log std
+    torch.testing.assert_close(moved.abs(), torch.full((2,), 3e-4), rtol=1e-4, atol=0)
+    expected = start + 0.05 * torch.sign(moved)
+    torch.testing.assert_close(fast.policy.log_std.detach(), expected, rtol=0, atol=1e-6)
+    for (name, p), q in zip(base.policy.named_parameters(), fast.policy.parameters(), strict=True):
+        if name != "log_std":
+            torch.testing.assert_close(p, q, rtol=0, atol=0)
+    for p, q in zip(base.value.parameters(), fast.value.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_log_std_step_size_is_off_by_default_and_checked():
+    assert mbpge.PPOConfig().log_std_lr is None
+    assert len(_one_adam_step(None).optimizer.param_groups) == 1  # the paper's one Adam
+    with pytest.raises(ValueError, match="log_std_lr"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(log_std_lr=0.0))
+
+
 def test_a_named_variant_is_usable_from_python_as_the_cli_resolves_it():
     """``MBPGE(task, variant=name)`` runs exactly the config ``mbpge train --algo name``
     records, for every named variant; a variant and a config together, or an unknown name,

@@ -43,6 +43,10 @@ class PPOConfig(PolicyConfig):
     """M: minibatch size."""
     lr: float = setting(3e-4, positive, "a number > 0")
     """Adam step size (policy and value)."""
+    log_std_lr: float | None = setting(None, optional(positive), "a number > 0, or null (lr)")
+    """Beyond the paper: Adam step size of the policy's state-independent log std alone (its
+    own parameter group), so the exploration noise can be learned faster or slower than the
+    networks; None: ``lr``, one step size for all (the paper). In full: docs/switches.md."""
     clip_eps: float = setting(0.2, positive, "a number > 0")
     """epsilon of the clipped objective (eq. 5)."""
     value_coef: float = setting(0.5, non_negative, "a number >= 0")
@@ -88,8 +92,12 @@ class PPOLearner:
         self.generator, self.device = generator, device
         params = list(policy.parameters()) + list(value.parameters())
         self.params = params
+        groups: list[dict[str, Any]] = [{"params": params}]
+        if config.log_std_lr is not None:  # log std in a group of its own, with its step size
+            rest = [p for p in params if p is not policy.log_std]
+            groups = [{"params": rest}, {"params": [policy.log_std], "lr": config.log_std_lr}]
         # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
-        self.optimizer = torch.optim.Adam(params, lr=config.lr, fused=True)
+        self.optimizer = torch.optim.Adam(groups, lr=config.lr, fused=True)
         # dynamic shapes: the last minibatch of an epoch is smaller, and one compile serves all
         self.loss_fn = (
             torch.compile(self.minibatch_loss, dynamic=True)
