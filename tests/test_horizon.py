@@ -322,6 +322,7 @@ def test_the_committed_exploration_runs_are_the_plans():
     that ``mbpge reproduce standard`` gives them, so the one command remakes them."""
     from pathlib import Path
 
+    from mbpge.config import config_from_dict
     from mbpge.experiments.launch import plan
     from mbpge.experiments.runs import plain
 
@@ -332,4 +333,6 @@ def test_the_committed_exploration_runs_are_the_plans():
         _, config = resolve_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
         recorded = yaml.safe_load((runs / label / "seed0" / "config.yaml").read_text())
         assert recorded["algo"] == spec.algo and recorded["horizon"] == 1000
-        assert recorded["config"] == plain(dataclasses.asdict(config)), label
+        # read as resume reads a record: keys added since (off by default) take their defaults
+        stored = config_from_dict(type(config), recorded["config"])
+        assert plain(dataclasses.asdict(stored)) == plain(dataclasses.asdict(config)), label
