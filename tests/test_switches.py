@@ -305,12 +305,15 @@ def test_std_floor_is_a_projection_of_the_gradient_step_onto_log_std_min():
     expected = torch.maximum(log_std, torch.tensor(math.log(floor)))
     torch.testing.assert_close(floored.policy.log_std.detach(), expected, rtol=0, atol=0)
     assert floored.policy.log_std[0] > log_std[0]
-    for (name, p), q in zip(
-        free.policy.named_parameters(), floored.policy.parameters(), strict=True
-    ):
+    assert_same_but_log_std(free, floored)
+
+
+def assert_same_but_log_std(a: PPOLearner, b: PPOLearner) -> None:
+    """Every parameter of two learners' policy and value nets but the log std: bit for bit."""
+    for (name, p), q in zip(a.policy.named_parameters(), b.policy.parameters(), strict=True):
         if name != "log_std":
             torch.testing.assert_close(p, q, rtol=0, atol=0)
-    for p, q in zip(free.value.parameters(), floored.value.parameters(), strict=True):
+    for p, q in zip(a.value.parameters(), b.value.parameters(), strict=True):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
 
 
@@ -347,11 +350,7 @@ def test_log_std_step_size_moves_log_std_alone_by_its_own_first_adam_step():
     torch.testing.assert_close(moved.abs(), torch.full((2,), 3e-4), rtol=1e-4, atol=0)
     expected = start + 0.05 * torch.sign(moved)
     torch.testing.assert_close(fast.policy.log_std.detach(), expected, rtol=0, atol=1e-6)
-    for (name, p), q in zip(base.policy.named_parameters(), fast.policy.parameters(), strict=True):
-        if name != "log_std":
-            torch.testing.assert_close(p, q, rtol=0, atol=0)
-    for p, q in zip(base.value.parameters(), fast.value.parameters(), strict=True):
-        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    assert_same_but_log_std(base, fast)
 
 
 def test_log_std_step_size_is_off_by_default_and_checked():
