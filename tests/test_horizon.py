@@ -217,7 +217,15 @@ def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
         (a, t) for a in ("ppo", "mbpge", "mbpge-plus", "mbpge-plus-nr5") for t in tasks
     }
     tuned = {(s.task, s.label): s for s in ours if s.label != s.algo}
-    assert set(tuned) == {("HalfCheetah", "ppo-lowstd"), ("HalfCheetah", "mbpge-plus-nr5-lowstd")}
+    assert set(tuned) == {
+        ("HalfCheetah", "ppo-lowstd"),
+        ("HalfCheetah", "mbpge-plus-nr5-lowstd"),
+        *((t, "mbpge-plus-nr5-midstd") for t in tasks),
+    }
+    for t in tasks:  # one setting for every task
+        s = tuned[t, "mbpge-plus-nr5-midstd"]
+        _, mb = resolve_config(s.algo, s.overrides, t, horizon=1000)
+        assert (mb.ppo.obs_norm, mb.ppo.init_std, mb.ppo.target_kl, mb.n_r) == (True, 0.6, 0.05, 5)
     _, ppo = resolve_config("ppo", tuned["HalfCheetah", "ppo-lowstd"].overrides, "HalfCheetah")
     assert ppo.obs_norm and ppo.init_std == 0.135 and ppo.target_kl is None
     s = tuned["HalfCheetah", "mbpge-plus-nr5-lowstd"]
@@ -318,21 +326,25 @@ def test_the_compounding_table_reaches_the_horizon():
 
 
 def test_the_committed_exploration_runs_are_the_plans():
-    """The committed HalfCheetah runs of STANDARD_TUNED (made with ``--set``) ran the config
-    that ``mbpge reproduce standard`` gives them, so the one command remakes them."""
+    """The committed runs of STANDARD_TUNED (made with ``--set``) ran the config that ``mbpge
+    reproduce standard`` gives them, so the one command remakes them."""
     from pathlib import Path
 
     from mbpge.config import config_from_dict
     from mbpge.experiments.launch import plan
     from mbpge.experiments.runs import plain
 
-    runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs/HalfCheetah"
-    specs, _ = plan("standard", 1, 100_000, "/tmp/x", ("HalfCheetah",))
-    for label in ("ppo-lowstd", "mbpge-plus-nr5-lowstd"):
-        spec = next(s for s in specs if s.label == label)
+    runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs"
+    specs, _ = plan("standard", 1, 100_000, "/tmp/x")
+    tuned = [s for s in specs if s.label != s.algo and not s.algo.startswith("sb3-")]
+    assert len(tuned) == 5
+    for spec in tuned:
         _, config = resolve_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
-        recorded = yaml.safe_load((runs / label / "seed0" / "config.yaml").read_text())
-        assert recorded["algo"] == spec.algo and recorded["horizon"] == 1000
-        # read as resume reads a record: keys added since (off by default) take their defaults
-        stored = config_from_dict(type(config), recorded["config"])
-        assert plain(dataclasses.asdict(stored)) == plain(dataclasses.asdict(config)), label
+        records = sorted((runs / spec.task / spec.label).glob("seed*/config.yaml"))
+        assert records, (spec.task, spec.label)  # each is committed
+        for path in records:
+            recorded = yaml.safe_load(path.read_text())
+            assert recorded["algo"] == spec.algo and recorded["horizon"] == 1000
+            # read as resume reads a record: keys added since (off by default) take defaults
+            stored = config_from_dict(type(config), recorded["config"])
+            assert plain(dataclasses.asdict(stored)) == plain(dataclasses.asdict(config)), path

@@ -29,7 +29,14 @@ FIGURE2_ALPHAS = (1.0, 0.8, 0.6)
 PAPER_STEPS = 400_000
 STANDARD_TASKS = ("Hopper", "Walker2d", "HalfCheetah")
 STANDARD_ALGOS = ("ppo", "mbpge", "mbpge-plus", "mbpge-plus-nr5")
+MIDSTD: dict[str, Any] = {"ppo": {"obs_norm": True, "init_std": 0.6, "target_kl": 0.05}}
+"""mbpge-plus-nr5's exploration settings for every task (``mbpge-plus-nr5-midstd``), from the
+third round of the screen on seed 10 (``results/beyond/standard_exploration``): observation
+normalisation, an initial policy std of 0.6 (between the paper's 1.0 and the zoo's 0.135) and
+PPO's KL stop, where the std 0.135 of HalfCheetah's settings made Hopper and Walker2d worse."""
 STANDARD_TUNED: dict[str, tuple[tuple[str, str, dict[str, Any]], ...]] = {
+    "Hopper": (("mbpge-plus-nr5", "mbpge-plus-nr5-midstd", MIDSTD),),
+    "Walker2d": (("mbpge-plus-nr5", "mbpge-plus-nr5-midstd", MIDSTD),),
     "HalfCheetah": (
         ("ppo", "ppo-lowstd", {"obs_norm": True, "init_std": 0.135}),
         (
@@ -37,14 +44,15 @@ STANDARD_TUNED: dict[str, tuple[tuple[str, str, dict[str, Any]], ...]] = {
             "mbpge-plus-nr5-lowstd",
             {"ppo": {"obs_norm": True, "init_std": 0.135, "target_kl": 0.05}},
         ),
+        ("mbpge-plus-nr5", "mbpge-plus-nr5-midstd", MIDSTD),
     ),
 }
-"""Per task, ``(algo, label, overrides)`` of ours with exploration settings chosen for that task
-on the screen seed 10 (``results/beyond/standard_exploration``), as the zoo's entries carry
-theirs per task (its ``log_std_init: -2``, std 0.135, and VecNormalize on HalfCheetah): the
-initial policy std 0.135 with observation normalisation (and for MBPGE's many updates at that
-std, PPO's KL stop). The same settings made Hopper and Walker2d worse in that screen, so they
-are HalfCheetah's only."""
+"""Per task, ``(algo, label, overrides)`` of ours with exploration settings chosen on the
+screen seed 10 (``results/beyond/standard_exploration``). The ``-lowstd`` pair is HalfCheetah's
+alone, as the zoo's entries carry theirs per task (its ``log_std_init: -2``, std 0.135, and
+VecNormalize on HalfCheetah): the initial policy std 0.135 with observation normalisation (and
+for MBPGE's many updates at that std, PPO's KL stop); the same settings made Hopper and Walker2d
+worse in that screen. ``mbpge-plus-nr5-midstd`` (:data:`MIDSTD`) is one setting for all three."""
 STANDARD_PEERS = ("sb3-ppo", "sb3-sac")
 STANDARD_HORIZON = 1000
 STANDARD_EVAL_EVERY = 5000
