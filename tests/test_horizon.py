@@ -336,7 +336,7 @@ def test_the_committed_exploration_runs_are_the_plans():
 
     runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs"
     specs, _ = plan("standard", 1, 100_000, "/tmp/x")
-    tuned = [s for s in specs if s.label != s.algo and not s.algo.startswith("sb3-")]
+    tuned = [s for s in specs if s.label != s.algo]  # the peers run under their own names
     assert len(tuned) == 5
     for spec in tuned:
         _, config = resolve_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
