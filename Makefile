@@ -8,11 +8,12 @@ EXTRAS ?= dev,ray,bench
 
 .PHONY: run test test-fast lint bench clean-venv
 
-$(STAMP): pyproject.toml Makefile
+# constraints.txt: the versions the bit-for-bit guard was recorded with (tests/test_reproduction.py)
+$(STAMP): pyproject.toml Makefile constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 run: $(STAMP)

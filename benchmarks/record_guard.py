@@ -4,10 +4,13 @@ every paper task (and the learned heads), on this CPU, as run folders that
 
 Each case is a run made as ``mbpge train`` would make it (the same config resolution and
 record), stopped after ``--iterations`` iterations; only its ``config.yaml`` (with provenance:
-commit, CPU, threads) and ``progress.csv`` are kept. Record it from a clean tree, before a
-refactor, on the CPU the tests will run on; a CPU with other kernels skips the exact check.
+commit, CPU, versions, threads, and under ``guard`` the initial policy's first action) and
+``progress.csv`` are kept. Record it from a clean tree, before a refactor, with the versions of
+``constraints.txt``; each CPU kind gets its own folder ``results/guard/<cpu kind>/``, and a CPU
+with no recording of its own runs the cross-CPU check and skips the exact one.
 
-Run: python benchmarks/record_guard.py [--out results/guard] [--iterations 3]
+Run: python benchmarks/record_guard.py [--out results/guard/<this CPU's kind>] [--iterations 3]
+     python benchmarks/record_guard.py --fingerprint FOLDER...  (add ``guard.first_action``)
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ import yaml
 
 from mbpge.callbacks import CSVLogger
 from mbpge.experiments.provenance import provenance
+from mbpge.experiments.replay import first_action, read_record, rebuild
 from mbpge.experiments.runs import plain, plan_run
+from mbpge.hardware import cpu_kind, describe
 
 TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant")
 ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det", "mbpge-plus", "mbpge-plus-fm4-cap14")
@@ -37,22 +42,38 @@ def record_case(algo: str, task: str, label: str | None, overrides: dict, out: P
                 iterations: int) -> Path:  # fmt: skip
     plan = plan_run(algo, task, 10**9, 0, overrides, "cpu", label, "default")
     agent = plan.new_agent()
+    action = first_action(agent)
     agent.learn(10**9, callback=lambda a, _: a.iteration < iterations)
     folder = out / task / plan.record["label"] / "seed0"
     folder.mkdir(parents=True, exist_ok=True)
     record = {**plan.record, "steps": agent.real_steps, "provenance": provenance("cpu")}
     record["config"] = plain(dataclasses.asdict(plan.config))
+    record["guard"] = {"first_action": action, "first_action_on": describe("cpu")}
     (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
     CSVLogger(folder / "progress.csv", agent.history)
     return folder
 
 
+def add_fingerprint(folder: Path) -> None:
+    """Add ``guard.first_action`` (computed here: it holds on any CPU to rounding) to a
+    record made before records carried it."""
+    record = read_record(folder)
+    record["guard"] = {"first_action": first_action(rebuild(record)),
+                       "first_action_on": describe("cpu")}  # fmt: skip
+    (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="results/guard")
+    p.add_argument("--out", default=f"results/guard/{cpu_kind()}")
     p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--fingerprint", nargs="+", metavar="FOLDER", help="only add first actions")
     a = p.parse_args()
     torch.set_num_threads(1)
+    if a.fingerprint:
+        for folder in a.fingerprint:
+            add_fingerprint(Path(folder))
+        return
     for algo, task, label, overrides in CASES:
         print(record_case(algo, task, label, overrides, Path(a.out), a.iterations), flush=True)
 

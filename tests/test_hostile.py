@@ -34,7 +34,8 @@ from mbpge.experiments.runs import resolve_config, stop_on_signals
 FAULTY = "MbpgeTest/Faulty-v0"
 FAULT: dict = {"at": None, "what": None}
 """The next fault of :class:`FaultyEnv`: at its ``at``-th step (counted over every instance),
-``what`` is 'observation' or 'reward' (NaN) or 'raise'; one-shot, then the env is healthy."""
+``what`` is 'observation' or 'reward' (NaN), 'shape' (one value short) or 'raise'; one-shot,
+then the env is healthy."""
 
 
 class FaultyEnv(InvertedPendulumEnv):
@@ -47,7 +48,9 @@ class FaultyEnv(InvertedPendulumEnv):
             what, FAULT["at"] = FAULT["what"], None
             if what == "raise":
                 raise RuntimeError("the simulator broke")
-            if what == "observation":
+            if what == "shape":
+                obs = obs[:-1]
+            elif what == "observation":
                 obs = obs.copy()
                 obs[2] = np.nan
             else:
@@ -111,7 +114,7 @@ def files(folder):
 
 
 # --- 1. non-finite values -----------------------------------------------------------------
-@pytest.mark.parametrize("what", ["observation", "reward"])
+@pytest.mark.parametrize("what", ["observation", "reward", "shape"])
 def test_a_non_finite_env_output_stops_the_run_and_resume_is_exact(
     tmp_path, reference, capsys, what
 ):

@@ -1,100 +1,142 @@
-"""The committed runs reproduce bit for bit on the machine that made them (issue 24).
+"""The committed runs reproduce bit for bit on the machine kind that made them (issues 24, 42).
 
 Each case rebuilds a committed run from its ``config.yaml`` (algorithm, task, profile, seed and
 the resolved config it recorded), trains it in this process for its first iterations, and
-compares every logged value that is not a timing with the committed ``progress.csv``, exactly.
+compares every logged value that is not a timing with the committed ``progress.csv``, exactly
+(:func:`mbpge.experiments.replay.replay`).
 
-Floating-point results depend on the CPU's instruction set (AVX2 and AVX-512 kernels sum in
-different orders). On a CPU other than the recorded one the test runs one iteration, checks
-that its real batch (from the initial policy) matches to 1e-12, and skips naming both CPUs.
+Floating-point results depend on the CPU's kernels and the computing packages' versions. The
+guard keeps one recording per CPU kind (``results/guard/<kind>/``); a case replays exactly
+where a recording of this CPU and these versions exists. Elsewhere it runs the cross-CPU check
+(the config reads back, one iteration logs the committed columns, the initial policy's first
+action is the recorded one to rounding) and skips the exact check, naming what differs.
 """
 
 from __future__ import annotations
 
-import csv
-import math
+import shutil
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
-import torch
 import yaml
 
-from mbpge.algorithms import ALGORITHMS
-from mbpge.config import config_from_dict
-from mbpge.experiments.runs import ALGO_VARIANTS
-from mbpge.hardware import describe
-from mbpge.tasks import make_task
+from mbpge.experiments.replay import (
+    ReplayMismatch,
+    conditions_here,
+    differing_conditions,
+    read_record,
+    replay,
+)
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-CASES = [  # (run folder under results/, iterations compared)
+GUARD = RESULTS / "guard"
+SINGLE = [  # (run folder under results/, iterations compared): one recording each
     ("paper/figure1/runs/Hopper/ppo/seed0", 24),
     ("paper/figure1/runs/Hopper/trpo/seed0", 10),
     ("paper/figure1/runs/Hopper/mbpge/seed0", 11),
     ("paper/figure1/runs/Hopper/mbmpo/seed0", 5),
     ("beyond/learned_heads/runs/Hopper/mbpge-learned/seed0", 5),
-    # made on an AMD EPYC (AVX2): the exact check where those above are skipped
     ("beyond/screen_switches/runs/HalfCheetah/mbpge-rs/seed0", 5),
-] + [  # the guard (benchmarks/record_guard.py): every algorithm and variant on every task,
-    # compared for 2 of its 3 recorded iterations (MB-MPO's cost most: 1), to keep the suite short
-    (str(f.parent.relative_to(RESULTS)), 1 if f.parts[-3] == "mbmpo" else 2)
-    for f in sorted((RESULTS / "guard").glob("*/*/seed0/config.yaml"))
 ]
-UNTIMED = ("time_", "wall_s")
 
 
-def committed_rows(folder: Path, n: int) -> list[dict[str, float]]:
-    with open(folder / "progress.csv") as f:
-        rows = list(csv.DictReader(f))[:n]
-    return [
-        {k: float(v) for k, v in r.items() if v != "" and not k.startswith(UNTIMED)} for r in rows
-    ]
+def guard_cases() -> dict[str, list[Path]]:
+    """``task/label`` -> its recordings, one per CPU kind (benchmarks/record_guard.py)."""
+    cases: dict[str, list[Path]] = defaultdict(list)
+    for f in sorted(GUARD.glob("*/*/*/seed0/config.yaml")):
+        cases[f"{f.parts[-4]}/{f.parts[-3]}"].append(f.parent)
+    return dict(cases)
 
 
-def same(a: float, b: float) -> bool:
-    return (math.isnan(a) and math.isnan(b)) or a == b
+def choose(folders: list[Path], here: dict) -> Path:
+    """The recording made under this process's conditions, else the first."""
+    return next((f for f in folders if not differing_conditions(read_record(f), here)), folders[0])
+
+
+CASES = [(RESULTS / run, n, run.rsplit("/seed", 1)[0]) for run, n in SINGLE] + [
+    # compared for 2 of their 3 recorded iterations (MB-MPO's cost most: 1), to keep it short
+    (folders, 1 if case.endswith("/mbmpo") else 2, f"guard/{case}")
+    for case, folders in guard_cases().items()
+]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("run", "iterations"),
-    CASES,
-    ids=[c[0].rsplit("/seed", 1)[0] for c in CASES],
-)
-def test_committed_run_reproduces_bit_for_bit(run: str, iterations: int):
-    folder = RESULTS / run
-    record = yaml.safe_load((folder / "config.yaml").read_text())
-    expected = committed_rows(folder, iterations)
-    assert len(expected) == iterations, f"{run} has fewer than {iterations} rows"
-    cls = ALGORITHMS[ALGO_VARIANTS[record["algo"]][0]]  # a variant runs its algorithm
-    task = make_task(record["task"], horizon=record["horizon"], profile=record["profile"])
-    config = config_from_dict(cls.config_cls, record["config"])
-    recorded, here = record["provenance"]["hardware"], describe(torch.device("cpu"))
-    # elsewhere one iteration shows the same algorithm ran; the exact check needs the CPU
-    n = iterations if recorded == here else 1
-    threads = torch.get_num_threads()
-    torch.set_num_threads(int(record["provenance"]["threads"]))
-    try:
-        agent = cls(task, config, seed=int(record["seed"]), profile=record["profile"])
-        agent.learn(10**9, callback=lambda a, _: a.iteration < n)
-    finally:
-        torch.set_num_threads(threads)
-    got = agent.history
-    assert len(got) == n
-    # the columns compared are the algorithm's own statistics, not only the counters
-    assert len(set(expected[0]) & set(got[0])) >= 8
-    if recorded != here:
-        # the first real batch comes from the initial policy: equal but for the last bits
-        for k in ("real_steps", "n_real", "return_real_mean", "length_real_mean"):
-            if k in expected[0]:
-                assert got[0][k] == pytest.approx(expected[0][k], rel=1e-12), k
-        pytest.skip(f"recorded on {recorded}, this is {here}: the exact check needs that CPU")
-    mismatches = [
-        (i + 1, k, want[k], row[k])
-        for i, (want, row) in enumerate(zip(expected, got, strict=True))
-        for k in want
-        if k in row and not same(float(row[k]), want[k])
-    ]
-    assert not mismatches, (
-        f"{len(mismatches)} values differ, the first at iteration {mismatches[0][0]}: "
-        f"{mismatches[0][1]} committed {mismatches[0][2]!r}, now {mismatches[0][3]!r}"
+@pytest.mark.parametrize(("where", "iterations"), [c[:2] for c in CASES], ids=[c[2] for c in CASES])
+def test_committed_run_reproduces_bit_for_bit(where, iterations: int):
+    folder = choose(where, conditions_here()) if isinstance(where, list) else where
+    outcome = replay(folder, iterations)
+    if not outcome.exact:
+        pytest.skip(f"cross-CPU check passed; exact check skipped: {'; '.join(outcome.reasons)}")
+    assert outcome.iterations == iterations
+
+
+def test_the_guard_holds_a_recording_per_cpu_kind_with_fingerprints():
+    cases = guard_cases()
+    kinds = {f.parts[-4] for folders in cases.values() for f in folders}
+    assert len(kinds) >= 2, f"recordings of {sorted(kinds)} only"
+    for case, folders in cases.items():
+        assert len(folders) == len(kinds), f"{case} lacks a recording on some kind"
+        for f in folders:
+            record = read_record(f)
+            assert record["guard"]["first_action"], f
+            assert set(record["provenance"]["versions"]) >= {"torch", "numpy", "mujoco"}
+
+
+def copy_case(folder: Path, tmp_path: Path, change) -> Path:
+    """A copy of a committed case whose ``config.yaml`` ``change(record)`` edited."""
+    dst = tmp_path / "case"
+    shutil.copytree(folder, dst)
+    record = read_record(dst)
+    change(record)
+    (dst / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+    return dst
+
+
+SMALL = GUARD / "amd-epyc-avx2" / "Swimmer" / "ppo" / "seed0"  # one cheap iteration
+
+
+@pytest.mark.slow
+def test_another_cpu_runs_the_cross_cpu_check_and_says_why_it_skips(tmp_path):
+    record = read_record(SMALL)
+    other = {**conditions_here(), "hardware": "Some Other CPU (AVX2; torch 2.13.0+cpu)"}
+    outcome = replay(SMALL, 2, here=other)
+    assert not outcome.exact and outcome.iterations == 1
+    assert outcome.reasons[0] == (
+        f"recorded on {record['provenance']['hardware']}, this is Some Other CPU (AVX2; torch "
+        "2.13.0+cpu)"
     )
+    # the cross-CPU check can fail: a first action off by more than rounding
+    def nudge(r):
+        r["guard"]["first_action"][0] += 1e-3
+
+    with pytest.raises(ReplayMismatch, match="first action differs"):
+        replay(copy_case(SMALL, tmp_path, nudge), 2, here=other)
+
+
+def test_a_version_difference_is_named():
+    record = read_record(SMALL)
+    here = conditions_here()
+    mine = {"hardware": record["provenance"]["hardware"],
+            "versions": {**record["provenance"]["versions"], "mujoco": "9.9.9"}}  # fmt: skip
+    assert differing_conditions(record, mine) == [
+        f"mujoco {record['provenance']['versions']['mujoco']} recorded, 9.9.9 here"
+    ]
+    assert set(here["versions"]) == {"torch", "numpy", "gymnasium", "mujoco"}
+
+
+@pytest.mark.slow
+def test_the_exact_check_fails_on_a_changed_value(tmp_path):
+    folders = guard_cases()["Swimmer/ppo"]
+    folder = choose(folders, conditions_here())
+    if differing_conditions(read_record(folder), conditions_here()):
+        pytest.skip("no recording of this CPU and these versions: the exact check cannot run")
+    dst = copy_case(folder, tmp_path, lambda r: None)
+    lines = (dst / "progress.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[1].split(",")
+    i = header.index("return_real_mean")
+    row[i] = repr(float(row[i]) + 1e-9)
+    (dst / "progress.csv").write_text("\n".join([lines[0], ",".join(row), *lines[2:]]) + "\n")
+    with pytest.raises(ReplayMismatch, match="return_real_mean"):
+        replay(dst, 2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import secrets
 from collections.abc import Callable
@@ -79,8 +80,45 @@ def os_error_of(e: BaseException) -> OSError | None:
 
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike, keep_old_as: Path | None = None) -> None:
-    """``torch.save(obj)`` to ``path`` through :func:`write_atomic`."""
+    """``torch.save(obj)`` to ``path`` through :func:`write_atomic`; a checkpoint (a dict) is
+    sealed with the :func:`digest` of its contents under ``sha256``, which
+    :func:`load_checkpoint` checks."""
+    if isinstance(obj, dict):
+        obj = {**{k: v for k, v in obj.items() if k != "sha256"}, "sha256": digest(obj)}
     write_atomic(path, lambda f: torch.save(obj, f), keep_old_as)
+
+
+def digest(obj: Any) -> str:
+    """SHA-256 of a checkpoint's contents (its ``sha256`` entry left out): every tensor's
+    dtype, shape and bytes, every array's and plain value's, in a fixed order. Torch's zip
+    reader checks no CRC, so bytes damaged inside a tensor would otherwise load silently."""
+    h = hashlib.sha256()
+
+    def feed(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous().reshape(-1)
+            h.update(f"T{t.dtype}{tuple(x.shape)}".encode())
+            h.update(t.view(torch.uint8).numpy().tobytes())
+        elif isinstance(x, np.ndarray):
+            h.update(f"A{x.dtype}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).tobytes())
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=repr):
+                if k != "sha256" or x is not obj:
+                    h.update(repr(k).encode())
+                    feed(x[k])
+            h.update(b"}")
+        elif isinstance(x, list | tuple):
+            h.update(b"[" if isinstance(x, list) else b"(")
+            for v in x:
+                feed(v)
+            h.update(b"]")
+        else:
+            h.update(f"{type(x).__name__}:{x!r};".encode())
+
+    feed(obj)
+    return h.hexdigest()
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
@@ -116,6 +154,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     missing = [k for k in REQUIRED_KEYS if k not in state]
     if missing:
         raise CheckpointError(f"checkpoint {str(path)!r} is incomplete: it lacks {missing}")
+    if "sha256" in state and digest(state) != state["sha256"]:  # older checkpoints have none
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is damaged: its contents do not match its checksum"
+        )
     return state
 
 

@@ -14,7 +14,7 @@ import yaml
 from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
-from mbpge.errors import NonFiniteError
+from mbpge.errors import EnvError, NonFiniteError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
 
 
@@ -245,8 +245,17 @@ def cmd_index(args: argparse.Namespace) -> int:
     return index_main(["--results", args.results, *(["--check"] if args.check else [])])
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser whose usage mistakes (an unknown option, ``--horizon abc``) are one
+    line on stderr, exit code 2, as every other input mistake is (``--help`` keeps the whole
+    usage)."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
+    p = Parser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
     add_train(sub)
     add_analysis(sub)
@@ -263,8 +272,11 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from mbpge.experiments.tables import report
 
     standard = args.experiment == "standard"
-    seeds = args.seeds or (3 if standard else 5)
-    steps = args.steps or (100_000 if standard else 400_000)
+    seeds = (3 if standard else 5) if args.seeds is None else args.seeds
+    steps = (100_000 if standard else 400_000) if args.steps is None else args.steps
+    for name, value in (("--seeds", seeds), ("--steps", steps), ("--workers", args.workers)):
+        if value < 1:  # 0 is refused, not read as "not given"
+            raise ConfigError(f"{name} must be an integer >= 1, got {value}")
     specs, notes = plan(
         args.experiment,
         seeds,
@@ -398,6 +410,8 @@ def cmd_plot(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):
         raise ConfigError(f"--out {args.out}: give the path of a .png file to write")
+    if args.evaluations and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {args.out} is a file; --evaluations writes a folder of reports")
     if args.evaluations:
         from mbpge.experiments.standard import report_standard
 
@@ -488,11 +502,14 @@ def main(argv: list[str] | None = None) -> int:
     except RunInterrupted as e:
         print(str(e), file=sys.stderr)
         return 128 + e.signum
-    except NonFiniteError as e:
+    except (NonFiniteError, EnvError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 3
     except OSError as e:  # a write the OS refused (disk full, file size limit, permissions)
         where = f" {e.filename}" if e.filename else ""
+        if args.command not in ("train", "reproduce"):  # no run to stop: a file not read or written
+            print(f"error: cannot read or write{where}: {e.strerror or e}", file=sys.stderr)
+            return 2
         print(
             f"error: cannot write{where}: {e.strerror or e}; the run stopped, its last "
             "complete checkpoint is kept (--resume continues from it)",

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from mbpge.data import Trajectory
-from mbpge.errors import NonFiniteError
+from mbpge.errors import EnvError, NonFiniteError
 from mbpge.nets import LOG_2PI, GaussianPolicy, NumpyPolicy
 
 
@@ -56,6 +56,7 @@ def run_episode(
     low, high = env.action_space.low, env.action_space.high
     mean_logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI  # log pi(mean | s)
     obs, _ = env.reset()
+    check_shape(env, 0, "observation of reset()", obs)
     check_finite(env, 0, "observation of reset()", obs)
     observations, actions, rewards, log_probs = [obs], [], [], []
     while True:
@@ -65,6 +66,7 @@ def run_episode(
             action, logp = policy.sample(obs, rng)
         check_finite(env, len(actions), "action of the policy", action)
         obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
+        check_shape(env, len(actions) + 1, "observation", obs)
         check_finite(env, len(actions) + 1, "observation", obs)
         check_finite(env, len(actions) + 1, "reward", reward)
         observations.append(obs)
@@ -84,6 +86,22 @@ def run_episode(
     )
 
 
+def env_name(env: gym.Env) -> str:
+    return env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+
+
+def check_shape(env: gym.Env, step: int, field: str, obs) -> None:
+    """:class:`EnvError` naming the env, the step and both shapes where an observation is not
+    of the shape the env's observation space declares."""
+    shape = np.shape(obs)
+    if shape != env.observation_space.shape:
+        raise EnvError(
+            f"env {env_name(env)!r} gave an {field} of shape {shape} at step {step} of an "
+            f"episode, its observation space declares {env.observation_space.shape}; the run "
+            "stops, its last checkpoint is kept"
+        )
+
+
 def check_finite(env: gym.Env, step: int, field: str, x) -> None:
     """:class:`NonFiniteError` naming the env, the step of the episode and the field where
     ``x`` holds a NaN or inf: a real transition that no update may learn from."""
@@ -92,8 +110,7 @@ def check_finite(env: gym.Env, step: int, field: str, x) -> None:
         return
     bad = np.flatnonzero(~np.isfinite(x.ravel()))
     where = f" at index {int(bad[0])}" if x.ndim else ""
-    name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
     raise NonFiniteError(
-        f"env {name!r} gave a non-finite {field} at step {step} of an episode "
+        f"env {env_name(env)!r} gave a non-finite {field} at step {step} of an episode "
         f"({x.ravel()[bad[0]]}{where}); the run stops, its last checkpoint is kept"
     )

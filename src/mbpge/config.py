@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Callable
 from typing import Any
 
@@ -64,6 +65,12 @@ def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str) -> A
     if not ok(value):
         raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
     return value
+
+
+def as_int(x: Any) -> Any:
+    """A NumPy integer as the Python int it holds; anything else as it is (for the rules to
+    judge): arguments accept NumPy integers where they accept ints."""
+    return int(x) if isinstance(x, numbers.Integral) and not isinstance(x, bool) else x
 
 
 def positive_int(x: Any) -> bool:

@@ -9,3 +9,8 @@ class NonFiniteError(RuntimeError):
     """A NaN or inf where training needs finite numbers (an env's observation, reward or action,
     a loss, a network's weights, a model's prediction on real data). The run stops where it
     is found, before anything non-finite is saved: its last checkpoint stays the latest."""
+
+
+class EnvError(RuntimeError):
+    """An env broke its own contract mid-run (an observation of another shape than its space
+    declares). The run stops where it is found: its last checkpoint stays the latest."""

@@ -45,6 +45,14 @@ def describe(device: str | torch.device = "cpu") -> str:
     return f"{cpu_name()} ({', '.join(feats)}; torch {torch.__version__})"
 
 
+def cpu_kind() -> str:
+    """The CPU's model and vector extensions as a folder name, e.g. ``amd-epyc-avx2`` (the
+    guard keeps one recording per kind: ``results/guard/<kind>/``)."""
+    feats = [k for k, v in cpu_features().items() if v] or ["no AVX2"]
+    words = f"{cpu_name()} {' '.join(feats)}".lower()
+    return "-".join("".join(c if c.isalnum() else " " for c in words).split())
+
+
 def native_bf16(device: str | torch.device = "cpu") -> bool:
     """True where bf16 matmuls are native and measured faster than fp32: a CPU with AMX."""
     device = torch.device(device)

@@ -203,18 +203,36 @@ def _checked_starts(
 
 class _Rollout:
     """The padded buffers of ``n`` imagined trajectories of up to ``T`` steps and their
-    per-trajectory state (alive, diverged, terminated, length), filled by :meth:`run`."""
+    per-trajectory state (alive, diverged, terminated, length), filled by :meth:`run`. The
+    buffers grow with the steps actually taken (doubling, up to ``T``): memory follows the
+    longest imagined trajectory, not the horizon."""
+
+    FIRST_WIDTH = 64
 
     def __init__(self, n: int, T: int, obs_dim: int, act_dim: int, device) -> None:
         self.T, self.device = T, device
-        self.obs = torch.zeros(n, T + 1, obs_dim, device=device)
-        self.acts = torch.zeros(n, T, act_dim, device=device)
-        self.rews = torch.zeros(n, T, device=device)
-        self.logps = torch.zeros(n, T, device=device)
+        self.width = min(T, self.FIRST_WIDTH)
+        self.obs = torch.zeros(n, self.width + 1, obs_dim, device=device)
+        self.acts = torch.zeros(n, self.width, act_dim, device=device)
+        self.rews = torch.zeros(n, self.width, device=device)
+        self.logps = torch.zeros(n, self.width, device=device)
         self.alive = torch.ones(n, dtype=torch.bool, device=device)  # not yet terminated
         self.diverged = torch.zeros(n, dtype=torch.bool, device=device)
         self.lengths = torch.full((n,), T, dtype=torch.long, device=device)
         self.terminated = torch.zeros(n, dtype=torch.bool, device=device)
+
+    def grow(self) -> None:
+        """Double the buffers' width (at most ``T``), the new steps zero."""
+        extra = min(self.T, 2 * self.width) - self.width
+
+        def wider(x: torch.Tensor) -> torch.Tensor:
+            pad = torch.zeros(x.shape[0], extra, *x.shape[2:], dtype=x.dtype, device=x.device)
+            return torch.cat([x, pad], dim=1)
+
+        self.obs, self.acts, self.rews, self.logps = map(
+            wider, (self.obs, self.acts, self.rews, self.logps)
+        )
+        self.width += extra
 
     def run(self, start, act, step, fns, box, bound, generator) -> None:
         """Step every trajectory from ``start = (s, s_prev, a_prev)`` until the horizon, or
@@ -227,6 +245,8 @@ class _Rollout:
         self.obs[:, 0] = s
         with torch.no_grad():
             for t in range(self.T):
+                if t == self.width:
+                    self.grow()
                 a, logp = act(s, generator)
                 a_env = torch.minimum(torch.maximum(a, low), high)
                 s_next = step(s, a_env, s_prev, a_prev)
@@ -248,8 +268,9 @@ class _Rollout:
                 s_prev, a_prev, s = s, a_env, s_next
 
     def batch(self) -> TrajectoryBatch:
-        """The trajectories, diverged ones with length 0, padding zeroed."""
-        T, device, diverged = self.T, self.device, self.diverged
+        """The trajectories, diverged ones with length 0, padding zeroed (no trajectory is
+        longer than the buffers: the loop stops once none is alive)."""
+        T, device, diverged = self.width, self.device, self.diverged
         self.lengths = torch.where(diverged, torch.zeros_like(self.lengths), self.lengths)
         lengths = self.lengths
         mask = torch.arange(T, device=device)[None, :] < lengths[:, None]

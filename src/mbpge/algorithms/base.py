@@ -29,6 +29,7 @@ from mbpge.checkpoint import (
 from mbpge.collect import collect_real, run_episode
 from mbpge.config import (
     ConfigError,
+    as_int,
     boolean,
     check_sections,
     config_from_dict,
@@ -140,17 +141,17 @@ class Algorithm:
             self.task,
             self.device,
         )
-        self.seed = require(seed, non_negative_int, "seed", "an integer >= 0")
-        self.np_rng = np.random.default_rng(seed)
-        self.torch_gen = torch.Generator().manual_seed(seed)
+        self.seed = require(as_int(seed), non_negative_int, "seed", "an integer >= 0")
+        self.np_rng = np.random.default_rng(self.seed)
+        self.torch_gen = torch.Generator().manual_seed(self.seed)
         # draws made on the device (imagined actions and next states) need a generator there;
         # on the CPU it is the same generator, so CPU runs keep one random stream
         self.device_gen = (
             self.torch_gen
             if self.device.type == "cpu"
-            else torch.Generator(self.device).manual_seed(seed)
+            else torch.Generator(self.device).manual_seed(self.seed)
         )
-        self.env = self.task.make_env(seed=seed)
+        self.env = self.task.make_env(seed=self.seed)
         net = self.policy_config()
         hidden = tuple(net.hidden)
         norm = ObsNorm(self.task.obs_dim) if net.obs_norm else None
@@ -281,6 +282,7 @@ class Algorithm:
         """Iterate until ``real_steps >= total_steps`` (real simulator steps, cumulative over
         calls, so ``learn(N); learn(2N)`` trains N more). ``callback(algo, stats)`` runs after
         every iteration; returning ``False`` stops early."""
+        total_steps = as_int(total_steps)
         require(total_steps, non_negative_int, "total_steps", "an integer >= 0")
         bar = ProgressBar(total_steps, self.real_steps) if progress else None
         try:
@@ -338,6 +340,15 @@ class Algorithm:
                         f"made {net} weights non-finite ({name}); the run stops, its last "
                         "checkpoint is kept"
                     )
+        # what the next iteration needs of the weights, not only their finiteness: a finite
+        # log std whose exp overflows (or underflows to 0) cannot sample an action
+        std = self.policy.log_std.detach().exp()
+        if not bool((torch.isfinite(std) & (std > 0)).all()):
+            raise NonFiniteError(
+                f"iteration {self.iteration + 1} of {self.name} on {self.task.name} made the "
+                f"policy's std {std.tolist()} (log std {self.policy.log_std.detach().tolist()}) "
+                "unusable: not finite or 0; the run stops, its last checkpoint is kept"
+            )
 
     # --- acting -------------------------------------------------------------------------------
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
@@ -445,11 +456,14 @@ class Algorithm:
         klass = cls if cls is not Algorithm else ALGORITHMS[state["algo"]]
         config = config_from_dict(klass.config_cls, state["config"])
         if task is None:
-            task = make_task(
-                state["task"],
-                horizon=int(state["horizon"]),
-                profile=state.get("task_profile", "default"),  # checkpoints before profiles
-            )
+            try:
+                task = make_task(
+                    state["task"],
+                    horizon=int(state["horizon"]),
+                    profile=state.get("task_profile", "default"),  # checkpoints before profiles
+                )
+            except (ValueError, TypeError) as e:  # e.g. a module:id whose module is gone
+                raise ConfigError(f"{source!r}: its task cannot be made here: {e}") from None
         elif task.name != state["task"] or task.horizon != int(state["horizon"]):
             raise CheckpointError(
                 f"{source!r} holds an agent for task {state['task']!r} with horizon "

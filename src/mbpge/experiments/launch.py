@@ -153,7 +153,7 @@ def standard_plan(
     (7 parameters: :func:`plan`'s, less the experiment.)"""
     from mbpge.experiments.peers import ZOO
 
-    horizon = horizon or STANDARD_HORIZON
+    horizon = STANDARD_HORIZON if horizon is None else horizon
     tasks = tasks or STANDARD_TASKS
     notes: list[str] = []
     specs: list[RunSpec] = []

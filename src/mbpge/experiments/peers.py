@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
+import io
+import logging
 import sys
 import time
 from importlib.metadata import version
@@ -28,10 +29,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-import yaml
 
-from mbpge.config import ConfigError
+from mbpge.checkpoint import write_text_atomic
+from mbpge.config import ConfigError, as_int, non_negative_int, positive_int, require
 from mbpge.experiments.provenance import provenance
+from mbpge.experiments.run_folder import RunFolder, check_writable
+from mbpge.experiments.runs import plain, run_dir
 from mbpge.tasks import make_task
 
 ZOO_SOURCE = {
@@ -77,6 +80,8 @@ arguments of the SB3 class (``normalize``: VecNormalize of observations and rewa
 
 PEERS = tuple(ZOO)
 
+
+log = logging.getLogger("mbpge")
 
 def _require_sb3():
     try:
@@ -157,39 +162,57 @@ def train_peer(
     horizon: int = 1000,
 ) -> Path:
     """Train one peer run into ``OUT/<task>/<algo>/seed<seed>`` and return the folder; a
-    finished run of the same record is skipped. (7 parameters: one run's options.)"""
+    finished run of the same record is skipped. Every input is checked before anything is
+    written, and the folder is written as ours are (:class:`RunFolder`: one writer at a time,
+    atomic files). (7 parameters: one run's options.)"""
     _require_sb3()
     from stable_baselines3 import PPO, SAC
 
+    counts = {"steps": steps, "eval_every": eval_every, "eval_episodes": eval_episodes,
+              "horizon": horizon}  # fmt: skip
+    for name, value in counts.items():
+        require(as_int(value), positive_int, name, "an integer >= 1")
+    require(as_int(seed), non_negative_int, "seed", "an integer >= 0")
     record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)
-    folder = Path(out) / task / algo / f"seed{seed}"
-    if (folder / "summary.json").exists():
-        stored = yaml.safe_load((folder / "config.yaml").read_text()) or {}
-        if {k: v for k, v in stored.items() if k != "provenance"} == json.loads(json.dumps(record)):
-            return folder
-        raise ConfigError(f"{folder} holds a finished peer run with other settings")
-    folder.mkdir(parents=True, exist_ok=True)
-    record["provenance"] = provenance("cpu")
-    (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+    folder = RunFolder(run_dir(out, task, algo, seed))
+    check_writable(folder.path)
+    with folder.lock():
+        if folder.finished:
+            stored = folder.read_record()
+            if {k: v for k, v in stored.items() if k != "provenance"} == plain(record):
+                return folder.path
+            raise ConfigError(
+                f"{folder.path} holds a finished peer run with other settings (nothing was "
+                "overwritten)"
+            )
+        if folder.started:  # an SB3 run cannot resume: it starts again from step 0
+            log.warning("note: %s held an unfinished peer run; starting it again", folder.path)
+        folder.write_record({**record, "provenance": provenance("cpu")})
+        train_into(folder, algo, record, {"sb3-ppo": PPO, "sb3-sac": SAC}[algo])
+    return folder.path
+
+
+def train_into(folder: RunFolder, algo: str, record: dict[str, Any], cls) -> None:
+    """The SB3 run itself, its logs and summary written atomically into ``folder``."""
+    seed, steps = record["seed"], record["steps"]
+    eval_every, eval_episodes = record["eval_every"], record["eval_episodes"]
     env, eval_env = _make_envs(record)
-    cls = {"sb3-ppo": PPO, "sb3-sac": SAC}[algo]
     model = cls("MlpPolicy", env, seed=seed, device="cpu", **_kwargs(record["hyperparameters"]))
     log = _logger(eval_env, eval_every, eval_episodes)
     model.learn(total_timesteps=steps, callback=log, progress_bar=False)
     wall = log.training_seconds()
-    _write_csv(folder / "progress.csv", log.episodes)
-    _write_csv(folder / "evaluations.csv", log.evaluations)
+    _write_csv(folder.progress_path, log.episodes)
+    _write_csv(folder.evaluations_path, log.evaluations)
     summary = {
         "algo": algo,
-        "task": task,
+        "task": record["task"],
         "seed": seed,
         "real_steps": int(model.num_timesteps),
         "wall_s": wall,
         "s_per_10k_real_steps": wall / max(model.num_timesteps, 1) * 1e4,
         "eval_return_mean": log.evaluations[-1]["eval_return_mean"] if log.evaluations else None,
     }
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
-    return folder
+    folder.write_summary(summary)
 
 
 def _logger(eval_env, eval_every: int, eval_episodes: int):
@@ -240,11 +263,13 @@ def _logger(eval_env, eval_every: int, eval_episodes: int):
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    with open(path, "w", newline="") as f:
-        if rows:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+    """``rows`` as a CSV file, written atomically."""
+    text = io.StringIO()
+    if rows:
+        w = csv.DictWriter(text, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    write_text_atomic(path, text.getvalue())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -263,8 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--horizon", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
-    torch.set_num_threads(a.threads)
     try:
+        require(a.threads, positive_int, "--threads", "an integer >= 1")
+        torch.set_num_threads(a.threads)
         folder = train_peer(
             a.algo, a.task, a.steps, a.seed, a.out, a.eval_every, a.eval_episodes, a.horizon
         )

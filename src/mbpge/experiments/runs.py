@@ -26,7 +26,7 @@ from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
 from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
 from mbpge.checkpoint import CheckpointError
-from mbpge.config import ConfigError, config_from_dict
+from mbpge.config import ConfigError, as_int, config_from_dict
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
 from mbpge.tasks import Task, available_tasks, make_task
@@ -51,10 +51,11 @@ def check_label(label: str | None) -> None:
         not isinstance(label, str)
         or label in ("", ".", "..")
         or any(c in label for c in "/\\\0")
+        or len(label.encode()) > 255
     ):
         raise ConfigError(
-            f"--label {label!r} is not a folder name; allowed: a name without '/', '\\' or "
-            "NUL that is not '.' or '..' (it names OUT/<task>/<label>)"
+            f"--label {label!r} is not a folder name; allowed: a name of at most 255 bytes "
+            "without '/', '\\' or NUL that is not '.' or '..' (it names OUT/<task>/<label>)"
         )
 
 
@@ -165,6 +166,7 @@ def plan_run(
     episode (None: the task's own), a periodic evaluation every ``eval_every`` real steps
     (None: none). (11 parameters: the CLI's options of one run, each checked here once.)"""
     check_label(label)
+    steps, seed = as_int(steps), as_int(seed)
     for name, value, low in (("steps", steps, 1), ("seed", seed, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -506,14 +508,17 @@ def rebuild_logs(plan: RunPlan, folder: RunFolder) -> None:
 
 
 def logged_rows(path: Path) -> int:
-    """Complete rows of a CSV log (-1 when it is missing or cannot be read)."""
+    """Complete rows of a CSV log (-1 when it is missing or cannot be read). A log ends each
+    row with a newline: a last row without one was cut inside a field and is not complete."""
     try:
         with open(path, newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader)
-            return sum(1 for row in reader if len(row) == len(header))
-    except (OSError, StopIteration, csv.Error, UnicodeDecodeError):
+            text = f.read()
+        header, *rows = csv.reader(text.splitlines(keepends=True))
+    except (OSError, ValueError, csv.Error, UnicodeDecodeError):
         return -1
+    if rows and not text.endswith("\n"):
+        rows = rows[:-1]
+    return sum(1 for row in rows if len(row) == len(header))
 
 
 def logged_walls(folder: RunFolder, history: list[dict[str, float]]) -> list[float]:

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from mbpge.config import as_int
 from mbpge.errors import ConfigError
 
 Array = np.ndarray | torch.Tensor
@@ -296,6 +297,11 @@ def _spec_of(
     )
 
 
+MAX_HORIZON = 2**31 - 1
+"""The longest episode a task takes: step counters and imagined-trajectory indices are int32-
+and int64-safe below it (a longer one is no episode that ends)."""
+
+
 def make_task(
     name: str,
     horizon: int | None = None,
@@ -312,15 +318,34 @@ def make_task(
     or ``"module:id"`` to import the module that registers it, with continuous observation and
     action boxes: the task then has the given ``reward_fn`` and ``termination_fn``, and where
     one is None (the default) a model-based algorithm learns it from the real transitions."""
+    horizon = as_int(horizon)
     if horizon is not None and (
-        not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1
+        not isinstance(horizon, int) or isinstance(horizon, bool) or not 1 <= horizon <= MAX_HORIZON
     ):
-        raise ValueError(f"horizon must be a positive integer (or None), got {horizon!r}")
+        raise ValueError(
+            f"horizon must be an integer from 1 to {MAX_HORIZON} (or None), got {horizon!r}"
+        )
     check_profile(profile)
     spec = _spec_of(name, profile, reward_fn, termination_fn)
     if horizon is None:
         horizon = DEFAULT_HORIZON if (name, "default") in _REGISTRY else own_horizon(spec.env_id)
     return _task_from_env(name, spec, horizon, profile)
+
+
+def check_reset(name: str, env: gym.Env) -> None:
+    """A ValueError in one line unless ``env.reset()`` returns an observation of the shape its
+    observation space declares (a user env's mistake, found before a run writes anything)."""
+    try:
+        obs, _ = env.reset()
+    except Exception as e:
+        first = (str(e).splitlines() or [""])[0]
+        raise ValueError(f"task {name!r}: reset() failed ({type(e).__name__}: {first})") from None
+    shape = np.shape(obs)
+    if shape != env.observation_space.shape:
+        raise ValueError(
+            f"task {name!r}: reset() returned an observation of shape {shape}, its observation "
+            f"space declares {env.observation_space.shape}"
+        )
 
 
 def _task_from_env(name: str, spec: TaskSpec, horizon: int, profile: str) -> Task:
@@ -329,6 +354,11 @@ def _task_from_env(name: str, spec: TaskSpec, horizon: int, profile: str) -> Tas
         env = gym.make(spec.env_id, **spec.env_kwargs)
     except gym.error.Error as e:  # e.g. DependencyNotInstalled: an optional extra is missing
         raise ValueError(f"task {name!r} cannot be made here: {e}") from e
+    except Exception as e:  # the id's entry point: a module that is missing or fails to import
+        first = (str(e).splitlines() or [""])[0]
+        raise ValueError(
+            f"task {name!r} cannot be made: its entry point failed ({type(e).__name__}: {first})"
+        ) from None
     try:
         obs_space, act_space = env.observation_space, env.action_space
         if not (isinstance(obs_space, gym.spaces.Box) and isinstance(act_space, gym.spaces.Box)):
@@ -341,6 +371,7 @@ def _task_from_env(name: str, spec: TaskSpec, horizon: int, profile: str) -> Tas
                 f"task {name!r}: the action box must be one-dimensional, got shape "
                 f"{act_space.shape}"
             )
+        check_reset(name, env)
         dt = float(getattr(env.unwrapped, "dt", 1.0))
         obs_dim = int(np.prod(obs_space.shape))
         low, high = np.full(obs_dim, -np.inf), np.full(obs_dim, np.inf)

@@ -1,0 +1,53 @@
+algo: trpo
+label: trpo
+task: Ant
+profile: default
+obs_dim: 29
+seed: 0
+device: cpu
+horizon: 200
+config:
+  gamma: 0.99
+  gae_lambda: 0.95
+  hidden:
+  - 128
+  - 128
+  init_std: 1.0
+  init: xavier
+  policy_output_scale: 0.01
+  bootstrap_at_horizon: true
+  obs_norm: false
+  max_kl: 0.01
+  cg_iters: 15
+  cg_damping: 0.1
+  line_search_steps: 10
+  line_search_shrink: 0.8
+  t_min: 2048
+  value_lr: 0.001
+  value_epochs: 10
+  value_minibatch_size: 128
+  normalize_advantages: true
+steps: 6240
+provenance:
+  commit: d0778d77c5daf1fd695002f026468f89deeeda71
+  dirty: false
+  versions:
+    mbpge: 0.1.0
+    torch: 2.13.0+cpu
+    gymnasium: 1.4.0
+    mujoco: 4.1.0
+    numpy: 2.4.6
+  hardware: AMD EPYC (AVX2, AVX-512, AVX512-BF16; torch 2.13.0+cpu)
+  device: cpu
+  threads: 1
+guard:
+  first_action:
+  - -9.57365831930762e-06
+  - 0.0030388182091123424
+  - -0.00028399369746267167
+  - -0.002945247872710018
+  - 0.001872556972378979
+  - -0.001763767894759671
+  - -0.0027834647164548328
+  - 0.0015192153167594433
+  first_action_on: AMD EPYC (AVX2, AVX-512, AVX512-BF16; torch 2.13.0+cpu)

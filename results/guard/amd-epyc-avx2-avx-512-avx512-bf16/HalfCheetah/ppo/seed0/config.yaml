@@ -1,0 +1,54 @@
+algo: ppo
+label: ppo
+task: HalfCheetah
+profile: default
+obs_dim: 18
+seed: 0
+device: cpu
+horizon: 200
+config:
+  gamma: 0.99
+  gae_lambda: 0.95
+  hidden:
+  - 128
+  - 128
+  init_std: 1.0
+  init: xavier
+  policy_output_scale: 0.01
+  bootstrap_at_horizon: true
+  obs_norm: false
+  t_min: 2048
+  n_epochs: 10
+  minibatch_size: 64
+  lr: 0.0003
+  log_std_lr: null
+  clip_eps: 0.2
+  value_coef: 0.5
+  entropy_coef: 0.0
+  max_grad_norm: 0.5
+  normalize_advantages: true
+  target_kl: null
+  policy_std_min: null
+  compile_loss: false
+steps: 6600
+provenance:
+  commit: d0778d77c5daf1fd695002f026468f89deeeda71
+  dirty: false
+  versions:
+    mbpge: 0.1.0
+    torch: 2.13.0+cpu
+    gymnasium: 1.4.0
+    mujoco: 4.1.0
+    numpy: 2.4.6
+  hardware: AMD EPYC (AVX2, AVX-512, AVX512-BF16; torch 2.13.0+cpu)
+  device: cpu
+  threads: 1
+guard:
+  first_action:
+  - -0.0007960843323732475
+  - 0.00044032195479617916
+  - -0.0003119113634483029
+  - -0.0004360503336610644
+  - 0.00011860275603521936
+  - -0.0008703005331303418
+  first_action_on: AMD EPYC (AVX2, AVX-512, AVX512-BF16; torch 2.13.0+cpu)
