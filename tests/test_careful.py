@@ -236,15 +236,26 @@ def damage_inside_a_tensor(path: Path) -> None:
         f.write(b"\0\0\0\1")
 
 
-def test_damage_inside_a_tensor_is_found_and_the_previous_checkpoint_used(tmp_path, caplog):
-    assert main(tiny_train(tmp_path, "--steps", "600", "--checkpoint-every", "1")) == 0
+def untimed(folder: RunFolder) -> list[dict[str, str]]:
+    with open(folder.progress_path, newline="") as f:
+        return [{k: v for k, v in r.items() if not k.startswith(("time_", "wall_s"))}
+                for r in csv.DictReader(f)]  # fmt: skip
+
+
+def test_damage_inside_a_tensor_is_found_and_resume_from_previous_is_exact(tmp_path, caplog):
+    run = tiny_train(tmp_path, "--steps", "900", "--checkpoint-every", "2")
+    assert main(run) == 0
     folder = RunFolder(tmp_path / "InvertedPendulum-v5" / "ppo" / "seed0")
+    whole = untimed(folder)
+    folder.summary_path.unlink()  # as if it had stopped after its last checkpoint
     damage_inside_a_tensor(folder.latest)
     with pytest.raises(CheckpointError, match="checksum"):
         load_checkpoint(folder.latest)
     state = folder.load_checkpoint()
-    assert state["iteration"] == load_checkpoint(folder.previous)["iteration"]
+    assert state["iteration"] == load_checkpoint(folder.previous)["iteration"] < len(whole)
     assert any("previous.pt" in r.message for r in caplog.records)
+    assert main([*run, "--resume"]) == 0
+    assert untimed(folder) == whole
 
 
 # --- 11. evaluate of a run whose module is gone ------------------------------------------------

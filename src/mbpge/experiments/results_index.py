@@ -46,10 +46,12 @@ own commit, versions and hardware in `config.yaml` (`provenance`). Results that 
 retired are in git's history; `docs/reproducing.md` keeps what happened to them.
 
 `guard/` is no study: the bit-for-bit guard, the first 3 iterations of every algorithm and named
-variant on every paper task (and the learned heads, and a bare Gymnasium id), recorded by
-`python benchmarks/record_guard.py --out results/guard` at 277e3a3 on an AMD EPYC and replayed
-value for value by `tests/test_reproduction.py` (on another CPU it checks one iteration's real
-batch and skips).
+variant on every paper task (and the learned heads, and a bare Gymnasium id), one recording per
+CPU kind in `guard/<kind>/` (`python benchmarks/record_guard.py`; each record names its commit,
+CPU and versions), replayed value for value by `tests/test_reproduction.py` where the CPU and the
+versions of `constraints.txt` match a recording; elsewhere it runs a cross-CPU check (the config
+reads back, the logged columns, the initial policy's first action to rounding) and skips, naming
+what differs.
 """
 
 
