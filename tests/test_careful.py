@@ -309,3 +309,26 @@ def test_numpy_integers_are_accepted_where_ints_are():
     agent = mbpge.PPO(task, mbpge.PPO.config_cls(t_min=8, hidden=(8,)), seed=np.int64(3))
     agent.learn(total_steps=np.int64(10))
     assert agent.real_steps >= 10 and type(agent.seed) is int
+
+
+# --- issue 39: a run whose imagination yields nothing says so -----------------------------------
+def test_a_run_whose_model_always_diverges_says_so_and_records_it(tmp_path, caplog, monkeypatch):
+    from mbpge.models import DynamicsModel
+
+    def diverges(self, s, *args, **kwargs):
+        return torch.full_like(s, float("inf"))
+
+    monkeypatch.setattr(DynamicsModel, "step", diverges)
+    tiny_mb = ["--set", "n_r=3", "ppo.hidden=[16]", "ppo.n_epochs=1", "model.hidden=[16]",
+               "model.first_hidden=[8]", "model.max_epochs=2", "model.max_steps=3"]  # fmt: skip
+    run = ["train", "--algo", "mbpge", "--task", "InvertedPendulum-v5", "--steps", "400",
+           "--out", str(tmp_path), "--no-progress", *tiny_mb]  # fmt: skip
+    assert main(run) == 0
+    folder = RunFolder(tmp_path / "InvertedPendulum-v5" / "mbpge" / "seed0")
+    summary = folder.read_summary()
+    rows = list(csv.DictReader(folder.progress_path.open()))
+    assert len(rows) >= 3 and all(float(r["n_fict_used"]) == 0 for r in rows)
+    assert summary["iterations_without_imagined_data"] == len(rows)
+    assert summary["longest_streak_without_imagined_data"] == len(rows)
+    warned = [r.message for r in caplog.records if "no usable imagined trajectory" in r.message]
+    assert len(warned) == 1 and "iteration 3" in warned[0], warned

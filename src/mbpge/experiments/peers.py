@@ -29,6 +29,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+import yaml
 
 from mbpge.checkpoint import write_text_atomic
 from mbpge.config import ConfigError, as_int, non_negative_int, positive_int, require
@@ -178,7 +179,7 @@ def train_peer(
     check_writable(folder.path)
     with folder.lock():
         if folder.finished:
-            stored = folder.read_record()
+            stored = yaml.safe_load(folder.record_path.read_text()) or {}  # no 'config': SB3's
             if {k: v for k, v in stored.items() if k != "provenance"} == plain(record):
                 return folder.path
             raise ConfigError(

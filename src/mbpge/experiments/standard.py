@@ -228,8 +228,8 @@ def settings_of(meta: dict) -> object:
     """What a run trained with: our config read back through its dataclass (a record from
     before a key existed gets the key's default, as ``--resume`` reads it), or the peers'
     hyperparameters."""
-    if "hyperparameters" in meta or meta.get("algo") not in ALGO_VARIANTS:
-        return meta.get("hyperparameters")
+    if "hyperparameters" in meta or meta.get("algo") not in ALGO_VARIANTS or "config" not in meta:
+        return meta.get("hyperparameters", meta.get("config"))
     cls = ALGORITHMS[ALGO_VARIANTS[meta["algo"]][0]]
     return dataclasses.asdict(config_from_dict(cls.config_cls, meta["config"]))
 
