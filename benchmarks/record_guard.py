@@ -24,7 +24,8 @@ import yaml
 
 from mbpge.callbacks import CSVLogger
 from mbpge.experiments.provenance import provenance
-from mbpge.experiments.replay import first_action, read_record, rebuild
+from mbpge.experiments.replay import first_action, rebuild
+from mbpge.experiments.run_folder import RunFolder
 from mbpge.experiments.runs import plain, plan_run
 from mbpge.hardware import cpu_kind, describe
 
@@ -57,7 +58,7 @@ def record_case(algo: str, task: str, label: str | None, overrides: dict, out: P
 def add_fingerprint(folder: Path) -> None:
     """Add ``guard.first_action`` (computed here: it holds on any CPU to rounding) to a
     record made before records carried it."""
-    record = read_record(folder)
+    record = RunFolder(folder).read_record()
     record["guard"] = {"first_action": first_action(rebuild(record)),
                        "first_action_on": describe("cpu")}  # fmt: skip
     (folder / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))

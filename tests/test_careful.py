@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import shutil
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -209,9 +210,19 @@ def test_two_peer_processes_on_one_folder_the_second_is_refused(tmp_path):
     from mbpge.experiments.run_folder import FolderInUse
 
     folder = RunFolder(tmp_path / "Hopper" / "sb3-ppo" / "seed0")
-    with folder.lock():  # another writer holds it (the lock is per open file: same as a process)
-        with pytest.raises(FolderInUse, match=r"another process \(pid \d+\)"):
+    holder = subprocess.Popen(  # the first peer process, holding the folder
+        [sys.executable, "-c", "import sys, time\nfrom mbpge.experiments.run_folder import "
+         f"RunFolder\nwith RunFolder({str(folder.path)!r}).lock():\n    print('held', "
+         "flush=True)\n    time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(FolderInUse, match=rf"another process \(pid {holder.pid}\)"):
             train_peer("sb3-ppo", "Hopper", 100, 0, tmp_path)
+    finally:
+        holder.kill()
+        holder.wait()
     assert not folder.record_path.exists()
 
 

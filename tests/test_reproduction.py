@@ -25,9 +25,9 @@ from mbpge.experiments.replay import (
     ReplayMismatch,
     conditions_here,
     differing_conditions,
-    read_record,
     replay,
 )
+from mbpge.experiments.run_folder import RunFolder
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 GUARD = RESULTS / "guard"
@@ -41,6 +41,10 @@ SINGLE = [  # (run folder under results/, iterations compared): one recording ea
 ]
 
 
+def record_of(folder: Path) -> dict:
+    return RunFolder(folder).read_record()
+
+
 def guard_cases() -> dict[str, list[Path]]:
     """``task/label`` -> its recordings, one per CPU kind (benchmarks/record_guard.py)."""
     cases: dict[str, list[Path]] = defaultdict(list)
@@ -51,7 +55,7 @@ def guard_cases() -> dict[str, list[Path]]:
 
 def choose(folders: list[Path], here: dict) -> Path:
     """The recording made under this process's conditions, else the first."""
-    return next((f for f in folders if not differing_conditions(read_record(f), here)), folders[0])
+    return next((f for f in folders if not differing_conditions(record_of(f), here)), folders[0])
 
 
 CASES = [(RESULTS / run, n, run.rsplit("/seed", 1)[0]) for run, n in SINGLE] + [
@@ -78,7 +82,7 @@ def test_the_guard_holds_a_recording_per_cpu_kind_with_fingerprints():
     for case, folders in cases.items():
         assert len(folders) == len(kinds), f"{case} lacks a recording on some kind"
         for f in folders:
-            record = read_record(f)
+            record = record_of(f)
             assert record["guard"]["first_action"], f
             assert set(record["provenance"]["versions"]) >= {"torch", "numpy", "mujoco"}
 
@@ -87,7 +91,7 @@ def copy_case(folder: Path, tmp_path: Path, change) -> Path:
     """A copy of a committed case whose ``config.yaml`` ``change(record)`` edited."""
     dst = tmp_path / "case"
     shutil.copytree(folder, dst)
-    record = read_record(dst)
+    record = record_of(dst)
     change(record)
     (dst / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
     return dst
@@ -98,7 +102,7 @@ SMALL = GUARD / "amd-epyc-avx2" / "Swimmer" / "ppo" / "seed0"  # one cheap itera
 
 @pytest.mark.slow
 def test_another_cpu_runs_the_cross_cpu_check_and_says_why_it_skips(tmp_path):
-    record = read_record(SMALL)
+    record = record_of(SMALL)
     other = {**conditions_here(), "hardware": "Some Other CPU (AVX2; torch 2.13.0+cpu)"}
     outcome = replay(SMALL, 2, here=other)
     assert not outcome.exact and outcome.iterations == 1
@@ -115,7 +119,7 @@ def test_another_cpu_runs_the_cross_cpu_check_and_says_why_it_skips(tmp_path):
 
 
 def test_a_version_difference_is_named():
-    record = read_record(SMALL)
+    record = record_of(SMALL)
     here = conditions_here()
     mine = {"hardware": record["provenance"]["hardware"],
             "versions": {**record["provenance"]["versions"], "mujoco": "9.9.9"}}  # fmt: skip
@@ -129,7 +133,7 @@ def test_a_version_difference_is_named():
 def test_the_exact_check_fails_on_a_changed_value(tmp_path):
     folders = guard_cases()["Swimmer/ppo"]
     folder = choose(folders, conditions_here())
-    if differing_conditions(read_record(folder), conditions_here()):
+    if differing_conditions(record_of(folder), conditions_here()):
         pytest.skip("no recording of this CPU and these versions: the exact check cannot run")
     dst = copy_case(folder, tmp_path, lambda r: None)
     lines = (dst / "progress.csv").read_text().splitlines()

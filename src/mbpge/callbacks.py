@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 import shutil
 from collections.abc import Iterable
@@ -16,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from mbpge.checkpoint import write_text_atomic
+
+log = logging.getLogger("mbpge")
 
 
 def to_float(v: Any) -> Any:
@@ -91,3 +94,47 @@ class TensorBoardLogger:
 
     def close(self) -> None:
         self.writer.close()
+
+
+NO_IMAGINATION_AFTER = 3
+"""Iterations in a row without one usable imagined trajectory after which a run says so."""
+
+
+class ImaginationWatch:
+    """Watches ``n_fict_used`` of a model-based run: after :data:`NO_IMAGINATION_AFTER`
+    iterations in a row in which no imagined trajectory was usable (all diverged), a one-line
+    warning that the updates use real data alone, once per such streak. It starts from the
+    ``history`` a resumed run carries."""
+
+    def __init__(self, history: Iterable[dict[str, Any]] = ()) -> None:
+        self.streak = self.longest = self.total = 0
+        for stats in history:
+            self.count(stats)
+
+    def count(self, stats: dict[str, Any]) -> int:
+        """Take one iteration's stats in; the current streak."""
+        empty = "n_fict_used" in stats and stats["n_fict_used"] == 0
+        self.streak = self.streak + 1 if empty else 0
+        self.total += empty
+        self.longest = max(self.longest, self.streak)
+        return self.streak
+
+    def write(self, stats: dict[str, Any]) -> None:
+        if self.count(stats) == NO_IMAGINATION_AFTER:
+            log.warning(
+                "warning: iteration %d: no usable imagined trajectory for %d iterations in a "
+                "row (%d diverged in the last): the updates use real data alone",
+                stats["iteration"], self.streak, stats.get("n_fict_diverged", 0),
+            )
+
+
+def imagination_summary(history: list[dict[str, Any]]) -> dict[str, int]:
+    """For ``summary.json`` of a model-based run (one that logs ``n_fict_used``): the
+    iterations without one usable imagined trajectory, in all and in the longest streak."""
+    if not any("n_fict_used" in h for h in history):
+        return {}
+    watch = ImaginationWatch(history)
+    return {
+        "iterations_without_imagined_data": watch.total,
+        "longest_streak_without_imagined_data": watch.longest,
+    }

@@ -274,9 +274,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     standard = args.experiment == "standard"
     seeds = (3 if standard else 5) if args.seeds is None else args.seeds
     steps = (100_000 if standard else 400_000) if args.steps is None else args.steps
-    for name, value in (("--seeds", seeds), ("--steps", steps), ("--workers", args.workers)):
-        if value < 1:  # 0 is refused, not read as "not given"
-            raise ConfigError(f"{name} must be an integer >= 1, got {value}")
+    if args.workers < 1:  # plan() refuses --seeds and --steps 0, which are no longer "not given"
+        raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
     specs, notes = plan(
         args.experiment,
         seeds,

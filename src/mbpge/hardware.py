@@ -36,20 +36,23 @@ def cpu_features() -> dict[str, bool]:
     }
 
 
+def feature_names() -> list[str]:
+    """The names of the vector extensions present (``["no AVX2"]`` where none is)."""
+    return [k for k, v in cpu_features().items() if v] or ["no AVX2"]
+
+
 def describe(device: str | torch.device = "cpu") -> str:
     """One line naming the hardware a result was measured on."""
     device = torch.device(device)
     if device.type == "cuda":
         return f"{torch.cuda.get_device_name(device)} (CUDA {torch.version.cuda})"
-    feats = [k for k, v in cpu_features().items() if v] or ["no AVX2"]
-    return f"{cpu_name()} ({', '.join(feats)}; torch {torch.__version__})"
+    return f"{cpu_name()} ({', '.join(feature_names())}; torch {torch.__version__})"
 
 
 def cpu_kind() -> str:
     """The CPU's model and vector extensions as a folder name, e.g. ``amd-epyc-avx2`` (the
     guard keeps one recording per kind: ``results/guard/<kind>/``)."""
-    feats = [k for k, v in cpu_features().items() if v] or ["no AVX2"]
-    words = f"{cpu_name()} {' '.join(feats)}".lower()
+    words = f"{cpu_name()} {' '.join(feature_names())}".lower()
     return "-".join("".join(c if c.isalnum() else " " for c in words).split())
 
 

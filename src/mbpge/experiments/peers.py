@@ -264,7 +264,8 @@ def _logger(eval_env, eval_every: int, eval_episodes: int):
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    """``rows`` as a CSV file, written atomically."""
+    """``rows`` as a CSV file, written atomically; values as SB3 gives them (integer steps stay
+    integers, where :class:`~mbpge.callbacks.CSVLogger` writes floats as our runs log them)."""
     text = io.StringIO()
     if rows:
         w = csv.DictWriter(text, fieldnames=list(rows[0]))

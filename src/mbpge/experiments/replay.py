@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm
 from mbpge.config import config_from_dict
 from mbpge.experiments.provenance import versions
+from mbpge.experiments.run_folder import RunFolder
 from mbpge.experiments.runs import ALGO_VARIANTS, plain
 from mbpge.hardware import describe
 from mbpge.tasks import make_task
@@ -51,10 +51,6 @@ class Outcome:
     exact: bool
     iterations: int
     reasons: list[str]
-
-
-def read_record(folder: Path) -> dict[str, Any]:
-    return yaml.safe_load((Path(folder) / "config.yaml").read_text())
 
 
 def committed_rows(folder: Path, n: int) -> list[dict[str, float]]:
@@ -161,8 +157,9 @@ def cross_cpu_check(
     changed = [k for k, v in flat(record["config"]).items() if k in config and config[k] != v]
     if changed:
         raise ReplayMismatch(f"the recorded config does not read back as written: {changed}")
-    if set(expected[0]) != set(got[0]) - {k for k in got[0] if k.startswith(UNTIMED)}:
-        missing, extra = set(expected[0]) - set(got[0]), set(got[0]) - set(expected[0])
+    logged = {k for k in got[0] if not k.startswith(UNTIMED)}
+    if set(expected[0]) != logged:
+        missing, extra = set(expected[0]) - logged, logged - set(expected[0])
         raise ReplayMismatch(
             f"logged columns differ: missing {sorted(missing)}, new {sorted(extra)}"
         )
@@ -181,7 +178,7 @@ def replay(folder: str | Path, iterations: int, here: dict[str, Any] | None = No
     recorded CPU and :data:`REPLAY_PACKAGES` versions are ``here`` (default: this process's),
     else one iteration with :func:`cross_cpu_check`. Raises :class:`ReplayMismatch`."""
     folder = Path(folder)
-    record = read_record(folder)
+    record = RunFolder(folder).read_record()
     expected = committed_rows(folder, iterations)
     if len(expected) != iterations:
         raise ReplayMismatch(f"{folder} has {len(expected)} rows, fewer than {iterations}")

@@ -24,7 +24,13 @@ import torch
 
 from mbpge.algorithms import ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.callbacks import CSVLogger, ProgressBar, TensorBoardLogger
+from mbpge.callbacks import (
+    CSVLogger,
+    ImaginationWatch,
+    ProgressBar,
+    TensorBoardLogger,
+    imagination_summary,
+)
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError, as_int, config_from_dict
 from mbpge.experiments.provenance import provenance
@@ -606,12 +612,12 @@ def train(
     bar = ProgressBar(plan.steps, agent.real_steps) if progress else None
     wall0 = next((w for w in reversed(walls) if math.isfinite(w)), 0.0)
     t0, eval_s = time.perf_counter(), 0.0
-    unused = ImaginationWatch(agent.history)
+    imagination = ImaginationWatch(agent.history)
     with stop_on_signals() as stop:
 
         def after_iteration(a: Algorithm, stats: dict[str, float]) -> bool:
             nonlocal eval_s
-            unused.append(stats)
+            imagination.write(stats)
             walls.append(wall0 + time.perf_counter() - t0 - eval_s)  # training time only
             for logger in loggers:
                 logger.write({"wall_s": walls[-1], **stats})
@@ -634,49 +640,6 @@ def train(
                 if hasattr(closer, "close"):
                     closer.close()
     return stop[0] if stop else None
-
-
-NO_IMAGINATION_AFTER = 3
-"""Iterations in a row without one usable imagined trajectory after which a run says so."""
-
-
-class ImaginationWatch:
-    """Watches ``n_fict_used`` (model-based runs): after :data:`NO_IMAGINATION_AFTER`
-    iterations in a row in which every imagined trajectory diverged, a one-line warning that
-    the update is running on real data alone (once per such streak)."""
-
-    def __init__(self, history: list[dict[str, float]]) -> None:
-        self.streak = 0
-        for stats in history:
-            self.streak = self.streak + 1 if no_imagined_data(stats) else 0
-
-    def append(self, stats: dict[str, float]) -> None:
-        self.streak = self.streak + 1 if no_imagined_data(stats) else 0
-        if self.streak == NO_IMAGINATION_AFTER:
-            log.warning(
-                "warning: iteration %d: no usable imagined trajectory for %d iterations in a "
-                "row (%d diverged in the last): the updates use real data alone",
-                stats["iteration"], self.streak, stats.get("n_fict_diverged", 0),
-            )
-
-
-def no_imagined_data(stats: dict[str, float]) -> bool:
-    return "n_fict_used" in stats and stats["n_fict_used"] == 0
-
-
-def imagination_summary(history: list[dict[str, float]]) -> dict[str, int]:
-    """For ``summary.json`` of a model-based run: the iterations without one usable imagined
-    trajectory, in all and in the longest streak."""
-    if not any("n_fict_used" in h for h in history):
-        return {}
-    streak = longest = 0
-    for h in history:
-        streak = streak + 1 if no_imagined_data(h) else 0
-        longest = max(longest, streak)
-    return {
-        "iterations_without_imagined_data": sum(no_imagined_data(h) for h in history),
-        "longest_streak_without_imagined_data": longest,
-    }
 
 
 def finish(agent: Algorithm, plan: RunPlan, folder: RunFolder, run_log: RunLog, prov: dict) -> None:
