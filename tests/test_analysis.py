@@ -45,29 +45,30 @@ def test_efficiency_ratio_of_a_method_twice_as_fast_is_two():
 
 
 def test_sample_efficiency_table_gives_the_hand_computed_ratio():
-    # PPO's seeds reach 100 and 110 at 100k (target 105); MBPGE's mean curve (slope 2e-3)
-    # reaches 105 at 52.5k; PPO's mean curve (slope 1.05e-3) at 100k: ratio 100/52.5 = 1.90
-    runs = [linear_run("ppo", 0, 1.0e-3), linear_run("ppo", 1, 1.1e-3)]
-    runs += [linear_run("mbpge", 0, 1.9e-3), linear_run("mbpge", 1, 2.1e-3)]
+    # PPO's 5 seeds have mean slope 1.05e-3 (target 105 at 100k); MBPGE's mean curve (slope
+    # 2e-3) reaches 105 at 52.5k; PPO's mean curve at 100k: ratio 100/52.5 = 1.90
+    runs = [linear_run("ppo", i, s * 1e-3) for i, s in enumerate((1.0, 1.05, 1.1, 0.95, 1.15))]
+    runs += [linear_run("mbpge", i, s * 1e-3) for i, s in enumerate((1.9, 2.0, 2.1, 1.95, 2.05))]
     runs += [linear_run("trpo", 0, 0.5e-3)]
     table = sample_efficiency_table(runs, at=100_000, window=1, n_boot=200)
     row = next(line for line in table.splitlines() if "| mbpge |" in line)
     cells = [c.strip() for c in row.split("|")[1:-1]]
-    assert cells[:6] == ["Hopper", "mbpge", "2/2", "105", "100,000", "52,500"]
+    assert cells[:6] == ["Hopper", "mbpge", "5/5", "105", "100,000", "52,500"]
     assert cells[6].startswith("1.90 [")
     lo, hi = (float(v) for v in cells[6].split("[")[1].rstrip("]").split(","))
-    assert 1.7 < lo <= 1.90 <= hi < 2.2
+    assert 1.6 < lo <= 1.90 <= hi < 2.3
     assert cells[7] == "100%"
     trpo = next(line for line in table.splitlines() if "| trpo |" in line)
-    assert "not reached by 100,000" in trpo and "| 0% |" in trpo
+    # one seed: the ratio alone, no interval
+    assert "not reached by 100,000" in trpo and "(no CI below 5 seeds) | - |" in trpo
 
 
 def test_a_sample_efficiency_cell_does_not_depend_on_the_other_runs_in_the_table():
     def mbpge_row(table):
         return next(line for line in table.splitlines() if "| Hopper | mbpge |" in line)
 
-    hopper = [linear_run("ppo", s, (1.0 + 0.1 * s) * 1e-3) for s in range(3)]
-    hopper += [linear_run("mbpge", s, (1.8 + 0.2 * s) * 1e-3) for s in range(3)]
+    hopper = [linear_run("ppo", s, (1.0 + 0.1 * s) * 1e-3) for s in range(5)]
+    hopper += [linear_run("mbpge", s, (1.8 + 0.2 * s) * 1e-3) for s in range(5)]
     others = [linear_run("ppo", s, 1e-3 * (1 + s), task="Ant") for s in range(3)]
     others += [linear_run("trpo", s, 1e-3 * (2 - 0.3 * s), task="Ant") for s in range(3)]
     alone = sample_efficiency_table(hopper, at=100_000, window=1, n_boot=200)
@@ -80,7 +81,7 @@ def test_upscale_table_reads_total_over_real_and_the_papers_factor():
     runs = [linear_run("mbpge", s, 1e-3, upscale=u) for s, u in enumerate((3.0, 5.0))]
     runs.append(linear_run("ppo", 0, 1e-3))
     table = upscale_table(runs, at=100_000)
-    assert "| Hopper | mbpge | 2 | 4.00 [3.00, 5.00] | 10.62 |" in table
+    assert "| Hopper | mbpge | 2 | 4.00 [3.00, 5.00] | 10.62 | min-max of 2 seeds |" in table
     assert "ppo" not in table  # only the model-based enrichment has an upscale
 
 
@@ -146,3 +147,47 @@ def test_one_bootstrap_and_one_table_writer():
     mean, lo, hi = bootstrap_band(np.array([[5.0, 1.0]] * 4))  # identical seeds: no spread
     np.testing.assert_array_equal([mean, lo, hi], [[5.0, 1.0]] * 3)
     assert markdown_table(["x", "y"], [["1", "2"]]) == "| x | y |\n|---|---|\n| 1 | 2 |\n"
+
+
+def test_an_interval_of_fewer_than_5_seeds_is_their_range_and_says_so():
+    from mbpge.experiments.statistics import seed_band
+
+    band = seed_band([3.0, 1.0, 2.0, np.nan])  # a seed that has not reached the mark: left out
+    assert (band.point, band.lo, band.hi, band.n) == (2.0, 1.0, 3.0, 3)
+    assert band.statistic == "min-max of 3 seeds" and band.cell() == "2 [1, 3]"
+    five = seed_band([1.0, 2.0, 3.0, 4.0, 10.0])
+    assert five.statistic.startswith("95% stratified bootstrap CI of the mean, 5 seeds")
+    assert "seed 0" in five.statistic  # the bootstrap's seed is fixed and printed
+    assert five.point == 4.0 and 1.0 <= five.lo < 4.0 < five.hi <= 10.0
+    assert seed_band([1.0, 2.0, 3.0, 4.0, 10.0]) == five  # the same seed: the same interval
+    iqm = seed_band([1.0, 2.0, 3.0, 4.0, 10.0, 100.0, -50.0, 5.0], "IQM")
+    assert iqm.point == pytest.approx(3.5)  # the mean of the middle half, 2, 3, 4, 5
+
+
+def test_probability_of_improvement_and_the_exact_permutation_p_on_hand_cases():
+    from mbpge.experiments.statistics import compare, permutation_p
+
+    # 3 against 3, completely apart: 2 of the 20 splits are as extreme (p = 0.10, the least
+    # two 3-seed groups can give) and every seed of a beats every seed of b
+    c = compare([4.0, 5.0, 6.0], [1.0, 2.0, 3.0])
+    assert c.p_value == pytest.approx(0.1) and c.p_improve == 1.0 and np.isnan(c.lo)
+    assert c.improve_cell() == "1.00 (no CI below 5 seeds)"
+    # the Hopper case (mbpge-plus-nr5-midstd vs SB3 SAC at 100k): p = 0.90; a seed of
+    # the first beats one of the second in 5 of the 9 pairs
+    a, b = [435.0, 1538.0, 2960.0], [347.0, 697.0, 3061.0]
+    assert permutation_p(a, b) == pytest.approx(0.9)
+    assert compare(a, b).p_improve == pytest.approx(5 / 9)
+    # ties count half; 5 seeds each: an interval that contains the point
+    c = compare([1.0, 2.0, 3.0, 4.0, 5.0], [1.0, 2.0, 3.0, 4.0, 5.0])
+    assert c.p_improve == 0.5 and c.p_value == 1.0 and c.lo <= 0.5 <= c.hi
+    apart = compare([6.0, 7.0, 8.0, 9.0, 10.0], [1.0, 2.0, 3.0, 4.0, 5.0])
+    assert apart.p_value == pytest.approx(2 / 252) and apart.lo == apart.hi == 1.0
+
+
+def test_the_aggregate_iqm_is_over_every_run_of_every_task():
+    from mbpge.experiments.statistics import aggregate_iqm
+
+    scores = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 100.0]])  # 3 seeds x 2 tasks
+    band = aggregate_iqm(scores)
+    assert band.point == pytest.approx(2.5)  # middle half of 0, 1, 2, 3, 4, 100 (scipy's trim)
+    assert (band.lo, band.hi) == (0.0, 100.0) and band.statistic.startswith("min-max of 6 runs")

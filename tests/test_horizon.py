@@ -254,7 +254,12 @@ def write_evals(folder, task, label, seed, points, wall_per_10k):
 def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
     """Hand-made evaluations: returns at the marks interpolate between evaluations, the SB3
     PPO steps ratio is where the method's mean first reaches SB3 PPO's 100k mean."""
-    from mbpge.experiments.standard import load_eval_curves, on_marks, standard_table
+    from mbpge.experiments.standard import (
+        comparison_table,
+        load_eval_curves,
+        on_marks,
+        standard_table,
+    )
 
     marks = [0, 25_000, 50_000, 75_000, 100_000]
     for seed, scale in ((0, 1.0), (1, 3.0)):  # sb3-ppo: a straight line to 100 (or 300)
@@ -284,10 +289,15 @@ def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
     table = standard_table(curves, "Hopper")
     row = next(line for line in table.splitlines() if line.startswith("| sb3-ppo"))
     assert "| 2 | 50 [25, 75] | 100 [50, 150] | 150 [75, 225] | 200 [100, 300] |" in row
-    assert row.rstrip().endswith("| 20 |")
+    # two seeds: their range, named; no IQM below 5 seeds
+    assert row.rstrip().endswith("| - | - | 20 | min-max of 2 seeds |")
     mine = next(line for line in table.splitlines() if line.startswith("| mbpge-plus"))
     # sb3-ppo's 100k mean is 200; ours (mean 4 s / 1000 from 500 steps on) reaches it at 50.5k
-    assert "| 1.98 [" in mine  # 100k / 50.5k and mine.rstrip().endswith("| 300 |")
+    assert mine.rstrip().endswith("| - | 1.98 | 300 | min-max of 2 seeds |")  # 100k / 50.5k
+    # against the peer: both of ours are 200 at 100k, sb3-ppo's 100 and 300: each of ours wins
+    # one of its two pairs (P = 0.5) and every split of the four has the same means (p = 1)
+    versus = comparison_table(curves, "Hopper")
+    assert "| mbpge-plus | sb3-ppo | 2/2 | 200 / 200 | 0.50 (no CI below 5 seeds) | 1.00 |" in versus
     assert "MBPO (published)" in table and "3315" in table
 
 

@@ -84,6 +84,7 @@ PEERS = tuple(ZOO)
 
 log = logging.getLogger("mbpge")
 
+
 def _require_sb3():
     try:
         import stable_baselines3  # noqa: F401

@@ -7,12 +7,19 @@ from pathlib import Path
 import numpy as np
 
 from mbpge.experiments.loading import Run, group
-from mbpge.experiments.statistics import bootstrap_band, common_grid, final_upscale, on_grid
+from mbpge.experiments.statistics import (
+    MIN_SEEDS_FOR_CI,
+    bootstrap_band,
+    common_grid,
+    final_upscale,
+    on_grid,
+)
 
 
 def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
-    """Return vs real steps, mean and 95% bootstrap band over seeds, one panel per task; plus a
-    panel of total (real + fictitious) vs real samples when model-based runs are present."""
+    """Return vs real steps, one panel per task: each seed a thin line, the mean over seeds
+    bold (with a 95% bootstrap band from 5 seeds); plus a panel of total (real + fictitious)
+    vs real samples when model-based runs are present."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -35,10 +42,18 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
             if t != task:
                 continue
             grid = common_grid(rs)
-            mean, lo, hi = bootstrap_band(np.stack([on_grid(r, grid, window) for r in rs]))
-            ax.plot(grid, mean, color=color[algo], label=f"{algo} (n={len(rs)})")
-            ax.fill_between(grid, lo, hi, color=color[algo], alpha=0.25)
-        ax.set(title=task, xlabel="real environment steps", ylabel=f"return (last {window} ep.)")
+            vals = np.stack([on_grid(r, grid, window) for r in rs])
+            for v in vals:
+                ax.plot(grid, v, color=color[algo], lw=0.6, alpha=0.45)
+            mean, lo, hi = bootstrap_band(vals)
+            ax.plot(grid, mean, color=color[algo], lw=2, label=f"{algo} (n={len(rs)})")
+            if len(rs) >= MIN_SEEDS_FOR_CI:
+                ax.fill_between(grid, lo, hi, color=color[algo], alpha=0.25)
+        ax.set(
+            title=f"{task} (thin: seeds, bold: mean)",
+            xlabel="real environment steps",
+            ylabel=f"return (last {window} ep.)",
+        )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     if enriched:

@@ -2,9 +2,11 @@
 way, by its periodic evaluation (``evaluations.csv``: the mean action, 10 episodes on a separate
 env, every 5k real steps), with published reference rows beside them.
 
-Per task a table (evaluation return at 25k/50k/75k/100k real steps, mean [95% percentile
-bootstrap CI] over seeds; the real steps SB3 PPO needs to reach its own 100k return divided by
-the method's; wall-clock seconds per 10k real steps, evaluations excluded) and a figure.
+Per task a table (evaluation return at 25k/50k/75k/100k real steps: the mean over seeds and an
+interval the table names, :class:`~mbpge.experiments.statistics.Band`; the real steps SB3 PPO
+needs to reach its own 100k return divided by the method's; wall-clock seconds per 10k real
+steps, evaluations excluded), the comparisons with the peers, and a figure; across tasks the
+IQM of normalised scores and a performance profile.
 """
 
 from __future__ import annotations
@@ -24,130 +26,49 @@ from mbpge.config import ConfigError, config_from_dict
 from mbpge.experiments.loading import run_folders
 from mbpge.experiments.plots import save_figure
 from mbpge.experiments.runs import ALGO_VARIANTS
-from mbpge.experiments.statistics import bootstrap, bootstrap_band, efficiency_ratio
+from mbpge.experiments.statistics import (
+    BOOT_SEED,
+    MIN_SEEDS_FOR_CI,
+    Band,
+    aggregate_iqm,
+    bootstrap_band,
+    compare,
+    efficiency_interval,
+    efficiency_ratio,
+    profile_intervals,
+    seed_band,
+)
 from mbpge.experiments.tables import markdown_table
 
 log = logging.getLogger("mbpge")
 MARKS = (25_000, 50_000, 75_000, 100_000)
 
-PUBLISHED_SOURCE = (
-    "4kubo/erl_lib, results/main/gym/{mbpo,sac,esvg}/<Task>.csv at commit 6d23b5b6 (the "
-    "DHMBPO paper's Figure 2 and Table 1; Gymnasium v4, 1000-step episodes, test returns), not "
-    "re-run here: per method and mark, the mean over the file's 'seed' rows at the logged step "
-    "nearest the mark (ties to the earlier). SAC and DHMBPO ('esvg') log 8 seeds every 10k "
-    "steps; MBPO's files hold 5 curves evenly spaced around their middle one (a mean and "
-    "bands, not 5 seeds), whose mean is that middle curve"
-)
-PUBLISHED_RUNS: dict[tuple[str, str, int], tuple[float, ...]] = {
-    ("DHMBPO", "HalfCheetah", 50000): (
-        10037.44,
-        4648.02,
-        11114.62,
-        6970.98,
-        4065.88,
-        9874.85,
-        9808.87,
-        2330.15,
-    ),
-    ("DHMBPO", "HalfCheetah", 100000): (
-        12017.95,
-        9110.05,
-        10146.99,
-        11501.17,
-        9962.54,
-        12160.09,
-        11721.66,
-        2406.54,
-    ),
-    ("DHMBPO", "Hopper", 50000): (
-        3584.34,
-        3242.33,
-        3508.4,
-        3565.04,
-        3685.04,
-        3306.34,
-        3371.64,
-        3494.15,
-    ),
-    ("DHMBPO", "Hopper", 100000): (
-        3650.84,
-        3400.16,
-        3650.93,
-        3766.44,
-        2126.87,
-        3573.3,
-        3500.36,
-        3522.63,
-    ),
-    ("DHMBPO", "Walker2d", 50000): (
-        4278.15,
-        5021.42,
-        1165.48,
-        5083.78,
-        3992.86,
-        6017.56,
-        3916.25,
-        4633.12,
-    ),
-    ("DHMBPO", "Walker2d", 100000): (
-        5249.91,
-        6953.45,
-        8394.12,
-        5527.97,
-        6571.09,
-        6284.68,
-        7350.05,
-        5323.95,
-    ),
-    ("MBPO", "HalfCheetah", 50000): (7962.94,),
-    ("MBPO", "HalfCheetah", 100000): (9553.35,),
-    ("MBPO", "Hopper", 50000): (571.55, 1136.79, 1702.04, 2267.28, 2832.53),
-    ("MBPO", "Hopper", 100000): (2842.74, 3078.93, 3315.12, 3551.31, 3787.51),
-    ("MBPO", "Walker2d", 50000): (835.66,),
-    ("MBPO", "Walker2d", 100000): (3475.53,),
-    ("SAC", "HalfCheetah", 50000): (
-        6377.67,
-        5451.65,
-        5187.15,
-        5985.13,
-        6059.89,
-        5234.92,
-        6471.64,
-        5092.16,
-    ),
-    ("SAC", "HalfCheetah", 100000): (
-        7598.6,
-        6617.96,
-        6529.88,
-        7350.05,
-        8080.53,
-        6609.49,
-        7156.54,
-        6369.31,
-    ),
-    ("SAC", "Hopper", 50000): (811.42, 769.3, 2027.93, 172.05, 399.38, 2742.68, 933.52, 1145.95),
-    ("SAC", "Hopper", 100000): (
-        3073.9,
-        2843.35,
-        2466.85,
-        764.26,
-        2847.68,
-        3075.84,
-        3191.06,
-        3074.61,
-    ),
-    ("SAC", "Walker2d", 50000): (2119.71, 367.91, 302.32, 336.8, 1943.57, 2627.61, 233.23, 118.11),
-    ("SAC", "Walker2d", 100000): (540.82, 13.0, 356.99, 228.61, 3622.12, 995.17, 800.33, 1802.19),
-}
-"""The published rows' values, transcribed by hand from :data:`PUBLISHED_SOURCE` (rounded to
-0.01): per (method, task, real steps), the value of each 'seed' row. Where a MBPO file's middle
-curve was not read, the mean of its two curves around it (the curves are evenly spaced)."""
+PUBLISHED_FILE = Path(__file__).parent / "studies" / "published.yaml"
+"""The published rows, transcribed with their source (a data file, not code)."""
 
-PUBLISHED: dict[str, dict[str, dict[int, float]]] = {}
-for (_method, _task, _steps), _values in PUBLISHED_RUNS.items():
-    PUBLISHED.setdefault(f"{_method} (published)", {}).setdefault(_task, {})[_steps] = float(
-        np.mean(_values)
+
+def load_published(path: Path = PUBLISHED_FILE) -> tuple[dict, str]:
+    """(method -> task -> real steps -> per-'seed' values, the source in one sentence)."""
+    doc = yaml.safe_load(path.read_text())
+    src = doc["source"]
+    source = (
+        f"{src['repository']}, {src['files']} at commit {src['commit']} ({src['what']} "
+        f"{src['mbpo']}), not re-run here: per method and mark, the mean over the file's 'seed' "
+        "rows at the logged step nearest the mark (ties to the earlier)"
     )
+    runs = {
+        m: {t: {int(k): tuple(map(float, v)) for k, v in marks.items()} for t, marks in ts.items()}
+        for m, ts in doc["runs"].items()
+    }
+    return runs, source
+
+
+PUBLISHED_RUNS, PUBLISHED_SOURCE = load_published()
+PUBLISHED: dict[str, dict[str, dict[int, float]]] = {
+    f"{m} (published)": {t: {k: float(np.mean(v)) for k, v in marks.items()}
+                         for t, marks in ts.items()}
+    for m, ts in PUBLISHED_RUNS.items()
+}  # fmt: skip
 """Published rows, not re-run: method -> task -> real steps -> mean return."""
 
 
@@ -300,49 +221,167 @@ def by_label(curves: list[EvalCurve], task: str) -> dict[str, list[EvalCurve]]:
     return dict(sorted(out.items()))
 
 
+def marks_band(cs: list[EvalCurve], marks: np.ndarray) -> list[Band]:
+    """Per mark, the mean over ``cs``'s seeds that reached it and its named interval."""
+    vals = np.stack([on_marks(c, marks) for c in cs])
+    return [seed_band(vals[:, j]) for j in range(len(marks))]
+
+
 def standard_table(curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo") -> str:
-    """Markdown: per method of ``task``, the evaluation return at :data:`MARKS`, the steps
-    ratio against ``baseline`` at 100k and the seconds per 10k real steps; then the published
-    rows."""
+    """Markdown: per method of ``task``, the evaluation return at :data:`MARKS` (mean and the
+    interval its last column names), the IQM at 100k from 5 seeds, the steps ratio against
+    ``baseline`` at 100k and the seconds per 10k real steps; then the published rows."""
     marks = np.array(MARKS, dtype=float)
     grid = np.linspace(0.0, MARKS[-1], 401)
     groups = by_label(curves, task)
     header = ["method", "seeds", *(f"eval return @ {m // 1000}k" for m in MARKS)]
-    header += [f"{baseline} steps to its 100k return / method's [95% CI]", "s per 10k real steps"]
+    header += [f"IQM @ {MARKS[-1] // 1000}k (from {MIN_SEEDS_FOR_CI} seeds)"]
+    header += [f"{baseline} steps to its 100k return / method's", "s per 10k real steps"]
+    header.append("interval")
     rows = []
     base = groups.get(baseline)
     for label, cs in groups.items():
-        vals = np.stack([on_marks(c, marks) for c in cs])
-        mean, lo, hi = bootstrap_band(vals)
-        cells = [
-            f"{m:.0f} [{a:.0f}, {b:.0f}]" if np.isfinite(m) else "n/a"
-            for m, a, b in zip(mean, lo, hi, strict=True)
-        ]
+        bands = marks_band(cs, marks)
+        cells = [b.cell() for b in bands]
+        last = np.array([on_marks(c, marks[-1:])[0] for c in cs])
+        iqm = seed_band(last, "IQM")
+        iqm_cell = iqm.cell() if iqm.n >= MIN_SEEDS_FOR_CI else "-"
         ratio = "-"
         if base and label != baseline and all(c.steps[-1] >= MARKS[-1] for c in cs + base):
-            b = np.stack([on_marks(c, grid) for c in base])
-            o = np.stack([on_marks(c, grid) for c in cs])
-            _, _, n_other, r = efficiency_ratio(grid, b, o)
-            boots = bootstrap(
-                lambda bb, oo: efficiency_ratio(grid, bb, oo)[3],
-                [b, o],
-                2000,
-                np.random.default_rng(0),
-            )
-            lo_r, hi_r = np.percentile(boots, [2.5, 97.5])
-            ratio = f"{r:.2f} [{lo_r:.2f}, {hi_r:.2f}]" if np.isfinite(n_other) else "not reached"
+            ratio = ratio_cell(grid, base, cs)
         wall = np.nanmean([c.s_per_10k for c in cs])
-        rows.append([label, str(len(cs)), *cells, ratio, f"{wall:.0f}"])
+        names = sorted({b.statistic for b in bands if b.n})
+        rows.append([label, str(len(cs)), *cells, iqm_cell, ratio, f"{wall:.0f}", "; ".join(names)])
     for method, tasks in PUBLISHED.items():
         if task in tasks:
             cells = [f"{tasks[task][m]:.0f}" if m in tasks[task] else "" for m in MARKS]
-            rows.append([method, "", *cells, "", ""])
+            name = method.split(" (")[0]
+            n = "/".join(map(str, sorted({len(v) for v in PUBLISHED_RUNS[name][task].values()})))
+            what = f"middle of {n} curves" if name == "MBPO" else f"mean of {n} seeds"
+            rows.append([method, "", *cells, "", "", "", what])
     return markdown_table(header, rows)
 
 
+def ratio_cell(grid: np.ndarray, base: list[EvalCurve], cs: list[EvalCurve]) -> str:
+    """The baseline's steps to its own final mean over the method's (:func:`efficiency_ratio`),
+    with a 95% bootstrap interval (both methods' seeds resampled, seed :data:`BOOT_SEED`) only
+    where both have :data:`MIN_SEEDS_FOR_CI` seeds."""
+    b = np.stack([on_marks(c, grid) for c in base])
+    o = np.stack([on_marks(c, grid) for c in cs])
+    _, _, n_other, r = efficiency_ratio(grid, b, o)
+    if not np.isfinite(n_other):
+        return "not reached"
+    interval = efficiency_interval(grid, b, o)
+    if interval is None:
+        return f"{r:.2f}"
+    return f"{r:.2f} [{interval[0]:.2f}, {interval[1]:.2f}] (95% bootstrap, seed {BOOT_SEED})"
+
+
+COMPARED_WITH = ("ppo", "sb3-ppo", "sb3-sac")
+"""The methods every other method is compared with, where they have runs."""
+
+
+def comparison_table(curves: list[EvalCurve], task: str, mark: int = MARKS[-1]) -> str:
+    """Markdown: each method of ``task`` against each peer of :data:`COMPARED_WITH` at ``mark``: the
+    probability that a seed of the method beats a seed of the peer (rliable; its CI from 5
+    seeds each) and the exact two-sided permutation p of equal means over seeds."""
+    groups = by_label(curves, task)
+    at = np.array([float(mark)])
+    scores = {k: np.array([on_marks(c, at)[0] for c in cs]) for k, cs in groups.items()}
+    header = ["method", "peer", "seeds (method/peer)", f"mean @ {mark // 1000}k (method/peer)"]
+    header += ["P(method > peer)", "permutation p (exact, two-sided)"]
+    rows = []
+    for label, a in scores.items():
+        for peer in COMPARED_WITH:
+            if peer == label or peer not in scores:
+                continue
+            if label in COMPARED_WITH and COMPARED_WITH.index(peer) < COMPARED_WITH.index(label):
+                continue  # two peers once
+            b = scores[peer]
+            if not (np.isfinite(a).any() and np.isfinite(b).any()):
+                continue
+            c = compare(a, b)
+            means = f"{np.nanmean(a):.0f} / {np.nanmean(b):.0f}"
+            rows.append([label, peer, f"{c.n_a}/{c.n_b}", means, c.improve_cell(),
+                         c.p_cell()])  # fmt: skip
+    return markdown_table(header, rows)
+
+
+NORMALISERS = ("SAC", "MBPO")
+"""Published rows that scale scores for the aggregate: score / the row's mean at the mark."""
+
+
+def normalised_scores(
+    curves: list[EvalCurve], tasks: list[str], by: str, mark: int = MARKS[-1]
+) -> dict[str, np.ndarray]:
+    """Per method with runs on every task, its scores at ``mark`` divided by the published
+    ``by`` row's mean there: an array seeds x tasks (the seeds every task has, in order)."""
+    at = np.array([float(mark)])
+    ref = {t: PUBLISHED[f"{by} (published)"][t][mark] for t in tasks}
+    out = {}
+    labels = set.intersection(*(set(by_label(curves, t)) for t in tasks)) if tasks else set()
+    for label in sorted(labels):
+        per_task = []
+        for t in tasks:
+            cs = sorted(by_label(curves, t)[label], key=lambda c: c.seed)
+            per_task.append([on_marks(c, at)[0] / ref[t] for c in cs])
+        n = min(len(v) for v in per_task)
+        m = np.array([v[:n] for v in per_task]).T
+        if np.isfinite(m).all():
+            out[label] = m
+    return out
+
+
+def aggregate_table(curves: list[EvalCurve], tasks: list[str], mark: int = MARKS[-1]) -> str:
+    """Markdown: per method, the IQM over every run of every task of the score at ``mark``
+    normalised by each of :data:`NORMALISERS`, with its named interval."""
+    header = ["method", "seeds x tasks"]
+    header += [f"IQM of score / published {by} @ {mark // 1000}k" for by in NORMALISERS]
+    header.append("interval")
+    per = {by: normalised_scores(curves, tasks, by, mark) for by in NORMALISERS}
+    rows = []
+    for label, m in per[NORMALISERS[0]].items():
+        bands = [aggregate_iqm(per[by][label]) for by in NORMALISERS]
+        shape = f"{m.shape[0]} x {m.shape[1]}"
+        rows.append([label, shape, *(b.cell(".2f") for b in bands), bands[0].statistic])
+    return markdown_table(header, rows)
+
+
+def plot_profile(curves: list[EvalCurve], tasks: list[str], out: str | Path) -> Path:
+    """rliable's performance profile (the share of runs whose score / published MBPO at 100k
+    exceeds tau), with its stratified bootstrap band from 5 seeds per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    scores = normalised_scores(curves, tasks, "MBPO")
+    taus = np.linspace(0.0, 1.5, 61)
+    profiles = {k: rly.score_distributions(v, taus) for k, v in scores.items()}
+    cis = None
+    if scores and min(v.shape[0] for v in scores.values()) >= MIN_SEEDS_FOR_CI:
+        cis = profile_intervals(scores, taus)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    colors = {k: f"C{i}" for i, k in enumerate(scores)}
+    plot_utils.plot_performance_profiles(
+        profiles, taus, performance_profile_cis=cis, colors=colors, ax=ax,
+        xlabel=r"score / published MBPO at 100k ($\tau$)",
+        ylabel=r"fraction of runs with score $> \tau$",
+    )  # fmt: skip
+    n = {v.shape[0] for v in scores.values()}
+    band = "95% stratified bootstrap band" if cis else "no band below 5 seeds per task"
+    ax.set_title(f"{', '.join(tasks)}: {'/'.join(map(str, sorted(n)))} seeds per task ({band})",
+                 fontsize=9)  # fmt: skip
+    ax.legend(handles=[plt.Line2D([], [], color=c, label=k) for k, c in colors.items()],
+              fontsize=7)  # fmt: skip
+    return save_figure(fig, out, dpi=120)
+
+
 def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
-    """Evaluation return vs real steps of every method on ``task`` (mean, 95% bootstrap band),
-    the published rows as markers."""
+    """Evaluation return vs real steps of every method on ``task``: each seed a thin line, the
+    mean bold (with a 95% bootstrap band from 5 seeds), the published rows as markers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -352,9 +391,13 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
     grid = np.linspace(5_000, MARKS[-1], 20)
     mine = [c for c in curves if c.task == task]
     for i, (label, cs) in enumerate(by_label(curves, task).items()):
-        mean, lo, hi = bootstrap_band(np.stack([on_marks(c, grid) for c in cs]))
-        ax.plot(grid, mean, color=f"C{i}", label=f"{label} (n={len(cs)})")
-        ax.fill_between(grid, lo, hi, color=f"C{i}", alpha=0.2)
+        vals = np.stack([on_marks(c, grid) for c in cs])
+        for v in vals:
+            ax.plot(grid, v, color=f"C{i}", lw=0.6, alpha=0.45)
+        mean, lo, hi = bootstrap_band(vals)
+        ax.plot(grid, mean, color=f"C{i}", lw=2, label=f"{label} (n={len(cs)})")
+        if len(cs) >= MIN_SEEDS_FOR_CI:
+            ax.fill_between(grid, lo, hi, color=f"C{i}", alpha=0.2)
     for j, (method, tasks) in enumerate(PUBLISHED.items()):
         if task in tasks:
             xs = sorted(tasks[task])
@@ -362,7 +405,7 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
     horizons = sorted({c.horizon for c in mine}, key=str)
     episodes = sorted({c.eval_episodes for c in mine}, key=str)
     ax.set(
-        title=f"{task} ({' / '.join(map(str, horizons))}-step episodes)",
+        title=f"{task} ({' / '.join(map(str, horizons))}-step episodes; thin: seeds, bold: mean)",
         xlabel="real environment steps",
         ylabel=f"evaluation return ({' / '.join(map(str, episodes))} episodes, mean action)",
     )
@@ -372,8 +415,9 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
 
 
 def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
-    """``<Task>.md`` and ``<Task>.png`` per task in ``out_dir``; returns the files written
-    (none, and no folder made, where no run has an evaluation)."""
+    """``<Task>.md`` and ``<Task>.png`` per task in ``out_dir``, and across tasks
+    ``aggregate.md`` and ``profile.png``; returns the files written (none, and no folder made,
+    where no run has an evaluation)."""
     curves, notes = pooled(load_eval_curves(paths))
     if not curves:
         return []
@@ -382,12 +426,37 @@ def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
     written = []
     for note in notes:
         log.warning("note: %s", note)
-    for task in sorted({c.task for c in curves}):
+    tasks = sorted({c.task for c in curves})
+    for task in tasks:
         md = out_dir / f"{task}.md"
         apart = "".join(f"Note: {n}.\n" for n in notes if n.startswith(f"{task} "))
         md.write_text(
             f"# {task}: the standard benchmark\n\n{standard_table(curves, task)}\n"
-            f"{apart}Published rows: {PUBLISHED_SOURCE}.\n"
+            f"{apart}Published rows: {PUBLISHED_SOURCE}.\n\n"
+            f"## Against the peers at {MARKS[-1] // 1000}k\n\n{comparison_table(curves, task)}\n"
+            f"{COMPARISON_NOTE}\n"
         )
         written += [md, plot_standard(curves, task, out_dir / f"{task}.png")]
+    known = [t for t in tasks if all(t in PUBLISHED[f"{b} (published)"] for b in NORMALISERS)]
+    if len(known) > 1:
+        md = out_dir / "aggregate.md"
+        md.write_text(
+            f"# Across {', '.join(known)}: the standard benchmark at {MARKS[-1] // 1000}k\n\n"
+            f"{aggregate_table(curves, known)}\n{AGGREGATE_NOTE}\n"
+        )
+        written += [md, plot_profile(curves, known, out_dir / "profile.png")]
     return written
+
+
+COMPARISON_NOTE = (
+    "P(method > peer) is rliable's probability of improvement: the chance that a seed of the "
+    "method scores above a seed of the peer (ties count half), its 95% stratified bootstrap CI "
+    f"from {MIN_SEEDS_FOR_CI} seeds each (seed {BOOT_SEED}). The permutation p splits the "
+    "pooled seeds every possible way (SciPy's exact test): with 3 seeds against 3 it cannot "
+    "fall below 0.10, so no difference between two 3-seed groups is shown at the 5% level."
+)
+AGGREGATE_NOTE = (
+    "Each run's evaluation return at 100k divided by the published row's mean at 100k on its "
+    "task (SAC: 8 seeds; MBPO: the middle curve, see the task tables), then the IQM over all "
+    "runs of all tasks (rliable). `profile.png`: the share of runs whose score / MBPO exceeds tau."
+)

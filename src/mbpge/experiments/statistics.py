@@ -2,15 +2,18 @@
 
 The curve of one run is the mean return of its last ``window`` real episodes as a function of
 real steps (per-iteration episode means weighted by their episode counts), interpolated on a
-common real-step grid; across seeds we report the mean and a 95% percentile-bootstrap band of
-the mean (:func:`bootstrap`, the one resampler). Final-performance statistics (IQM,
-probability of improvement) use rliable, in :mod:`mbpge.experiments.tables`.
+common real-step grid. Across seeds a table reports the mean and an interval whose name it
+prints (:class:`Band`): below :data:`MIN_SEEDS_FOR_CI` seeds the lowest and highest seed (a
+percentile bootstrap of 3 values lands on them), from there on rliable's stratified bootstrap
+CI of the mean and the IQM with a fixed, recorded seed. Comparisons (:class:`Comparison`) give
+rliable's probability of improvement and SciPy's exact permutation test over seeds.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -113,3 +116,175 @@ def efficiency_ratio(
     target = float(b[-1])
     n_base, n_other = steps_to_reach(grid, b, target), steps_to_reach(grid, o, target)
     return target, n_base, n_other, (n_base / n_other if np.isfinite(n_other) else 0.0)
+
+
+MIN_SEEDS_FOR_CI = 5
+"""Below this many seeds an interval is the seed range, not a bootstrap CI."""
+BOOT_SEED = 0
+"""The seed of every bootstrap a report prints (named beside its interval)."""
+BOOT_REPS = 2000
+
+
+@dataclass(frozen=True)
+class Band:
+    """A point estimate over seeds (the mean or the IQM) and an interval around it, with the
+    interval's name (``statistic``)."""
+
+    point: float
+    lo: float
+    hi: float
+    n: int
+    statistic: str
+
+    def cell(self, fmt: str = ".0f") -> str:
+        """``mean [lo, hi]`` (``n/a`` with no value)."""
+        if not np.isfinite(self.point):
+            return "n/a"
+        return f"{self.point:{fmt}} [{self.lo:{fmt}}, {self.hi:{fmt}}]"
+
+
+def band_name(n: int, what: str = "mean") -> str:
+    """The name of the interval :func:`seed_band` gives for ``n`` seeds."""
+    if n < MIN_SEEDS_FOR_CI:
+        return f"min-max of {n} seed{'s' * (n != 1)}"
+    boot = f"{BOOT_REPS} resamples, seed {BOOT_SEED}"
+    return f"95% stratified bootstrap CI of the {what}, {n} seeds ({boot})"
+
+
+def _rliable_interval(func: Callable, scores, seed: int) -> tuple[float, float, float]:
+    """rliable's point estimate and 95% stratified-bootstrap interval of ``func`` on ``scores``
+    (an array of runs x tasks, or a tuple of them for a pairwise statistic)."""
+    from rliable import library as rly
+
+    with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch deprecates
+        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        point, ci = rly.get_interval_estimates(
+            {"x": scores},
+            lambda *s: np.atleast_1d(func(*s)),
+            reps=BOOT_REPS,
+            random_state=np.random.RandomState(seed),
+        )
+    return float(point["x"][0]), float(ci["x"][0][0]), float(ci["x"][1][0])
+
+
+def seed_band(values, what: str = "mean", seed: int = BOOT_SEED) -> Band:
+    """``what`` (``mean`` or ``IQM``) of the finite ``values`` (one per seed) and its interval:
+    the seed range below :data:`MIN_SEEDS_FOR_CI` seeds, rliable's stratified bootstrap CI from
+    there on."""
+    from rliable import metrics
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    n = len(v)
+    if n == 0:
+        return Band(np.nan, np.nan, np.nan, 0, band_name(0, what))
+    stat = metrics.aggregate_iqm if what == "IQM" else metrics.aggregate_mean
+    if n < MIN_SEEDS_FOR_CI:
+        return Band(float(stat(v[:, None])), float(v.min()), float(v.max()), n, band_name(n, what))
+    point, lo, hi = _rliable_interval(stat, v[:, None], seed)
+    return Band(point, lo, hi, n, band_name(n, what))
+
+
+def permutation_p(a, b) -> float:
+    """Exact two-sided permutation test of equal means over seeds (SciPy, every split of the
+    pooled seeds): the share of splits whose difference of means is at least as extreme; NaN
+    where a group has one seed."""
+    from scipy import stats
+
+    a, b = (np.asarray(x, dtype=float) for x in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if min(len(a), len(b)) < 2:
+        return float("nan")  # one seed has no spread to test against
+    result = stats.permutation_test(
+        (a, b),
+        lambda x, y, axis: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+        permutation_type="independent",
+        n_resamples=np.inf,
+        alternative="two-sided",
+        vectorized=True,
+    )
+    return float(result.pvalue)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Method A against method B over seeds: P(A > B) (rliable's probability of improvement)
+    with its interval where both have enough seeds, and the exact permutation p."""
+
+    p_improve: float
+    lo: float
+    hi: float
+    p_value: float
+    n_a: int
+    n_b: int
+
+    def p_cell(self) -> str:
+        return f"{self.p_value:.2f}" if np.isfinite(self.p_value) else "n/a (1 seed)"
+
+    def improve_cell(self) -> str:
+        if np.isnan(self.lo):
+            return f"{self.p_improve:.2f} (no CI below {MIN_SEEDS_FOR_CI} seeds)"
+        return f"{self.p_improve:.2f} [{self.lo:.2f}, {self.hi:.2f}]"
+
+
+def compare(a, b, seed: int = BOOT_SEED) -> Comparison:
+    """:class:`Comparison` of the finite per-seed scores ``a`` against ``b``."""
+    from rliable import metrics
+
+    a, b = (np.asarray(x, dtype=float) for x in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    pair = (a[:, None], b[:, None])
+    if min(len(a), len(b)) < MIN_SEEDS_FOR_CI:
+        p, lo, hi = float(metrics.probability_of_improvement(*pair)), np.nan, np.nan
+    else:
+        p, lo, hi = _rliable_interval(metrics.probability_of_improvement, pair, seed)
+    return Comparison(p, lo, hi, permutation_p(a, b), len(a), len(b))
+
+
+def aggregate_iqm(scores: np.ndarray, seed: int = BOOT_SEED) -> Band:
+    """IQM over every run of every task of ``scores`` (runs x tasks, normalised), with rliable's
+    stratified bootstrap CI from :data:`MIN_SEEDS_FOR_CI` runs per task, the range below."""
+    from rliable import metrics
+
+    n = scores.shape[0]
+    point = float(metrics.aggregate_iqm(scores))
+    if n < MIN_SEEDS_FOR_CI:
+        name = f"min-max of {scores.size} runs ({n} seeds x {scores.shape[1]} tasks)"
+        return Band(point, float(scores.min()), float(scores.max()), n, name)
+    _, lo, hi = _rliable_interval(metrics.aggregate_iqm, scores, seed)
+    return Band(point, lo, hi, n, band_name(n, "IQM") + f" per task, {scores.shape[1]} tasks")
+
+
+def profile_intervals(scores: dict[str, np.ndarray], taus: np.ndarray) -> dict[str, np.ndarray]:
+    """rliable's 95% stratified bootstrap band of each score distribution (the performance
+    profile at ``taus``), seed :data:`BOOT_SEED`."""
+    from rliable import library as rly
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        _, cis = rly.get_interval_estimates(
+            scores,
+            lambda s: rly.score_distributions(s, taus),
+            reps=BOOT_REPS,
+            random_state=np.random.RandomState(BOOT_SEED),
+        )
+    return cis
+
+
+def efficiency_interval(
+    grid: np.ndarray,
+    base: np.ndarray,
+    other: np.ndarray,
+    n_boot: int = BOOT_REPS,
+    seed: int = BOOT_SEED,
+) -> tuple[float, float, float] | None:
+    """95% percentile bootstrap interval of :func:`efficiency_ratio` (both methods' seeds
+    resampled with a generator of ``seed``; a resample where ``other`` never reaches the target
+    counts as 0) and the share of resamples that reach it; None below :data:`MIN_SEEDS_FOR_CI`
+    seeds in either."""
+    if min(len(base), len(other)) < MIN_SEEDS_FOR_CI:
+        return None
+    rng = np.random.default_rng(seed)
+    boots = bootstrap(lambda b, o: efficiency_ratio(grid, b, o)[3], [base, other], n_boot, rng)
+    lo, hi = np.percentile(boots, [2.5, 97.5])
+    return float(lo), float(hi), float(np.mean(boots > 0))

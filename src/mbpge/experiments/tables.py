@@ -4,20 +4,21 @@ final-return statistics; :func:`report` puts them together."""
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from mbpge.experiments.loading import Run, group
 from mbpge.experiments.statistics import (
-    bootstrap,
-    bootstrap_band,
+    MIN_SEEDS_FOR_CI,
+    band_name,
+    compare,
+    efficiency_interval,
     efficiency_ratio,
     final_scores,
     final_step,
     final_upscale,
     iteration_seconds,
     on_grid,
+    seed_band,
 )
 
 
@@ -31,66 +32,53 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
 def summary_table(
     runs: list[Run], at: tuple[int, ...] = (25_000, 50_000, 100_000), window: int = 10
 ) -> str:
-    """Markdown: return at given real steps (mean [95% CI] over seeds), upscale, s per 10k real
-    steps, the median seconds per iteration up to the last of ``at``, and the commits that made
-    the runs."""
+    """Markdown: return at given real steps (mean over seeds and the interval the last column
+    names), upscale, s per 10k real steps, the median seconds per iteration up to the last of
+    ``at``, and the commits that made the runs."""
     header = ["task", "algo", "seeds", *(f"return @ {a / 1000:g}k" for a in at)]
     header += ["upscale total/real", "s per 10k real steps", "s per iteration (median)", "commits"]
+    header.append("interval")
     rows = []
     for (task, algo), rs in group(runs).items():
         grid = np.array(at, dtype=float)
         vals = np.stack([on_grid(r, grid, window) for r in rs])
-        mean, lo, hi = bootstrap_band(vals)
-        reached = np.isfinite(vals).sum(0)
-        cells = [
-            (f"{m:.0f} [{a:.0f}, {b:.0f}]" + (f" (n={c})" if c < len(rs) else ""))
-            if np.isfinite(m)
-            else "n/a"
-            for m, a, b, c in zip(mean, lo, hi, reached, strict=True)
-        ]
+        bands = [seed_band(vals[:, j]) for j in range(len(at))]
+        cells = [b.cell() + (f" ({b.statistic})" if 0 < b.n < len(rs) else "") for b in bands]
         up = np.mean([final_upscale(r) for r in rs])
         wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
         per_it = np.median(np.concatenate([iteration_seconds(r, max(at)) for r in rs]))
         commits = ", ".join(sorted({r.commit for r in rs}))
         rows.append(
             [task, algo, str(len(rs)), *cells, f"{up:.2f}", f"{np.mean(wall):.1f}"]
-            + [f"{per_it:.2f}", commits]
+            + [f"{per_it:.2f}", commits, band_name(len(rs))]
         )
     return markdown_table(header, rows)
 
 
 def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> str:
-    """Final return: IQM with 95% stratified-bootstrap CI (rliable), and the probability that
-    each algorithm improves on ``baseline`` per task."""
-    from rliable import library as rly
-    from rliable import metrics
-
+    """Final return per task and algorithm: the mean and the IQM (rliable) with the interval
+    the last column names, and against ``baseline`` the probability of improvement (rliable,
+    its CI from 5 seeds each) and the exact permutation p over seeds."""
     scores = final_scores(runs, window)
     tasks = sorted({t for t, _ in scores})
     algos = sorted({a for _, a in scores})
-    header = ["task", "algo", "seeds", "at real step", "mean final return", "IQM [95% CI]"]
-    header.append(f"P(algo > {baseline})")
+    header = ["task", "algo", "seeds", "at real step", "mean final return", "IQM [interval]"]
+    header += [f"P(algo > {baseline})", f"permutation p vs {baseline}", "interval"]
     rows = []
     for task in tasks:
         for algo in algos:
             if (task, algo) not in scores:
                 continue
-            s = scores[(task, algo)][:, None]
-            with warnings.catch_warnings():  # rliable passes arch a RandomState it deprecates
-                warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-                point, ci = rly.get_interval_estimates(
-                    {algo: s},
-                    lambda x: np.array([metrics.aggregate_iqm(x)]),
-                    reps=2000,
-                    random_state=np.random.RandomState(0),
-                )
-            p_imp = "n/a"
+            s = scores[(task, algo)]
+            iqm = seed_band(s, "IQM")
+            p_imp, p_val = "n/a", "n/a"
             if algo != baseline and (task, baseline) in scores:
-                b = scores[(task, baseline)][:, None]
-                p_imp = f"{float(metrics.probability_of_improvement(s, b)):.2f}"
-            iqm = f"{float(point[algo][0]):.1f} [{ci[algo][0][0]:.1f}, {ci[algo][1][0]:.1f}]"
+                c = compare(s, scores[(task, baseline)])
+                p_imp, p_val = c.improve_cell(), c.p_cell()
             step, mean = f"{final_step(runs, task):.0f}", f"{s.mean():.1f}"
-            rows.append([task, algo, str(len(s)), step, mean, iqm, p_imp])
+            rows.append(
+                [task, algo, str(len(s)), step, mean, iqm.cell(".1f"), p_imp, p_val, iqm.statistic]
+            )
     return markdown_table(header, rows)
 
 
@@ -115,7 +103,7 @@ def sample_efficiency_table(
     groups = group(runs)
     grid = np.linspace(0.0, at, 401)
     header = ["task", "algo", f"seeds (algo/{baseline})", f"{baseline} return @ {at / 1000:g}k"]
-    header += [f"{baseline} steps to it", "algo steps to it", "ratio [95% CI]"]
+    header += [f"{baseline} steps to it", "algo steps to it", "ratio [95% bootstrap CI]"]
     header.append("resamples reaching it")
     rows = []
     for (task, algo), rs in groups.items():
@@ -125,22 +113,25 @@ def sample_efficiency_table(
         b = np.stack([on_grid(r, grid, window) for r in base])
         o = np.stack([on_grid(r, grid, window) for r in rs])
         target, n_base, n_other, ratio = efficiency_ratio(grid, b, o)
-        rng = np.random.default_rng(seed)
-        boots = bootstrap(lambda bb, oo: efficiency_ratio(grid, bb, oo)[3], [b, o], n_boot, rng)
-        lo, hi = np.percentile(boots, [2.5, 97.5])
         other = f"{n_other:,.0f}" if np.isfinite(n_other) else f"not reached by {at:,.0f}"
         point = f"{ratio:.2f}" if np.isfinite(n_other) else f"< {n_base / at:.2f}"
+        interval = efficiency_interval(grid, b, o, n_boot, seed)
+        if interval is None:
+            cells = [f"{point} (no CI below {MIN_SEEDS_FOR_CI} seeds)", "-"]
+        else:
+            cells = [f"{point} [{interval[0]:.2f}, {interval[1]:.2f}]", f"{interval[2]:.0%}"]
         rows.append(
-            [task, algo, f"{len(rs)}/{len(base)}", f"{target:.0f}", f"{n_base:,.0f}", other]
-            + [f"{point} [{lo:.2f}, {hi:.2f}]", f"{np.mean(boots > 0):.0%}"]
+            [task, algo, f"{len(rs)}/{len(base)}", f"{target:.0f}", f"{n_base:,.0f}", other] + cells
         )
     return markdown_table(header, rows)
 
 
 def upscale_table(runs: list[Run], at: float = 100_000) -> str:
     """Markdown: total (real + fictitious) / real samples of the MBPGE variants at ``at`` real
-    steps (mean [95% bootstrap CI] over seeds) next to the paper's Fig. 1e factor at 4e5."""
+    steps (the mean over seeds and the interval the last column names) next to the paper's
+    Fig. 1e factor at 4e5."""
     header = ["task", "algo", "seeds", f"upscale @ {at / 1000:g}k", "paper @ 400k (Fig. 1e)"]
+    header.append("interval")
     rows = []
     for (task, algo), rs in group(runs).items():
         if not algo.startswith("mbpge"):
@@ -152,10 +143,9 @@ def upscale_table(runs: list[Run], at: float = 100_000) -> str:
         ]
         if not ups:
             continue
-        mean, lo, hi = bootstrap_band(np.array(ups)[:, None])
+        band = seed_band(ups)
         paper = f"{PAPER_UPSCALE[task]:.2f}" if task in PAPER_UPSCALE else "n/a"
-        band = f"{mean[0]:.2f} [{lo[0]:.2f}, {hi[0]:.2f}]"
-        rows.append([task, algo, str(len(ups)), band, paper])
+        rows.append([task, algo, str(len(ups)), band.cell(".2f"), paper, band.statistic])
     return markdown_table(header, rows)
 
 
