@@ -1,0 +1,137 @@
+"""Plans before runs: a study that confirms a choice commits ``plan.yaml`` first, and
+:func:`check_plan` says whether its committed runs are the planned ones, made after the plan.
+
+A plan is a YAML mapping (an example: ``docs/plans.md``)::
+
+    study: what is confirmed, in one line
+    compared:                       # one entry per method: its label, and how it is made
+      - {label: mbpge-x, algo: mbpge-plus-nr5, set: {fict_multiplier: 4}}
+      - {label: sb3-sac, algo: sb3-sac}
+    tasks: [Hopper, Walker2d, HalfCheetah]
+    horizon: 1000
+    steps: 100000
+    eval_every: 5000
+    seeds: [20, 21, 22, 23, 24]     # the confirmation's seeds
+    screen_seeds: [10, 11]          # the seeds the choice was screened on: disjoint from seeds
+    marks: [25000, 50000, 100000]
+    statistics: how the runs are summarised and compared
+    goals: [{name: ..., reading: how the goal is read, from which numbers}]
+    runs: runs                      # the run folders, relative to the plan
+
+A run matches the plan where its record (``config.yaml``) names a planned label, algo, task,
+seed, horizon, steps and evaluation interval, and its config holds each planned ``set`` value;
+it follows the plan where the last commit that changed ``plan.yaml`` is an ancestor of the
+commit the run was made at (``git merge-base --is-ancestor``).
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import yaml
+
+from mbpge.experiments.loading import run_folders
+
+REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
+REQUIRED += ("statistics", "goals", "runs")
+RESERVED_SEEDS = 100
+"""Seeds from here up are kept for independent checks: no plan may use them."""
+
+
+class PlanError(ValueError):
+    """A plan file that cannot be checked (missing keys, overlapping seeds, not committed)."""
+
+
+def read_plan(path: str | Path) -> dict:
+    """The plan at ``path``, its keys and seeds checked; raises :class:`PlanError`."""
+    plan = yaml.safe_load(Path(path).read_text())
+    if not isinstance(plan, dict):
+        raise PlanError(f"{path}: a plan is a YAML mapping with keys {', '.join(REQUIRED)}")
+    missing = [k for k in REQUIRED if k not in plan]
+    if missing:
+        raise PlanError(
+            f"{path}: missing {', '.join(missing)} (a plan needs {', '.join(REQUIRED)})"
+        )
+    seeds, screens = set(plan["seeds"]), set(plan["screen_seeds"])
+    if seeds & screens:
+        raise PlanError(f"{path}: seeds {sorted(seeds & screens)} are both screen and plan seeds")
+    if any(s >= RESERVED_SEEDS for s in seeds | screens):
+        raise PlanError(
+            f"{path}: seeds from {RESERVED_SEEDS} up are reserved for independent checks"
+        )
+    return plan
+
+
+def git(repo: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True)
+
+
+def plan_commit(path: Path) -> str:
+    """The last commit that changed the plan file; raises :class:`PlanError` if none has."""
+    out = git(path.parent, "log", "-1", "--format=%H", "--", path.name)
+    if out.returncode or not out.stdout.strip():
+        raise PlanError(f"{path}: not committed (a plan is committed before its first run)")
+    return out.stdout.strip()
+
+
+def lookup(config: dict, dotted: str):
+    node = config
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return KeyError
+        node = node[part]
+    return node
+
+
+def off_plan(record: dict, plan: dict) -> list[str]:
+    """How one run record differs from the plan (empty where it matches)."""
+    entries = {e["label"]: e for e in plan["compared"]}
+    label = record.get("label", record.get("algo"))
+    if label not in entries:
+        return [f"label {label!r} is not in the plan ({', '.join(entries)})"]
+    entry, why = entries[label], []
+    for key, planned, got in (
+        ("algo", entry["algo"], record.get("algo")),
+        ("horizon", plan["horizon"], record.get("horizon")),
+        ("steps", plan["steps"], record.get("steps")),
+        ("eval_every", plan.get("eval_every"), record.get("eval_every")),
+    ):
+        if planned is not None and planned != got:
+            why.append(f"{key} {got!r}, planned {planned!r}")
+    if record.get("task") not in plan["tasks"]:
+        why.append(f"task {record.get('task')!r} is not planned")
+    if record.get("seed") not in plan["seeds"]:
+        why.append(f"seed {record.get('seed')!r} is not a planned seed {plan['seeds']}")
+    for key, value in (entry.get("set") or {}).items():
+        got = lookup(record.get("config") or {}, key)
+        if got != value:
+            why.append(f"{key} = {'missing' if got is KeyError else repr(got)}, planned {value!r}")
+    return why
+
+
+def check_plan(path: str | Path) -> list[str]:
+    """Every way the committed runs of the plan at ``path`` break it: a run off the plan, or
+    one made at a commit that does not follow the plan's. Empty where they keep to it."""
+    path = Path(path).resolve()
+    plan = read_plan(path)
+    commit = plan_commit(path)
+    problems = []
+    for folder in run_folders([path.parent / plan["runs"]], "config.yaml"):
+        record = yaml.safe_load((folder / "config.yaml").read_text())
+        where = folder.relative_to(path.parent)
+        problems += [f"{where}: {w}" for w in off_plan(record, plan)]
+        made_at = str((record.get("provenance") or {}).get("commit", "unrecorded"))
+        if git(path.parent, "merge-base", "--is-ancestor", commit, made_at).returncode:
+            problems.append(
+                f"{where}: made at {made_at[:7]}, which does not follow the plan's commit "
+                f"{commit[:7]} (a run made before its plan, or on another branch)"
+            )
+    return problems
+
+
+def planned_runs(plan: dict) -> list[tuple[str, str, int]]:
+    """(label, task, seed) of every run the plan asks for."""
+    return [
+        (e["label"], t, s) for e in plan["compared"] for t in plan["tasks"] for s in plan["seeds"]
+    ]

@@ -1,0 +1,115 @@
+"""Plans before runs (experiments.plans): a confirmation's runs match its committed plan and
+were made after it; the check fails on a run made before its plan or off the plan."""
+
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mbpge.experiments.plans import PlanError, check_plan, planned_runs, read_plan
+
+REPO = Path(__file__).resolve().parents[1]
+PLAN = {
+    "study": "a hand-made confirmation",
+    "compared": [
+        {"label": "mbpge-x", "algo": "mbpge-plus-nr5", "set": {"ppo.target_kl": 0.05}},
+        {"label": "sb3-sac", "algo": "sb3-sac"},
+    ],
+    "tasks": ["Hopper"],
+    "horizon": 1000,
+    "steps": 100000,
+    "eval_every": 5000,
+    "seeds": [20, 21],
+    "screen_seeds": [10],
+    "marks": [50000, 100000],
+    "statistics": "IQM, stratified bootstrap",
+    "goals": [{"name": "floor", "reading": "IQM at 100k >= 2320"}],
+    "runs": "runs",
+}
+
+
+def git(repo: Path, *args: str) -> str:
+    env = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t",
+           "GIT_COMMITTER_EMAIL": "t@t", "PATH": "/usr/bin:/bin"}  # fmt: skip
+    out = subprocess.run(["git", "-C", str(repo), *args], env=env, check=True,
+                         capture_output=True, text=True)  # fmt: skip
+    return out.stdout.strip()
+
+
+def commit_all(repo: Path, message: str) -> str:
+    git(repo, "add", "-A")
+    git(repo, "commit", "-q", "-m", message)
+    return git(repo, "rev-parse", "HEAD")
+
+
+def write_run(study: Path, name: str, seed: int, commit: str, **changes) -> None:
+    label = name
+    algo = next(e["algo"] for e in PLAN["compared"] if e["label"] == label)
+    folder = study / "runs" / "Hopper" / label / f"seed{seed}"
+    record = {"algo": algo, "label": label, "task": "Hopper", "seed": seed, "horizon": 1000,
+              "steps": 100000, "eval_every": 5000, "config": {"ppo": {"target_kl": 0.05}},
+              "provenance": {"commit": commit, "dirty": False}}  # fmt: skip
+    record.update(changes)
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump(record))
+
+
+@pytest.fixture
+def study(tmp_path):
+    git(tmp_path, "init", "-q")
+    (tmp_path / "README.md").write_text("a study\n")
+    before = commit_all(tmp_path, "before the plan")
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump(PLAN))
+    after = commit_all(tmp_path, "the plan")
+    return tmp_path, before, after
+
+
+def test_runs_made_after_their_plan_and_on_it_pass(study):
+    folder, _, after = study
+    write_run(folder, "mbpge-x", 20, after)
+    write_run(folder, "sb3-sac", 21, after)
+    commit_all(folder, "runs")
+    assert check_plan(folder / "plan.yaml") == []
+    assert len(planned_runs(read_plan(folder / "plan.yaml"))) == 4  # 2 methods x 1 task x 2 seeds
+
+
+def test_a_run_made_before_its_plan_fails_the_check(study):
+    folder, before, _ = study
+    write_run(folder, "mbpge-x", 20, before)
+    problems = check_plan(folder / "plan.yaml")
+    assert len(problems) == 1 and "does not follow the plan's commit" in problems[0]
+
+
+def test_runs_off_the_plan_fail_the_check(study):
+    folder, _, after = study
+    write_run(folder, "mbpge-x", 10, after)  # a screen seed
+    write_run(folder, "sb3-sac", 20, after, steps=50000)
+    write_run(folder, "mbpge-x", 21, after, config={"ppo": {"target_kl": None}})
+    write_run(folder, "sb3-sac", 21, after, **{"label": "sb3-ppo", "algo": "sb3-ppo"})
+    text = "\n".join(check_plan(folder / "plan.yaml"))
+    assert "seed 10 is not a planned seed" in text
+    assert "steps 50000, planned 100000" in text
+    assert "ppo.target_kl = None, planned 0.05" in text
+    assert "label 'sb3-ppo' is not in the plan" in text
+
+
+def test_a_plan_must_be_committed_and_keep_its_seeds_apart(tmp_path):
+    git(tmp_path, "init", "-q")
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump(PLAN))
+    with pytest.raises(PlanError, match="not committed"):
+        check_plan(tmp_path / "plan.yaml")
+    for seeds, why in (([10, 20], "both screen and plan seeds"), ([100], "reserved")):
+        (tmp_path / "plan.yaml").write_text(yaml.safe_dump({**PLAN, "seeds": seeds}))
+        with pytest.raises(PlanError, match=why):
+            read_plan(tmp_path / "plan.yaml")
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump({"study": "x"}))
+    with pytest.raises(PlanError, match="missing compared"):
+        read_plan(tmp_path / "plan.yaml")
+
+
+def test_every_committed_plan_is_kept_by_its_runs():
+    if not (REPO / ".git").exists():
+        pytest.skip("not a git checkout: commits cannot be compared")
+    for plan in sorted(REPO.glob("results/**/plan.yaml")):
+        assert check_plan(plan) == [], plan
