@@ -257,9 +257,17 @@ def standard_table(curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo"
             cells = [f"{tasks[task][m]:.0f}" if m in tasks[task] else "" for m in MARKS]
             name = method.split(" (")[0]
             n = "/".join(map(str, sorted({len(v) for v in PUBLISHED_RUNS[name][task].values()})))
-            what = f"middle of {n} curves" if name == "MBPO" else f"mean of {n} seeds"
+            what = "the middle curve (a mean)" if name == "MBPO" else f"mean of {n} seeds"
             rows.append([method, "", *cells, "", "", "", what])
-    return markdown_table(header, rows)
+    note = ""
+    if base and all(c.steps[-1] >= MARKS[-1] for c in base):
+        b = np.stack([on_marks(c, grid) for c in base])
+        target, n_base, _, _ = efficiency_ratio(grid, b, b)
+        note = (
+            f"\n{baseline}'s mean first reaches its own {MARKS[-1] // 1000}k mean ({target:.0f}) "
+            f"at {n_base:,.0f} real steps (a grid of {grid[1] - grid[0]:.0f}-step points).\n"
+        )
+    return markdown_table(header, rows) + note
 
 
 def ratio_cell(grid: np.ndarray, base: list[EvalCurve], cs: list[EvalCurve]) -> str:
