@@ -297,7 +297,8 @@ def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
     # against the peer: both of ours are 200 at 100k, sb3-ppo's 100 and 300: each of ours wins
     # one of its two pairs (P = 0.5) and every split of the four has the same means (p = 1)
     versus = comparison_table(curves, "Hopper")
-    assert "| mbpge-plus | sb3-ppo | 2/2 | 200 / 200 | 0.50 (no CI below 5 seeds) | 1.00 |" in versus
+    want = "| mbpge-plus | sb3-ppo | 2/2 | 200 / 200 | 0.50 (no CI below 5 seeds) | 1.00 |"
+    assert want in versus
     assert "MBPO (published)" in table and "3315" in table
 
 

@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import pytest
+
 from mbpge.experiments.results_index import AREAS, build_index, read_header, studies
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
@@ -22,3 +24,12 @@ def test_results_follow_one_scheme_and_every_study_has_a_header():
                 assert entry["commit"] and entry["command"] and entry["machine"], folder
     for area in AREAS:  # nothing beside the studies' folders
         assert all(p.is_dir() for p in (RESULTS / area).iterdir()), area
+
+
+def test_a_header_that_is_not_yaml_is_one_line_naming_the_file(tmp_path):
+    from mbpge.experiments.results_index import read_header
+
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- index\n- files: a\n  commit: x (8: y), z\n-->\n# study\n")
+    with pytest.raises(ValueError, match=r"README.md: the index header is not YAML \(header line"):
+        read_header(readme)

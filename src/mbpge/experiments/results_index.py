@@ -41,9 +41,18 @@ again (`tests/test_results_index.py` fails while they differ). One row per resul
 (relative to the study folder), what they show, the command that makes them, the commit whose
 code made them, the CPU they ran on, and whether code that can change their numbers has changed
 since. Run folders (`runs/`) hold only `config.yaml`, `progress.csv`, `summary.json` and, with a
-periodic evaluation, `evaluations.csv` (no checkpoints); those made after d73cf0f record their
-own commit, versions and hardware in `config.yaml` (`provenance`). Results that were re-run or
+periodic evaluation, `evaluations.csv` (no checkpoints); the newer ones record their own
+commit, versions and hardware in `config.yaml` (`provenance`). Results that were re-run or
 retired are in git's history; `docs/reproducing.md` keeps what happened to them.
+
+**Intervals.** A table made by the current report names the interval in each row: below 5 seeds
+the lowest and highest seed ("min-max of 3 seeds"), from 5 seeds rliable's stratified bootstrap
+CI with its seed; comparisons give P(improvement) and an exact permutation p, which with 3 seeds
+against 3 cannot fall below 0.10. Claims below that quote `mean [a, b]` for 3 seeds and were
+written before the report named its statistics read a 3-value percentile bootstrap, which lands
+on or next to the lowest and highest seed: read those brackets as seed ranges, not as CIs, and
+no difference between two 3-seed groups as shown. A study that confirms a choice commits
+`plan.yaml` before its runs (`docs/plans.md`, checked by `tests/test_plans.py`).
 
 `guard/` is no study: the bit-for-bit guard, the first 3 iterations of every algorithm and named
 variant on every paper task (and the learned heads, and a bare Gymnasium id), one recording per
@@ -57,11 +66,17 @@ what differs.
 
 def read_header(readme: Path) -> list[dict[str, str]]:
     """The index entries a study's README opens with (a ValueError naming the file where it
-    has none, or an entry lacks a key)."""
+    has none, one that is not YAML, or an entry lacks a key)."""
     m = HEADER.match(readme.read_text())
     if not m:
         raise ValueError(f"{readme} does not open with an '<!-- index' header")
-    entries = yaml.safe_load(m.group(1))
+    try:
+        entries = yaml.safe_load(m.group(1))
+    except yaml.YAMLError as e:
+        where = getattr(e, "problem_mark", None)
+        at = f" (header line {where.line + 1})" if where else ""
+        raise ValueError(f"{readme}: the index header is not YAML{at}; quote a value that "
+                         "holds ': '") from e  # fmt: skip
     if not isinstance(entries, list) or not entries:
         raise ValueError(f"{readme}: the index header must be a non-empty YAML list")
     for e in entries:

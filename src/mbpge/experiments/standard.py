@@ -446,7 +446,8 @@ def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
         )
         written += [md, plot_standard(curves, task, out_dir / f"{task}.png")]
     known = [t for t in tasks if all(t in PUBLISHED[f"{b} (published)"] for b in NORMALISERS)]
-    if len(known) > 1:
+    several = [m for m in normalised_scores(curves, known, "MBPO").values() if len(m) > 1]
+    if len(known) > 1 and several:  # a screen of one seed per task has nothing to aggregate
         md = out_dir / "aggregate.md"
         md.write_text(
             f"# Across {', '.join(known)}: the standard benchmark at {MARKS[-1] // 1000}k\n\n"
