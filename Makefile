@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-EXTRAS ?= dev,ray,bench
+EXTRAS ?= dev,ray,bench,video,tune
 
 .PHONY: run test test-fast lint bench clean-venv
 

@@ -14,7 +14,7 @@ import yaml
 from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
-from mbpge.errors import EnvError, NonFiniteError
+from mbpge.errors import EnvError, NonFiniteError, RenderError
 from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
 
 
@@ -148,11 +148,19 @@ def add_analysis(sub) -> None:
     add_run_options(c)
     e = sub.add_parser("evaluate", help="evaluate the latest checkpoint of a run folder")
     e.add_argument("run", help="a run folder")
-    e.add_argument("--episodes", type=int, default=10)
+    e.add_argument("--episodes", type=int, help="episodes (default: 10; 1 with --video)")
     e.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
+    e.add_argument(
+        "--video",
+        metavar="FILE",
+        help="instead, record --episodes deterministic episodes (default 1) into FILE (.mp4 or "
+        ".gif), rendered headless (MUJOCO_GL, else EGL, then OSMesa)",
+    )
+    e.add_argument("--size", type=int, default=480, help="video frames are SIZE x SIZE pixels")
+    e.add_argument("--video-steps", type=int, help="at most this many steps per video episode")
     pl = sub.add_parser(
         "plot",
-        help="learning curves (mean, 95%% bootstrap band) of run folders",
+        help="learning curves (each seed thin, the mean bold) and tables of run folders",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     pl.add_argument("runs", nargs="+", help="run folders or folders that contain them")
@@ -387,12 +395,31 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
     from mbpge.experiments.run_folder import RunFolder
 
+    if args.episodes is not None and args.episodes < 1:
+        raise ConfigError(f"--episodes must be an integer >= 1, got {args.episodes}")
+    if args.video is not None:
+        from mbpge.experiments.video import check_video_path
+
+        check_video_path(args.video)  # before the checkpoint loads
+        for name, value in (("--size", args.size), ("--video-steps", args.video_steps)):
+            if value is not None and value < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {value}")
+        if args.stochastic:
+            raise ConfigError("--video records the policy's mean action; leave out --stochastic")
     folder = RunFolder(args.run)
     state = folder.load_checkpoint()
     if state is None:
         raise ConfigError(f"{args.run} has no checkpoint (checkpoints/latest.pt or previous.pt)")
     agent = Algorithm.from_state(state, source=str(folder.checkpoints))
-    result = agent.evaluate(args.episodes, deterministic=not args.stochastic)
+    if args.video is not None:
+        from mbpge.experiments.video import record_video
+
+        episodes = 1 if args.episodes is None else args.episodes
+        result = record_video(agent, args.video, episodes, args.size, args.video_steps)
+        print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
+        return
+    episodes = 10 if args.episodes is None else args.episodes
+    result = agent.evaluate(episodes, deterministic=not args.stochastic)
     print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
 
 
@@ -495,7 +522,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code = COMMANDS[args.command](args)
-    except (ConfigError, CheckpointError) as e:
+    except (ConfigError, CheckpointError, RenderError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except RunInterrupted as e:

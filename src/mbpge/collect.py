@@ -48,14 +48,22 @@ def collect_real(
 
 
 def run_episode(
-    env: gym.Env, policy: NumpyPolicy, rng: np.random.Generator | None, deterministic: bool = False
+    env: gym.Env,
+    policy: NumpyPolicy,
+    rng: np.random.Generator | None,
+    deterministic: bool = False,
+    frames: list | None = None,
+    max_steps: int | None = None,
 ) -> Trajectory:
     """One whole episode from ``env.reset()``: actions sampled with ``rng`` (stored unclipped,
     clipped for the simulator), or with ``deterministic`` the policy's mean (log-probability
-    that of the mean; no random draw)."""
+    that of the mean; no random draw). ``frames``: a list that gets ``env.render()`` after the
+    reset and after every step; ``max_steps``: stop (truncated) after that many steps."""
     low, high = env.action_space.low, env.action_space.high
     mean_logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI  # log pi(mean | s)
     obs, _ = env.reset()
+    if frames is not None:
+        frames.append(env.render())
     check_shape(env, 0, "observation of reset()", obs)
     check_finite(env, 0, "observation of reset()", obs)
     observations, actions, rewards, log_probs = [obs], [], [], []
@@ -73,6 +81,9 @@ def run_episode(
         actions.append(action)
         rewards.append(reward)
         log_probs.append(logp)
+        if frames is not None:
+            frames.append(env.render())
+        truncated = truncated or (max_steps is not None and len(actions) >= max_steps)
         if terminated or truncated:
             break
     return Trajectory(

@@ -14,3 +14,8 @@ class NonFiniteError(RuntimeError):
 class EnvError(RuntimeError):
     """An env broke its own contract mid-run (an observation of another shape than its space
     declares). The run stops where it is found: its last checkpoint stays the latest."""
+
+
+class RenderError(RuntimeError):
+    """No OpenGL backend renders on this machine (the message says which were tried and what
+    to install or set)."""

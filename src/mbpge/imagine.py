@@ -19,7 +19,9 @@ task's functions, or from the model's learned heads where it has them
 termination (later steps masked out); one that reaches the horizon is truncated
 (bootstrapped). A trajectory whose state becomes non-finite or leaves ``|s| <= state_bound``
 has diverged: it is dropped, or with ``drop_diverged=False`` kept with length 0 and an empty
-mask (so the batch keeps its member-major layout).
+mask (so the batch keeps its member-major layout). With ``on_diverge='truncate'`` (beyond the
+paper) it is kept up to its last state inside the bound instead, cut there and bootstrapped
+like a trajectory that reaches the horizon (dropped only where it diverged at its first step).
 """
 
 from __future__ import annotations
@@ -46,7 +48,15 @@ class ImagineInfo:
     dropped from the batch, or kept with an empty mask when ``drop_diverged=False``."""
     steps: int
     """Imagined steps in the kept trajectories."""
+    diverged_step: float = float("nan")
+    """Median step at which the diverged trajectories left the bound (NaN where none did)."""
+    diverged_dim: int = -1
+    """The observation dimension that most often left the bound first (-1 where none did)."""
 
+
+ON_DIVERGE = ("drop", "truncate")
+"""What becomes of a diverged imagined trajectory: 'drop' it, or 'truncate' it at its last state
+inside the bound (bootstrapped there)."""
 
 PROPAGATIONS = ("sample", "mean", "per_member")
 """How an imagined state steps: 'sample' draws it from the ensemble's predictive Gaussian (eq.
@@ -61,7 +71,7 @@ class Imagination:
     trajectory has diverged, and the generator of every draw. :meth:`rollout` does the rest.
 
     ``state_bound``: imagined states must keep ``|s| <= state_bound`` (elementwise), else the
-    trajectory has diverged; None: no bound."""
+    trajectory has diverged; None: no bound. ``on_diverge``: :data:`ON_DIVERGE`."""
 
     def __init__(
         self,
@@ -70,7 +80,11 @@ class Imagination:
         generator: torch.Generator,
         propagation: str = "sample",
         state_bound: np.ndarray | torch.Tensor | float | None = None,
+        on_diverge: str = "drop",
     ) -> None:
+        if on_diverge not in ON_DIVERGE:
+            allowed = ", ".join(ON_DIVERGE)
+            raise ValueError(f"on_diverge must be one of {allowed}, got {on_diverge!r}")
         if propagation not in PROPAGATIONS:
             raise ValueError(
                 f"propagation must be one of {', '.join(PROPAGATIONS)}, got {propagation!r}"
@@ -82,6 +96,7 @@ class Imagination:
             )
         self.model, self.task, self.generator = model, task, generator
         self.propagation, self.state_bound = propagation, state_bound
+        self.truncate = on_diverge == "truncate"
 
     def rollout(
         self,
@@ -136,10 +151,10 @@ class Imagination:
         out = _Rollout(n, horizon, task.obs_dim, task.act_dim, device)
         fns, box = _reward_and_termination(model, task), (task.action_low, task.action_high)
         out.run((s, s_prev, a_prev), act, step, fns, box, self.state_bound, generator)
-        batch = out.batch()
-        keep = ~out.diverged
+        batch = out.batch(self.truncate)
+        keep = ~out.diverged | (out.lengths > 0) if self.truncate else ~out.diverged
         batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding
-        return batch, ImagineInfo(n_diverged=int(out.diverged.sum()), steps=int(out.lengths.sum()))
+        return batch, out.info()
 
 
 def imagine(
@@ -220,6 +235,8 @@ class _Rollout:
         self.diverged = torch.zeros(n, dtype=torch.bool, device=device)
         self.lengths = torch.full((n,), T, dtype=torch.long, device=device)
         self.terminated = torch.zeros(n, dtype=torch.bool, device=device)
+        self.diverged_at = torch.full((n,), T, dtype=torch.long, device=device)
+        self.diverged_dim = torch.full((n,), -1, dtype=torch.long, device=device)
 
     def grow(self) -> None:
         """Double the buffers' width (at most ``T``), the new steps zero."""
@@ -250,9 +267,14 @@ class _Rollout:
                 a, logp = act(s, generator)
                 a_env = torch.minimum(torch.maximum(a, low), high)
                 s_next = step(s, a_env, s_prev, a_prev)
-                bad = ~torch.isfinite(s_next).all(-1)
+                out_of = ~torch.isfinite(s_next)
                 if bound is not None:
-                    bad |= (s_next.abs() > bound).any(-1)
+                    out_of |= s_next.abs() > bound
+                bad = out_of.any(-1)
+                first = self.alive & bad & ~self.diverged
+                self.diverged_at = torch.where(first, torch.full_like(self.diverged_at, t),
+                                               self.diverged_at)  # fmt: skip
+                self.diverged_dim = torch.where(first, out_of.int().argmax(-1), self.diverged_dim)
                 self.diverged |= self.alive & bad
                 s_next = torch.where(bad[:, None], s, s_next)  # keep the batch finite
                 r = reward_fn(s, a_env, s_next)
@@ -267,15 +289,30 @@ class _Rollout:
                     break
                 s_prev, a_prev, s = s, a_env, s_next
 
-    def batch(self) -> TrajectoryBatch:
-        """The trajectories, diverged ones with length 0, padding zeroed (no trajectory is
-        longer than the buffers: the loop stops once none is alive)."""
+    def info(self) -> ImagineInfo:
+        """The :class:`ImagineInfo` of the rollout (after :meth:`batch`)."""
+        d = self.diverged
+        if not bool(d.any()):
+            return ImagineInfo(0, int(self.lengths.sum()))
+        step = float(self.diverged_at[d].float().median())
+        dim = int(torch.mode(self.diverged_dim[d]).values)
+        return ImagineInfo(int(d.sum()), int(self.lengths.sum()), step, dim)
+
+    def batch(self, truncate: bool = False) -> TrajectoryBatch:
+        """The trajectories, diverged ones with length 0 (``truncate``: cut at their last state
+        inside the bound, not terminated), padding zeroed (no trajectory is longer than the
+        buffers: the loop stops once none is alive)."""
         T, device, diverged = self.width, self.device, self.diverged
-        self.lengths = torch.where(diverged, torch.zeros_like(self.lengths), self.lengths)
+        # a trajectory diverged while alive, so it had not terminated before its cut
+        kept = self.diverged_at if truncate else torch.zeros_like(self.lengths)
+        self.lengths = torch.where(diverged, kept, self.lengths)
+        if truncate:  # a cut trajectory bootstraps where it stops
+            self.terminated &= ~diverged
         lengths = self.lengths
         mask = torch.arange(T, device=device)[None, :] < lengths[:, None]
         obs_mask = torch.arange(T + 1, device=device)[None, :] <= lengths[:, None]
-        obs_mask &= ~diverged[:, None]
+        if not truncate:
+            obs_mask &= ~diverged[:, None]
         return TrajectoryBatch(
             obs=self.obs * obs_mask[..., None],  # padding is zeros, as in whole trajectories
             actions=self.acts * mask[..., None],

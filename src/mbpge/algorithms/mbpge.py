@@ -34,7 +34,7 @@ from mbpge.config import (
     unit_interval,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
-from mbpge.imagine import Imagination
+from mbpge.imagine import ON_DIVERGE, Imagination
 from mbpge.models import DynamicsConfig
 
 
@@ -121,6 +121,22 @@ class MBPGEConfig:
     )
     """Beyond the paper: ``fict_multiplier`` adds imagined trajectories up to this many per real
     one, never below ñ (:func:`n_imagined`); None: no cap. In full: docs/switches.md."""
+    imagined_steps: int | None = setting(None, optional(positive_int), "an integer >= 1, or null")
+    """Beyond the paper: the imagined batch holds ceil(ñ_k / N_r x S / H) trajectories of up to
+    H steps, sized by S imagined steps instead of by eq. 16's ñ_k alone; eq. 16-17 still set
+    ñ_k / N_r, the model's share; null: Algorithm 2's ñ_k. In full: docs/switches.md."""
+    updates_per_iteration: int = setting(1, positive_int, "an integer >= 1")
+    """Beyond the paper: PPO updates per real collection, the first on U (real + imagined), each
+    further one on a fresh imagined batch of the same size; 1: Algorithm 2, line 12."""
+    model_refit_every: int | None = setting(
+        None, optional(positive_int), "an integer >= 1 (real steps), or null"
+    )
+    """Beyond the paper: refit the model (warm start) only once this many real steps have come
+    since its last fit; null: every iteration (Algorithm 2, line 8)."""
+    on_diverge: str = setting("drop", one_of(*ON_DIVERGE), " or ".join(map(repr, ON_DIVERGE)))
+    """An imagined trajectory that leaves the state bound: 'drop' it (Algorithm 2 as run here);
+    'truncate' (beyond the paper) keeps it up to its last state inside the bound, where V
+    bootstraps the cut. In full: docs/switches.md."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused (MBPGE's batch is N_r trajectories)."""
@@ -288,11 +304,22 @@ class MBPGE(ModelBasedAlgorithm):
             )
         check_config(config.ppo)
         config.model.validate()
-        if config.imagine_horizon is not None and not config.ppo.bootstrap_at_horizon:
+        for key, value, off in (
+            ("imagine_horizon", config.imagine_horizon, None),
+            ("on_diverge", config.on_diverge, "drop"),
+        ):
+            if value != off and not config.ppo.bootstrap_at_horizon:
+                raise ConfigError(
+                    f"MBPGEConfig.{key} = {value!r} needs ppo.bootstrap_at_horizon = true (V "
+                    f"must bootstrap the cut); allowed: {off!r}, or set "
+                    "ppo.bootstrap_at_horizon=true"
+                )
+        if config.imagined_steps is not None and (
+            config.fict_multiplier != 1 or config.fict_per_real_max is not None
+        ):
             raise ConfigError(
-                f"MBPGEConfig.imagine_horizon = {config.imagine_horizon} needs "
-                "ppo.bootstrap_at_horizon = true (V must bootstrap the cut); allowed: null, or "
-                "set ppo.bootstrap_at_horizon=true"
+                "MBPGEConfig.imagined_steps sizes the imagined batch itself; allowed with it: "
+                "fict_multiplier = 1 and fict_per_real_max = null"
             )
 
     def policy_config(self) -> PPOConfig:
@@ -303,6 +330,7 @@ class MBPGE(ModelBasedAlgorithm):
         self.learner = PPOLearner(self.policy, self.value, cfg.ppo, self.torch_gen, self.device)
         self.setup_model(cfg.model)
         self.n_real, self.n_fict = cfg.n_r, 1  # Algorithm 2, lines 3-4: n_0 = N_r, ñ_0 = 1
+        self.steps_since_fit = 0  # real steps since the model's last fit (model_refit_every)
 
     def iterate(self) -> dict[str, float]:
         cfg, H, t = self.config, self.imagine_horizon, [time.perf_counter()]
@@ -312,15 +340,14 @@ class MBPGE(ModelBasedAlgorithm):
         n_real_steps = self.add_real(real)
         t.append(time.perf_counter())
         # line 8: train the anchored ensemble on D (warm start)
-        model_stats = self.model.fit(self.dataset)
+        model_stats = self.refit_model(n_real_steps)
         t.append(time.perf_counter())
         # line 9: imagine ñ_k trajectories with the current policy into U (from where and how
         # many: the config's strategies; Algorithm 2: ñ_k whole ones from initial states)
         starts, prev, r_real = self.imagination_starts(real, H)
-        n_fict = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
-        fict, info = self.imagination().rollout(
-            self.policy, starts, n_fict * self.segments, H, start_prev=prev
-        )
+        n_rollouts = self.n_rollouts(n_k, n_fict_k, H)
+        engine = self.imagination()
+        fict, info = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
         t.append(time.perf_counter())
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
         r_fict, scale = mean_return(fict), self.return_scale(H)
@@ -330,6 +357,11 @@ class MBPGE(ModelBasedAlgorithm):
         U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
         self.total_steps += n_real_steps + fict.n_steps
         ppo_stats = self.learner.update(U)
+        for _ in range(cfg.updates_per_iteration - 1):  # beyond the paper: fresh imagined batches
+            more, _ = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
+            if more.n_trajectories:
+                self.total_steps += more.n_steps
+                ppo_stats = self.learner.update(more)
         self.observe_real(real)
         t.append(time.perf_counter())
         v = dict(n_k=n_k, n_fict_k=n_fict_k, info=info, r_real=r_real, r_fict=r_fict)
@@ -358,13 +390,46 @@ class MBPGE(ModelBasedAlgorithm):
             **{k: x for k, x in return_stats(real, "real").items() if k != "return_real_mean"},
             **learned,
             **{f"time_{k}_s": b - a for k, a, b in zip(PHASES, t[:-1], t[1:], strict=True)},
+            **self.form_stats(v["info"], learned),
         }
+
+    def form_stats(self, info, learned: dict) -> dict[str, float]:
+        """The log columns of the forms beyond the paper that are on (none in Algorithm 2)."""
+        cfg, out = self.config, {}
+        if cfg.on_diverge != "drop":
+            out.update(fict_diverged_step=info.diverged_step, fict_diverged_dim=info.diverged_dim)
+        if cfg.model_refit_every is not None:
+            out["model_refit"] = learned["model_refit"]
+        return out
+
+    def refit_model(self, n_real_steps: int) -> dict[str, float]:
+        """Line 8: fit the ensemble on D (warm start); with ``model_refit_every`` only once that
+        many real steps have come since the last fit (the last fit's statistics otherwise)."""
+        every = self.config.model_refit_every
+        if every is None:
+            return self.model.fit(self.dataset)
+        self.steps_since_fit += n_real_steps
+        if self.model.trained and self.steps_since_fit < every:
+            return {**self.model.last_fit, "model_refit": 0}
+        self.steps_since_fit = 0
+        return {**self.model.fit(self.dataset), "model_refit": 1}
+
+    def n_rollouts(self, n_k: int, n_fict_k: int, H: int) -> int:
+        """Imagined rollouts of up to H steps this iteration: Algorithm 2's ñ_k (times the
+        multiplier, capped; times the segments of a cut horizon), or with ``imagined_steps``
+        S the model's share ñ_k / N_r of S steps, in rollouts of H."""
+        cfg = self.config
+        if cfg.imagined_steps is not None:
+            return max(1, math.ceil(n_fict_k / cfg.n_r * cfg.imagined_steps / H))
+        n_fict = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
+        return n_fict * self.segments
 
     def imagination(self) -> Imagination:
         """This iteration's imagination engine: the ensemble's predictive Gaussian sampled
         (Algorithm 2) or its mean (``deterministic_model``), within the state bound."""
         mode = "mean" if self.config.deterministic_model else "sample"
-        return Imagination(self.model, self.task, self.device_gen, mode, self.state_bound())
+        bound, on_diverge = self.state_bound(), self.config.on_diverge
+        return Imagination(self.model, self.task, self.device_gen, mode, bound, on_diverge)
 
     @property
     def segments(self) -> int:
@@ -399,6 +464,7 @@ class MBPGE(ModelBasedAlgorithm):
             "ppo": self.learner.state_dict(),
             **self.model_state(),
             "schedule": {"n_real": self.n_real, "n_fict": self.n_fict},
+            "steps_since_fit": self.steps_since_fit,
         }
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
@@ -406,3 +472,4 @@ class MBPGE(ModelBasedAlgorithm):
         self.load_model_state(state)
         self.n_real = int(state["schedule"]["n_real"])
         self.n_fict = int(state["schedule"]["n_fict"])
+        self.steps_since_fit = int(state.get("steps_since_fit", 0))  # older checkpoints: 0

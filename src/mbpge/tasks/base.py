@@ -101,9 +101,11 @@ class Task:
         if self.obs_high is None:
             self.obs_high = np.full(self.obs_dim, np.inf)
 
-    def make_env(self, seed: int | None = None) -> gym.Env:
-        """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked."""
-        env = gym.make(self.env_id, max_episode_steps=self.horizon, **self.env_kwargs)
+    def make_env(self, seed: int | None = None, render: dict | None = None) -> gym.Env:
+        """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked;
+        ``render``: Gymnasium's render keywords (``render_mode``, ``width``, ``height``)."""
+        kwargs = {**self.env_kwargs, **(render or {})}
+        env = gym.make(self.env_id, max_episode_steps=self.horizon, **kwargs)
         if self.flatten_obs:
             env = gym.wrappers.FlattenObservation(env)
         if seed is not None:

@@ -1,0 +1,136 @@
+"""The forms beyond the paper that let MBPGE use its model more (issue 39): each on a hand case,
+each off by default (Algorithm 2 unchanged; the bit-for-bit guard replays the named variants)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import mbpge
+from conftest import DriftModel, policy_for
+from mbpge.algorithms.mbpge import MBPGEConfig
+from mbpge.config import ConfigError
+from mbpge.imagine import Imagination
+from mbpge.models import DynamicsConfig
+
+
+def tiny_config(**kw):
+    ppo = mbpge.PPOConfig(hidden=(16, 16), n_epochs=1)
+    model = DynamicsConfig(hidden=(16,), first_hidden=(8,), max_epochs=2, max_steps=3)
+    return MBPGEConfig(n_r=3, ppo=ppo, model=model, **kw)
+
+
+def test_the_forms_are_off_by_default_and_checked():
+    c = MBPGEConfig()
+    assert (c.imagined_steps, c.updates_per_iteration, c.model_refit_every, c.on_diverge) == (
+        None, 1, None, "drop",
+    )  # fmt: skip
+    for bad in ({"imagined_steps": 0}, {"updates_per_iteration": 0}, {"model_refit_every": -5},
+                {"on_diverge": "keep"}):  # fmt: skip
+        with pytest.raises(ConfigError, match="allowed"):
+            mbpge.MBPGE("Hopper", tiny_config(**bad), seed=0)
+    with pytest.raises(ConfigError, match="bootstrap_at_horizon"):
+        cfg = tiny_config(on_diverge="truncate")
+        cfg.ppo.bootstrap_at_horizon = False
+        mbpge.MBPGE("Hopper", cfg, seed=0)
+    with pytest.raises(ConfigError, match="imagined_steps sizes the imagined batch itself"):
+        mbpge.MBPGE("Hopper", tiny_config(imagined_steps=1000, fict_multiplier=4), seed=0)
+
+
+def test_a_diverging_trajectory_is_cut_at_its_last_state_inside_the_bound():
+    # s_t = 5 t in every dimension; the bound is 12: s_3 = 15 leaves it at step t = 2
+    task = mbpge.make_task("HalfCheetah")
+    gen = torch.Generator().manual_seed(0)
+    starts = np.zeros((1, task.obs_dim), dtype=np.float32)
+    model = DriftModel(torch.full((task.obs_dim,), 5.0))
+    drop = Imagination(model, task, gen, "mean", 12.0)
+    batch, info = drop.rollout(policy_for(task), starts, 3, 20)
+    assert batch.n_trajectories == 0 and info.n_diverged == 3
+    assert info.diverged_step == 2.0 and info.diverged_dim == 0  # every dimension at once: 0
+    cut = Imagination(model, task, gen, "mean", 12.0, on_diverge="truncate")
+    batch, info = cut.rollout(policy_for(task), starts, 3, 20)
+    assert info.n_diverged == 3 and info.steps == 6
+    assert batch.lengths.tolist() == [2, 2, 2] and batch.bootstrap.all()  # V(s_2) bootstraps
+    # the states kept are s_0, s_1 and the last one inside the bound, s_2 = 10
+    np.testing.assert_array_equal(batch.obs[0, :3, 0].numpy(), [0.0, 5.0, 10.0])
+    # one that leaves the bound at its first step keeps nothing and is dropped
+    batch, _ = Imagination(model, task, gen, "mean", 4.0, on_diverge="truncate").rollout(
+        policy_for(task), starts, 2, 20
+    )
+    assert batch.n_trajectories == 0
+
+
+def test_the_first_dimension_to_leave_the_bound_is_named():
+    task = mbpge.make_task("HalfCheetah")
+    drift = torch.zeros(task.obs_dim)
+    drift[7] = 3.0  # only dimension 7 moves: it leaves |s| <= 10 at step 3 (s = 12)
+    engine = Imagination(DriftModel(drift), task, torch.Generator(), "mean", 10.0)
+    _, info = engine.rollout(policy_for(task), np.zeros((1, task.obs_dim), np.float32), 4, 10)
+    assert (info.n_diverged, info.diverged_step, info.diverged_dim) == (4, 3.0, 7)
+
+
+@pytest.mark.parametrize(
+    "n_fict_k, n_r, steps, H, expected",
+    [(3, 5, 10_000, 1000, 6), (1, 5, 10_000, 1000, 2), (5, 5, 999, 1000, 1), (1, 15, 200, 1000, 1)],
+)
+def test_imagined_steps_sizes_the_batch_by_the_models_share(n_fict_k, n_r, steps, H, expected):
+    cfg = tiny_config(imagined_steps=steps)
+    cfg.n_r = n_r
+    agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    assert (
+        agent.n_rollouts(1, n_fict_k, H)
+        == expected
+        == max(1, math.ceil(n_fict_k / n_r * steps / H))
+    )
+    paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
+    assert paper.n_rollouts(2, 3, paper.task.horizon) == 3  # Algorithm 2: ñ_k
+
+
+def test_several_updates_per_collection_each_on_a_fresh_imagined_batch():
+    agent = mbpge.MBPGE("Hopper", tiny_config(updates_per_iteration=3), seed=0)
+    still = DriftModel(torch.zeros(agent.task.obs_dim))  # a model that never diverges
+    agent.imagination = lambda: Imagination(still, agent.task, agent.device_gen, "mean", None)
+    seen = []
+    update = agent.learner.update
+
+    def counting(batch):
+        seen.append((int(batch.is_real.sum()), batch.n_trajectories))
+        return update(batch)
+
+    agent.learner.update = counting
+    row = agent.iterate()
+    assert len(seen) == 3
+    assert seen[0][0] == row["n_real_k"] > 0  # the first update holds the real trajectories
+    assert all(real == 0 and n > 0 for real, n in seen[1:])  # the others imagined ones alone
+    assert agent.total_steps > row["real_steps_iter"] + row["fict_steps_iter"]
+
+
+def test_refit_every_n_real_steps_and_resume_keeps_the_count(tmp_path):
+    agent = mbpge.MBPGE("Hopper", tiny_config(model_refit_every=60), seed=0)
+    fits = []
+    fit = agent.model.fit
+    agent.model.fit = lambda d: fits.append(d.n_trajectories) or fit(d)
+    rows = [agent.iterate() for _ in range(6)]
+    steps = np.cumsum([r["real_steps_iter"] for r in rows])
+    # refit at the first iteration, then once 60 real steps have come since the last refit
+    want, since = [], 0
+    for i, n in enumerate(r["real_steps_iter"] for r in rows):
+        since += n
+        if i == 0 or since >= 60:
+            want.append(1)
+            since = 0
+        else:
+            want.append(0)
+    assert [r["model_refit"] for r in rows] == want and len(fits) == sum(want)
+    assert steps[-1] > 60 and 0 in want  # the hand case skips some refits
+    agent.save(tmp_path / "a.pt")
+    again = mbpge.MBPGE.load(tmp_path / "a.pt")
+    assert again.steps_since_fit == agent.steps_since_fit
+
+
+def test_algorithm_2_logs_no_column_of_the_forms():
+    row = mbpge.MBPGE("Hopper", tiny_config(), seed=0).iterate()
+    assert not {"model_refit", "fict_diverged_step", "fict_diverged_dim"} & set(row)
+    on = mbpge.MBPGE("Hopper", tiny_config(on_diverge="truncate", model_refit_every=10), seed=0)
+    assert {"model_refit", "fict_diverged_step", "fict_diverged_dim"} <= set(on.iterate())
