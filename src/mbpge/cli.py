@@ -15,7 +15,7 @@ from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.errors import EnvError, NonFiniteError, RenderError
-from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, train_run
+from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, resolve_config, train_run
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -58,7 +58,7 @@ def train_epilog() -> str:
 
 PROFILE_HELP = (
     "settings profile: 'default' (this project's measured choices) or 'paper' (every setting "
-    "the paper states; see the README's deviations table)"
+    "the paper states; see docs/profiles.md)"
 )
 
 
@@ -270,7 +270,51 @@ def build_parser() -> argparse.ArgumentParser:
     add_reproduce(sub)
     add_diagnose(sub)
     add_index(sub)
+    add_tune(sub)
     return p
+
+
+def add_tune(sub) -> None:
+    t = sub.add_parser(
+        "tune",
+        help="search config keys with Optuna's sampler in Ray Tune, ASHA stopping trials early "
+        "on the periodic evaluation (extra 'tune'); every trial a run folder",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    t.add_argument("--algo", choices=list(ALGO_VARIANTS), required=True)
+    t.add_argument("--task", required=True, help="a paper task or a Gymnasium id")
+    t.add_argument("--space", required=True, help="YAML: key -> distribution (docs/tuning.md)")
+    t.add_argument("--trials", type=int, required=True, help="trials Optuna proposes")
+    t.add_argument("--steps", type=int, required=True, help="real steps of an unstopped trial")
+    add_horizon(t)
+    t.add_argument("--seed", type=int, default=10, help="every trial's seed (screens: 10-19)")
+    t.add_argument("--eval-every", type=int, help="real steps between evaluations (steps/10)")
+    t.add_argument("--grace", type=int, help="real steps before ASHA may stop (one evaluation)")
+    t.add_argument("--out", default="runs/tune", help="run folders, trials.md/csv and best.yaml")
+    t.add_argument("--workers", type=int, default=1, help="trials at once (CPUs locally)")
+    t.add_argument("--address", help="a Ray cluster's address, e.g. auto (default: local)")
+    t.add_argument("--config", help="YAML file of config overrides for every trial")
+    add_set(t, "config overrides applied to every trial")
+
+
+def cmd_tune(args: argparse.Namespace) -> None:
+    from mbpge.experiments.tune import TuneSpec, read_space, run_search
+
+    for name in ("trials", "steps", "workers", "eval_every", "grace"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(f"{flag} must be an integer >= 1, got {value}")
+    overrides = overrides_of(args)
+    resolve_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
+    space = read_space(args.space, args.algo, args.task, args.horizon)
+    ts = TuneSpec(
+        args.algo, args.task, space, args.trials, args.steps, args.out, args.seed, args.horizon,
+        args.eval_every, args.grace, overrides, args.workers, args.address,
+    )  # fmt: skip
+    rows = run_search(ts)
+    stopped = sum(r["stopped_early"] for r in rows)
+    print(f"{len(rows)} trials ({stopped} stopped early by ASHA): {Path(args.out) / 'trials.md'}")
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
@@ -515,6 +559,7 @@ COMMANDS = {
     "plot": cmd_plot,
     "reproduce": cmd_reproduce,
     "index": cmd_index,
+    "tune": cmd_tune,
 }
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ from typing import Any
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.experiments.loading import variant_label
-from mbpge.experiments.runs import resolve_config, train_run
+from mbpge.experiments.runs import resolve_config, run_dir, train_run
 
 FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")
 FIGURE1_ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det")
@@ -226,7 +227,7 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
 
 def _resumable(spec: RunSpec) -> bool:
     """A plan relaunched after a crash continues unfinished runs from their checkpoints."""
-    folder = Path(spec.out) / spec.task / spec.label / f"seed{spec.seed}"
+    folder = run_dir(spec.out, spec.task, spec.label, spec.seed)
     return (folder / "checkpoints" / "latest.pt").exists() and not (
         folder / "summary.json"
     ).exists()
@@ -264,23 +265,9 @@ def launch_ray(
 ) -> list[str]:
     """Run every spec as a Ray Tune trial; run folders are written by the trials themselves at
     the spec's absolute ``out`` path (a shared file system on a multi-node cluster)."""
-    try:
-        import ray
+    with ray_session(address, num_cpus):
         from ray import tune
-    except ImportError as e:
-        raise ConfigError(
-            "the ray launcher needs the optional extra: pip install 'mbpge[ray]'"
-        ) from e
-    started = False
-    if not ray.is_initialized():
-        ray.init(
-            address=address,
-            num_cpus=None if address else num_cpus,
-            include_dashboard=False,
-            log_to_driver=False,
-        )
-        started = True
-    try:
+
         storage = Path(specs[0].out) / "_ray"
         tuner = tune.Tuner(
             tune.with_resources(_ray_trainable, {"cpu": cpus_per_run}),
@@ -292,7 +279,23 @@ def launch_ray(
         errors = [r.error for r in results if r.error is not None]
         if errors:
             raise RuntimeError(f"{len(errors)} Ray trials failed; first: {errors[0]}")
+    return [str(run_dir(s.out, s.task, s.label, s.seed)) for s in specs]
+
+
+@contextmanager
+def ray_session(address: str | None, num_cpus: int | None):
+    """Ray, started here (locally with ``num_cpus``, or joined at ``address``) unless it runs
+    already, and shut down afterwards if started here."""
+    try:
+        import ray
+    except ImportError as e:
+        raise ConfigError("Ray is an optional extra: pip install 'mbpge[ray]'") from e
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, num_cpus=None if address else num_cpus,
+                 include_dashboard=False, log_to_driver=False)  # fmt: skip
+    try:
+        yield
     finally:
         if started:
             ray.shutdown()
-    return [str(Path(s.out) / s.task / s.label / f"seed{s.seed}") for s in specs]

@@ -240,7 +240,8 @@ def train_run(
     """Train one run into its folder and return the folder. Everything is checked before
     anything is written; one process at a time writes a folder; a finished run (its
     ``summary.json`` present) that is the run asked for is skipped. Checkpoints every
-    ``checkpoint_every`` iterations and on SIGTERM/SIGINT (then :class:`RunInterrupted`).
+    ``checkpoint_every`` iterations, after each periodic evaluation, and on SIGTERM/SIGINT
+    (then :class:`RunInterrupted`).
     ``label`` names the run's folder (default: ``algo``); ``on_iteration(stats)`` is called after
     every iteration (the Ray launcher reports from it). ``profile`` picks the defaults and the
     task variant ('default' or 'paper'); ``horizon`` the episode length (None: the task's own);
@@ -621,16 +622,19 @@ def train(
             walls.append(wall0 + time.perf_counter() - t0 - eval_s)  # training time only
             for logger in loggers:
                 logger.write({"wall_s": walls[-1], **stats})
+            evaluated: dict[str, float] = {}
             if evals is not None and evaluation_due(a, plan, run_log):
-                run_log.evaluations.append(periodic_evaluation(a, plan))
-                evals.write(run_log.evaluations[-1])
-                eval_s += run_log.evaluations[-1]["time_eval_s"]
+                evaluated = periodic_evaluation(a, plan)
+                run_log.evaluations.append(evaluated)
+                evals.write(evaluated)
+                eval_s += evaluated["time_eval_s"]
             if bar is not None:
                 bar(a, stats)
-            if stop or a.iteration % plan.checkpoint_every == 0:
+            # and at each evaluation: a run stopped on its result (ASHA) resumes from there
+            if stop or a.iteration % plan.checkpoint_every == 0 or evaluated:
                 save_checkpoint(a, folder, run_log)
-            if on_iteration is not None:
-                on_iteration(stats)
+            if on_iteration is not None:  # with this iteration's evaluation, if one ran
+                on_iteration({**stats, **evaluated})
             return not stop
 
         try:

@@ -35,6 +35,21 @@ def check_video_path(path: str | Path) -> Path:
     return path
 
 
+TRACK = "track"
+"""The name of the camera that follows the body in Gymnasium's MuJoCo models (Hopper, Walker2d,
+HalfCheetah, ...); the free camera where a model has none."""
+
+
+def camera_names(env) -> list[str]:
+    """The named cameras of a MuJoCo env's model (none for another env)."""
+    import mujoco
+
+    model = getattr(env.unwrapped, "model", None)
+    if not isinstance(model, mujoco.MjModel):
+        return []
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+
+
 def render_env(task, seed: int, width: int, height: int):
     """The task's env rendering ``rgb_array`` frames of ``width`` x ``height``, reset once to
     prove a backend works: ``(env, backend)``; raises :class:`RenderError` where none does."""
@@ -42,8 +57,11 @@ def render_env(task, seed: int, width: int, height: int):
     tried, errors = (asked,) if asked else GL_BACKENDS, []
     for backend in tried:
         os.environ["MUJOCO_GL"] = backend
-        env = task.make_env(seed=seed, render={"render_mode": "rgb_array", "width": width,
-                                                "height": height})  # fmt: skip
+        render = {"render_mode": "rgb_array", "width": width, "height": height}
+        env = task.make_env(seed=seed, render=render)
+        if TRACK in camera_names(env):  # the camera that follows the body, where there is one
+            env.close()
+            env = task.make_env(seed=seed, render={**render, "camera_name": TRACK})
         try:
             env.reset(seed=seed)
             env.render()

@@ -1,0 +1,218 @@
+"""``mbpge tune``: a search over config keys with Optuna's sampler inside Ray Tune, trials
+stopped early by ASHA on the periodic evaluation, locally or on a Ray cluster.
+
+Every trial is a normal run folder (``OUT/<task>/<label>/seed<seed>``, resumable, recorded),
+its label the algorithm's and a digest of its values, so a trial asked for again is the same
+run. The result: ``trials.md`` and ``trials.csv`` (one row per trial: its values, the last
+evaluation return, the real steps it reached, whether ASHA stopped it) and ``best.yaml``, the
+best finished trial's values as a ``--config`` file.
+
+A space file is a YAML mapping of config keys (dotted for nested ones) to one distribution
+each (``docs/tuning.md``)::
+
+    ppo.lr: {log_uniform: [1.0e-5, 1.0e-3]}
+    n_r: {int: [3, 15]}
+    ppo.init_std: {uniform: [0.2, 1.0]}
+    imagine_start: {choice: [initial, visited]}
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mbpge.config import ConfigError
+from mbpge.experiments.launch import RunSpec, ray_session, run_spec
+from mbpge.experiments.runs import resolve_config, run_dir
+from mbpge.experiments.tables import markdown_table
+
+KINDS = ("uniform", "log_uniform", "int", "choice")
+METRIC = "eval_return_mean"
+
+
+def nested(dotted: dict[str, Any]) -> dict[str, Any]:
+    """``{"ppo.lr": 1e-4}`` -> ``{"ppo": {"lr": 1e-4}}``, the overrides a run takes."""
+    out: dict[str, Any] = {}
+    for key, value in dotted.items():
+        node = out
+        *parents, last = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
+def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> dict[str, dict]:
+    """The space file at ``path``, every key and value checked against ``algo``'s config on
+    ``task`` before anything runs; a ConfigError names the key and what is wrong."""
+    try:
+        space = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise ConfigError(f"--space {path}: cannot be read as YAML ({type(e).__name__})") from e
+    if not isinstance(space, dict) or not space:
+        raise ConfigError(f"--space {path}: a mapping of config keys to distributions, e.g. "
+                          "'ppo.lr: {log_uniform: [1.0e-5, 1.0e-3]}'")  # fmt: skip
+    for key, dist in space.items():
+        where = f"--space {path}: {key}"
+        if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in KINDS:
+            raise ConfigError(f"{where}: one of {', '.join(KINDS)} with its values, got {dist!r}")
+        (kind, values), = dist.items()
+        for value in bounds(where, kind, values):
+            try:
+                resolve_config(algo, nested({key: value}), task, horizon=horizon)
+            except ConfigError as e:
+                raise ConfigError(f"{where}: the value {value!r} is refused: {e}") from None
+    return space
+
+
+def bounds(where: str, kind: str, values: Any) -> list[Any]:
+    """The values of a distribution to check against the key's rule: its ends, or its choices;
+    a ConfigError where the range is empty or malformed."""
+    if kind == "choice":
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{where}: choice takes a non-empty list of values")
+        return values
+    if not (isinstance(values, list) and len(values) == 2):
+        raise ConfigError(f"{where}: {kind} takes [low, high]")
+    low, high = values
+    numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+    if not numbers or not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"{where}: {kind} takes two finite numbers, got {values}")
+    if kind == "int" and not all(isinstance(v, int) for v in values):
+        raise ConfigError(f"{where}: int takes two integers, got {values}")
+    if low > high or (kind != "int" and low == high):
+        raise ConfigError(f"{where}: the range [{low}, {high}] is empty")
+    if kind == "log_uniform" and low <= 0:
+        raise ConfigError(f"{where}: log_uniform needs low > 0, got {low}")
+    return [low, high]
+
+
+def tune_distribution(kind: str, values: list[Any]):
+    """The Ray Tune search space of one key (OptunaSearch samples it)."""
+    from ray import tune
+
+    if kind == "choice":
+        return tune.choice(values)
+    if kind == "int":
+        return tune.randint(values[0], values[1] + 1)  # Tune's upper end is exclusive
+    return (tune.loguniform if kind == "log_uniform" else tune.uniform)(*values)
+
+
+def trial_label(algo: str, values: dict[str, Any]) -> str:
+    """The run label of a trial: the algorithm and a digest of its values (same values, same
+    folder)."""
+    digest = hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:8]
+    return f"{algo}-tune-{digest}"
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """One ``mbpge tune`` search: the runs' common settings and the search's own."""
+
+    algo: str
+    task: str
+    space: dict[str, dict]
+    trials: int
+    steps: int
+    out: str
+    seed: int = 10
+    horizon: int | None = None
+    eval_every: int | None = None
+    """Real steps between evaluations, ASHA's rungs (None: a tenth of ``steps``)."""
+    grace: int | None = None
+    """Real steps before ASHA may stop a trial (None: one evaluation)."""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    workers: int = 1
+    address: str | None = None
+    first: list[dict[str, Any]] = field(default_factory=list)
+    """Values tried first, in order (OptunaSearch's ``points_to_evaluate``)."""
+
+    @property
+    def every(self) -> int:
+        return self.eval_every or max(1, self.steps // 10)
+
+
+def _trial(config: dict[str, Any]) -> None:
+    """One Ray Tune trial: a normal run whose evaluations are reported to Tune."""
+    from ray import tune
+
+    spec = RunSpec(**config["spec"])
+    values = dict(config["params"])
+    spec = dataclasses.replace(
+        spec,
+        overrides={**spec.overrides, **nested(values)},
+        label=trial_label(spec.algo, values),
+    )
+
+    def report(stats: dict[str, float]) -> None:
+        if METRIC in stats:
+            tune.report({METRIC: stats[METRIC], "real_steps": stats["real_steps"]})
+
+    run_spec(spec, on_iteration=report)
+
+
+def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
+    """Run the search; returns one row per trial (values, last evaluation, steps, stopped,
+    folder), and writes ``trials.md``, ``trials.csv`` and ``best.yaml`` in ``ts.out``."""
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search.optuna import OptunaSearch
+
+    out = Path(ts.out).resolve()
+    spec = RunSpec(ts.algo, ts.task, ts.seed, ts.steps, str(out), ts.algo, dict(ts.overrides),
+                   horizon=ts.horizon, eval_every=ts.every)  # fmt: skip
+    first = [{"params": p} for p in ts.first] or None
+    searcher = OptunaSearch(metric=METRIC, mode="max", seed=ts.seed, points_to_evaluate=first)
+    asha = ASHAScheduler(time_attr="real_steps", max_t=ts.steps,
+                         grace_period=ts.grace or ts.every, reduction_factor=2)  # fmt: skip
+    space = {k: tune_distribution(*next(iter(d.items()))) for k, d in ts.space.items()}
+    with ray_session(ts.address, ts.workers):
+        tuner = tune.Tuner(
+            tune.with_resources(_trial, {"cpu": 1}),
+            param_space={"spec": dataclasses.asdict(spec), "params": space},
+            tune_config=tune.TuneConfig(
+                metric=METRIC, mode="max", search_alg=searcher, scheduler=asha,
+                num_samples=ts.trials, max_concurrent_trials=ts.workers, reuse_actors=False,
+            ),
+            run_config=tune.RunConfig(name="tune", storage_path=str(out / "_ray"), verbose=0),
+        )  # fmt: skip
+        results = tuner.fit()
+    rows = []
+    for r in results:
+        if r.error is not None:
+            raise RuntimeError(f"a trial failed: {r.error}")
+        values = dict(r.config["params"])
+        metrics = r.metrics or {}
+        steps = int(metrics.get("real_steps", 0))
+        folder = run_dir(out, ts.task, trial_label(ts.algo, values), ts.seed)
+        rows.append({**{f"{k}": v for k, v in values.items()}, METRIC: metrics.get(METRIC),
+                     "real_steps": steps, "stopped_early": steps < ts.steps,
+                     "folder": str(folder.relative_to(out))})  # fmt: skip
+    write_results(rows, list(ts.space), out)
+    return rows
+
+
+def write_results(rows: list[dict[str, Any]], keys: list[str], out: Path) -> None:
+    """``trials.csv``, ``trials.md`` and ``best.yaml`` (the best finished trial's values as a
+    ``--config`` file) in ``out``."""
+    cols = [*keys, METRIC, "real_steps", "stopped_early", "folder"]
+    rows = sorted(rows, key=lambda r: -(r[METRIC] if r[METRIC] is not None else -math.inf))
+    with open(out / "trials.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, cols)
+        w.writeheader()
+        w.writerows(rows)
+    cells = [[f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
+             for r in rows]  # fmt: skip
+    (out / "trials.md").write_text(markdown_table(cols, cells))
+    finished = [r for r in rows if not r["stopped_early"] and r[METRIC] is not None]
+    if finished:
+        best = nested({k: finished[0][k] for k in keys})
+        (out / "best.yaml").write_text(yaml.safe_dump(best, sort_keys=False))

@@ -1,0 +1,59 @@
+"""``mbpge tune`` (issue 43): bad spaces are one line before anything starts; end to end, two
+trials of a tiny search, one stopped early by ASHA, each a normal run folder."""
+
+import csv
+
+import pytest
+import yaml
+
+from conftest import TINY_PPO
+from mbpge.cli import main
+
+
+@pytest.mark.parametrize(
+    "space, why",
+    [
+        ({"no_such_key": {"uniform": [0.1, 0.2]}}, "no_such_key: the value 0.1 is refused"),
+        ({"lr": {"uniform": [0.2, 0.1]}}, "the range [0.2, 0.1] is empty"),
+        ({"lr": {"log_uniform": [0.0, 0.1]}}, "log_uniform needs low > 0"),
+        ({"n_epochs": {"int": [0, 3]}}, "n_epochs: the value 0 is refused"),
+        ({"lr": {"normal": [0, 1]}}, "one of uniform, log_uniform, int, choice"),
+        ({"lr": {"choice": []}}, "choice takes a non-empty list"),
+        ({}, "a mapping of config keys to distributions"),
+    ],
+)
+def test_a_bad_space_is_one_line_before_anything_starts(tmp_path, capsys, space, why):
+    (tmp_path / "space.yaml").write_text(yaml.safe_dump(space))
+    out = tmp_path / "out"
+    args = ["tune", "--algo", "ppo", "--task", "Hopper", "--space", str(tmp_path / "space.yaml")]
+    assert main([*args, "--trials", "2", "--steps", "100", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and why in err
+    assert not out.exists()  # nothing started, nothing written
+
+
+@pytest.mark.slow
+def test_tune_runs_two_trials_and_asha_stops_the_worse_one_early(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    pytest.importorskip("ray.tune")
+    # a learning rate that wrecks the policy at its first update, and a sane one; Optuna's
+    # seeded sampler proposes the sane one first, so ASHA judges the other at the first rung
+    (tmp_path / "space.yaml").write_text("lr: {choice: [0.0003, 0.3]}\n")
+    out = tmp_path / "out"
+    args = ["tune", "--algo", "ppo", "--task", "Hopper", "--space", str(tmp_path / "space.yaml")]
+    args += ["--trials", "2", "--steps", "900", "--eval-every", "300", "--out", str(out)]
+    assert main([*args, "--set", *TINY_PPO]) == 0
+    assert "2 trials (1 stopped early by ASHA)" in capsys.readouterr().out
+    with open(out / "trials.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["lr"] for r in rows] == ["0.0003", "0.3"]  # best first
+    assert [r["stopped_early"] for r in rows] == ["False", "True"]
+    assert int(rows[0]["real_steps"]) >= 900 > 300 <= int(rows[1]["real_steps"]) < 600
+    for r in rows:  # each trial is a normal run folder: recorded, evaluated, resumable
+        folder = out / r["folder"]
+        record = yaml.safe_load((folder / "config.yaml").read_text())
+        assert record["config"]["lr"] == float(r["lr"]) and record["seed"] == 10
+        assert (folder / "evaluations.csv").exists()
+        assert (folder / "checkpoints" / "latest.pt").exists()
+    assert (folder / "summary.json").exists() is False  # the stopped one did not finish
+    assert yaml.safe_load((out / "best.yaml").read_text()) == {"lr": 0.0003}
