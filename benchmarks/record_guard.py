@@ -26,7 +26,7 @@ from mbpge.callbacks import CSVLogger
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.replay import first_action, rebuild
 from mbpge.experiments.run_folder import RunFolder
-from mbpge.experiments.runs import plain, plan_run
+from mbpge.experiments.runs import RunSpec, plain, plan_run
 from mbpge.hardware import cpu_kind, describe
 
 TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant")
@@ -41,7 +41,7 @@ CASES = [(a, t, None, {}) for t in TASKS for a in ALGOS] + [
 
 def record_case(algo: str, task: str, label: str | None, overrides: dict, out: Path,
                 iterations: int) -> Path:  # fmt: skip
-    plan = plan_run(algo, task, 10**9, 0, overrides, "cpu", label, "default")
+    plan = plan_run(RunSpec(algo, task, 0, 10**9, label=label, overrides=overrides))
     agent = plan.new_agent()
     action = first_action(agent)
     agent.learn(10**9, callback=lambda a, _: a.iteration < iterations)

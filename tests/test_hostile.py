@@ -338,12 +338,12 @@ def test_a_finished_run_says_so(reference, caplog):
 
 
 def test_ctrl_c_before_training_is_one_line(tmp_path, capsys, monkeypatch):
-    import mbpge.experiments.runs as runs
+    import mbpge.experiments.training as training
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runs, "plan_run", interrupted)
+    monkeypatch.setattr(training, "plan_run", interrupted)
     assert main(args(tmp_path)) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("interrupted")

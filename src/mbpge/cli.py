@@ -15,7 +15,13 @@ from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.errors import EnvError, NonFiniteError, RenderError
-from mbpge.experiments.runs import ALGO_VARIANTS, RunInterrupted, resolve_config, train_run
+from mbpge.experiments.runs import (
+    ALGO_VARIANTS,
+    RunInterrupted,
+    RunSpec,
+    resolve_config,
+    train_run,
+)
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -196,15 +202,18 @@ def add_reproduce(sub) -> None:
         help="the paper's experiments, multi-seed, then plots",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
+    from mbpge.experiments import studies
+
     r.add_argument(
         "experiment",
-        choices=["figure1", "figure2", "standard"],
-        help="standard: Hopper, Walker2d, HalfCheetah with 1000-step episodes, ours and the "
+        choices=list(studies.plans()),
+        help="a study file of mbpge/experiments/studies/ (standard: Hopper, Walker2d, "
+        "HalfCheetah with 1000-step episodes, ours and the "
         "SB3 peers (extra 'bench'), scored by an evaluation every 5k real steps",
     )
-    r.add_argument("--seeds", type=int, help="seeds 0..N-1 (default: 5; standard: 3)")
+    r.add_argument("--seeds", type=int, help="seeds 0..N-1 (default: the study's; standard 3)")
     r.add_argument(
-        "--steps", type=int, help="real steps per run (default: the paper's 4e5; standard: 1e5)"
+        "--steps", type=int, help="real steps per run (default: the study's; standard 1e5)"
     )
     r.add_argument(
         "--tasks",
@@ -318,20 +327,19 @@ def cmd_tune(args: argparse.Namespace) -> None:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
+    from mbpge.experiments import studies
     from mbpge.experiments.launch import launch_local, launch_ray, plan
     from mbpge.experiments.loading import find_runs
     from mbpge.experiments.plots import plot_curves
     from mbpge.experiments.tables import report
 
-    standard = args.experiment == "standard"
-    seeds = (3 if standard else 5) if args.seeds is None else args.seeds
-    steps = (100_000 if standard else 400_000) if args.steps is None else args.steps
+    evaluated = studies.load(args.experiment).get("eval_every") is not None
     if args.workers < 1:  # plan() refuses --seeds and --steps 0, which are no longer "not given"
         raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
     specs, notes = plan(
         args.experiment,
-        seeds,
-        steps,
+        args.seeds,  # None: the study's own (studies/<experiment>.yaml)
+        args.steps,
         args.out,
         tuple(args.tasks) if args.tasks else None,
         parse_set(args.set),
@@ -346,16 +354,18 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     else:
         folders = launch_local(specs, workers=args.workers)
     out = Path(args.out)
-    if standard:
+    if evaluated:  # scored by the periodic evaluation, ours and the peers' alike
         from mbpge.experiments.standard import report_standard
 
         written = report_standard(folders, out)
         for path in written:
             print(f"written: {path}")
         if not written:
-            print("no evaluation yet: the runs evaluate every 5,000 real steps")
+            every = studies.load(args.experiment)["eval_every"]
+            print(f"no evaluation yet: the runs evaluate every {every:,} real steps")
         return
     runs = find_runs(folders)
+    steps = specs[0].steps
     png = plot_curves(runs, out / f"{args.experiment}.png")
     table = report(runs, at=tuple(a for a in (25_000, 50_000, 100_000) if a < steps) + (steps,))
     (out / f"{args.experiment}.md").write_text(table)
@@ -368,23 +378,12 @@ def cmd_train(args: argparse.Namespace) -> None:
         raise ConfigError(f"--threads must be an integer >= 1, got {args.threads}")
     overrides = overrides_of(args)
     torch.set_num_threads(args.threads)
-    folder = train_run(
-        args.algo,
-        args.task,
-        args.steps,
-        args.seed,
-        args.out,
-        overrides,
-        args.device,
-        progress=not args.no_progress,
-        resume=args.resume,
-        checkpoint_every=args.checkpoint_every,
-        label=args.label,
-        profile=args.profile,
-        horizon=args.horizon,
-        eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
-    )
+    spec = RunSpec(
+        args.algo, args.task, args.seed, args.steps, args.out, args.label, overrides,
+        args.profile, args.horizon, args.eval_every, args.eval_episodes, args.device,
+        args.checkpoint_every,
+    )  # fmt: skip
+    folder = train_run(spec, progress=not args.no_progress, resume=args.resume)
     print(f"run folder: {folder}")
 
 
@@ -420,17 +419,9 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_config(args: argparse.Namespace) -> None:
     from mbpge.experiments.runs import plan_run
 
-    plan = plan_run(
-        args.algo,
-        args.task,
-        1,
-        0,
-        overrides_of(args),
-        args.device,
-        None,
-        args.profile,
-        horizon=args.horizon,
-    )
+    spec = RunSpec(args.algo, args.task, 0, 1, overrides=overrides_of(args), profile=args.profile,
+                   horizon=args.horizon, device=args.device)  # fmt: skip
+    plan = plan_run(spec)
     record = {k: v for k, v in plan.record.items() if k not in ("label", "seed")}
     print(yaml.safe_dump(record, sort_keys=False))
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -165,30 +166,26 @@ def imagine(
     n_trajectories: int,
     horizon: int,
     generator: torch.Generator,
-    deterministic: bool = False,
-    state_bound: np.ndarray | torch.Tensor | float | None = None,
-    *,
-    members: Sequence[int] | None = None,
-    policy_params: dict[str, torch.Tensor] | None = None,
-    drop_diverged: bool = True,
-    start_prev: tuple[np.ndarray, np.ndarray] | None = None,
+    **options: Any,
 ) -> tuple[TrajectoryBatch, ImagineInfo]:
-    """One :meth:`Imagination.rollout` in a call: propagation 'per_member' where ``members``
-    are given, else 'mean' with ``deterministic``, else 'sample'. (13 parameters: the
-    engine's and the rollout's together, for one-off calls; an algorithm builds an
-    :class:`Imagination` once per iteration.)"""
-    propagation = "per_member" if members is not None else "mean" if deterministic else "sample"
-    engine = Imagination(model, task, generator, propagation, state_bound)
-    return engine.rollout(
-        policy,
-        start_states,
-        n_trajectories,
-        horizon,
-        start_prev=start_prev,
-        members=members,
-        policy_params=policy_params,
-        drop_diverged=drop_diverged,
+    """One :meth:`Imagination.rollout` in a call, for one-off use (an algorithm builds an
+    :class:`Imagination` once per iteration). ``options``: the engine's ``deterministic``
+    (False) and ``state_bound`` (None), and the rollout's keywords (``members``,
+    ``policy_params``, ``drop_diverged``, ``start_prev``); propagation 'per_member' where
+    ``members`` are given, else 'mean' with ``deterministic``, else 'sample'."""
+    engine_keys = {"deterministic": False, "state_bound": None}
+    rollout_keys = {"members", "policy_params", "drop_diverged", "start_prev"}
+    unknown = set(options) - set(engine_keys) - rollout_keys
+    if unknown:
+        raise TypeError(f"imagine got {sorted(unknown)}; it takes "
+                        f"{', '.join([*engine_keys, *sorted(rollout_keys)])}")  # fmt: skip
+    engine = {k: options.pop(k, v) for k, v in engine_keys.items()}
+    members = options.get("members")
+    propagation = (
+        "per_member" if members is not None else "mean" if engine["deterministic"] else "sample"
     )
+    imagination = Imagination(model, task, generator, propagation, engine["state_bound"])
+    return imagination.rollout(policy, start_states, n_trajectories, horizon, **options)
 
 
 def _reward_and_termination(model, task):

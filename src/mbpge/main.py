@@ -13,7 +13,7 @@ import torch
 
 from mbpge.experiments.loading import find_runs
 from mbpge.experiments.plots import plot_curves
-from mbpge.experiments.runs import train_run
+from mbpge.experiments.runs import RunSpec, train_run
 from mbpge.experiments.tables import summary_table
 
 
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     folders = []
     for algo in ("mbpge", "ppo"):
         print(f"training {algo} on Hopper for {args.steps} real steps (seed {args.seed})")
-        folders.append(train_run(algo, "Hopper", args.steps, args.seed, args.out))
+        folders.append(train_run(RunSpec(algo, "Hopper", args.seed, args.steps, args.out)))
     png = plot_curves(find_runs(folders), f"{args.out}/curves.png")
     print(summary_table(find_runs(folders), at=(args.steps // 2, args.steps)))
     for f in folders:

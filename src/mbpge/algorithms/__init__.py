@@ -10,6 +10,7 @@ from mbpge.config import ConfigError
 
 __all__ = [
     "ALGORITHMS",
+    "ALGO_VARIANTS",
     "MBMPO",
     "MBMPOConfig",
     "MBPGE",
@@ -23,3 +24,11 @@ __all__ = [
     "PPOLearner",
     "TRPOConfig",
 ]
+
+ALGO_VARIANTS: dict[str, tuple[str, dict]] = {
+    **{name: (name, {}) for name in ("ppo", "trpo", "mbpge")},
+    **{v: (name, values) for name, cls in ALGORITHMS.items() for v, values in cls.variants.items()},
+    "mbmpo": ("mbmpo", {}),
+}
+"""The names ``--algo`` takes -> (registered algorithm, the config values that define the
+variant): each algorithm and its named variants, declared beside it (``MBPGE.variants``)."""

@@ -15,178 +15,103 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
-from mbpge.experiments.loading import variant_label
-from mbpge.experiments.runs import resolve_config, run_dir, train_run
+from mbpge.experiments import studies
+from mbpge.experiments.spec import RunSpec, resolve_config
+from mbpge.experiments.training import train_run
 
-FIGURE1_TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer")
-FIGURE1_ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det")
-FIGURE2_ALPHAS = (1.0, 0.8, 0.6)
-PAPER_STEPS = 400_000
-STANDARD_TASKS = ("Hopper", "Walker2d", "HalfCheetah")
-STANDARD_ALGOS = ("ppo", "mbpge", "mbpge-plus", "mbpge-plus-nr5")
-MIDSTD: dict[str, Any] = {"ppo": {"obs_norm": True, "init_std": 0.6, "target_kl": 0.05}}
-"""mbpge-plus-nr5's exploration settings for every task (``mbpge-plus-nr5-midstd``), from the
-third round of the screen on seed 10 (``results/beyond/standard_exploration``): observation
-normalisation, an initial policy std of 0.6 (between the paper's 1.0 and the zoo's 0.135) and
-PPO's KL stop, where the std 0.135 of HalfCheetah's settings made Hopper and Walker2d worse."""
-STANDARD_TUNED: dict[str, tuple[tuple[str, str, dict[str, Any]], ...]] = {
-    "Hopper": (("mbpge-plus-nr5", "mbpge-plus-nr5-midstd", MIDSTD),),
-    "Walker2d": (("mbpge-plus-nr5", "mbpge-plus-nr5-midstd", MIDSTD),),
-    "HalfCheetah": (
-        ("ppo", "ppo-lowstd", {"obs_norm": True, "init_std": 0.135}),
-        (
-            "mbpge-plus-nr5",
-            "mbpge-plus-nr5-lowstd",
-            {"ppo": {"obs_norm": True, "init_std": 0.135, "target_kl": 0.05}},
-        ),
-        ("mbpge-plus-nr5", "mbpge-plus-nr5-midstd", MIDSTD),
-    ),
-}
-"""Per task, ``(algo, label, overrides)`` of ours with exploration settings chosen on the
-screen seed 10 (``results/beyond/standard_exploration``). The ``-lowstd`` pair is HalfCheetah's
-alone, as the zoo's entries carry theirs per task (its ``log_std_init: -2``, std 0.135, and
-VecNormalize on HalfCheetah): the initial policy std 0.135 with observation normalisation (and
-for MBPGE's many updates at that std, PPO's KL stop); the same settings made Hopper and Walker2d
-worse in that screen. ``mbpge-plus-nr5-midstd`` (:data:`MIDSTD`) is one setting for all three."""
-STANDARD_PEERS = ("sb3-ppo", "sb3-sac")
-STANDARD_HORIZON = 1000
-STANDARD_EVAL_EVERY = 5000
-"""The field's benchmark (issue 31): Gymnasium v5's own 1000-step episodes, every run scored by
-a periodic evaluation (10 episodes of the mean action every 5k real steps)."""
-EXPERIMENTS = ("figure1", "figure2", "standard")
+EXPERIMENTS = studies.plans()
+"""The studies ``mbpge reproduce`` runs: every data file ``studies/<name>.yaml`` that lists
+``forms`` (its tasks, default seeds and steps, horizon, evaluation, forms and peers); adding a
+study is adding its file."""
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of a plan: ``label`` names its folder (``OUT/task/label/seed<seed>``)."""
-
-    algo: str
-    task: str
-    seed: int
-    steps: int
-    out: str
-    label: str
-    overrides: dict[str, Any] = field(default_factory=dict)
-    profile: str = "default"
-    horizon: int | None = None
-    """Episode length (None: the task's own, 200 for the paper's tasks)."""
-    eval_every: int | None = None
-    """Real steps between periodic evaluations (None: none)."""
-
-    def __hash__(self) -> int:
-        return hash((self.algo, self.task, self.seed, self.label))
+def study(experiment: str) -> dict[str, Any]:
+    """The plan of ``experiment`` from its data file (a ConfigError naming the known ones)."""
+    if experiment not in EXPERIMENTS:
+        raise ConfigError(f"unknown experiment {experiment!r}; allowed: {', '.join(EXPERIMENTS)}")
+    return studies.load(experiment)
 
 
 def plan(
     experiment: str,
-    seeds: int,
-    steps: int,
-    out: str | Path,
+    seeds: int | None = None,
+    steps: int | None = None,
+    out: str | Path = "runs/reproduce",
     tasks: tuple[str, ...] | None = None,
     overrides: dict[str, Any] | None = None,
     profile: str = "default",
     horizon: int | None = None,
 ) -> tuple[list[RunSpec], list[str]]:
-    """The runs of ``figure1``, ``figure2`` or ``standard`` in ``profile`` (episodes of
-    ``horizon`` steps; None: the experiment's own); returns (specs, notes about what was left
-    out). (8 parameters: the reproduce command's options.)"""
-    if experiment not in EXPERIMENTS:
-        raise ConfigError(f"unknown experiment {experiment!r}; allowed: {', '.join(EXPERIMENTS)}")
+    """The runs of a study (:data:`EXPERIMENTS`) in ``profile``: its forms on its tasks (or
+    ``tasks``), seeds ``0..seeds-1`` and ``steps`` real steps (None: the study's own), episodes
+    of ``horizon`` steps (None: the study's); ``overrides`` apply to our algorithms (the peers
+    run the zoo's values). Returns (specs, notes about what was left out)."""
+    data = study(experiment)
+    seeds = data["seeds"] if seeds is None else seeds
+    steps = data["steps"] if steps is None else steps
     require(seeds, positive_int, "seeds", "an integer >= 1")
     require(steps, positive_int, "steps", "an integer >= 1")
     out = str(Path(out).resolve())
-    notes: list[str] = []
+    horizon = data.get("horizon") if horizon is None else horizon
+    tasks = tuple(tasks or data["tasks"])
+    common = dict(out=out, profile=profile, horizon=horizon, eval_every=data.get("eval_every"))
     specs: list[RunSpec] = []
-    if experiment == "standard":
-        return standard_plan(seeds, steps, out, tasks, overrides, profile, horizon)
-    if experiment == "figure1":
-        tasks = tasks or FIGURE1_TASKS
-        for algo in FIGURE1_ALGOS:
-            for task in tasks:
-                resolve_config(algo, overrides, task, profile=profile, horizon=horizon)
-                specs += [
-                    RunSpec(
-                        algo, task, s, steps, out, algo, dict(overrides or {}), profile, horizon
-                    )
-                    for s in range(seeds)
-                ]
-    else:
-        tasks = tasks or ("Hopper",)
-        for alpha in FIGURE2_ALPHAS:
-            o = {**(overrides or {}), "alpha": alpha}
-            for task in tasks:
-                resolve_config("mbpge", o, task, profile=profile, horizon=horizon)
-                specs += [
-                    RunSpec(
-                        "mbpge",
-                        task,
-                        s,
-                        steps,
-                        out,
-                        variant_label("mbpge", "alpha", alpha),
-                        o,
-                        profile,
-                        horizon,
-                    )
-                    for s in range(seeds)
-                ]
-    return specs, notes
+    for form in data["forms"]:
+        values = form_values(form, overrides or {}, data.get("varies", ()))
+        for task in form.get("tasks") or tasks:
+            if task not in tasks:
+                continue
+            resolve_config(form["algo"], values, task, profile=profile, horizon=horizon)
+            specs += [RunSpec(form["algo"], task, s, steps, label=form.get("label", form["algo"]),
+                              overrides=values, **common) for s in range(seeds)]  # fmt: skip
+    peers, notes = peer_specs(data.get("peers", ()), tasks, seeds, steps, common)
+    return specs + peers, notes
 
 
-def standard_plan(
-    seeds: int,
-    steps: int,
-    out: str,
-    tasks: tuple[str, ...] | None,
-    overrides: dict[str, Any] | None,
-    profile: str,
-    horizon: int | None,
-) -> tuple[list[RunSpec], list[str]]:
-    """``standard``: :data:`STANDARD_ALGOS` and, where the ``bench`` extra is installed,
-    :data:`STANDARD_PEERS` on :data:`STANDARD_TASKS` with 1000-step episodes and the periodic
-    evaluation; ``overrides`` apply to our algorithms only (the peers run the zoo's values).
-    (7 parameters: :func:`plan`'s, less the experiment.)"""
-    from mbpge.experiments.peers import ZOO
+def form_values(form: dict, overrides: dict[str, Any], varies) -> dict[str, Any]:
+    """A form's config values: its own, the user's overrides over them, and the keys the study
+    ``varies`` kept at the form's."""
+    own = form.get("set") or {}
+    return deep_update(deep_update(own, overrides), {k: own[k] for k in varies if k in own})
 
-    horizon = STANDARD_HORIZON if horizon is None else horizon
-    tasks = tasks or STANDARD_TASKS
-    notes: list[str] = []
-    specs: list[RunSpec] = []
 
-    def ours(algo: str, task: str, label: str, values: dict[str, Any]) -> list[RunSpec]:
-        resolve_config(algo, values, task, profile=profile, horizon=horizon)  # checked first
-        return [
-            RunSpec(algo, task, s, steps, out, label, values, profile, horizon, STANDARD_EVAL_EVERY)
-            for s in range(seeds)
-        ]
-
-    for algo in STANDARD_ALGOS:
-        for task in tasks:
-            specs += ours(algo, task, algo, dict(overrides or {}))
-    for task in tasks:
-        for algo, label, tuned in STANDARD_TUNED.get(task, ()):
-            specs += ours(algo, task, label, deep_update(tuned, overrides or {}))
+def peer_specs(peers, tasks, seeds: int, steps: int, common: dict) -> tuple[list[RunSpec], list]:
+    """The SB3 peers' runs where the ``bench`` extra is installed and the zoo has values."""
+    if not peers:
+        return [], []
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
-        notes.append("peers left out: pip install 'mbpge[bench]' runs SB3 PPO and SAC beside ours")
-        return specs, notes
-    for peer in STANDARD_PEERS:
+        return [], ["peers left out: pip install 'mbpge[bench]' runs SB3 PPO and SAC beside ours"]
+    from mbpge.experiments.peers import ZOO
+
+    specs, notes = [], []
+    for peer in peers:
         for task in tasks:
             if task not in ZOO[peer]:
                 notes.append(f"{peer} left out on {task}: the zoo has no tuned values for it")
                 continue
-            specs += [
-                RunSpec(peer, task, s, steps, out, peer, {}, profile, horizon, STANDARD_EVAL_EVERY)
-                for s in range(seeds)
-            ]
+            specs += [RunSpec(peer, task, s, steps, label=peer, **common) for s in range(seeds)]
     return specs, notes
+
+
+_STANDARD = studies.load("standard")
+MIDSTD: dict[str, Any] = _STANDARD["settings"]["midstd"]
+"""mbpge-plus-nr5's exploration settings for every task (``studies/standard.yaml``)."""
+STANDARD_TUNED: dict[str, tuple[tuple[str, str, dict[str, Any]], ...]] = {
+    task: tuple((f["algo"], f["label"], f["set"]) for f in _STANDARD["forms"]
+                if "set" in f and task in f.get("tasks", _STANDARD["tasks"]))
+    for task in _STANDARD["tasks"]
+}  # fmt: skip
+"""Per task, ``(algo, label, overrides)`` of ours with exploration settings, as the study file
+lists them (``studies/standard.yaml``)."""
+STANDARD_EVAL_EVERY: int = _STANDARD["eval_every"]
 
 
 def run_spec(spec: RunSpec, on_iteration=None) -> str:
@@ -207,27 +132,13 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
                 horizon=spec.horizon,
             )
         )
-    folder = train_run(
-        spec.algo,
-        spec.task,
-        spec.steps,
-        spec.seed,
-        spec.out,
-        spec.overrides,
-        progress=False,
-        label=spec.label,
-        resume=_resumable(spec),
-        on_iteration=on_iteration,
-        profile=spec.profile,
-        horizon=spec.horizon,
-        eval_every=spec.eval_every,
-    )
+    folder = train_run(spec, progress=False, resume=_resumable(spec), on_iteration=on_iteration)
     return str(folder)
 
 
 def _resumable(spec: RunSpec) -> bool:
     """A plan relaunched after a crash continues unfinished runs from their checkpoints."""
-    folder = run_dir(spec.out, spec.task, spec.label, spec.seed)
+    folder = spec.folder
     return (folder / "checkpoints" / "latest.pt").exists() and not (
         folder / "summary.json"
     ).exists()
@@ -279,7 +190,7 @@ def launch_ray(
         errors = [r.error for r in results if r.error is not None]
         if errors:
             raise RuntimeError(f"{len(errors)} Ray trials failed; first: {errors[0]}")
-    return [str(run_dir(s.out, s.task, s.label, s.seed)) for s in specs]
+    return [str(s.folder) for s in specs]
 
 
 @contextmanager

@@ -33,51 +33,17 @@ import yaml
 
 from mbpge.checkpoint import write_text_atomic
 from mbpge.config import ConfigError, as_int, non_negative_int, positive_int, require
+from mbpge.experiments import studies
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
 from mbpge.experiments.runs import plain, run_dir
 from mbpge.tasks import make_task
 
-ZOO_SOURCE = {
-    "sb3-ppo": "DLR-RM/rl-baselines3-zoo hyperparams/ppo.yml at 208b6fdf (entries Hopper-v4, "
-    "Walker2d-v4, HalfCheetah-v4: 'Tuned')",
-    "sb3-sac": "DLR-RM/rl-baselines3-zoo hyperparams/sac.yml at c94924e5 (entries Hopper-v3, "
-    "Walker2d-v3, HalfCheetah-v3: '&mujoco-defaults', SB3's SAC defaults with "
-    "learning_starts 10000)",
-}
-"""Where :data:`ZOO`'s values come from (the zoo has no v5 entries; v5 is the same task with
-Gymnasium's later fixes)."""
-
-_PPO_NET = {
-    "log_std_init": -2,
-    "ortho_init": False,
-    "activation_fn": "ReLU",
-    "net_arch": {"pi": [256, 256], "vf": [256, 256]},
-}
-
-_PPO_KEYS = ("batch_size", "n_steps", "gamma", "learning_rate", "ent_coef", "clip_range",
-             "n_epochs", "gae_lambda", "max_grad_norm", "vf_coef")  # fmt: skip
-_PPO_TUNED = {  # the zoo's values, in the order of _PPO_KEYS
-    "Hopper": (32, 512, 0.999, 9.80828e-05, 0.00229519, 0.2, 5, 0.99, 0.7, 0.835671),
-    "Walker2d": (32, 512, 0.99, 5.05041e-05, 0.000585045, 0.1, 20, 0.95, 1, 0.871923),
-    "HalfCheetah": (64, 512, 0.98, 2.0633e-05, 0.000401762, 0.1, 20, 0.92, 0.8, 0.58096),
-}
-_PPO_NET_TASKS = ("Hopper", "HalfCheetah")  # the zoo's Walker2d entry keeps SB3's networks
-
-ZOO: dict[str, dict[str, dict[str, Any]]] = {
-    "sb3-ppo": {
-        task: {
-            "normalize": True,
-            **dict(zip(_PPO_KEYS, values, strict=True)),
-            **({"policy_kwargs": _PPO_NET} if task in _PPO_NET_TASKS else {}),
-        }
-        for task, values in _PPO_TUNED.items()
-    },
-    "sb3-sac": {t: {"learning_starts": 10_000} for t in ("Hopper", "Walker2d", "HalfCheetah")},
-}
-"""rl-baselines3-zoo's hyperparameters per peer and task (:data:`ZOO_SOURCE`), as keyword
-arguments of the SB3 class (``normalize``: VecNormalize of observations and rewards;
-``activation_fn`` names a ``torch.nn`` class). All use ``n_envs: 1`` and ``MlpPolicy``."""
+ZOO_SOURCE: dict[str, str] = studies.load("zoo")["source"]
+"""Where :data:`ZOO`'s values come from (``studies/zoo.yaml``)."""
+ZOO: dict[str, dict[str, dict[str, Any]]] = studies.load("zoo")["hyperparameters"]
+"""rl-baselines3-zoo's hyperparameters per peer and task, as keyword arguments of the SB3
+class (``studies/zoo.yaml``, which says what each means and where it comes from)."""
 
 PEERS = tuple(ZOO)
 
@@ -166,7 +132,7 @@ def train_peer(
     """Train one peer run into ``OUT/<task>/<algo>/seed<seed>`` and return the folder; a
     finished run of the same record is skipped. Every input is checked before anything is
     written, and the folder is written as ours are (:class:`RunFolder`: one writer at a time,
-    atomic files). (7 parameters: one run's options.)"""
+    atomic files)."""
     _require_sb3()
     from stable_baselines3 import PPO, SAC
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mbpge.experiments import studies
 from mbpge.experiments.loading import Run, group
 from mbpge.experiments.statistics import (
     MIN_SEEDS_FOR_CI,
@@ -82,8 +83,8 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
     return markdown_table(header, rows)
 
 
-PAPER_UPSCALE = {"Hopper": 10.62, "Swimmer": 4.62, "HalfCheetah": 2.44, "Walker2d": 1.94}
-"""MBPGE's total / real samples at 4e5 real steps, as printed in the paper's text on Fig. 1e."""
+PAPER_UPSCALE: dict[str, float] = studies.load("paper")["upscale"]
+"""MBPGE's total / real samples at 4e5 real steps, as the paper prints them (``studies/``)."""
 
 
 def sample_efficiency_table(

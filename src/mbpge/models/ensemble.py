@@ -236,21 +236,23 @@ class AnchoredEnsemble(nn.Module):
         *,
         epochs: int,
         batch_size: int,
-        lr: float = 1e-3,
         validation: tuple[torch.Tensor, torch.Tensor] | None = None,
         generator: torch.Generator | None = None,
-        optimizer: torch.optim.Optimizer | None = None,
-        max_steps: int | None = None,
-        early_stopping: EarlyStopping | None = None,
-        fused: bool = True,
+        **trainer: Any,
     ) -> FitResult:
-        """One :meth:`EnsembleTrainer.fit` of this ensemble (a new trainer, on ``optimizer`` or
-        a fresh Adam of ``lr``). (11 parameters: the trainer's and the fit's, for one-off fits;
-        a model that refits keeps an :class:`EnsembleTrainer`.)"""
-        trainer = EnsembleTrainer(
-            self, optimizer or self.make_optimizer(lr), batch_size, early_stopping, fused
-        )
-        return trainer.fit(X, Y, epochs, validation, generator, max_steps)
+        """One :meth:`EnsembleTrainer.fit` of this ensemble by a new trainer; ``trainer``
+        keywords: ``lr`` (1e-3, of a fresh Adam) or ``optimizer``, ``max_steps``,
+        ``early_stopping``, ``fused`` (True). A model that refits keeps an
+        :class:`EnsembleTrainer`."""
+        options = {"lr": 1e-3, "optimizer": None, "max_steps": None, "early_stopping": None,
+                   "fused": True}  # fmt: skip
+        unknown = set(trainer) - set(options)
+        if unknown:
+            raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
+        o = {**options, **trainer}
+        optimizer = o["optimizer"] or self.make_optimizer(o["lr"])
+        fitter = EnsembleTrainer(self, optimizer, batch_size, o["early_stopping"], o["fused"])
+        return fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
 
     def member_mse(
         self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192, keep_predictions: bool = False

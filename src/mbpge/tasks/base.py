@@ -170,31 +170,42 @@ class TaskSpec:
 _REGISTRY: dict[tuple[str, str], TaskSpec] = {}  # (name, profile) -> spec
 
 
+TASK_DESCRIPTION = {
+    "env_kwargs": None,
+    "notes": "",
+    "position_dims": (),
+    "clipped_dims": (),
+    "clip_value": np.inf,
+}
+"""What :func:`register_task` takes as keywords to describe an env, with their defaults."""
+
+
 def register_task(
     name: str,
     env_id: str,
     reward_fn: RewardFn,
     termination_fn: TerminationFn | None = None,
     *,
-    env_kwargs: dict[str, Any] | None = None,
-    notes: str = "",
     overwrite: bool = False,
-    position_dims: tuple[int, ...] = (),
-    clipped_dims: tuple[int, ...] = (),
-    clip_value: float = np.inf,
     profile: str = "default",
+    **description: Any,
 ) -> None:
     """Register a Gymnasium env (by its registered id) under ``name`` for :func:`make_task`.
 
     ``reward_fn(obs, action, next_obs)`` and ``termination_fn(next_obs)`` must be batched over
     leading dimensions and work for numpy and torch inputs; ``termination_fn=None`` means the
-    task never terminates early (only the horizon truncates it). ``position_dims`` names the
-    observation indices of absolute positions a dynamics model may leave out of its inputs;
-    ``clipped_dims`` those the env's observation clips to ``[-clip_value, clip_value]``.
-    ``profile='paper'`` registers the paper's variant of an already registered task.
-    (11 parameters: the functions positional, every description of the env a keyword, as a
-    task registry entry is written once per task.)
+    task never terminates early (only the horizon truncates it). ``profile='paper'`` registers
+    the paper's variant of an already registered task. The env's description, as keywords
+    (:data:`TASK_DESCRIPTION`): ``env_kwargs`` for ``gym.make``; ``notes``; ``position_dims``,
+    the observation indices of absolute positions a dynamics model may leave out of its
+    inputs; ``clipped_dims``, those the env's observation clips to ``[-clip_value,
+    clip_value]``.
     """
+    unknown = set(description) - set(TASK_DESCRIPTION)
+    if unknown:
+        raise TypeError(f"register_task got {sorted(unknown)}; it describes an env with "
+                        f"{', '.join(TASK_DESCRIPTION)}")  # fmt: skip
+    d = {**TASK_DESCRIPTION, **description}
     if not isinstance(name, str) or not name:
         raise ValueError("task name must be a non-empty string")
     check_profile(profile)
@@ -215,11 +226,11 @@ def register_task(
         env_id,
         reward_fn,
         termination_fn,
-        dict(env_kwargs or {}),
-        notes,
-        tuple(position_dims),
-        tuple(clipped_dims),
-        float(clip_value),
+        dict(d["env_kwargs"] or {}),
+        d["notes"],
+        tuple(d["position_dims"]),
+        tuple(d["clipped_dims"]),
+        float(d["clip_value"]),
     )
 
 

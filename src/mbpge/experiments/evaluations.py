@@ -1,0 +1,172 @@
+"""Run folders as evaluation curves (``evaluations.csv``: the mean action's return every so
+many real steps), ours and the peers' alike, pooled only where their settings agree."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from mbpge.algorithms import ALGORITHMS
+from mbpge.config import ConfigError, config_from_dict
+from mbpge.experiments.loading import run_folders
+from mbpge.experiments.runs import ALGO_VARIANTS
+
+log = logging.getLogger("mbpge")
+
+
+@dataclass
+class EvalCurve:
+    """One run's periodic evaluations: real steps and the mean evaluation return there."""
+
+    folder: Path
+    task: str
+    label: str
+    seed: int
+    steps: np.ndarray
+    returns: np.ndarray
+    s_per_10k: float
+    """Training wall-clock seconds per 10k real steps (evaluations excluded); NaN if unknown."""
+    horizon: int | None = None
+    eval_episodes: int | None = None
+    settings: str = ""
+    """The run's config (ours) or hyperparameters (the peers') as canonical JSON: runs pool
+    only where it, the horizon and the evaluation episodes agree."""
+
+    @property
+    def pool_key(self) -> tuple:
+        return (self.horizon, self.eval_episodes, self.settings)
+
+
+def load_eval_curves(paths: list[str | Path]) -> list[EvalCurve]:
+    """Every run folder with an ``evaluations.csv`` under ``paths`` (ours and the peers'); a
+    folder that cannot be read (a damaged ``config.yaml``, a torn or non-numeric
+    ``evaluations.csv``, a missing column) is skipped with a one-line warning naming it."""
+    curves = []
+    for f in run_folders(paths, "evaluations.csv"):
+        try:
+            curve = load_eval_curve(f)
+        except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError,
+                ConfigError) as e:  # fmt: skip
+            why = (str(e).splitlines() or [""])[0]
+            log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, why)
+            continue
+        if curve is None:
+            log.warning("warning: skipped %s (evaluations.csv has no rows yet)", f)
+            continue
+        curves.append(curve)
+    return curves
+
+
+def load_eval_curve(f: Path) -> EvalCurve | None:
+    """The :class:`EvalCurve` of run folder ``f`` (None before its first evaluation); raises on
+    a damaged file."""
+    meta = yaml.safe_load((f / "config.yaml").read_text())
+    if not isinstance(meta, dict):
+        raise ValueError("config.yaml is not a run record")
+    with open(f / "evaluations.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return None
+    if any(None in r or None in r.values() for r in rows):
+        raise ValueError("evaluations.csv has a row of another length (torn?)")
+    steps = np.array([float(r["real_steps"]) for r in rows])
+    rets = np.array([float(r["eval_return_mean"]) for r in rows])
+    if not (np.isfinite(steps).all() and np.isfinite(rets).all()):
+        raise ValueError("evaluations.csv holds a value that is not a finite number")
+    return EvalCurve(
+        f,
+        str(meta["task"]),
+        str(meta.get("label", meta["algo"])),
+        int(meta["seed"]),
+        steps,
+        rets,
+        _seconds_per_10k(f),
+        horizon=meta.get("horizon"),
+        eval_episodes=meta.get("eval_episodes"),
+        settings=json.dumps(settings_of(meta), sort_keys=True, default=str),
+    )
+
+
+def settings_of(meta: dict) -> object:
+    """What a run trained with: our config read back through its dataclass (a record from
+    before a key existed gets the key's default, as ``--resume`` reads it), or the peers'
+    hyperparameters."""
+    if "hyperparameters" in meta or meta.get("algo") not in ALGO_VARIANTS or "config" not in meta:
+        return meta.get("hyperparameters", meta.get("config"))
+    cls = ALGORITHMS[ALGO_VARIANTS[meta["algo"]][0]]
+    return dataclasses.asdict(config_from_dict(cls.config_cls, meta["config"]))
+
+
+def _seconds_per_10k(folder: Path) -> float:
+    """From the last row of ``progress.csv``; NaN where it is missing or unreadable."""
+    try:
+        with open(folder / "progress.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        return float(rows[-1]["wall_s"]) / float(rows[-1]["real_steps"]) * 1e4
+    except (OSError, IndexError, KeyError, TypeError, ValueError, ZeroDivisionError, csv.Error):
+        return float("nan")
+
+
+def pooled(curves: list[EvalCurve]) -> tuple[list[EvalCurve], list[str]]:
+    """The curves relabelled so that one label pools only comparable runs (the same horizon,
+    evaluation episodes and settings), each seed once; and notes saying what was kept apart."""
+    notes: list[str] = []
+    groups: dict[tuple[str, str], dict[tuple, list[EvalCurve]]] = {}
+    for c in curves:
+        groups.setdefault((c.task, c.label), {}).setdefault(c.pool_key, []).append(c)
+    out: list[EvalCurve] = []
+    for (task, label), kinds in sorted(groups.items()):
+        for i, (key, cs) in enumerate(sorted(kinds.items(), key=lambda kv: -len(kv[1]))):
+            name = label if len(kinds) == 1 else f"{label} ({describe_key(key, kinds, i)})"
+            seen: dict[int, EvalCurve] = {}
+            for c in cs:
+                if c.seed in seen:
+                    notes.append(f"{task} {name}: seed {c.seed} twice ({seen[c.seed].folder} "
+                                 f"and {c.folder}); the second left out")  # fmt: skip
+                    continue
+                seen[c.seed] = c
+                out.append(dataclasses.replace(c, label=name))
+        if len(kinds) > 1:
+            notes.append(
+                f"{task} {label}: runs of {len(kinds)} different settings (horizon, evaluation "
+                "episodes or config) are reported apart"
+            )
+    return out, notes
+
+
+def describe_key(key: tuple, kinds: dict[tuple, list[EvalCurve]], i: int) -> str:
+    """What tells this group of one label from the others: horizon, episodes, or a number."""
+    horizon, episodes, _ = key
+    if len({k[0] for k in kinds}) > 1:
+        return f"horizon {horizon}"
+    if len({k[1] for k in kinds}) > 1:
+        return f"{episodes} eval episodes"
+    return f"settings {i + 1}"
+
+
+def on_marks(curve: EvalCurve, marks: np.ndarray) -> np.ndarray:
+    """The evaluation return at each mark, interpolated between the evaluations around it
+    (ours evaluate at the first iteration's end past a multiple of 5k, the peers at it); NaN
+    past the run's last evaluation."""
+    x = np.concatenate([[0.0], curve.steps]) if curve.steps[0] > 0 else curve.steps
+    y = np.concatenate([[curve.returns[0]], curve.returns]) if curve.steps[0] > 0 else curve.returns
+    v = np.interp(marks, x, y)
+    v[marks > curve.steps[-1]] = np.nan
+    return v
+
+
+def by_label(curves: list[EvalCurve], task: str) -> dict[str, list[EvalCurve]]:
+    out: dict[str, list[EvalCurve]] = {}
+    for c in curves:
+        if c.task == task:
+            out.setdefault(c.label, []).append(c)
+    return dict(sorted(out.items()))
+
+

@@ -1,0 +1,230 @@
+"""What a run is (:class:`RunSpec`) and what it resolves to before anything is written
+(:func:`plan_run` -> :class:`RunPlan`): the names, the config, the task, the folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
+from mbpge.algorithms.base import Algorithm, deep_update
+from mbpge.config import ConfigError, as_int, config_from_dict
+from mbpge.tasks import Task, available_tasks, make_task
+from mbpge.tasks.base import check_profile, is_task
+
+log = logging.getLogger("mbpge")
+
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What one run is, from the CLI, the launchers, Ray and Python alike: an algorithm (or a
+    named variant) on a task, its seed and real steps, config overrides, and where it trains,
+    :func:`run_dir` ``(out, task, label, seed)``."""
+
+    algo: str
+    task: str
+    seed: int
+    steps: int
+    out: str = "runs"
+    label: str | None = None
+    """The run's folder and curve name (None: ``algo``)."""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    profile: str = "default"
+    horizon: int | None = None
+    """Episode length (None: the task's own, 200 for the paper's tasks)."""
+    eval_every: int | None = None
+    """Real steps between periodic evaluations (None: none)."""
+    eval_episodes: int = 10
+    device: str = "cpu"
+    checkpoint_every: int = 10
+    """Iterations between checkpoints (also after each evaluation and on SIGTERM/SIGINT)."""
+
+    def __hash__(self) -> int:
+        return hash((self.algo, self.task, self.seed, self.name))
+
+    @property
+    def name(self) -> str:
+        """The run's label: ``label``, else ``algo``."""
+        return self.label or self.algo
+
+    @property
+    def folder(self) -> Path:
+        return run_dir(self.out, self.task, self.name, self.seed)
+
+    @classmethod
+    def from_call(cls, order: tuple[str, ...], *args: Any, **fields: Any) -> RunSpec:
+        """A spec from the positional and keyword arguments of an older call whose positional
+        parameters were named ``order``."""
+        if len(args) > len(order):
+            raise TypeError(f"at most {len(order)} positional arguments ({', '.join(order)})")
+        values = {**dict(zip(order, args, strict=False)), **fields}
+        values["overrides"] = dict(values.get("overrides") or {})
+        if "out" in values:
+            values["out"] = str(values["out"])
+        return cls(**values)
+
+
+TRAIN_RUN_ORDER = ("algo", "task", "steps", "seed", "out", "overrides", "device")
+"""The positional parameters of ``train_run`` before :class:`RunSpec`."""
+PLAN_RUN_ORDER = ("algo", "task", "steps", "seed", "overrides", "device", "label", "profile")
+PLAN_RUN_ORDER += ("checkpoint_every", "eval_episodes", "horizon", "eval_every")
+"""The positional parameters of ``plan_run`` before :class:`RunSpec`."""
+
+
+def check_label(label: str | None) -> None:
+    """:class:`ConfigError` unless ``label`` names one folder inside ``OUT/<task>``."""
+    if label is None:
+        return
+    if (
+        not isinstance(label, str)
+        or label in ("", ".", "..")
+        or any(c in label for c in "/\\\0")
+        or len(label.encode()) > 255
+    ):
+        raise ConfigError(
+            f"--label {label!r} is not a folder name; allowed: a name of at most 255 bytes "
+            "without '/', '\\' or NUL that is not '.' or '..' (it names OUT/<task>/<label>)"
+        )
+
+
+def run_dir(out: str | Path, task: str, algo: str, seed: int) -> Path:
+    return Path(out) / task / algo / f"seed{seed}"
+
+
+def build_task(name: str, profile: str = "default", horizon: int | None = None) -> Task:
+    """:func:`make_task`, its refusals as :class:`ConfigError` (a user's input)."""
+    try:
+        known = is_task(name)
+    except ValueError as e:  # module:id whose module does not import
+        raise ConfigError(str(e)) from None
+    if not known:
+        raise ConfigError(
+            f"unknown task {name!r}; allowed: {', '.join(available_tasks())}, a registered "
+            "Gymnasium id with Box spaces (its reward and termination are then learned), or "
+            "module:id to import the module that registers it"
+        )
+    try:
+        return make_task(name, horizon=horizon, profile=profile)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(str(e)) from None
+
+
+def resolve_config(
+    algo: str,
+    overrides: dict[str, Any] | None = None,
+    task: str | None = None,
+    device: str | None = None,
+    profile: str = "default",
+    horizon: int | None = None,
+):
+    """The algorithm class and the config a run of ``algo`` on ``task`` (``horizon`` steps an
+    episode; None: the task's own) records: the
+    profile's defaults with the paper's per-task settings, the variant, the user's overrides,
+    then :meth:`Algorithm.resolve_config` (validation; the learned heads ``task`` needs and
+    the model's layer sizes; with ``device``, ``model.bf16='auto'`` for that hardware)."""
+    if algo not in ALGO_VARIANTS:
+        raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
+    check_profile(profile)
+    task_obj = build_task(task, profile, horizon) if task is not None else None
+    name, variant = ALGO_VARIANTS[algo]
+    cls = ALGORITHMS[name]
+    values = dataclasses.asdict(cls.default_config(task, profile))
+    values = deep_update(deep_update(values, variant), overrides or {})
+    config = config_from_dict(cls.config_cls, values)
+    return cls, cls.resolve_config(config, task_obj, device)
+
+
+def plain(x: Any) -> Any:
+    """Plain YAML/JSON types (tuples become lists), as a record is read back."""
+    return json.loads(json.dumps(x))
+
+
+@dataclasses.dataclass
+class RunPlan:
+    """Everything a run is, checked and resolved before anything is written."""
+
+    cls: type[Algorithm]
+    config: Any
+    task: Task
+    steps: int
+    checkpoint_every: int
+    eval_episodes: int
+    record: dict[str, Any]
+    """``config.yaml`` less ``steps`` and ``provenance``."""
+    eval_every: int | None = None
+    """Real steps between periodic evaluations (``evaluations.csv``); None: none."""
+
+    @property
+    def seed(self) -> int:
+        return self.record["seed"]
+
+    def new_agent(self) -> Algorithm:
+        r = self.record
+        return self.cls(self.task, self.config, r["seed"], r["device"], r["profile"])
+
+    def same_run(self, stored: dict[str, Any]) -> bool:
+        """Whether ``stored`` (a ``config.yaml``) records this run, its config compared as
+        resolved (records from before a value was resolved still match)."""
+        stored = {k: v for k, v in stored.items() if k not in ("steps", "provenance")}
+        stored.setdefault("profile", "default")  # records from before profiles
+        stored.setdefault("obs_dim", self.record["obs_dim"])
+        try:
+            config = config_from_dict(self.cls.config_cls, stored["config"])
+            resolved = self.cls.resolve_config(config, self.task, self.record["device"])
+        except ConfigError:
+            return False
+        return {**stored, "config": plain(dataclasses.asdict(resolved))} == self.record
+
+
+def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> RunPlan:
+    """Every input of the run ``spec`` checked and resolved (nothing written). The older call,
+    ``plan_run(algo, task, steps, seed, overrides, device, label, profile, ...)``, still works."""
+    if not isinstance(spec, RunSpec):  # the older call, positional or all keywords
+        args = (spec, *legacy) if spec is not None else legacy
+        spec = RunSpec.from_call(PLAN_RUN_ORDER, *args, **fields)
+    check_label(spec.label)
+    steps, seed = as_int(spec.steps), as_int(spec.seed)
+    for name, value, low in (("steps", steps, 1), ("seed", seed, 0)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+    counts = [("checkpoint_every", spec.checkpoint_every), ("eval_episodes", spec.eval_episodes)]
+    if spec.eval_every is not None:
+        counts.append(("eval_every", spec.eval_every))
+    for name, value in counts:
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+    device = spec.device
+    if device not in ("cpu", "cuda") or (device == "cuda" and not torch.cuda.is_available()):
+        raise ConfigError(
+            f"device {device!r} is not available here; allowed: cpu"
+            + (", cuda" if torch.cuda.is_available() else "")
+        )
+    cls, config = resolve_config(
+        spec.algo, spec.overrides, spec.task, device, spec.profile, spec.horizon
+    )  # every name checked
+    task_obj = build_task(spec.task, spec.profile, spec.horizon)
+    record = {
+        "algo": spec.algo,
+        "label": spec.name,
+        "task": spec.task,
+        "profile": spec.profile,
+        "obs_dim": task_obj.obs_dim,
+        "seed": seed,
+        "device": device,
+        "horizon": task_obj.horizon,
+        "config": dataclasses.asdict(config),
+    }
+    if spec.eval_every is not None:  # runs without it keep the record they always had
+        record["eval_every"] = spec.eval_every
+        record["eval_episodes"] = spec.eval_episodes
+    return RunPlan(
+        cls, config, task_obj, steps, spec.checkpoint_every, spec.eval_episodes, plain(record),
+        spec.eval_every,
+    )  # fmt: skip

@@ -1,0 +1,77 @@
+"""The experiments layer (issue 41): one run spec, one folder formula, study plans read from
+data files, no long parameter lists, no long modules."""
+
+import ast
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+
+from mbpge.experiments import studies
+from mbpge.experiments.launch import EXPERIMENTS, plan
+from mbpge.experiments.runs import RunSpec, plan_run, run_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+BEFORE = json.loads((ROOT / "tests" / "data" / "plans_before_issue41.json").read_text())
+"""The runs ``plan`` gave at b45d0b9, before the study plans moved into data files."""
+
+
+@pytest.mark.parametrize("key", sorted(BEFORE))
+def test_reproduce_plans_the_same_runs_as_before_read_from_the_data_files(key):
+    experiment, seeds, steps, *rest = key.split(" ")
+    tasks = tuple(rest[0].split(",")) if rest and rest[0] else None
+    specs, _ = plan(experiment, int(seeds), int(steps), "/tmp/plan-out", tasks)
+    fields = set(BEFORE[key][0])
+    got = sorted(({k: v for k, v in asdict(s).items() if k in fields} for s in specs),
+                 key=lambda d: json.dumps(d, sort_keys=True))  # fmt: skip
+    assert got == BEFORE[key]
+
+
+def test_a_study_is_its_data_file(monkeypatch):
+    assert set(EXPERIMENTS) == {"figure1", "figure2", "standard"} == set(studies.plans())
+    standard = studies.load("standard")
+    specs, _ = plan("standard")  # the file's seeds, steps, horizon and evaluation
+    ours = {s.name for s in specs if not s.algo.startswith("sb3-")}
+    assert ours == {f.get("label", f["algo"]) for f in standard["forms"]}
+    assert {s.seed for s in specs} == set(range(standard["seeds"]))
+    assert {(s.steps, s.horizon, s.eval_every) for s in specs} == {(100_000, 1000, 5000)}
+    # a form added to the file is planned, the launcher unchanged
+    extra = {**standard, "forms": [*standard["forms"], {"algo": "trpo", "tasks": ["Hopper"]}]}
+    monkeypatch.setattr(studies, "load", lambda name: extra)
+    specs, _ = plan("standard", 1, 1000, "/tmp/x")
+    assert [s.task for s in specs if s.algo == "trpo"] == ["Hopper"]
+
+
+def test_one_run_spec_and_one_folder_formula_for_every_caller():
+    spec = RunSpec("mbpge", "Hopper", 3, 1000, "/tmp/o", label="x", overrides={"n_r": 4})
+    assert spec.folder == run_dir("/tmp/o", "Hopper", "x", 3) == Path("/tmp/o/Hopper/x/seed3")
+    assert RunSpec("ppo", "Hopper", 0, 10).folder == Path("runs/Hopper/ppo/seed0")
+    new = plan_run(spec)
+    old = plan_run("mbpge", "Hopper", 1000, 3, {"n_r": 4}, "cpu", "x", "default")  # the older call
+    assert new.record == old.record and new.steps == old.steps == 1000
+    source = "\n".join(p.read_text() for p in (ROOT / "src").rglob("*.py"))
+    assert source.count('f"seed{') == 1  # the formula, written once (run_dir)
+
+
+def public_functions(path: Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        function = isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
+        if function and not node.name.startswith("_"):
+            a = node.args
+            names = [x.arg for x in (*a.posonlyargs, *a.args, *a.kwonlyargs)]
+            names += ["*"] * (a.vararg is not None) + ["**"] * (a.kwarg is not None)
+            yield node.name, [n for n in names if n not in ("self", "cls")]
+
+
+def test_no_public_function_takes_more_than_8_parameters():
+    long = [f"{p.relative_to(ROOT)}:{name} ({len(args)})"
+            for p in (ROOT / "src").rglob("*.py") for name, args in public_functions(p)
+            if len(args) > 8]  # fmt: skip
+    assert long == []
+
+
+def test_no_module_of_the_experiments_layer_is_over_400_lines():
+    long = {p.name: n for p in (ROOT / "src" / "mbpge" / "experiments").rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 400}  # fmt: skip
+    assert long == {}
