@@ -116,7 +116,7 @@ def test_an_imagined_rollout_reaches_1000_steps():
     assert batch.lengths.tolist() == [1000, 1000, 1000] and info.steps == 3000
     assert bool(batch.bootstrap.all())  # truncated at the horizon, bootstrapped
     agent = mbpge.MBPGE(task, seed=0)
-    assert agent.imagine_horizon == 1000 and agent.whole_trajectories
+    assert agent.enrichment.horizon == 1000 and agent.enrichment.whole
 
 
 def write_user_module(path):

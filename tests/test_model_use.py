@@ -77,14 +77,14 @@ def test_the_first_dimension_to_leave_the_bound_is_named():
 def test_imagined_steps_sizes_the_batch_by_the_models_share(n_fict_k, n_r, steps, H, expected):
     cfg = tiny_config(imagined_steps=steps)
     cfg.n_r = n_r
-    agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    agent = mbpge.MBPGE(mbpge.make_task("Hopper", horizon=H), cfg, seed=0)
     assert (
-        agent.n_rollouts(1, n_fict_k, H)
+        agent.enrichment.count(1, n_fict_k)
         == expected
         == max(1, math.ceil(n_fict_k / n_r * steps / H))
     )
     paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
-    assert paper.n_rollouts(2, 3, paper.task.horizon) == 3  # Algorithm 2: ñ_k
+    assert paper.enrichment.count(2, 3) == 3  # Algorithm 2: ñ_k
 
 
 def test_several_updates_per_collection_each_on_a_fresh_imagined_batch():

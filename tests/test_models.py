@@ -3,6 +3,7 @@ import pytest
 import torch
 
 import mbpge
+from mbpge.config import check_config
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
 
 
@@ -388,9 +389,9 @@ def test_dataset_split_holds_out_whole_trajectories():
         ("noise_var", 0.0, "> 0"),
         ("weight_decay", -1e-4, ">= 0"),
         ("bf16", 1, "'auto'"),
-        ("variance", "full", "one of"),
+        ("variance", "full", "'per_dim' or 'isotropic'"),
         ("anchored", "yes", "true or false"),
-        ("preset", "huge", "one of"),
+        ("preset", "huge", "'paper'"),
     ],
 )
 def test_dynamics_config_names_the_field_and_what_is_allowed(field, value, allowed):
@@ -398,8 +399,8 @@ def test_dynamics_config_names_the_field_and_what_is_allowed(field, value, allow
 
     cfg = DynamicsConfig(**{field: value})
     with pytest.raises(ConfigError, match=rf"DynamicsConfig\.{field} = .* allowed: .*{allowed}"):
-        cfg.validate()
-    DynamicsConfig(max_steps=None, bf16="auto", hidden=None).validate()  # the valid neighbours
+        check_config(cfg)
+    check_config(DynamicsConfig(max_steps=None, bf16="auto", hidden=None))  # valid neighbours
 
 
 def test_scoring_hand_worked():

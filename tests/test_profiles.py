@@ -13,7 +13,7 @@ import mbpge
 from conftest import random_transitions
 from mbpge.algorithms import ALGORITHMS
 from mbpge.cli import main
-from mbpge.config import ConfigError
+from mbpge.config import ConfigError, check_config
 from mbpge.data import Trajectory, TrajectoryBatch
 from mbpge.experiments.runs import resolve_config
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
@@ -134,7 +134,7 @@ def test_isotropic_variance_is_eq15_as_printed():
     torch.testing.assert_close(v_iso, scalar[:, None].expand(7, 4))
     torch.testing.assert_close(v_pd, 1e-3 + (dev**2).mean(0))
     with pytest.raises(ConfigError, match="variance"):
-        DynamicsConfig(variance="full").validate()
+        check_config(DynamicsConfig(variance="full"))
 
 
 @pytest.mark.parametrize("clip", [False, True])

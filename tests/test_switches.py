@@ -51,7 +51,7 @@ def test_visited_starts_and_the_real_return_they_are_compared_with():
     agent = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
     o = agent.task.obs_dim
     real = [trajectory([1.0, 2.0, 3.0, 4.0], obs_dim=o, act_dim=3), trajectory([7.0], obs_dim=o)]
-    starts, (prev_s, prev_a), r = agent.imagination_starts(real, 2)
+    starts, (prev_s, prev_a), r = agent.enrichment.starts(real, agent.dataset, 2)
     # branch points t = 1, 2, 3 of the first trajectory (the 1-step one has none)
     np.testing.assert_array_equal(starts, real[0].observations[1:4])
     np.testing.assert_array_equal(prev_s, real[0].observations[0:3])
@@ -61,7 +61,7 @@ def test_visited_starts_and_the_real_return_they_are_compared_with():
     # 'initial' (Algorithm 2) with H = T: D's initial states and the whole return
     paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
     paper.add_real(real)
-    s0, prev, r0 = paper.imagination_starts(real, paper.task.horizon)
+    s0, prev, r0 = paper.enrichment.starts(real, paper.dataset, paper.task.horizon)
     assert prev is None and len(s0) == 2 and r0 == pytest.approx((10 + 7) / 2)
 
 
@@ -155,7 +155,7 @@ def test_a_removed_switch_loads_at_algorithm_2_and_is_refused_otherwise():
     old = {**asdict(MBPGEConfig()), "value_targets": "all", "epochs_by_real": False}
     assert asdict(config_from_dict(MBPGEConfig, old)) == asdict(MBPGEConfig())
     for key, value in (("value_targets", "real"), ("epochs_by_real", True)):
-        with pytest.raises(ConfigError, match=rf"{key} = .* removed.*commit a241c06"):
+        with pytest.raises(ConfigError, match=rf"{key} = .* removed.*docs/switches.md names"):
             config_from_dict(MBPGEConfig, {**old, key: value})
 
 
@@ -189,13 +189,15 @@ def test_return_scale_is_the_std_of_the_real_returns_in_D():
     o, a = agent.task.obs_dim, agent.task.act_dim
     real = [trajectory([1.0, 2.0, 3.0, 4.0], o, a), trajectory([10.0, 20.0], o, a)]
     agent.add_real(real)
-    assert agent.return_scale(200) == pytest.approx(np.std([10.0, 30.0]))
-    assert agent.return_scale(2) == pytest.approx(np.std([3.0, 30.0]))
+    assert agent.enrichment.scale(agent.dataset, 200) == pytest.approx(np.std([10.0, 30.0]))
+    assert agent.enrichment.scale(agent.dataset, 2) == pytest.approx(np.std([3.0, 30.0]))
     # H-step returns from every t >= 1: 2 + 3, 3 + 4, 4 and 20
     np.testing.assert_allclose(segment_returns([t.rewards for t in real], 2), [5, 7, 4, 20])
-    agent.config.imagine_start = "visited"
-    assert agent.return_scale(2) == pytest.approx(np.std([5.0, 7.0, 4.0, 20.0]))
-    assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).return_scale(200) == 0.0
+    visited = mbpge.MBPGE("Hopper", tiny_config(ratio_scale="real_std", imagine_start="visited"))
+    visited.add_real(real)  # the enrichment is built once from the config
+    want = np.std([5.0, 7.0, 4.0, 20.0])
+    assert visited.enrichment.scale(visited.dataset, 2) == pytest.approx(want)
+    assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).enrichment.scale(None, 200) == 0.0
 
 
 def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():

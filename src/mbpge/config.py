@@ -38,9 +38,21 @@ Rule = tuple[Callable[[Any], bool], str]
 """``(ok, allowed)``: ``ok(value)`` holds for a valid value; ``allowed`` says in words which are."""
 
 
-def setting(default: Any, ok: Callable[[Any], bool], allowed: str) -> Any:
-    """A config dataclass field declared with its rule beside it (read by :func:`rules_of`)."""
-    return dataclasses.field(default=default, metadata={"rule": (ok, allowed)})
+def says(allowed: str) -> Callable[[Callable[[Any], bool]], Callable[[Any], bool]]:
+    """Give a rule's predicate its own words: ``ok.allowed`` (what :func:`setting` and
+    :func:`require` print where a value breaks it)."""
+
+    def attach(ok: Callable[[Any], bool]) -> Callable[[Any], bool]:
+        ok.allowed = allowed  # type: ignore[attr-defined]
+        return ok
+
+    return attach
+
+
+def setting(default: Any, ok: Callable[[Any], bool], allowed: str | None = None) -> Any:
+    """A config dataclass field declared with its rule beside it (read by :func:`rules_of`);
+    the rule's own words say what is allowed unless ``allowed`` says more."""
+    return dataclasses.field(default=default, metadata={"rule": (ok, allowed or ok.allowed)})
 
 
 def rules_of(config: Any) -> dict[str, Rule]:
@@ -59,11 +71,11 @@ def check_config(config: Any, rules: dict[str, Rule] | None = None) -> None:
             )
 
 
-def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str) -> Any:
+def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str | None = None) -> Any:
     """``value`` if ``ok(value)``, else a :class:`ConfigError` naming ``name`` and what is
     allowed (for single arguments such as a seed or a step count)."""
     if not ok(value):
-        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed or ok.allowed}")
     return value
 
 
@@ -73,14 +85,17 @@ def as_int(x: Any) -> Any:
     return int(x) if isinstance(x, numbers.Integral) and not isinstance(x, bool) else x
 
 
+@says("an integer >= 1")
 def positive_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x >= 1
 
 
+@says("an integer >= 0")
 def non_negative_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x >= 0
 
 
+@says("a non-empty list of positive integers")
 def layer_sizes(x: Any) -> bool:
     """A non-empty list (or tuple) of positive integers: hidden layer sizes."""
     return isinstance(x, tuple | list) and len(x) >= 1 and all(positive_int(h) for h in x)
@@ -88,16 +103,18 @@ def layer_sizes(x: Any) -> bool:
 
 def optional(ok: Callable[[Any], bool]) -> Callable[[Any], bool]:
     """``ok``, or None."""
-    return lambda x: x is None or ok(x)
+    return says(f"{ok.allowed}, or null")(lambda x: x is None or ok(x))
 
 
 def one_of(*values: Any) -> Callable[[Any], bool]:
     """Exactly one of ``values`` (booleans compared by identity, so 1 is not True)."""
-    return lambda x: any(
+    words = " or ".join("true" if v is True else "false" if v is False else repr(v) for v in values)
+    return says(words)(lambda x: any(
         x is v if isinstance(v, bool) else (x == v and not isinstance(x, bool)) for v in values
-    )
+    ))  # fmt: skip
 
 
+@says("a finite number")
 def number(x: Any) -> bool:
     """A finite int or float (not a bool): NaN and inf are no setting's value."""
     if isinstance(x, bool) or not isinstance(x, int | float):
@@ -105,22 +122,27 @@ def number(x: Any) -> bool:
     return isinstance(x, int) or math.isfinite(x)  # an int of any size is finite
 
 
+@says("a number > 0")
 def positive(x: Any) -> bool:
     return number(x) and x > 0
 
 
+@says("a number >= 0")
 def non_negative(x: Any) -> bool:
     return number(x) and x >= 0
 
 
+@says("a number in (0, 1)")
 def open_unit_interval(x: Any) -> bool:
     return number(x) and 0.0 < x < 1.0
 
 
+@says("true or false")
 def boolean(x: Any) -> bool:
     return isinstance(x, bool)
 
 
+@says("a number in [0, 1]")
 def unit_interval(x: Any) -> bool:
     return number(x) and 0.0 <= x <= 1.0
 
@@ -141,13 +163,12 @@ def check_sections(config: Any) -> None:
             check_sections(value)
 
 
-REMOVED: dict[str, dict[str, tuple[Any, str]]] = {
-    "MBPGEConfig": {"value_targets": ("all", "a241c06"), "epochs_by_real": (False, "a241c06")},
+REMOVED: dict[str, dict[str, Any]] = {
+    "MBPGEConfig": {"value_targets": "all", "epochs_by_real": False},
 }
-"""Switches screened and removed (issue 33), per config class: key -> (the value that is
-Algorithm 2, the last commit that had the switch). A record or checkpoint that holds the key at
-that value still loads (the run is Algorithm 2 there); any other value is refused, naming the
-commit that can run it."""
+"""Switches screened and removed, per config class: key -> the value that is Algorithm 2. A
+record or checkpoint that holds the key at that value still loads (the run is Algorithm 2
+there); any other value is refused, pointing to docs/switches.md (which commit runs it)."""
 
 
 def drop_removed(cls: type, values: dict[str, Any]) -> dict[str, Any]:
@@ -156,11 +177,10 @@ def drop_removed(cls: type, values: dict[str, Any]) -> dict[str, Any]:
     out = {}
     for k, v in values.items():
         if k in removed:
-            default, commit = removed[k]
-            if v != default:
+            if v != removed[k]:
                 raise ConfigError(
-                    f"{cls.__name__}.{k} = {v!r} was a screened switch that is removed; the code "
-                    f"that runs it is commit {commit}"
+                    f"{cls.__name__}.{k} = {v!r} was a screened switch that is removed; "
+                    "docs/switches.md names the commit whose code runs it"
                 )
             continue
         out[k] = v
@@ -193,9 +213,7 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
                     f"keys (e.g. {k}.KEY=VALUE), not the value {v!r}"
                 )
             v = config_from_dict(type(default), v)
-        elif isinstance(default, tuple) and isinstance(v, list):
-            v = tuple(v)
-        elif isinstance(v, list) and k in ("hidden", "first_hidden"):
-            v = tuple(v)
+        elif isinstance(v, list) and "tuple" in str(fields[k].type):
+            v = tuple(v)  # a field declared a tuple (YAML and JSON give lists)
         kwargs[k] = v
     return cls(**kwargs)

@@ -53,26 +53,24 @@ from mbpge.tasks.base import check_profile
 class PolicyConfig:
     """Fields every policy-gradient config shares: returns, advantages and the networks."""
 
-    gamma: float = setting(0.99, unit_interval, "a number in [0, 1]")
+    gamma: float = setting(0.99, unit_interval)
     """Discount factor."""
-    gae_lambda: float = setting(0.95, unit_interval, "a number in [0, 1]")
+    gae_lambda: float = setting(0.95, unit_interval)
     """lambda of GAE."""
-    hidden: tuple[int, ...] = setting(
-        (128, 128), layer_sizes, "a non-empty list of positive integers"
-    )
+    hidden: tuple[int, ...] = setting((128, 128), layer_sizes)
     """Hidden layers of the policy mean and the value net (2 x 128 tanh, Appendix A.2)."""
-    init_std: float = setting(1.0, positive, "a number > 0")
+    init_std: float = setting(1.0, positive)
     """Initial standard deviation of the Gaussian policy (Appendix A.2: 1)."""
-    init: str = setting("xavier", one_of("xavier", "orthogonal"), "one of ('xavier', 'orthogonal')")
+    init: str = setting("xavier", one_of("xavier", "orthogonal"))
     """Weight init of policy and value nets: 'xavier' (Appendix A.2) or 'orthogonal' (SB3's)."""
-    policy_output_scale: float = setting(0.01, positive, "a number > 0")
+    policy_output_scale: float = setting(0.01, positive)
     """Factor on the Xavier init of the policy mean's last layer (1.0: plain Xavier, Appendix A.2;
     0.01 follows Andrychowicz et al. 2021, 'What matters in on-policy RL', sec. 3.2)."""
-    bootstrap_at_horizon: bool = setting(True, boolean, "true or false")
+    bootstrap_at_horizon: bool = setting(True, boolean)
     """True: a trajectory cut by the horizon T adds V(s_T) to its returns (the
     infinite-horizon view of GAE; SB3's). False: the paper's finite-horizon return (eq. 2),
     rewards after T count as 0."""
-    obs_norm: bool = setting(False, boolean, "true or false")
+    obs_norm: bool = setting(False, boolean)
     """Beyond the paper: the policy and value nets see observations standardised by the running
     mean and variance of every real observation so far, clipped to +-10 (SB3's VecNormalize of
     observations, as rl-baselines3-zoo's MuJoCo entries use), updated after each iteration's
@@ -505,9 +503,8 @@ class OnPolicyAlgorithm(Algorithm):
 
 
 def return_stats(trajectories: list[Trajectory], prefix: str) -> dict[str, float]:
-    """Mean return, count and mean length of real trajectories, for the log. (Its Python sum
-    differs from ``mbpge.mean_return``'s numpy mean in the last bits; each is kept where it ran
-    so that committed runs reproduce bit for bit.)"""
+    """Mean return, count and mean length of real trajectories, for the log (summed in Python,
+    as the committed runs logged it; ``mbpge.mean_return`` is eq. 16's numpy mean)."""
     rets = [t.total_return for t in trajectories]
     return {
         f"return_{prefix}_mean": sum(rets) / len(rets),

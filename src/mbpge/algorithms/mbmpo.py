@@ -66,18 +66,18 @@ from mbpge.nets import GaussianPolicy, NumpyPolicy, gaussian_log_prob
 class MBMPOConfig(TrustRegionConfig):
     """MB-MPO settings; defaults are the paper's Table 3 and Clavera et al. 2018."""
 
-    n_real_trajectories: int = setting(20, positive_int, "an integer >= 1")
+    n_real_trajectories: int = setting(20, positive_int)
     """Real trajectories per iteration, split evenly over the members' adapted policies."""
-    meta_steps: int = setting(5, positive_int, "an integer >= 1")
+    meta_steps: int = setting(5, positive_int)
     """Meta-optimisation steps per iteration."""
-    n_imagined: int = setting(40, positive_int, "an integer >= 1")
+    n_imagined: int = setting(40, positive_int)
     """Imagined trajectories per member for the inner step and for the meta objective."""
-    inner_lr: float = setting(0.001, non_negative, "a number >= 0")
+    inner_lr: float = setting(0.001, non_negative)
     """alpha: step size of the inner vanilla policy-gradient step."""
-    cg_iters: int = setting(10, positive_int, "an integer >= 1")
+    cg_iters: int = setting(10, positive_int)
     """Conjugate-gradient iterations of the outer step (the KL it bounds is that of the
     adapted policies)."""
-    state_bound_factor: float = setting(10.0, positive, "a number > 0")
+    state_bound_factor: float = setting(10.0, positive)
     """Imagined trajectories leaving |s| <= factor * max|s in D| + 1 get zero weight."""
     model: DynamicsConfig = field(
         default_factory=lambda: DynamicsConfig(anchored=False, weight_decay=1e-4, max_steps=100)
@@ -268,7 +268,7 @@ class MBMPO(ModelBasedAlgorithm):
     @classmethod
     def validate_config(cls, config: MBMPOConfig) -> None:
         check_config(config)
-        config.model.validate()
+        check_config(config.model)
 
     def setup(self) -> None:
         cfg = self.config

@@ -43,15 +43,14 @@ class InitialStarts:
     states in D; eq. 16's R is the real trajectories' whole return (their first H steps' when
     ``imagine_horizon`` cuts the imagined ones at H < T)."""
 
-    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
+    def starts(self, real: list[Trajectory], dataset, H: int, whole: bool, box):
         """(start states, their predecessors or None, the real mean return R of eq. 16)."""
-        steps = None if algo.whole_trajectories else H
-        return algo.dataset.initial_states(), None, mean_return(real, steps)
+        return dataset.initial_states(), None, mean_return(real, None if whole else H)
 
-    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
+    def returns_over_d(self, dataset, H: int) -> np.ndarray:
         """The real returns over D that R averages (``ratio_scale='real_std'`` takes their
         std): each trajectory's first H steps."""
-        return np.array([t.rewards[:H].sum(dtype=np.float64) for t in algo.dataset.trajectories])
+        return np.array([t.rewards[:H].sum(dtype=np.float64) for t in dataset.trajectories])
 
 
 class VisitedStarts:
@@ -60,19 +59,19 @@ class VisitedStarts:
     the second-order model; eq. 16's R is the mean over those states of the real return of the
     H steps from t (imagined starts are drawn uniformly from the same states)."""
 
-    def starts(self, algo: MBPGE, real: list[Trajectory], H: int):
+    def starts(self, real: list[Trajectory], dataset, H: int, whole: bool, box):
         branch = [t for t in real if len(t) >= 2]
         if not branch:  # no state inside a trajectory to branch from
-            return InitialStarts().starts(algo, real, H)
-        low, high = algo.task.action_low, algo.task.action_high
+            return InitialStarts().starts(real, dataset, H, whole, box)
+        low, high = box
         states = np.concatenate([t.observations[1 : len(t)] for t in branch])
         prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
         prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
         rets = segment_returns([t.rewards for t in branch], H)
         return states, (prev_s, prev_a), float(rets.mean())
 
-    def returns_over_d(self, algo: MBPGE, H: int) -> np.ndarray:
-        rewards = [t.rewards for t in algo.dataset.trajectories]
+    def returns_over_d(self, dataset, H: int) -> np.ndarray:
+        rewards = [t.rewards for t in dataset.trajectories]
         return segment_returns([r for r in rewards if len(r) >= 2], H)
 
 
@@ -80,40 +79,76 @@ IMAGINE_STARTS = {"initial": InitialStarts(), "visited": VisitedStarts()}
 """Where imagination starts, by the name ``MBPGEConfig.imagine_start`` gives."""
 
 RATIO_SCALES = {
-    "none": lambda returns: 0.0,  # eq. 16 as printed
-    "real_std": lambda returns: float(np.nanstd(returns())) if returns().size else 0.0,
+    "none": None,  # eq. 16 as printed: no scale
+    "real_std": lambda returns: float(np.nanstd(returns)) if returns.size else 0.0,
 }
 """How eq. 16 is read, by the name ``MBPGEConfig.ratio_scale`` gives: the ``scale`` of
-:func:`return_ratio` from (a callable giving) the real returns over D that R averages."""
+:func:`return_ratio` from the real returns over D that R averages (None: 0, eq. 16 itself)."""
+
+
+class Enrichment:
+    """How imagination enriches U, built once from the config (Algorithm 2's when every switch
+    is off): the imagined horizon H, where rollouts start and what eq. 16's R is
+    (:meth:`starts`), how many rollouts (:meth:`count`), and how eq. 16 is read
+    (:meth:`scale`)."""
+
+    def __init__(self, config: MBPGEConfig, task_horizon: int, action_box) -> None:
+        self.config, self.box = config, action_box
+        self.horizon = min(config.imagine_horizon or task_horizon, task_horizon)
+        """H of the fictitious trajectories: the task's horizon unless the config cuts it."""
+        self.whole = self.horizon >= task_horizon and config.imagine_start == "initial"
+        """Algorithm 2's imagination: whole trajectories from initial states."""
+        self.segments = math.ceil(task_horizon / self.horizon)
+        """Imagined trajectories per one of eq. 16's: ceil(T / H) segments of H steps when the
+        horizon is cut (as many imagined steps), 1 in Algorithm 2."""
+        self.start = IMAGINE_STARTS[config.imagine_start]
+
+    def starts(self, real: list[Trajectory], dataset, H: int | None = None):
+        """(start states, their predecessors or None, eq. 16's real mean return R)."""
+        return self.start.starts(real, dataset, H or self.horizon, self.whole, self.box)
+
+    def count(self, n_k: int, n_fict_k: int) -> int:
+        """Imagined rollouts of up to H steps: Algorithm 2's ñ_k (times the multiplier, capped;
+        times the segments of a cut horizon), or with ``imagined_steps`` S the model's share
+        ñ_k / N_r of S steps, in rollouts of H."""
+        cfg = self.config
+        if cfg.imagined_steps is not None:
+            return max(1, math.ceil(n_fict_k / cfg.n_r * cfg.imagined_steps / self.horizon))
+        n_fict = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
+        return n_fict * self.segments
+
+    def scale(self, dataset, H: int | None = None) -> float:
+        """The ``scale`` of :func:`return_ratio` that ``ratio_scale`` names: 0 (eq. 16 as
+        printed) for 'none'; for 'real_std' the std over D of the real returns R averages."""
+        read = RATIO_SCALES[self.config.ratio_scale]
+        return 0.0 if read is None else read(self.start.returns_over_d(dataset, H or self.horizon))
 
 
 @dataclass
 class MBPGEConfig:
     """MBPGE settings; defaults are the paper's Table 1."""
 
-    n_r: int = setting(15, positive_int, "an integer >= 1")
+    n_r: int = setting(15, positive_int)
     """N_r: trajectories per PPO update (real + fictitious)."""
-    n_min: int = setting(1, positive_int, "an integer >= 1")
+    n_min: int = setting(1, positive_int)
     """n_min: minimum real trajectories per update (eq. 17)."""
-    alpha: float = setting(1.0, unit_interval, "a number in [0, 1]")
+    alpha: float = setting(1.0, unit_interval)
     """alpha in [0, 1]: cap on the fictitious share (eq. 16); the paper uses 0.8 for Walker2d."""
-    deterministic_model: bool = setting(False, boolean, "true or false")
+    deterministic_model: bool = setting(False, boolean)
     """True: MBPGE-Deterministic, imagined next state = the ensemble mean (paper's ablation)."""
-    state_bound_factor: float = setting(10.0, positive, "a number > 0")
+    state_bound_factor: float = setting(10.0, positive)
     """Imagined trajectories leaving |s| <= factor * (max |s| seen in D) + 1 are dropped as
     diverged (counted in the log)."""
-    imagine_horizon: int | None = setting(None, optional(positive_int), "an integer >= 1, or null")
+    imagine_horizon: int | None = setting(None, optional(positive_int))
     """Beyond the paper: imagined trajectories stop after H steps, V bootstraps the cut; None:
     the task's horizon T (Algorithm 2). In full: docs/switches.md."""
-    imagine_start: str = setting(
-        "initial", one_of(*IMAGINE_STARTS), " or ".join(map(repr, IMAGINE_STARTS))
-    )
+    imagine_start: str = setting("initial", one_of(*IMAGINE_STARTS))
     """Where imagination starts: 'initial', D's initial states (Algorithm 2); 'visited' (beyond
     the paper), this iteration's real states. In full: docs/switches.md."""
-    ratio_scale: str = setting("none", one_of(*RATIO_SCALES), " or ".join(map(repr, RATIO_SCALES)))
+    ratio_scale: str = setting("none", one_of(*RATIO_SCALES))
     """How eq. 16 is read: 'none', as printed (Algorithm 2); 'real_std' (beyond the paper),
     defined near zero and across signs. In full: docs/switches.md."""
-    fict_multiplier: int = setting(1, positive_int, "an integer >= 1")
+    fict_multiplier: int = setting(1, positive_int)
     """Beyond the paper: m imagined trajectories per slot of eq. 16's ñ (up to
     ``fict_per_real_max``); 1: Algorithm 2. In full: docs/switches.md."""
     fict_per_real_max: float | None = setting(
@@ -121,11 +156,11 @@ class MBPGEConfig:
     )
     """Beyond the paper: ``fict_multiplier`` adds imagined trajectories up to this many per real
     one, never below ñ (:func:`n_imagined`); None: no cap. In full: docs/switches.md."""
-    imagined_steps: int | None = setting(None, optional(positive_int), "an integer >= 1, or null")
+    imagined_steps: int | None = setting(None, optional(positive_int))
     """Beyond the paper: the imagined batch holds ceil(ñ_k / N_r x S / H) trajectories of up to
     H steps, sized by S imagined steps instead of by eq. 16's ñ_k alone; eq. 16-17 still set
     ñ_k / N_r, the model's share; null: Algorithm 2's ñ_k. In full: docs/switches.md."""
-    updates_per_iteration: int = setting(1, positive_int, "an integer >= 1")
+    updates_per_iteration: int = setting(1, positive_int)
     """Beyond the paper: PPO updates per real collection, the first on U (real + imagined), each
     further one on a fresh imagined batch of the same size; 1: Algorithm 2, line 12."""
     model_refit_every: int | None = setting(
@@ -133,7 +168,7 @@ class MBPGEConfig:
     )
     """Beyond the paper: refit the model (warm start) only once this many real steps have come
     since its last fit; null: every iteration (Algorithm 2, line 8)."""
-    on_diverge: str = setting("drop", one_of(*ON_DIVERGE), " or ".join(map(repr, ON_DIVERGE)))
+    on_diverge: str = setting("drop", one_of(*ON_DIVERGE))
     """An imagined trajectory that leaves the state bound: 'drop' it (Algorithm 2 as run here);
     'truncate' (beyond the paper) keeps it up to its last state inside the bound, where V
     bootstraps the cut. In full: docs/switches.md."""
@@ -149,7 +184,7 @@ PLUS_SETTINGS: dict[str, Any] = {
     "deterministic_model": True,  # imagined next state = the ensemble mean (the paper's ablation)
     "ratio_scale": "real_std",  # eq. 16 defined where returns are near zero or of both signs
 }
-"""``--algo mbpge-plus`` (beyond the paper, issue 23): MBPGE with these switches, every other
+"""``--algo mbpge-plus`` (beyond the paper): MBPGE with these switches, every other
 setting MBPGE's. Why each, and what it does: docs/results.md (mbpge-plus)."""
 
 PLUS_FM_SETTINGS: dict[str, Any] = {
@@ -157,19 +192,14 @@ PLUS_FM_SETTINGS: dict[str, Any] = {
     "fict_multiplier": 4,  # 4 imagined trajectories per slot of eq. 16's ñ ...
     "fict_per_real_max": 14,  # ... but never more than 14 per real one (nor fewer than ñ)
 }
-"""``--algo mbpge-plus-fm4-cap14`` (beyond the paper, issue 23): ``mbpge-plus`` with more imagined
-trajectories where eq. 16 gives few. With mbpge-plus, HalfCheetah's ratio keeps ñ at ~1-2 per
-real trajectory and MB-MPO, which uses the model ~50x more, wins there; 4 per slot without a cap
-lets Hopper's policy exploit the model (its falls go unpredicted) and collapse, and a cap at
-the share Algorithm 2 reaches by itself (14-15 imagined per real trajectory) stops that
-(``results/beyond/screen_switches``, ``results/beyond/mbpge_plus_fm4_cap14``)."""
+"""``--algo mbpge-plus-fm4-cap14`` (beyond the paper): ``mbpge-plus`` with more imagined
+trajectories where eq. 16 gives few, capped so that the policy cannot exploit the model. Why,
+and what it did: docs/switches.md, docs/results.md."""
 
 PLUS_NR5_SETTINGS: dict[str, Any] = {**PLUS_SETTINGS, "n_r": 5}
-"""``--algo mbpge-plus-nr5`` (beyond the paper, issue 31): ``mbpge-plus`` with N_r = 5, for
-long episodes. Eq. 16-17 count whole trajectories: at 1000 steps, N_r = 15 makes HalfCheetah's
-iterations collect 3-7 episodes each (15 in the first), and 50k real steps buy 6-7 policy
-updates where the 200-step tasks get 28-35 (``benchmarks/update_budget.py``). Why and what it
-did: docs/results.md (standard benchmarks)."""
+"""``--algo mbpge-plus-nr5`` (beyond the paper): ``mbpge-plus`` with N_r = 5, for long
+episodes, where eq. 16-17's whole trajectories buy few updates per real step. Why, and what it
+did: docs/switches.md, docs/results.md (standard benchmarks)."""
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge": {},  # Algorithm 2
@@ -269,6 +299,35 @@ def segment_returns(rewards: list[np.ndarray], H: int) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros(0)
 
 
+class PhaseTimer:
+    """Seconds of an iteration's phases, one :meth:`lap` at the end of each
+    (``time_<phase>_s`` in the log, :data:`PHASES`)."""
+
+    def __init__(self) -> None:
+        self.last, self.times = time.perf_counter(), {}
+
+    def lap(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.times[f"time_{phase}_s"], self.last = now - self.last, now
+
+
+@dataclass
+class Iteration:
+    """What one iteration of Algorithm 2 made, as :meth:`MBPGE.iterate` fills it in."""
+
+    n_k: int
+    n_fict_k: int
+    real: list[Trajectory] = field(default_factory=list)
+    n_real_steps: int = 0
+    learned: dict[str, float] = field(default_factory=dict)
+    """The model's fit statistics, then the PPO update's."""
+    r_real: float = float("nan")
+    fict: TrajectoryBatch | None = None
+    info: Any = None
+    r_fict: float = float("nan")
+    ratio: float = 0.0
+
+
 @register_algorithm
 class MBPGE(ModelBasedAlgorithm):
     """Algorithm 2. ``learn(total_steps)`` counts real steps only."""
@@ -303,7 +362,7 @@ class MBPGE(ModelBasedAlgorithm):
                 f"[1, n_r = {config.n_r}]"
             )
         check_config(config.ppo)
-        config.model.validate()
+        check_config(config.model)
         for key, value, off in (
             ("imagine_horizon", config.imagine_horizon, None),
             ("on_diverge", config.on_diverge, "drop"),
@@ -329,68 +388,72 @@ class MBPGE(ModelBasedAlgorithm):
         cfg = self.config
         self.learner = PPOLearner(self.policy, self.value, cfg.ppo, self.torch_gen, self.device)
         self.setup_model(cfg.model)
+        box = (self.task.action_low, self.task.action_high)
+        self.enrichment = Enrichment(cfg, self.task.horizon, box)
         self.n_real, self.n_fict = cfg.n_r, 1  # Algorithm 2, lines 3-4: n_0 = N_r, ñ_0 = 1
         self.steps_since_fit = 0  # real steps since the model's last fit (model_refit_every)
 
     def iterate(self) -> dict[str, float]:
-        cfg, H, t = self.config, self.imagine_horizon, [time.perf_counter()]
-        n_k, n_fict_k = self.n_real, self.n_fict
+        cfg, enrich, clock = self.config, self.enrichment, PhaseTimer()
+        it = Iteration(n_k=self.n_real, n_fict_k=self.n_fict)
         # line 7: collect n_k real trajectories into U and D
-        real = collect_real(self.env, self.policy, self.np_rng, n_trajectories=n_k)
-        n_real_steps = self.add_real(real)
-        t.append(time.perf_counter())
+        it.real = collect_real(self.env, self.policy, self.np_rng, n_trajectories=it.n_k)
+        it.n_real_steps = self.add_real(it.real)
+        clock.lap("collect")
         # line 8: train the anchored ensemble on D (warm start)
-        model_stats = self.refit_model(n_real_steps)
-        t.append(time.perf_counter())
-        # line 9: imagine ñ_k trajectories with the current policy into U (from where and how
-        # many: the config's strategies; Algorithm 2: ñ_k whole ones from initial states)
-        starts, prev, r_real = self.imagination_starts(real, H)
-        n_rollouts = self.n_rollouts(n_k, n_fict_k, H)
+        it.learned = self.refit_model(it.n_real_steps)
+        clock.lap("model_fit")
+        # line 9: imagine ñ_k trajectories with the current policy into U (from where, how many
+        # and how long: the enrichment; Algorithm 2: ñ_k whole ones from initial states)
+        starts, prev, it.r_real = enrich.starts(it.real, self.dataset)
+        n_rollouts, H = enrich.count(it.n_k, it.n_fict_k), enrich.horizon
         engine = self.imagination()
-        fict, info = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
-        t.append(time.perf_counter())
+        it.fict, it.info = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
+        clock.lap("imagine")
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
-        r_fict, scale = mean_return(fict), self.return_scale(H)
-        ratio = return_ratio(r_real, r_fict, scale)
+        it.r_fict, scale = mean_return(it.fict), enrich.scale(self.dataset)
+        r_real, r_fict = it.r_real, it.r_fict
+        it.ratio = return_ratio(r_real, r_fict, scale)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min, scale)
         # line 12: one PPO update on U = real + fictitious
-        U = TrajectoryBatch.cat([TrajectoryBatch.from_trajectories(real, self.device), fict])
-        self.total_steps += n_real_steps + fict.n_steps
+        real_batch = TrajectoryBatch.from_trajectories(it.real, self.device)
+        U = TrajectoryBatch.cat([real_batch, it.fict])
+        self.total_steps += it.n_real_steps + it.fict.n_steps
         ppo_stats = self.learner.update(U)
         for _ in range(cfg.updates_per_iteration - 1):  # beyond the paper: fresh imagined batches
             more, _ = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
             if more.n_trajectories:
                 self.total_steps += more.n_steps
                 ppo_stats = self.learner.update(more)
-        self.observe_real(real)
-        t.append(time.perf_counter())
-        v = dict(n_k=n_k, n_fict_k=n_fict_k, info=info, r_real=r_real, r_fict=r_fict)
-        v.update(ratio=ratio, n_real_steps=n_real_steps)
-        return self._stats(real, fict, v, {**model_stats, **ppo_stats}, t)
+        it.learned = {**it.learned, **ppo_stats}
+        self.observe_real(it.real)
+        clock.lap("update")
+        return self.log_row(it, clock.times)
 
-    def _stats(self, real, fict, v: dict[str, Any], learned: dict, t: list[float]) -> dict:
-        """The iteration's log row from :meth:`iterate`'s values ``v`` and the model's and the
-        update's statistics ``learned``; ``t`` the clock at each phase's end."""
+    def log_row(self, it: Iteration, times: dict[str, float]) -> dict[str, float]:
+        """The iteration's row of ``progress.csv``: the schedule, eq. 16's returns and ratio,
+        the model's and the update's statistics, the phases' seconds."""
+        real, fict = it.real, it.fict
         # what eq. 16 compared, where it is not the real trajectories' whole return
-        compared = {} if self.whole_trajectories else {"return_real_compared": v["r_real"]}
+        compared = {} if self.enrichment.whole else {"return_real_compared": it.r_real}
         return {
-            "n_real_k": v["n_k"],
-            "n_fict_k": v["n_fict_k"],
+            "n_real_k": it.n_k,
+            "n_fict_k": it.n_fict_k,
             "n_fict_used": fict.n_trajectories,
-            "n_fict_diverged": v["info"].n_diverged,
+            "n_fict_diverged": it.info.n_diverged,
             "n_real_next": self.n_real,
             "n_fict_next": self.n_fict,
             "return_real_mean": mean_return(real),
             **compared,
-            "return_fict_mean": v["r_fict"],
-            "return_ratio": v["ratio"],
-            "real_steps_iter": v["n_real_steps"],
+            "return_fict_mean": it.r_fict,
+            "return_ratio": it.ratio,
+            "real_steps_iter": it.n_real_steps,
             "fict_steps_iter": fict.n_steps,
             "upscale": self.total_steps / max(self.real_steps, 1),
             **{k: x for k, x in return_stats(real, "real").items() if k != "return_real_mean"},
-            **learned,
-            **{f"time_{k}_s": b - a for k, a, b in zip(PHASES, t[:-1], t[1:], strict=True)},
-            **self.form_stats(v["info"], learned),
+            **it.learned,
+            **times,
+            **self.form_stats(it.info, it.learned),
         }
 
     def form_stats(self, info, learned: dict) -> dict[str, float]:
@@ -414,49 +477,12 @@ class MBPGE(ModelBasedAlgorithm):
         self.steps_since_fit = 0
         return {**self.model.fit(self.dataset), "model_refit": 1}
 
-    def n_rollouts(self, n_k: int, n_fict_k: int, H: int) -> int:
-        """Imagined rollouts of up to H steps this iteration: Algorithm 2's ñ_k (times the
-        multiplier, capped; times the segments of a cut horizon), or with ``imagined_steps``
-        S the model's share ñ_k / N_r of S steps, in rollouts of H."""
-        cfg = self.config
-        if cfg.imagined_steps is not None:
-            return max(1, math.ceil(n_fict_k / cfg.n_r * cfg.imagined_steps / H))
-        n_fict = n_imagined(n_k, n_fict_k, cfg.fict_multiplier, cfg.fict_per_real_max)
-        return n_fict * self.segments
-
     def imagination(self) -> Imagination:
         """This iteration's imagination engine: the ensemble's predictive Gaussian sampled
         (Algorithm 2) or its mean (``deterministic_model``), within the state bound."""
         mode = "mean" if self.config.deterministic_model else "sample"
         bound, on_diverge = self.state_bound(), self.config.on_diverge
         return Imagination(self.model, self.task, self.device_gen, mode, bound, on_diverge)
-
-    @property
-    def segments(self) -> int:
-        """Imagined trajectories per one of eq. 16's: ceil(T / H) segments of H steps when the
-        horizon is cut (as many imagined steps), 1 in Algorithm 2."""
-        return math.ceil(self.task.horizon / self.imagine_horizon)
-
-    @property
-    def whole_trajectories(self) -> bool:
-        """True for Algorithm 2's imagination: whole trajectories from initial states."""
-        return self.imagine_horizon >= self.task.horizon and self.config.imagine_start == "initial"
-
-    @property
-    def imagine_horizon(self) -> int:
-        """H of the fictitious trajectories: the task's horizon unless the config cuts it."""
-        return min(self.config.imagine_horizon or self.task.horizon, self.task.horizon)
-
-    def imagination_starts(self, real: list[Trajectory], H: int):
-        """(start states, their predecessors or None, eq. 16's real mean return R) of the
-        config's ``imagine_start`` (:data:`IMAGINE_STARTS`)."""
-        return IMAGINE_STARTS[self.config.imagine_start].starts(self, real, H)
-
-    def return_scale(self, H: int) -> float:
-        """The ``scale`` of :func:`return_ratio` that ``ratio_scale`` names: 0 (eq. 16 as
-        printed) for 'none'; for 'real_std' the std over D of the real returns R averages."""
-        start = IMAGINE_STARTS[self.config.imagine_start]
-        return RATIO_SCALES[self.config.ratio_scale](lambda: start.returns_over_d(self, H))
 
     # --- persistence --------------------------------------------------------------------------
     def extra_state(self) -> dict[str, Any]:

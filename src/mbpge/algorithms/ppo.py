@@ -35,27 +35,27 @@ from mbpge.data import Trajectory, TrajectoryBatch
 class PPOConfig(PolicyConfig):
     """PPO settings; defaults are the paper's Table 2 (and SB3's where the paper is silent)."""
 
-    t_min: int = setting(2048, positive_int, "an integer >= 1")
+    t_min: int = setting(2048, positive_int)
     """T_min: collect whole real trajectories until the batch has at least this many steps."""
-    n_epochs: int = setting(10, positive_int, "an integer >= 1")
+    n_epochs: int = setting(10, positive_int)
     """Passes over the batch per update (paper silent; SB3 default)."""
-    minibatch_size: int = setting(64, positive_int, "an integer >= 1")
+    minibatch_size: int = setting(64, positive_int)
     """M: minibatch size."""
-    lr: float = setting(3e-4, positive, "a number > 0")
+    lr: float = setting(3e-4, positive)
     """Adam step size (policy and value)."""
     log_std_lr: float | None = setting(None, optional(positive), "a number > 0, or null (lr)")
     """Beyond the paper: Adam step size of the policy's state-independent log std alone (its
     own parameter group), so the exploration noise can be learned faster or slower than the
     networks; None: ``lr``, one step size for all (the paper). In full: docs/switches.md."""
-    clip_eps: float = setting(0.2, positive, "a number > 0")
+    clip_eps: float = setting(0.2, positive)
     """epsilon of the clipped objective (eq. 5)."""
-    value_coef: float = setting(0.5, non_negative, "a number >= 0")
+    value_coef: float = setting(0.5, non_negative)
     """Weight of the value loss."""
-    entropy_coef: float = setting(0.0, non_negative, "a number >= 0")
+    entropy_coef: float = setting(0.0, non_negative)
     """Weight of the entropy bonus (0: none)."""
     max_grad_norm: float = setting(0.5, non_negative, "a number >= 0 (0 disables)")
     """Global gradient-norm clip (0 disables)."""
-    normalize_advantages: bool = setting(True, boolean, "true or false")
+    normalize_advantages: bool = setting(True, boolean)
     """Normalise advantages over the whole batch to zero mean and unit std."""
     target_kl: float | None = setting(
         None, optional(positive), "a number > 0, or null (never stop)"
@@ -66,7 +66,7 @@ class PPOConfig(PolicyConfig):
     )
     """Beyond the paper: after every gradient step the policy's std is projected up to at least
     this (log_std clamped); None: no floor (the paper). In full: docs/switches.md."""
-    compile_loss: bool = setting(False, boolean, "true or false")
+    compile_loss: bool = setting(False, boolean)
     """Speed only: each minibatch's loss through ``torch.compile`` (other rounding, so not bit for
     bit the eager run); False: eager PyTorch. Its costs: docs/speed.md."""
 
@@ -96,7 +96,7 @@ class PPOLearner:
         if config.log_std_lr is not None:  # log std in a group of its own, with its step size
             rest = [p for p in params if p is not policy.log_std]
             groups = [{"params": rest}, {"params": [policy.log_std], "lr": config.log_std_lr}]
-        # fused Adam: one kernel for all parameters; ~10% of a minibatch step on CPU for these nets
+        # fused Adam: one kernel for all parameters (its cost: docs/speed.md)
         self.optimizer = torch.optim.Adam(groups, lr=config.lr, fused=True)
         # dynamic shapes: the last minibatch of an epoch is smaller, and one compile serves all
         self.loss_fn = (

@@ -44,16 +44,16 @@ from mbpge.nets import gaussian_log_prob
 class TrustRegionConfig(PolicyConfig):
     """The trust-region step of eq. 4, shared by TRPO and MB-MPO's outer step."""
 
-    max_kl: float = setting(0.01, positive, "a number > 0")
+    max_kl: float = setting(0.01, positive)
     """delta of eq. 4: bound on the mean KL of the joint action Gaussian (not sb3-contrib's
     per-dimension average: its target_kl is a true-KL bound of target_kl * act_dim)."""
-    cg_iters: int = setting(15, positive_int, "an integer >= 1")
+    cg_iters: int = setting(15, positive_int)
     """Conjugate-gradient iterations."""
-    cg_damping: float = setting(0.1, non_negative, "a number >= 0")
+    cg_damping: float = setting(0.1, non_negative)
     """Damping added to the Fisher-vector product."""
-    line_search_steps: int = setting(10, positive_int, "an integer >= 1")
+    line_search_steps: int = setting(10, positive_int)
     """Maximum backtracking steps."""
-    line_search_shrink: float = setting(0.8, open_unit_interval, "a number in (0, 1)")
+    line_search_shrink: float = setting(0.8, open_unit_interval)
     """Step fraction multiplier per backtracking step."""
 
 
@@ -61,15 +61,15 @@ class TrustRegionConfig(PolicyConfig):
 class TRPOConfig(TrustRegionConfig):
     """TRPO settings; defaults are the paper's Table 2 (sb3-contrib's where the paper is silent)."""
 
-    t_min: int = setting(2048, positive_int, "an integer >= 1")
+    t_min: int = setting(2048, positive_int)
     """T_min: collect whole real trajectories until the batch has at least this many steps."""
-    value_lr: float = setting(1e-3, positive, "a number > 0")
+    value_lr: float = setting(1e-3, positive)
     """Adam step size of the value net."""
-    value_epochs: int = setting(10, positive_int, "an integer >= 1")
+    value_epochs: int = setting(10, positive_int)
     """Passes over the batch fitting the value net per iteration."""
-    value_minibatch_size: int = setting(128, positive_int, "an integer >= 1")
+    value_minibatch_size: int = setting(128, positive_int)
     """Minibatch size of the value fit."""
-    normalize_advantages: bool = setting(True, boolean, "true or false")
+    normalize_advantages: bool = setting(True, boolean)
     """Normalise advantages to zero mean and unit std."""
 
 

@@ -1,6 +1,6 @@
 """Diagnostics of a trained model-based agent that the per-iteration logs cannot show.
 
-**Compounding error** (issue 23): for the agent's own policy and the start states of fresh real
+**Compounding error**: for the agent's own policy and the start states of fresh real
 episodes, how far imagination drifts from the simulator as the prefix grows.
 
 * *Closed loop* (what eq. 16 compares): the real episode's return over its first t steps

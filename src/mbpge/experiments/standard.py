@@ -1,4 +1,4 @@
-"""The standard benchmark's report (issue 31): every run, ours and the peers', scored the same
+"""The standard benchmark's report: every run, ours and the peers', scored the same
 way, by its periodic evaluation (``evaluations.csv``: the mean action, 10 episodes on a separate
 env, every 5k real steps), with published reference rows beside them.
 

@@ -24,7 +24,6 @@ import torch
 
 from mbpge.config import (
     boolean,
-    check_config,
     layer_sizes,
     non_negative,
     one_of,
@@ -63,71 +62,61 @@ PRESETS: dict[str, tuple[int, ...]] = {
 class DynamicsConfig:
     """Dynamics model settings (Appendix A.2 where the paper gives them)."""
 
-    preset: str = "fast"
+    preset: str = setting("fast", one_of(*PRESETS))
     """Main ensemble size: 'paper' (1000/900/800/700 ReLU) or 'fast' (4 x 200, CPU default)."""
     hidden: tuple[int, ...] | None = setting(
         None, optional(layer_sizes), "a non-empty list of positive integers"
     )
     """Explicit main-ensemble hidden layers (overrides preset)."""
-    first_hidden: tuple[int, ...] = setting(
-        (50, 50, 50), layer_sizes, "a non-empty list of positive integers"
-    )
+    first_hidden: tuple[int, ...] = setting((50, 50, 50), layer_sizes)
     """Hidden layers of the first-step ensemble f0 (paper: 3 x 50)."""
-    ensemble_size: int = setting(5, positive_int, "an integer >= 1")
+    ensemble_size: int = setting(5, positive_int)
     """K, members per ensemble (Table 1)."""
-    noise_var: float = setting(1e-5, positive, "a number > 0")
+    noise_var: float = setting(1e-5, positive)
     """sigma_epsilon^2, data-noise variance estimate in normalised target units (Table 1)."""
-    lr: float = setting(1e-3, positive, "a number > 0")
+    lr: float = setting(1e-3, positive)
     """Adam step size."""
-    batch_size: int = setting(256, positive_int, "an integer >= 1")
+    batch_size: int = setting(256, positive_int)
     """Minibatch size per member."""
-    max_epochs: int = setting(100, positive_int, "an integer >= 1")
+    max_epochs: int = setting(100, positive_int)
     """Epoch cap of one fit."""
     max_steps: int | None = setting(
         None, optional(positive_int), "an integer >= 1, or null (no cap)"
     )
     """Gradient-step cap of one fit after the first (warm-started refits); None: epochs only."""
-    gl_threshold: float = setting(5.0, non_negative, "a number >= 0")
+    gl_threshold: float = setting(5.0, non_negative)
     """Prechelt's GL_alpha (percent): a member is over-fitting when its GL exceeds it."""
-    gl_strips: int = setting(3, positive_int, "an integer >= 1")
+    gl_strips: int = setting(3, positive_int)
     """Stop once every member's GL has exceeded ``gl_threshold`` for this many consecutive epochs
     (a single noisy epoch early in training does not end the fit; best weights are restored)."""
-    holdout_every: int = setting(10, positive_int, "an integer >= 1")
+    holdout_every: int = setting(10, positive_int)
     """Every n-th real trajectory is held out (validation, early stopping, calibration)."""
-    exclude_position_inputs: bool = setting(True, boolean, "true or false")
+    exclude_position_inputs: bool = setting(True, boolean)
     """Drop absolute root positions (x, and y where observed) from the model inputs; their deltas
     are still predicted. Dynamics do not depend on where the robot stands."""
-    bf16: bool | str = setting("auto", one_of(True, False, "auto"), "true, false or 'auto'")
+    bf16: bool | str = setting("auto", one_of(True, False, "auto"))
     """bfloat16 autocast for the training steps of the main ensemble and the heads: 'auto' = true
     exactly on CPUs with AMX (resolved and recorded when a run starts). Costs: docs/speed.md."""
-    variance: str = setting("per_dim", one_of(*VARIANCES), f"one of {VARIANCES}")
+    variance: str = setting("per_dim", one_of(*VARIANCES))
     """Predictive variance (eq. 15): 'per_dim', each output's own member spread (Pearce et al.
     2018), or 'isotropic', eq. 15 as printed (the spread summed over the outputs)."""
-    clip_obs: bool = setting(False, boolean, "true or false")
+    clip_obs: bool = setting(False, boolean)
     """Clip predicted next states to the bounds of the task's observation function (Hopper and
     Walker2d observe velocities clipped to [-10, 10]), so imagined states stay where real ones
     can be."""
-    learn_reward: bool = setting(False, boolean, "true or false")
+    learn_reward: bool = setting(False, boolean)
     """Learn a reward head ``r(s_t, a_t, s_{t+1})`` on D (regression) and score imagined steps
     with it instead of the task's function; always on for a task without a reward function."""
-    learn_termination: bool = setting(False, boolean, "true or false")
+    learn_termination: bool = setting(False, boolean)
     """Learn a termination head on D (a regression on the 0/1 ``terminated`` flag, never on
     truncation; terminal where it predicts > 0.5); always on for a task without a termination
     function."""
-    head_hidden: tuple[int, ...] = setting(
-        (200, 200), layer_sizes, "a non-empty list of positive integers"
-    )
+    head_hidden: tuple[int, ...] = setting((200, 200), layer_sizes)
     """Hidden layers of the learned reward and termination heads (each an ensemble of K)."""
-    anchored: bool = setting(True, boolean, "true or false")
+    anchored: bool = setting(True, boolean)
     """False: plain point-estimate members with Adam weight decay (MB-MPO's models)."""
-    weight_decay: float = setting(0.0, non_negative, "a number >= 0")
+    weight_decay: float = setting(0.0, non_negative)
     """L2 weight decay when ``anchored=False`` (MB-MPO: 1e-4, Appendix A.2)."""
-
-    def validate(self) -> None:
-        """Raise :class:`~mbpge.errors.ConfigError` naming the first invalid field."""
-        if self.hidden is None and self.preset not in PRESETS:
-            check_config(self, {"preset": (lambda _: False, f"one of {sorted(PRESETS)}")})
-        check_config(self)
 
     def main_hidden(self) -> tuple[int, ...]:
         if self.hidden is not None:
@@ -137,9 +126,6 @@ class DynamicsConfig:
                 f"DynamicsConfig.preset must be one of {sorted(PRESETS)}, got {self.preset!r}"
             )
         return PRESETS[self.preset]
-
-
-"""What each :class:`DynamicsConfig` field allows (checked by ``validate``)."""
 
 
 class DynamicsModel(torch.nn.Module):
