@@ -19,7 +19,7 @@ from mbpge.experiments.runs import (
     ALGO_VARIANTS,
     RunInterrupted,
     RunSpec,
-    resolve_config,
+    run_config,
     train_run,
 )
 
@@ -315,7 +315,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
             flag = "--" + name.replace("_", "-")
             raise ConfigError(f"{flag} must be an integer >= 1, got {value}")
     overrides = overrides_of(args)
-    resolve_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
+    run_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
     space = read_space(args.space, args.algo, args.task, args.horizon)
     ts = TuneSpec(
         args.algo, args.task, space, args.trials, args.steps, args.out, args.seed, args.horizon,

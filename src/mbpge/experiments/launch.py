@@ -22,7 +22,7 @@ from typing import Any
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.experiments import studies
-from mbpge.experiments.spec import RunSpec, resolve_config
+from mbpge.experiments.spec import RunSpec, run_config
 from mbpge.experiments.training import train_run
 
 EXPERIMENTS = studies.plans()
@@ -67,7 +67,7 @@ def plan(
         for task in form.get("tasks") or tasks:
             if task not in tasks:
                 continue
-            resolve_config(form["algo"], values, task, profile=profile, horizon=horizon)
+            run_config(form["algo"], values, task, profile=profile, horizon=horizon)
             specs += [RunSpec(form["algo"], task, s, steps, label=form.get("label", form["algo"]),
                               overrides=values, **common) for s in range(seeds)]  # fmt: skip
     peers, notes = peer_specs(data.get("peers", ()), tasks, seeds, steps, common)

@@ -116,7 +116,7 @@ def build_task(name: str, profile: str = "default", horizon: int | None = None) 
         raise ConfigError(str(e)) from None
 
 
-def resolve_config(
+def run_config(
     algo: str,
     overrides: dict[str, Any] | None = None,
     task: str | None = None,
@@ -206,7 +206,7 @@ def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> 
             f"device {device!r} is not available here; allowed: cpu"
             + (", cuda" if torch.cuda.is_available() else "")
         )
-    cls, config = resolve_config(
+    cls, config = run_config(
         spec.algo, spec.overrides, spec.task, device, spec.profile, spec.horizon
     )  # every name checked
     task_obj = build_task(spec.task, spec.profile, spec.horizon)
@@ -228,3 +228,7 @@ def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> 
         cls, config, task_obj, steps, spec.checkpoint_every, spec.eval_episodes, plain(record),
         spec.eval_every,
     )  # fmt: skip
+
+
+resolve_config = run_config
+"""The name :func:`run_config` had before it was told apart from ``Algorithm.resolve_config``."""

@@ -31,7 +31,7 @@ import yaml
 
 from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, ray_session, run_spec
-from mbpge.experiments.runs import resolve_config, run_dir
+from mbpge.experiments.runs import run_config, run_dir
 from mbpge.experiments.tables import markdown_table
 
 KINDS = ("uniform", "log_uniform", "int", "choice")
@@ -67,7 +67,7 @@ def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> d
         (kind, values), = dist.items()
         for value in bounds(where, kind, values):
             try:
-                resolve_config(algo, nested({key: value}), task, horizon=horizon)
+                run_config(algo, nested({key: value}), task, horizon=horizon)
             except ConfigError as e:
                 raise ConfigError(f"{where}: the value {value!r} is refused: {e}") from None
     return space
