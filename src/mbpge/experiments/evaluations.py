@@ -11,11 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from mbpge.algorithms import ALGORITHMS
-from mbpge.config import ConfigError, config_from_dict
-from mbpge.experiments.loading import run_folders
+from mbpge.config import config_from_dict
+from mbpge.experiments.loading import load_folders, read_folder
 from mbpge.experiments.runs import ALGO_VARIANTS
 
 log = logging.getLogger("mbpge")
@@ -48,30 +47,13 @@ def load_eval_curves(paths: list[str | Path]) -> list[EvalCurve]:
     """Every run folder with an ``evaluations.csv`` under ``paths`` (ours and the peers'); a
     folder that cannot be read (a damaged ``config.yaml``, a torn or non-numeric
     ``evaluations.csv``, a missing column) is skipped with a one-line warning naming it."""
-    curves = []
-    for f in run_folders(paths, "evaluations.csv"):
-        try:
-            curve = load_eval_curve(f)
-        except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError,
-                ConfigError) as e:  # fmt: skip
-            why = (str(e).splitlines() or [""])[0]
-            log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, why)
-            continue
-        if curve is None:
-            log.warning("warning: skipped %s (evaluations.csv has no rows yet)", f)
-            continue
-        curves.append(curve)
-    return curves
+    return load_folders(paths, "evaluations.csv", load_eval_curve)
 
 
 def load_eval_curve(f: Path) -> EvalCurve | None:
     """The :class:`EvalCurve` of run folder ``f`` (None before its first evaluation); raises on
     a damaged file."""
-    meta = yaml.safe_load((f / "config.yaml").read_text())
-    if not isinstance(meta, dict):
-        raise ValueError("config.yaml is not a run record")
-    with open(f / "evaluations.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    meta, rows = read_folder(f, "evaluations.csv")
     if not rows:
         return None
     if any(None in r or None in r.values() for r in rows):

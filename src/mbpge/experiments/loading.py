@@ -42,19 +42,30 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
     trained under. Figure 2 uses ``alpha``, so that a default-profile ``mbpge`` run shows as
     the alpha its task resolved to (Hopper 1, Walker2d 0.8) next to the ``--set alpha=X`` runs.
     """
-    runs = []
-    for f in run_folders(paths, "progress.csv"):
+    return load_folders(paths, "progress.csv", lambda f: load_run(f, label_by))
+
+
+UNREADABLE = (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError)
+"""What reading a damaged run folder raises (ConfigError is a ValueError)."""
+
+
+def load_folders(paths: list[str | Path], marker: str, load) -> list:
+    """``load(folder)`` of every folder under ``paths`` that holds ``marker``; a folder whose
+    ``load`` raises one of :data:`UNREADABLE`, or gives None (no rows yet), is skipped with a
+    one-line warning naming it."""
+    out = []
+    for f in run_folders(paths, marker):
         try:
-            run = load_run(f, label_by)
-        except (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError) as e:
+            item = load(f)
+        except UNREADABLE as e:
             why = (str(e).splitlines() or [""])[0]
             log.warning("warning: skipped %s (%s: %s)", f, type(e).__name__, why)
             continue
-        if run is None:
-            log.warning("warning: skipped %s (progress.csv has no rows yet)", f)
+        if item is None:
+            log.warning("warning: skipped %s (%s has no rows yet)", f, marker)
             continue
-        runs.append(run)
-    return runs
+        out.append(item)
+    return out
 
 
 def run_folders(paths: list[str | Path], marker: str) -> list[Path]:
@@ -67,13 +78,19 @@ def run_folders(paths: list[str | Path], marker: str) -> list[Path]:
     return sorted(folders)
 
 
-def load_run(folder: Path, label_by: str | None = None) -> Run | None:
-    """The run in ``folder`` (None if it has no iteration yet); raises on a damaged file."""
+def read_folder(folder: Path, log_file: str) -> tuple[dict, list[dict[str, str]]]:
+    """A run folder's record (``config.yaml``) and the rows of one of its CSV logs; raises on
+    a damaged record."""
     meta = yaml.safe_load((folder / "config.yaml").read_text())
     if not isinstance(meta, dict):
         raise ValueError("config.yaml is not a run record")
-    with open(folder / "progress.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    with open(folder / log_file, newline="") as fh:
+        return meta, list(csv.DictReader(fh))
+
+
+def load_run(folder: Path, label_by: str | None = None) -> Run | None:
+    """The run in ``folder`` (None if it has no iteration yet); raises on a damaged file."""
+    meta, rows = read_folder(folder, "progress.csv")
     if not rows:
         return None
     cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
@@ -86,7 +103,7 @@ def load_run(folder: Path, label_by: str | None = None) -> Run | None:
     )
     label = meta.get("label", meta["algo"])
     if label_by is not None:
-        value = _config_value(meta.get("config") or {}, label_by)
+        value = config_value(meta.get("config") or {}, label_by)
         if value is not None:
             label = variant_label(meta["algo"], label_by, value)
     prov = meta.get("provenance") or {}
@@ -104,12 +121,12 @@ def variant_label(algo: str, key: str, value) -> str:
     return f"{algo}-{key.rsplit('.', 1)[-1]}{shown}"
 
 
-def _config_value(config: dict, dotted: str):
-    """``config['a']['b']`` for ``'a.b'``; None where the run's config has no such key."""
+def config_value(config: dict, dotted: str, missing=None):
+    """``config['a']['b']`` for ``'a.b'``; ``missing`` where the run's config has no such key."""
     value = config
     for key in dotted.split("."):
         if not isinstance(value, dict) or key not in value:
-            return None
+            return missing
         value = value[key]
     return value
 

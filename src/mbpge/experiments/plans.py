@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from mbpge.experiments.loading import run_folders
+from mbpge.experiments.loading import config_value, run_folders
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
@@ -75,15 +75,6 @@ def plan_commit(path: Path) -> str:
     return out.stdout.strip()
 
 
-def lookup(config: dict, dotted: str):
-    node = config
-    for part in dotted.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return KeyError
-        node = node[part]
-    return node
-
-
 def off_plan(record: dict, plan: dict) -> list[str]:
     """How one run record differs from the plan (empty where it matches)."""
     entries = {e["label"]: e for e in plan["compared"]}
@@ -104,7 +95,7 @@ def off_plan(record: dict, plan: dict) -> list[str]:
     if record.get("seed") not in plan["seeds"]:
         why.append(f"seed {record.get('seed')!r} is not a planned seed {plan['seeds']}")
     for key, value in (entry.get("set") or {}).items():
-        got = lookup(record.get("config") or {}, key)
+        got = config_value(record.get("config") or {}, key, missing=KeyError)
         if got != value:
             why.append(f"{key} = {'missing' if got is KeyError else repr(got)}, planned {value!r}")
     return why
