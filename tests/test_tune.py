@@ -55,5 +55,6 @@ def test_tune_runs_two_trials_and_asha_stops_the_worse_one_early(tmp_path, capsy
         assert record["config"]["lr"] == float(r["lr"]) and record["seed"] == 10
         assert (folder / "evaluations.csv").exists()
         assert (folder / "checkpoints" / "latest.pt").exists()
-    assert (folder / "summary.json").exists() is False  # the stopped one did not finish
+    finished = [(out / r["folder"] / "summary.json").exists() for r in rows]
+    assert finished == [True, False]  # the one ASHA let run finished as a run does
     assert yaml.safe_load((out / "best.yaml").read_text()) == {"lr": 0.0003}

@@ -171,7 +171,8 @@ def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
                    horizon=ts.horizon, eval_every=ts.every)  # fmt: skip
     first = [{"params": p} for p in ts.first] or None
     searcher = OptunaSearch(metric=METRIC, mode="max", seed=ts.seed, points_to_evaluate=first)
-    asha = ASHAScheduler(time_attr="real_steps", max_t=ts.steps,
+    # max_t past the budget: a trial that runs its budget finishes as a run does (summary.json)
+    asha = ASHAScheduler(time_attr="real_steps", max_t=ts.steps + ts.every,
                          grace_period=ts.grace or ts.every, reduction_factor=2)  # fmt: skip
     space = {k: tune_distribution(*next(iter(d.items()))) for k, d in ts.space.items()}
     with ray_session(ts.address, ts.workers):
