@@ -1,6 +1,6 @@
 """How much an MBPGE run uses its model, and where its time goes (issue 39's diagnosis).
 
-For each run folder (ours, with ``progress.csv`` and ``evaluations.csv``), up to ``--at`` real
+For each finished run folder (ours, with ``evaluations.csv``), up to ``--at`` real
 steps: the evaluation return at 25k and at ``--at``; the policy updates (iterations, times the
 updates per iteration); imagined steps per real step and per update; the share of imagined
 trajectories kept (not diverged); the model refits; and the share of the iteration time spent
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", help="write the table to this markdown file too")
     a = p.parse_args(argv)
     folders = run_folders(a.runs, "evaluations.csv")
-    rows = [row(f, a.at) for f in folders if (f / "progress.csv").exists()]
+    rows = [row(f, a.at) for f in folders if (f / "summary.json").exists()]  # finished runs
     rows.sort(key=lambda r: (r[0], r[1], r[2]))
     header = [h.replace("AT", f"{a.at / 1000:g}k") for h in HEADER]
     text = f"Up to {a.at:,.0f} real steps; read on {describe()} from the runs' own logs.\n\n"
