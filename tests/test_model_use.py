@@ -134,3 +134,43 @@ def test_algorithm_2_logs_no_column_of_the_forms():
     assert not {"model_refit", "fict_diverged_step", "fict_diverged_dim"} & set(row)
     on = mbpge.MBPGE("Hopper", tiny_config(on_diverge="truncate", model_refit_every=10), seed=0)
     assert {"model_refit", "fict_diverged_step", "fict_diverged_dim"} <= set(on.iterate())
+
+
+class SpreadModel(DriftModel):
+    """A stand-in whose members disagree by ``spread * t`` at the t-th second-order step."""
+
+    def __init__(self, drift, spread):
+        super().__init__(drift)
+        self.spread, self.seen = spread, 0
+
+    def disagreement(self, s, a, s_prev=None, a_prev=None):
+        self.seen += 1
+        return torch.full((len(s),), self.spread * self.seen)
+
+
+def test_a_rollout_is_cut_where_the_ensembles_disagreement_passes_the_threshold():
+    # disagreement 1, 2, 3, ... at second-order steps 1, 2, 3 (step 0 uses the first-step
+    # model and is never cut); threshold 2.5: step 3 is past it, so 3 steps are kept
+    task = mbpge.make_task("HalfCheetah")
+    model = SpreadModel(torch.zeros(task.obs_dim), 1.0)
+    engine = Imagination(model, task, torch.Generator(), "mean", None, cut=2.5)
+    batch, info = engine.rollout(policy_for(task), np.zeros((1, task.obs_dim), np.float32), 2, 20)
+    assert batch.lengths.tolist() == [3, 3] and batch.bootstrap.all()
+    assert (info.n_diverged, info.diverged_step, info.diverged_dim) == (2, 3.0, -1)
+    # no cut: the whole horizon
+    full, _ = Imagination(model, task, torch.Generator(), "mean", None).rollout(
+        policy_for(task), np.zeros((1, task.obs_dim), np.float32), 2, 20
+    )
+    assert full.lengths.tolist() == [20, 20]
+
+
+def test_the_cut_is_a_quantile_of_the_disagreement_on_real_transitions():
+    agent = mbpge.MBPGE("Hopper", tiny_config(imagine_cut_quantile=0.9), seed=0)
+    assert agent.cut_threshold() is None  # D holds nothing yet
+    row = agent.iterate()
+    real = agent.model.real_disagreement(agent.dataset)
+    assert agent.cut_threshold() == pytest.approx(float(torch.quantile(real, 0.9)))
+    assert real.numel() > 0 and {"fict_diverged_step", "fict_diverged_dim"} <= set(row)
+    assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).cut_threshold() is None
+    with pytest.raises(ConfigError, match="allowed"):
+        mbpge.MBPGE("Hopper", tiny_config(imagine_cut_quantile=1.5), seed=0)

@@ -72,7 +72,10 @@ class Imagination:
     trajectory has diverged, and the generator of every draw. :meth:`rollout` does the rest.
 
     ``state_bound``: imagined states must keep ``|s| <= state_bound`` (elementwise), else the
-    trajectory has diverged; None: no bound. ``on_diverge``: :data:`ON_DIVERGE`."""
+    trajectory has diverged; None: no bound. ``on_diverge``: :data:`ON_DIVERGE`. ``cut``
+    (beyond the paper, MACURA's idea): a second-order step whose ensemble disagreement
+    (``model.disagreement``) exceeds it ends the trajectory there as a divergence would, and the
+    trajectory is truncated (bootstrapped) at its last trusted state."""
 
     def __init__(
         self,
@@ -82,6 +85,7 @@ class Imagination:
         propagation: str = "sample",
         state_bound: np.ndarray | torch.Tensor | float | None = None,
         on_diverge: str = "drop",
+        cut: float | None = None,
     ) -> None:
         if on_diverge not in ON_DIVERGE:
             allowed = ", ".join(ON_DIVERGE)
@@ -97,7 +101,8 @@ class Imagination:
             )
         self.model, self.task, self.generator = model, task, generator
         self.propagation, self.state_bound = propagation, state_bound
-        self.truncate = on_diverge == "truncate"
+        self.cut = cut  # a step whose ensemble disagreement passes it leaves the trusted region
+        self.truncate = on_diverge == "truncate" or cut is not None
 
     def rollout(
         self,
@@ -151,11 +156,26 @@ class Imagination:
         step = _stepper(model, members, self.propagation == "mean", generator)
         out = _Rollout(n, horizon, task.obs_dim, task.act_dim, device)
         fns, box = _reward_and_termination(model, task), (task.action_low, task.action_high)
-        out.run((s, s_prev, a_prev), act, step, fns, box, self.state_bound, generator)
+        out.run((s, s_prev, a_prev), act, step, fns, box, (self.state_bound, self.uncertain()),
+                generator)  # fmt: skip
         batch = out.batch(self.truncate)
         keep = ~out.diverged | (out.lengths > 0) if self.truncate else ~out.diverged
         batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding
         return batch, out.info()
+
+
+    def uncertain(self):
+        """``(s, a, s_prev, a_prev) -> [N] bool``: the steps past ``cut`` (None without one)."""
+        if self.cut is None:
+            return None
+        model, cut = self.model, self.cut
+
+        def past_cut(s, a, s_prev, a_prev):
+            if s_prev is None:  # the first-step model's disagreement has its own scale
+                return torch.zeros(len(s), dtype=torch.bool, device=s.device)
+            return model.disagreement(s, a, s_prev, a_prev) > cut
+
+        return past_cut
 
 
 def imagine(
@@ -248,10 +268,12 @@ class _Rollout:
         )
         self.width += extra
 
-    def run(self, start, act, step, fns, box, bound, generator) -> None:
+    def run(self, start, act, step, fns, box, limits, generator) -> None:
         """Step every trajectory from ``start = (s, s_prev, a_prev)`` until the horizon, or
-        until none is alive; ``fns = (reward_fn, termination_fn)``, ``box = (low, high)``."""
+        until none is alive; ``fns = (reward_fn, termination_fn)``, ``box = (low, high)``,
+        ``limits = (state bound or None, uncertain step test or None)``."""
         s, s_prev, a_prev = start
+        bound, uncertain = limits
         reward_fn, termination_fn = fns
         low, high = (torch.as_tensor(x, dtype=torch.float32, device=self.device) for x in box)
         if bound is not None:
@@ -268,10 +290,13 @@ class _Rollout:
                 if bound is not None:
                     out_of |= s_next.abs() > bound
                 bad = out_of.any(-1)
+                if uncertain is not None:
+                    bad |= uncertain(s, a_env, s_prev, a_prev)
                 first = self.alive & bad & ~self.diverged
                 self.diverged_at = torch.where(first, torch.full_like(self.diverged_at, t),
                                                self.diverged_at)  # fmt: skip
-                self.diverged_dim = torch.where(first, out_of.int().argmax(-1), self.diverged_dim)
+                dim = torch.where(out_of.any(-1), out_of.int().argmax(-1), -1)  # -1: a cut step
+                self.diverged_dim = torch.where(first, dim, self.diverged_dim)
                 self.diverged |= self.alive & bad
                 s_next = torch.where(bad[:, None], s, s_next)  # keep the batch finite
                 r = reward_fn(s, a_env, s_next)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
 
 from mbpge.algorithms.base import (
     PAPER_POLICY,
@@ -27,6 +28,7 @@ from mbpge.config import (
     boolean,
     check_config,
     one_of,
+    open_unit_interval,
     optional,
     positive,
     positive_int,
@@ -172,6 +174,10 @@ class MBPGEConfig:
     """An imagined trajectory that leaves the state bound: 'drop' it (Algorithm 2 as run here);
     'truncate' (beyond the paper) keeps it up to its last state inside the bound, where V
     bootstraps the cut. In full: docs/switches.md."""
+    imagine_cut_quantile: float | None = setting(None, optional(open_unit_interval))
+    """Beyond the paper (MACURA's idea): an imagined trajectory is cut, V bootstrapping it, at
+    the first step where the ensemble's disagreement passes this quantile of its disagreement
+    on D's real transitions; null: no cut. In full: docs/switches.md."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO settings of the update (Table 1: lambda 0.95, gamma 0.99, M 64, eps 0.2, Adam 3e-4);
     ``t_min`` is unused (MBPGE's batch is N_r trajectories)."""
@@ -366,6 +372,7 @@ class MBPGE(ModelBasedAlgorithm):
         for key, value, off in (
             ("imagine_horizon", config.imagine_horizon, None),
             ("on_diverge", config.on_diverge, "drop"),
+            ("imagine_cut_quantile", config.imagine_cut_quantile, None),
         ):
             if value != off and not config.ppo.bootstrap_at_horizon:
                 raise ConfigError(
@@ -459,7 +466,7 @@ class MBPGE(ModelBasedAlgorithm):
     def form_stats(self, info, learned: dict) -> dict[str, float]:
         """The log columns of the forms beyond the paper that are on (none in Algorithm 2)."""
         cfg, out = self.config, {}
-        if cfg.on_diverge != "drop":
+        if cfg.on_diverge != "drop" or cfg.imagine_cut_quantile is not None:
             out.update(fict_diverged_step=info.diverged_step, fict_diverged_dim=info.diverged_dim)
         if cfg.model_refit_every is not None:
             out["model_refit"] = learned["model_refit"]
@@ -479,10 +486,21 @@ class MBPGE(ModelBasedAlgorithm):
 
     def imagination(self) -> Imagination:
         """This iteration's imagination engine: the ensemble's predictive Gaussian sampled
-        (Algorithm 2) or its mean (``deterministic_model``), within the state bound."""
+        (Algorithm 2) or its mean (``deterministic_model``), within the state bound (and the
+        disagreement cut where ``imagine_cut_quantile`` is set)."""
         mode = "mean" if self.config.deterministic_model else "sample"
         bound, on_diverge = self.state_bound(), self.config.on_diverge
-        return Imagination(self.model, self.task, self.device_gen, mode, bound, on_diverge)
+        cut = self.cut_threshold()
+        return Imagination(self.model, self.task, self.device_gen, mode, bound, on_diverge, cut)
+
+    def cut_threshold(self) -> float | None:
+        """``imagine_cut_quantile`` of the ensemble's disagreement on D's real transitions (None
+        without the switch, or before D holds a second-order transition)."""
+        q = self.config.imagine_cut_quantile
+        if q is None:
+            return None
+        real = self.model.real_disagreement(self.dataset)
+        return float(torch.quantile(real, q)) if real.numel() else None
 
     # --- persistence --------------------------------------------------------------------------
     def extra_state(self) -> dict[str, Any]:

@@ -308,6 +308,26 @@ class DynamicsModel(torch.nn.Module):
                 delta = self.main.predict_target(x, sample, generator)
         return self._observe(state + delta)
 
+    def disagreement(
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        prev_state: torch.Tensor | None = None,
+        prev_action: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """How far the members disagree on a step ``[B]``: the spread of their predictions about
+        their mean (eq. 15's ensemble term), in normalised target units, averaged over the
+        output dimensions (the uncertainty MACURA, Frauenknecht et al. 2024, cuts rollouts on)."""
+        if prev_state is None:
+            return self.first.disagreement(self._in_first(state, action))
+        return self.main.disagreement(self._in_main(state, action, prev_state, prev_action))
+
+    def real_disagreement(self, dataset: TransitionDataset) -> torch.Tensor:
+        """:meth:`disagreement` on every second-order real transition in D (empty before any)."""
+        if not dataset.has_second_order():
+            return torch.zeros(0, device=self.device)
+        return self.main.disagreement(self.second_order_data(dataset)[0])
+
     def _observe(self, next_state: torch.Tensor) -> torch.Tensor:
         """The predicted state as the task would observe it (clipped where it clips)."""
         if self._bounds is None:

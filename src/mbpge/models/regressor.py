@@ -96,6 +96,13 @@ class EnsembleRegressor(torch.nn.Module):
         with torch.no_grad():
             return self.y_norm.inverse(self.ens(self.x_norm(x), members))
 
+    def disagreement(self, x: torch.Tensor) -> torch.Tensor:
+        """The members' spread about their mean per input row ``[B]``, in normalised target
+        units, averaged over the outputs."""
+        with torch.no_grad():
+            f = self.ens.members(self.x_norm(x))
+            return ((f - f.mean(0)) ** 2).mean(0).mean(-1)
+
     def predict_target(self, x: torch.Tensor, sample: bool, generator) -> torch.Tensor:
         """The head's target in raw units (a state delta, a reward, a 0/1 flag): a draw from the
         predictive Gaussian when ``sample``, else its mean."""
