@@ -67,7 +67,7 @@ def test_imagination_memory_follows_the_steps_taken_not_the_horizon():
 
     box = (np.array([-1.0]), np.array([1.0]))
     out.run((torch.zeros(4, 3), None, None), act, step, (lambda s, a, n: s.sum(-1), done), box,
-            None, None)  # fmt: skip
+            (None, None), None)  # fmt: skip
     batch = out.batch()
     assert out.width == 128 and batch.lengths.tolist() == [100] * 4
     assert torch.equal(batch.obs[0, :101, 0], torch.arange(101, dtype=torch.float32))
