@@ -53,7 +53,10 @@ def row(folder: Path, at: float) -> list[str]:
     real = p["real_steps"][keep][-1]
     cfg = record.get("config") or {}
     per_iter = int(cfg.get("updates_per_iteration", 1))
-    updates = int(keep.sum()) * per_iter
+    if "ppo_updates" in p:  # updates_per_1k_real: a count per iteration
+        updates = int(np.nansum(p["ppo_updates"][keep]))
+    else:
+        updates = int(keep.sum()) * per_iter
     cells = [record["task"], record.get("label", record["algo"]), str(record["seed"])]
     cells += [f"{eval_at(evals, 25_000):.0f}", f"{eval_at(evals, at):.0f}", str(updates)]
     if "fict_steps_iter" in p:

@@ -174,3 +174,26 @@ def test_the_cut_is_a_quantile_of_the_disagreement_on_real_transitions():
     assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).cut_threshold() is None
     with pytest.raises(ConfigError, match="allowed"):
         mbpge.MBPGE("Hopper", tiny_config(imagine_cut_quantile=1.5), seed=0)
+
+
+@pytest.mark.parametrize(
+    "u, real_steps, expected", [(2.0, 5000, 10), (2.0, 150, 1), (1.0, 1500, 2), (0.5, 1000, 1)]
+)
+def test_updates_per_1k_real_steps(u, real_steps, expected):
+    agent = mbpge.MBPGE("Hopper", tiny_config(updates_per_1k_real=u), seed=0)
+    assert agent.n_updates(real_steps) == expected  # max(1, round(u x steps / 1000)), halves up
+    assert mbpge.MBPGE("Hopper", tiny_config(updates_per_iteration=3)).n_updates(5000) == 3
+    with pytest.raises(ConfigError, match="updates_per_1k_real sets the updates"):
+        mbpge.MBPGE("Hopper", tiny_config(updates_per_1k_real=1.0, updates_per_iteration=2))
+
+
+def test_updates_per_1k_real_counts_its_updates_in_the_log():
+    agent = mbpge.MBPGE("Hopper", tiny_config(updates_per_1k_real=30.0), seed=0)
+    still = DriftModel(torch.zeros(agent.task.obs_dim))
+    agent.imagination = lambda: Imagination(still, agent.task, agent.device_gen, "mean", None)
+    calls = []
+    update = agent.learner.update
+    agent.learner.update = lambda batch: calls.append(1) or update(batch)
+    row = agent.iterate()
+    want = max(1, math.floor(30 * row["real_steps_iter"] / 1000 + 0.5))  # halves up
+    assert row["ppo_updates"] == len(calls) == want

@@ -165,6 +165,10 @@ class MBPGEConfig:
     updates_per_iteration: int = setting(1, positive_int)
     """Beyond the paper: PPO updates per real collection, the first on U (real + imagined), each
     further one on a fresh imagined batch of the same size; 1: Algorithm 2, line 12."""
+    updates_per_1k_real: float | None = setting(None, optional(positive))
+    """Beyond the paper: PPO updates per 1000 real steps collected instead of per collection:
+    an iteration makes max(1, round(u x its real steps / 1000)) updates, the further ones on
+    fresh imagined batches; null: ``updates_per_iteration``. In full: docs/switches.md."""
     model_refit_every: int | None = setting(
         None, optional(positive_int), "an integer >= 1 (real steps), or null"
     )
@@ -332,6 +336,7 @@ class Iteration:
     info: Any = None
     r_fict: float = float("nan")
     ratio: float = 0.0
+    n_updates: int = 1
 
 
 @register_algorithm
@@ -380,6 +385,11 @@ class MBPGE(ModelBasedAlgorithm):
                     f"must bootstrap the cut); allowed: {off!r}, or set "
                     "ppo.bootstrap_at_horizon=true"
                 )
+        if config.updates_per_1k_real is not None and config.updates_per_iteration != 1:
+            raise ConfigError(
+                "MBPGEConfig.updates_per_1k_real sets the updates per iteration itself; allowed "
+                "with it: updates_per_iteration = 1"
+            )
         if config.imagined_steps is not None and (
             config.fict_multiplier != 1 or config.fict_per_real_max is not None
         ):
@@ -427,7 +437,8 @@ class MBPGE(ModelBasedAlgorithm):
         U = TrajectoryBatch.cat([real_batch, it.fict])
         self.total_steps += it.n_real_steps + it.fict.n_steps
         ppo_stats = self.learner.update(U)
-        for _ in range(cfg.updates_per_iteration - 1):  # beyond the paper: fresh imagined batches
+        it.n_updates = self.n_updates(it.n_real_steps)
+        for _ in range(it.n_updates - 1):  # beyond the paper: fresh imagined batches
             more, _ = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
             if more.n_trajectories:
                 self.total_steps += more.n_steps
@@ -460,16 +471,26 @@ class MBPGE(ModelBasedAlgorithm):
             **{k: x for k, x in return_stats(real, "real").items() if k != "return_real_mean"},
             **it.learned,
             **times,
-            **self.form_stats(it.info, it.learned),
+            **self.form_stats(it),
         }
 
-    def form_stats(self, info, learned: dict) -> dict[str, float]:
+    def n_updates(self, n_real_steps: int) -> int:
+        """PPO updates this iteration: ``updates_per_iteration``, or with ``updates_per_1k_real``
+        u, max(1, round(u x the iteration's real steps / 1000)) (halves up)."""
+        u = self.config.updates_per_1k_real
+        if u is None:
+            return self.config.updates_per_iteration
+        return max(1, round_half_up(u * n_real_steps / 1000))
+
+    def form_stats(self, it: Iteration) -> dict[str, float]:
         """The log columns of the forms beyond the paper that are on (none in Algorithm 2)."""
-        cfg, out = self.config, {}
+        cfg, out, info, learned = self.config, {}, it.info, it.learned
         if cfg.on_diverge != "drop" or cfg.imagine_cut_quantile is not None:
             out.update(fict_diverged_step=info.diverged_step, fict_diverged_dim=info.diverged_dim)
         if cfg.model_refit_every is not None:
             out["model_refit"] = learned["model_refit"]
+        if cfg.updates_per_1k_real is not None:
+            out["ppo_updates"] = it.n_updates
         return out
 
     def refit_model(self, n_real_steps: int) -> dict[str, float]:
