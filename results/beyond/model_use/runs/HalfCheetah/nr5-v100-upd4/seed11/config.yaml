@@ -1,0 +1,188 @@
+algo: mbpge-plus-nr5
+label: nr5-v100-upd4
+task: HalfCheetah
+profile: default
+obs_dim: 18
+seed: 11
+device: cpu
+horizon: 1000
+config:
+  n_r: 5
+  n_min: 1
+  alpha: 1.0
+  deterministic_model: true
+  state_bound_factor: 10.0
+  imagine_horizon: 100
+  imagine_start: visited
+  ratio_scale: real_std
+  fict_multiplier: 1
+  fict_per_real_max: null
+  imagined_steps: null
+  updates_per_iteration: 4
+  model_refit_every: null
+  on_diverge: drop
+  ppo:
+    gamma: 0.99
+    gae_lambda: 0.95
+    hidden:
+    - 128
+    - 128
+    init_std: 1.0
+    init: xavier
+    policy_output_scale: 0.01
+    bootstrap_at_horizon: true
+    obs_norm: false
+    t_min: 2048
+    n_epochs: 10
+    minibatch_size: 64
+    lr: 0.0003
+    log_std_lr: null
+    clip_eps: 0.2
+    value_coef: 0.5
+    entropy_coef: 0.0
+    max_grad_norm: 0.5
+    normalize_advantages: true
+    target_kl: null
+    policy_std_min: null
+    compile_loss: false
+  model:
+    preset: fast
+    hidden:
+    - 200
+    - 200
+    - 200
+    - 200
+    first_hidden:
+    - 50
+    - 50
+    - 50
+    ensemble_size: 5
+    noise_var: 1.0e-05
+    lr: 0.001
+    batch_size: 256
+    max_epochs: 100
+    max_steps: 100
+    gl_threshold: 5.0
+    gl_strips: 3
+    holdout_every: 10
+    exclude_position_inputs: true
+    bf16: false
+    variance: per_dim
+    clip_obs: false
+    learn_reward: false
+    learn_termination: false
+    head_hidden:
+    - 200
+    - 200
+    anchored: true
+    weight_decay: 0.0
+eval_every: 5000
+eval_episodes: 10
+steps: 50000
+provenance:
+  commit: 32fb1526db54a7c790e98f54c9d41a12650c3062
+  dirty: true
+  dirty_files:
+  - results/beyond/model_use/compounding_halfcheetah.md
+  - results/beyond/model_use/compounding_halfcheetah.png
+  - results/beyond/model_use/compounding_hopper.md
+  - results/beyond/model_use/compounding_hopper.png
+  - results/beyond/model_use/runs/HalfCheetah/nr5-fm4-cap50/seed10/.lock
+  - results/beyond/model_use/runs/HalfCheetah/nr5-fm4-cap50/seed10/config.yaml
+  - results/beyond/model_use/runs/HalfCheetah/nr5-fm4-cap50/seed10/evaluations.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-fm4-cap50/seed10/progress.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-fm4-cap50/seed10/summary.json
+  - results/beyond/model_use/runs/HalfCheetah/nr5-img20k/seed10/.lock
+  - results/beyond/model_use/runs/HalfCheetah/nr5-img20k/seed10/config.yaml
+  - results/beyond/model_use/runs/HalfCheetah/nr5-img20k/seed10/evaluations.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-img20k/seed10/progress.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-img20k/seed10/summary.json
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4-img20k/seed10/.lock
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4-img20k/seed10/config.yaml
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4-img20k/seed10/evaluations.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4-img20k/seed10/progress.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4-img20k/seed10/summary.json
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4/seed10/.lock
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4/seed10/config.yaml
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4/seed10/evaluations.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4/seed10/progress.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-upd4/seed10/summary.json
+  - results/beyond/model_use/runs/HalfCheetah/nr5-v100-upd4/seed10/.lock
+  - results/beyond/model_use/runs/HalfCheetah/nr5-v100-upd4/seed10/config.yaml
+  - results/beyond/model_use/runs/HalfCheetah/nr5-v100-upd4/seed10/evaluations.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-v100-upd4/seed10/progress.csv
+  - results/beyond/model_use/runs/HalfCheetah/nr5-v100-upd4/seed10/summary.json
+  - results/beyond/model_use/runs/Hopper/mbpge-plus-nr3/seed10/.lock
+  - results/beyond/model_use/runs/Hopper/mbpge-plus-nr3/seed10/config.yaml
+  - results/beyond/model_use/runs/Hopper/mbpge-plus-nr3/seed10/evaluations.csv
+  - results/beyond/model_use/runs/Hopper/mbpge-plus-nr3/seed10/progress.csv
+  - results/beyond/model_use/runs/Hopper/mbpge-plus-nr3/seed10/summary.json
+  - results/beyond/model_use/runs/Hopper/nr5-fm4-cap50/seed10/.lock
+  - results/beyond/model_use/runs/Hopper/nr5-fm4-cap50/seed10/config.yaml
+  - results/beyond/model_use/runs/Hopper/nr5-fm4-cap50/seed10/evaluations.csv
+  - results/beyond/model_use/runs/Hopper/nr5-fm4-cap50/seed10/progress.csv
+  - results/beyond/model_use/runs/Hopper/nr5-fm4-cap50/seed10/summary.json
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k-img20k/seed10/.lock
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k-img20k/seed10/config.yaml
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k-img20k/seed10/evaluations.csv
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k-img20k/seed10/progress.csv
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k-img20k/seed10/summary.json
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k/seed10/.lock
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k/seed10/config.yaml
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k/seed10/evaluations.csv
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k/seed10/progress.csv
+  - results/beyond/model_use/runs/Hopper/nr5-refit2k/seed10/summary.json
+  - results/beyond/model_use/runs/Hopper/nr5-upd4-img20k-refit2k/seed10/.lock
+  - results/beyond/model_use/runs/Hopper/nr5-upd4-img20k-refit2k/seed10/config.yaml
+  - results/beyond/model_use/runs/Hopper/nr5-upd4-img20k-refit2k/seed10/evaluations.csv
+  - results/beyond/model_use/runs/Hopper/nr5-upd4-img20k-refit2k/seed10/progress.csv
+  - results/beyond/model_use/runs/Hopper/nr5-upd4-img20k-refit2k/seed10/summary.json
+  - results/beyond/model_use/screen.sh
+  - results/beyond/model_use/screen2.sh
+  - results/beyond/model_use/screen3.sh
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-4da9ecd8/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-4da9ecd8/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-4da9ecd8/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-4da9ecd8/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-72dbba13/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-72dbba13/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-72dbba13/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-72dbba13/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9b3664e2/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9b3664e2/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9b3664e2/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9b3664e2/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9faeacf2/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9faeacf2/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9faeacf2/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-9faeacf2/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-af8040d1/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-af8040d1/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-af8040d1/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-af8040d1/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-bb0e28f2/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-bb0e28f2/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-bb0e28f2/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-bb0e28f2/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-d0b8a78b/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-d0b8a78b/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-d0b8a78b/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-d0b8a78b/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-e3720461/seed11/.lock
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-e3720461/seed11/config.yaml
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-e3720461/seed11/evaluations.csv
+  - results/beyond/model_use/tune/runs/HalfCheetah/mbpge-plus-nr5-tune-e3720461/seed11/progress.csv
+  - results/beyond/model_use/tune/runs/best.yaml
+  - results/beyond/model_use/tune/runs/trials.csv
+  - results/beyond/model_use/tune/runs/trials.md
+  - results/beyond/model_use/tune/space.yaml
+  - results/beyond/model_use/tune/tune.sh
+  versions:
+    mbpge: 0.1.0
+    torch: 2.13.0+cpu
+    gymnasium: 1.4.0
+    mujoco: 4.1.0
+    numpy: 2.4.6
+  hardware: AMD EPYC (AVX2, AVX-512, AVX512-BF16; torch 2.13.0+cpu)
+  device: cpu
+  threads: 1
