@@ -1,10 +1,10 @@
 """How much an MBPGE run uses its model, and where its time goes (issue 39's diagnosis).
 
-For each finished run folder (ours, with ``evaluations.csv``), up to ``--at`` real
-steps: the evaluation return at 25k and at ``--at``; the policy updates (iterations, times the
-updates per iteration); imagined steps per real step and per update; the share of imagined
-trajectories kept (not diverged); the model refits; and the share of the iteration time spent
-collecting, fitting, imagining and updating (the runs' own ``time_<phase>_s`` columns).
+For each finished run folder (ours, with ``evaluations.csv``), up to ``--at`` real steps: the
+evaluation return at 25k and at ``--at``; the policy updates; imagined steps per real step and
+per update; the imagined trajectories that diverged or were cut per one used in an update; the
+model refits; and the share of the iteration time spent collecting, fitting, imagining and
+updating (the runs' own ``time_<phase>_s`` columns).
 
     python benchmarks/model_use.py RUN_FOLDERS... [--at 50000] [--out FILE.md]
 """
@@ -62,10 +62,10 @@ def row(folder: Path, at: float) -> list[str]:
     if "fict_steps_iter" in p:
         imagined = p["total_steps"][keep][-1] - real
         used = np.nansum(p["n_fict_used"][keep])
-        tried = used + np.nansum(p["n_fict_diverged"][keep])
+        left = np.nansum(p["n_fict_diverged"][keep])  # diverged, or cut (dropped or truncated)
         refits = np.nansum(p["model_refit"][keep]) if "model_refit" in p else keep.sum()
         cells += [f"{imagined / real:.2f}", f"{imagined / updates:.0f}"]
-        cells += [f"{used / tried:.2f}" if tried else "n/a", str(int(refits))]
+        cells += [f"{left / used:.2f}" if used else "n/a", str(int(refits))]
     else:
         cells += ["-", "-", "-", "-"]
     none = np.zeros(len(keep))
@@ -77,7 +77,7 @@ def row(folder: Path, at: float) -> list[str]:
 
 
 HEADER = ["task", "run", "seed", "eval @ 25k", "eval @ AT", "policy updates", "imagined / real"]
-HEADER += ["imagined per update", "imagined kept (not diverged)", "model refits"]
+HEADER += ["imagined per update", "diverged or cut per trajectory used", "model refits"]
 HEADER += ["time % collect / fit / imagine / update", "s per 10k real"]
 
 
