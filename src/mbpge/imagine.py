@@ -289,13 +289,11 @@ class _Rollout:
                 out_of = ~torch.isfinite(s_next)
                 if bound is not None:
                     out_of |= s_next.abs() > bound
-                bad = out_of.any(-1)
-                if uncertain is not None:
-                    bad |= uncertain(s, a_env, s_prev, a_prev)
+                left = out_of.any(-1)
+                bad = left | uncertain(s, a_env, s_prev, a_prev) if uncertain else left
                 first = self.alive & bad & ~self.diverged
-                self.diverged_at = torch.where(first, torch.full_like(self.diverged_at, t),
-                                               self.diverged_at)  # fmt: skip
-                dim = torch.where(out_of.any(-1), out_of.int().argmax(-1), -1)  # -1: a cut step
+                self.diverged_at = torch.where(first, t, self.diverged_at)
+                dim = torch.where(left, out_of.int().argmax(-1), -1)  # -1: cut, no dimension
                 self.diverged_dim = torch.where(first, dim, self.diverged_dim)
                 self.diverged |= self.alive & bad
                 s_next = torch.where(bad[:, None], s, s_next)  # keep the batch finite

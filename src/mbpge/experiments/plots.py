@@ -43,12 +43,7 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
                 continue
             grid = common_grid(rs)
             vals = np.stack([on_grid(r, grid, window) for r in rs])
-            for v in vals:
-                ax.plot(grid, v, color=color[algo], lw=0.6, alpha=0.45)
-            mean, lo, hi = bootstrap_band(vals)
-            ax.plot(grid, mean, color=color[algo], lw=2, label=f"{algo} (n={len(rs)})")
-            if len(rs) >= MIN_SEEDS_FOR_CI:
-                ax.fill_between(grid, lo, hi, color=color[algo], alpha=0.25)
+            plot_seeds(ax, grid, vals, color[algo], f"{algo} (n={len(rs)})")
         ax.set(
             title=f"{task} (thin: seeds, bold: mean)",
             xlabel="real environment steps",
@@ -57,29 +52,37 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     if enriched:
-        # tasks told apart by colour, the enrichment variants by line style
-        ax = axes[n_panels - 1]
-        task_color = {t: f"C{i}" for i, t in enumerate(sorted({r.task for r in enriched}))}
-        variants = sorted({r.algo for r in enriched})
-        styles = dict(zip(variants, ("-", "--", ":", "-."), strict=False))
-        for (task, algo), rs in group(enriched).items():
-            grid = common_grid(rs)
-            totals = np.stack(
-                [np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs]
-            )
-            up = np.mean([final_upscale(r) for r in rs])
-            ax.plot(
-                grid,
-                totals.mean(0),
-                color=task_color[task],
-                ls=styles.get(algo, "-"),
-                label=f"{task} {algo} (x{up:.2f})",
-            )
-        ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k", lw=0.8, label="real only")
-        ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        plot_samples(axes[n_panels - 1], enriched)
     return save_figure(fig, out, dpi=110)
+
+
+def plot_samples(ax, enriched: list[Run]) -> None:
+    """Fig. 1e's panel: total (real + fictitious) against real samples of the MBPGE runs, tasks
+    told apart by colour, the enrichment variants by line style."""
+    task_color = {t: f"C{i}" for i, t in enumerate(sorted({r.task for r in enriched}))}
+    variants = sorted({r.algo for r in enriched})
+    styles = dict(zip(variants, ("-", "--", ":", "-."), strict=False))
+    for (task, algo), rs in group(enriched).items():
+        grid = common_grid(rs)
+        totals = np.stack([np.interp(grid, r.col("real_steps"), r.col("total_steps")) for r in rs])
+        up = np.mean([final_upscale(r) for r in rs])
+        ax.plot(grid, totals.mean(0), color=task_color[task], ls=styles.get(algo, "-"),
+                label=f"{task} {algo} (x{up:.2f})")  # fmt: skip
+    ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k", lw=0.8, label="real only")
+    ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def plot_seeds(ax, grid: np.ndarray, vals: np.ndarray, color: str, label: str) -> None:
+    """Each seed's curve (rows of ``vals`` on ``grid``) a thin line, their mean bold, and from
+    :data:`MIN_SEEDS_FOR_CI` seeds the mean's 95% bootstrap band."""
+    for v in vals:
+        ax.plot(grid, v, color=color, lw=0.6, alpha=0.45)
+    mean, lo, hi = bootstrap_band(vals)
+    ax.plot(grid, mean, color=color, lw=2, label=label)
+    if len(vals) >= MIN_SEEDS_FOR_CI:
+        ax.fill_between(grid, lo, hi, color=color, alpha=0.2)
 
 
 def save_figure(fig, out: str | Path, dpi: int = 110) -> Path:

@@ -27,13 +27,12 @@ from mbpge.experiments.evaluations import (  # noqa: F401 (importable from here,
     pooled,
     settings_of,
 )
-from mbpge.experiments.plots import save_figure
+from mbpge.experiments.plots import plot_seeds, save_figure
 from mbpge.experiments.statistics import (
     BOOT_SEED,
     MIN_SEEDS_FOR_CI,
     Band,
     aggregate_iqm,
-    bootstrap_band,
     compare,
     efficiency_interval,
     efficiency_ratio,
@@ -250,12 +249,7 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
     mine = [c for c in curves if c.task == task]
     for i, (label, cs) in enumerate(by_label(curves, task).items()):
         vals = np.stack([on_marks(c, grid) for c in cs])
-        for v in vals:
-            ax.plot(grid, v, color=f"C{i}", lw=0.6, alpha=0.45)
-        mean, lo, hi = bootstrap_band(vals)
-        ax.plot(grid, mean, color=f"C{i}", lw=2, label=f"{label} (n={len(cs)})")
-        if len(cs) >= MIN_SEEDS_FOR_CI:
-            ax.fill_between(grid, lo, hi, color=f"C{i}", alpha=0.2)
+        plot_seeds(ax, grid, vals, f"C{i}", f"{label} (n={len(cs)})")
     for j, (method, tasks) in enumerate(PUBLISHED.items()):
         if task in tasks:
             xs = sorted(tasks[task])

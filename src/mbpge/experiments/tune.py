@@ -194,7 +194,7 @@ def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
         metrics = r.metrics or {}
         steps = int(metrics.get("real_steps", 0))
         folder = run_dir(out, ts.task, trial_label(ts.algo, values), ts.seed)
-        rows.append({**{f"{k}": v for k, v in values.items()}, METRIC: metrics.get(METRIC),
+        rows.append({**values, METRIC: metrics.get(METRIC),
                      "real_steps": steps, "stopped_early": steps < ts.steps,
                      "folder": str(folder.relative_to(out))})  # fmt: skip
     write_results(rows, list(ts.space), out)
