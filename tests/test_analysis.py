@@ -164,6 +164,29 @@ def test_an_interval_of_fewer_than_5_seeds_is_their_range_and_says_so():
     assert iqm.point == pytest.approx(3.5)  # the mean of the middle half, 2, 3, 4, 5
 
 
+def test_every_bootstrap_interval_is_the_same_whatever_the_global_numpy_state():
+    """rliable 1.2 draws its resamples from the global ``np.random``; ours come from the seeded
+    generator, so a report prints the same interval in any process."""
+    from mbpge.experiments.statistics import aggregate_iqm, compare, profile_intervals, seed_band
+
+    five, other = [1.0, 2.0, 3.0, 4.0, 10.0], [2.0, 2.5, 6.0, 7.0, 9.0]
+    table = np.random.default_rng(3).random((5, 3))
+
+    def draw():
+        return (
+            seed_band(five, "IQM"),
+            compare(five, other),
+            aggregate_iqm(table),
+            profile_intervals({"a": table}, np.linspace(0.0, 1.0, 5))["a"].tolist(),
+        )
+
+    np.random.seed(1)  # noqa: NPY002 (the global state is what is under test)
+    first = draw()
+    np.random.seed(2)  # noqa: NPY002
+    assert draw() == first
+    assert compare(five, other).lo < compare(five, other).p_improve < compare(five, other).hi
+
+
 def test_probability_of_improvement_and_the_exact_permutation_p_on_hand_cases():
     from mbpge.experiments.statistics import compare, permutation_p
 

@@ -151,20 +151,39 @@ def band_name(n: int, what: str = "mean") -> str:
     return f"95% stratified bootstrap CI of the {what}, {n} seeds ({boot})"
 
 
-def _rliable_interval(func: Callable, scores, seed: int) -> tuple[float, float, float]:
-    """rliable's point estimate and 95% stratified-bootstrap interval of ``func`` on ``scores``
-    (an array of runs x tasks, or a tuple of them for a pairwise statistic)."""
+def _seeded_bootstraps():
+    """rliable's two stratified bootstraps, drawing their resample indices from the bootstrap's
+    own generator. rliable 1.2 draws them with the global ``np.random.choice``, so the
+    ``random_state`` it forwards to arch seeds nothing and two calls give two intervals."""
     from rliable import library as rly
 
-    with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch deprecates
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        point, ci = rly.get_interval_estimates(
-            {"x": scores},
-            lambda *s: np.atleast_1d(func(*s)),
-            reps=BOOT_REPS,
-            random_state=np.random.RandomState(seed),
-        )
-    return float(point["x"][0]), float(ci["x"][0][0]), float(ci["x"][1][0])
+    class Stratified(rly.StratifiedBootstrap):
+        def update_indices(self):
+            indices = self.generator.choice(self._num_items, self._args_shape, replace=True)
+            if self._task_bootstrap:
+                shape = self._strata_indices[0].shape
+                tasks = self.generator.choice(self._num_tasks, shape, replace=True)
+                return (indices, tasks, *self._strata_indices[1:])
+            return (indices, *self._strata_indices)
+
+    class StratifiedIndependent(rly.StratifiedIndependentBootstrap):
+        def _get_indices(self, num_runs, array_shape, strata_indices):
+            return (self.generator.choice(num_runs, array_shape, replace=True), *strata_indices)
+
+    return Stratified, StratifiedIndependent
+
+
+def _rliable_interval(func: Callable, scores, seed: int) -> tuple[float, float, float]:
+    """rliable's point estimate and 95% stratified-bootstrap percentile interval of ``func`` on
+    ``scores`` (an array of runs x tasks, or a tuple of them for a pairwise statistic), the
+    resamples drawn from a generator of ``seed``."""
+    stratified, independent = _seeded_bootstraps()
+    rng = np.random.default_rng(seed)
+    pair = isinstance(scores, tuple)
+    boot = independent(*scores, seed=rng) if pair else stratified(scores, seed=rng)
+    point = func(*scores) if pair else func(scores)
+    ci = boot.conf_int(lambda *s: np.atleast_1d(func(*s)), reps=BOOT_REPS, method="percentile")
+    return float(point), float(ci[0][0]), float(ci[1][0])
 
 
 def seed_band(values, what: str = "mean", seed: int = BOOT_SEED) -> Band:
@@ -257,18 +276,16 @@ def aggregate_iqm(scores: np.ndarray, seed: int = BOOT_SEED) -> Band:
 
 def profile_intervals(scores: dict[str, np.ndarray], taus: np.ndarray) -> dict[str, np.ndarray]:
     """rliable's 95% stratified bootstrap band of each score distribution (the performance
-    profile at ``taus``), seed :data:`BOOT_SEED`."""
+    profile at ``taus``), resampled with a generator of seed :data:`BOOT_SEED`."""
     from rliable import library as rly
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        _, cis = rly.get_interval_estimates(
-            scores,
-            lambda s: rly.score_distributions(s, taus),
-            reps=BOOT_REPS,
-            random_state=np.random.RandomState(BOOT_SEED),
-        )
-    return cis
+    stratified, _ = _seeded_bootstraps()
+    bands = {}
+    for key, s in scores.items():
+        boot = stratified(s, seed=np.random.default_rng(BOOT_SEED))
+        func = lambda x: rly.score_distributions(x, taus)  # noqa: E731
+        bands[key] = boot.conf_int(func, reps=BOOT_REPS, method="percentile")
+    return bands
 
 
 def efficiency_interval(
