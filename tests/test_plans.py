@@ -113,3 +113,43 @@ def test_every_committed_plan_is_kept_by_its_runs():
         pytest.skip("not a git checkout: commits cannot be compared")
     for plan in sorted(REPO.glob("results/**/plan.yaml")):
         assert check_plan(plan) == [], plan
+
+
+def test_plan_specs_are_the_planned_runs_in_batches_and_refuse_what_is_not_planned(study):
+    from mbpge.experiments.plans import plan_specs
+
+    folder, _, _ = study
+    specs = plan_specs(folder / "plan.yaml")
+    assert [(s.name, s.seed) for s in specs] == [  # per task and seed, the plan's methods
+        ("mbpge-x", 20), ("sb3-sac", 20), ("mbpge-x", 21), ("sb3-sac", 21)]  # fmt: skip
+    first = specs[0]
+    assert first.overrides == {"ppo": {"target_kl": 0.05}} and first.algo == "mbpge-plus-nr5"
+    assert (first.steps, first.horizon, first.eval_every) == (100000, 1000, 5000)
+    assert first.folder == folder / "runs" / "Hopper" / "mbpge-x" / "seed20"
+    assert [s.seed for s in plan_specs(folder / "plan.yaml", ["sb3-sac"], None, [21])] == [21]
+    for asked, why in (((["x"], None, None), "labels"), ((None, ["Ant"], None), "tasks"),
+                       ((None, None, [10]), "seeds")):  # fmt: skip
+        with pytest.raises(PlanError, match=f"{why} .* not in the plan; allowed"):
+            plan_specs(folder / "plan.yaml", *asked)
+
+
+@pytest.mark.slow
+def test_mbpge_confirm_runs_a_committed_plan_once_and_refuses_an_uncommitted_one(study, capsys):
+    from mbpge.cli import main
+
+    folder, _, _ = study
+    tiny = {**PLAN, "compared": [{"label": "ppo-tiny", "algo": "ppo", "set": {"n_epochs": 1}}],
+            "horizon": 50, "steps": 300, "eval_every": 150, "seeds": [20]}  # fmt: skip
+    (folder / "plan.yaml").write_text(yaml.safe_dump(tiny))
+    assert main(["confirm", str(folder / "plan.yaml")]) == 2  # changed since its commit
+    assert "commit the plan before its runs" in capsys.readouterr().err
+    commit_all(folder, "the tiny plan")
+    assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 0
+    assert "1 planned runs, 0 finished, 1 to run" in capsys.readouterr().out
+    assert main(["confirm", str(folder / "plan.yaml")]) == 0
+    run = folder / "runs" / "Hopper" / "ppo-tiny" / "seed20"
+    record = yaml.safe_load((run / "config.yaml").read_text())
+    assert (run / "summary.json").exists() and record["config"]["n_epochs"] == 1
+    assert main(["confirm", str(folder / "plan.yaml")]) == 0  # finished: nothing runs again
+    assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out
+    assert main(["confirm", str(folder / "plan.yaml"), "--seeds", "10"]) == 2

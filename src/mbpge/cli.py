@@ -280,7 +280,23 @@ def build_parser() -> argparse.ArgumentParser:
     add_diagnose(sub)
     add_index(sub)
     add_tune(sub)
+    add_confirm(sub)
     return p
+
+
+def add_confirm(sub) -> None:
+    c = sub.add_parser(
+        "confirm",
+        help="run a committed plan.yaml's confirmation (docs/plans.md): every planned run, or "
+        "the labels, tasks and seeds named; finished runs are skipped, unfinished ones resumed",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    c.add_argument("plan", help="a committed plan.yaml; its runs go to the plan's 'runs' folder")
+    c.add_argument("--labels", nargs="*", help="default: every method the plan compares")
+    c.add_argument("--tasks", nargs="*", help="default: every planned task")
+    c.add_argument("--seeds", nargs="*", type=int, help="default: every planned seed")
+    c.add_argument("--workers", type=int, default=1, help="parallel processes")
+    c.add_argument("--dry-run", action="store_true", help="list the runs, run nothing")
 
 
 def add_tune(sub) -> None:
@@ -371,6 +387,28 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     (out / f"{args.experiment}.md").write_text(table)
     print(table)
     print(f"figure: {png}\ntables: {out / (args.experiment + '.md')}")
+
+
+def cmd_confirm(args: argparse.Namespace) -> None:
+    from mbpge.experiments.launch import launch_local
+    from mbpge.experiments.plans import PlanError, git, plan_commit, plan_specs
+
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
+    path = Path(args.plan).resolve()
+    try:
+        specs = plan_specs(path, args.labels, args.tasks, args.seeds)
+        plan_commit(path)
+    except (PlanError, OSError) as e:
+        raise ConfigError(str(e)) from None
+    if git(path.parent, "status", "--porcelain", "--", path.name).stdout.strip():
+        raise ConfigError(f"{path}: changed since its commit; commit the plan before its runs")
+    todo = [s for s in specs if not (s.folder / "summary.json").exists()]
+    print(f"{len(specs)} planned runs, {len(specs) - len(todo)} finished, {len(todo)} to run")
+    for s in todo:
+        print(f"  {s.task} {s.name} seed {s.seed} -> {s.folder}")
+    if not args.dry_run:
+        launch_local(todo, workers=args.workers)
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -551,6 +589,7 @@ COMMANDS = {
     "reproduce": cmd_reproduce,
     "index": cmd_index,
     "tune": cmd_tune,
+    "confirm": cmd_confirm,
 }
 
 

@@ -126,3 +126,47 @@ def planned_runs(plan: dict) -> list[tuple[str, str, int]]:
     return [
         (e["label"], t, s) for e in plan["compared"] for t in plan["tasks"] for s in plan["seeds"]
     ]
+
+
+def nested(dotted: dict) -> dict:
+    """``{"ppo.target_kl": 0.05}`` -> ``{"ppo": {"target_kl": 0.05}}`` (a plan's ``set``, as
+    run overrides)."""
+    out: dict = {}
+    for key, value in dotted.items():
+        *parents, last = key.split(".")
+        node = out
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[last] = value
+    return out
+
+
+def _subset(name: str, asked, planned: list) -> list:
+    if not asked:
+        return list(planned)
+    off = [a for a in asked if a not in planned]
+    if off:
+        raise PlanError(f"{name} {off} not in the plan; allowed: {planned}")
+    return [p for p in planned if p in asked]
+
+
+def plan_specs(path: str | Path, labels=None, tasks=None, seeds=None) -> list:
+    """The :class:`~mbpge.experiments.spec.RunSpec` of every run the plan at ``path`` asks for
+    (or of the ``labels``, ``tasks`` and ``seeds`` named, each checked against the plan), in
+    batches: per task and seed, the methods in the plan's order; their folders are under the
+    plan's ``runs``."""
+    from mbpge.experiments.spec import RunSpec
+
+    path = Path(path)
+    plan = read_plan(path)
+    entries = {e["label"]: e for e in plan["compared"]}
+    labels = _subset("labels", labels, list(entries))
+    out = str(path.parent / plan["runs"])
+    common = {"horizon": plan["horizon"], "eval_every": plan.get("eval_every"), "out": out}
+    return [
+        RunSpec(entries[label]["algo"], task, seed, plan["steps"], label=label,
+                overrides=nested(entries[label].get("set") or {}), **common)
+        for task in _subset("tasks", tasks, plan["tasks"])
+        for seed in _subset("seeds", seeds, plan["seeds"])
+        for label in labels
+    ]  # fmt: skip
