@@ -197,3 +197,15 @@ def test_updates_per_1k_real_counts_its_updates_in_the_log():
     row = agent.iterate()
     want = max(1, math.floor(30 * row["real_steps_iter"] / 1000 + 0.5))  # halves up
     assert row["ppo_updates"] == len(calls) == want
+
+
+def test_the_branched_variant_is_mbpge_plus_nr5_with_the_screened_keys():
+    """``mbpge-plus-branched`` is the screened form (results/beyond/model_use, screen8's
+    nr5-v100-u2k): mbpge-plus-nr5's values with three keys laid over them, nothing else."""
+    from mbpge.algorithms import ALGO_VARIANTS
+
+    algo, values = ALGO_VARIANTS["mbpge-plus-branched"]
+    _, nr5 = ALGO_VARIANTS["mbpge-plus-nr5"]
+    assert algo == "mbpge"
+    extra = {k: v for k, v in values.items() if nr5.get(k, object()) != v}
+    assert extra == {"imagine_start": "visited", "imagine_horizon": 100, "updates_per_1k_real": 2}

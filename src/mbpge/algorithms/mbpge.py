@@ -211,12 +211,23 @@ PLUS_NR5_SETTINGS: dict[str, Any] = {**PLUS_SETTINGS, "n_r": 5}
 episodes, where eq. 16-17's whole trajectories buy few updates per real step. Why, and what it
 did: docs/switches.md, docs/results.md (standard benchmarks)."""
 
+BRANCHED_SETTINGS: dict[str, Any] = {
+    **PLUS_NR5_SETTINGS,
+    "imagine_start": "visited",  # imagined rollouts branch from states of D ...
+    "imagine_horizon": 100,  # ... for at most 100 model steps, V bootstrapping the cut
+    "updates_per_1k_real": 2,  # policy updates scale with real steps, not with collections
+}
+"""``--algo mbpge-plus-branched`` (beyond the paper): ``mbpge-plus-nr5`` learning more from its
+model at long episodes. The form issue 39's screens chose by a rule written before the last
+screen's returns, and the one its confirmation runs: results/beyond/model_use/README.md."""
+
 VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge": {},  # Algorithm 2
     "mbpge-det": {"deterministic_model": True},  # the paper's MBPGE-Deterministic
     "mbpge-plus": PLUS_SETTINGS,  # beyond the paper
     "mbpge-plus-fm4-cap14": PLUS_FM_SETTINGS,  # beyond the paper
     "mbpge-plus-nr5": PLUS_NR5_SETTINGS,  # beyond the paper: for long episodes
+    "mbpge-plus-branched": BRANCHED_SETTINGS,  # beyond the paper: issue 39's chosen form
 }
 """The named forms of MBPGE: each is Algorithm 2's config with these values laid over it
 (``MBPGE(task, variant=name)``, ``mbpge train --algo name``)."""
