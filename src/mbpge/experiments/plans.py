@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from mbpge.experiments.loading import config_value, run_folders
+from mbpge.experiments.loading import config_value, nested, run_folders
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
@@ -126,19 +126,6 @@ def planned_runs(plan: dict) -> list[tuple[str, str, int]]:
     return [
         (e["label"], t, s) for e in plan["compared"] for t in plan["tasks"] for s in plan["seeds"]
     ]
-
-
-def nested(dotted: dict) -> dict:
-    """``{"ppo.target_kl": 0.05}`` -> ``{"ppo": {"target_kl": 0.05}}`` (a plan's ``set``, as
-    run overrides)."""
-    out: dict = {}
-    for key, value in dotted.items():
-        *parents, last = key.split(".")
-        node = out
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[last] = value
-    return out
 
 
 def _subset(name: str, asked, planned: list) -> list:

@@ -31,23 +31,12 @@ import yaml
 
 from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, ray_session, run_spec
+from mbpge.experiments.loading import nested
 from mbpge.experiments.runs import run_config, run_dir
 from mbpge.experiments.tables import markdown_table
 
 KINDS = ("uniform", "log_uniform", "int", "choice")
 METRIC = "eval_return_mean"
-
-
-def nested(dotted: dict[str, Any]) -> dict[str, Any]:
-    """``{"ppo.lr": 1e-4}`` -> ``{"ppo": {"lr": 1e-4}}``, the overrides a run takes."""
-    out: dict[str, Any] = {}
-    for key, value in dotted.items():
-        node = out
-        *parents, last = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[last] = value
-    return out
 
 
 def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> dict[str, dict]:
