@@ -218,8 +218,8 @@ BRANCHED_SETTINGS: dict[str, Any] = {
     "updates_per_1k_real": 2,  # policy updates scale with real steps, not with collections
 }
 """``--algo mbpge-plus-branched`` (beyond the paper): ``mbpge-plus-nr5`` learning more from its
-model at long episodes. The form issue 39's screens chose by a rule written before the last
-screen's returns, and the one its confirmation runs: results/beyond/model_use/README.md."""
+model at long episodes: the form issue 39's screens chose, by a rule written before the last
+screen's 50k returns, and the one its confirmation runs (results/beyond/model_use/README.md)."""
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge": {},  # Algorithm 2
