@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mbpge.experiments.loading import run_folders
+from mbpge.experiments.loading import policy_updates, run_folders
 from mbpge.experiments.tables import markdown_table
 from mbpge.hardware import describe
 
@@ -51,12 +51,7 @@ def row(folder: Path, at: float) -> list[str]:
     evals = read_csv(folder / "evaluations.csv")
     keep = p["real_steps"] <= at
     real = p["real_steps"][keep][-1]
-    cfg = record.get("config") or {}
-    per_iter = int(cfg.get("updates_per_iteration", 1))
-    if "ppo_updates" in p:  # updates_per_1k_real: a count per iteration
-        updates = int(np.nansum(p["ppo_updates"][keep]))
-    else:
-        updates = int(keep.sum()) * per_iter
+    updates = int(policy_updates(p, record.get("config") or {})[keep].sum())
     cells = [record["task"], record.get("label", record["algo"]), str(record["seed"])]
     cells += [f"{eval_at(evals, 25_000):.0f}", f"{eval_at(evals, at):.0f}", str(updates)]
     if "fict_steps_iter" in p:

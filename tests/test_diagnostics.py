@@ -77,3 +77,28 @@ def test_update_size_table_by_hand():
     cells = [c.strip() for c in rows[2].strip("|").split("|")]
     # at 5k: iteration 5, std 0.6, KL mean of iterations 4-5 = (3 + 4) / 2
     assert cells[3:9] == ["5,000", "5", "0.600", "3.5000", "0.250", "0.50"]
+
+
+def test_updates_so_far_counts_every_ppo_update_not_the_iterations():
+    """A form with several PPO updates per iteration (``ppo_updates`` logged, or a fixed
+    ``updates_per_iteration``) shows its updates, not its iterations, in the update table."""
+    from mbpge.experiments.diagnostics import update_size_table
+    from mbpge.experiments.loading import Run
+
+    n = 4
+    cols = {
+        "real_steps": np.arange(1, n + 1) * 1000.0,
+        "iteration": np.arange(1, n + 1, dtype=float),
+        "policy_std": np.full(n, 0.5),
+        "approx_kl": np.zeros(n),
+        "clip_fraction": np.zeros(n),
+        "explained_variance": np.zeros(n),
+    }
+    logged = Run(Path("x"), "Hopper", "a", 0, {**cols, "ppo_updates": np.array([2.0, 3, 1, 4])})
+    fixed = Run(Path("y"), "Hopper", "b", 0, cols, config={"updates_per_iteration": 4})
+    plain = Run(Path("z"), "Hopper", "c", 0, cols, config={"updates_per_iteration": None})
+    assert logged.updates_so_far().tolist() == [2, 5, 6, 10]
+    assert fixed.updates_so_far().tolist() == [4, 8, 12, 16]
+    assert plain.updates_so_far().tolist() == [1, 2, 3, 4]
+    rows = update_size_table([logged, fixed, plain], at=(3000,), last=1)
+    assert [[c.strip() for c in r.strip("|").split("|")][4] for r in rows[2:]] == ["6", "12", "3"]

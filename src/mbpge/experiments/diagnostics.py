@@ -302,7 +302,7 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
                 sl = slice(max(0, i - last + 1), i + 1)
                 vals.append(
                     [
-                        run.col("iteration")[i],
+                        run.updates_so_far()[i],
                         run.col("policy_std")[i],
                         np.nanmean(run.col("approx_kl")[sl]),
                         np.nanmean(run.col("clip_fraction")[sl]),

@@ -27,9 +27,25 @@ class Run:
     commit: str = "unrecorded"
     """Short commit of the code that made the run (``+dirty`` if the tree was), from its
     config.yaml provenance; ``unrecorded`` for runs made before provenance was written."""
+    config: dict = field(default_factory=dict)
+    """The run's resolved config (``config.yaml``'s ``config``)."""
 
     def col(self, name: str) -> np.ndarray:
         return self.columns.get(name, np.full(len(self.columns["real_steps"]), np.nan))
+
+    def updates_so_far(self) -> np.ndarray:
+        """The PPO updates made up to each logged iteration (see :func:`policy_updates`)."""
+        return np.cumsum(policy_updates(self.columns, self.config))
+
+
+def policy_updates(columns: dict[str, np.ndarray], config: dict) -> np.ndarray:
+    """The PPO updates of each logged iteration: the ``ppo_updates`` column where the run logs
+    it (``updates_per_1k_real``: a count per iteration), else ``updates_per_iteration`` (1 in
+    Algorithm 2) for every row."""
+    if "ppo_updates" in columns:
+        return np.nan_to_num(columns["ppo_updates"])
+    per_iteration = float(config.get("updates_per_iteration") or 1)
+    return np.full(len(columns["real_steps"]), per_iteration)
 
 
 def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]:
@@ -111,7 +127,8 @@ def load_run(folder: Path, label_by: str | None = None) -> Run | None:
     commit = (commit[:7] if commit != "unrecorded" else commit) + (
         "+dirty" if prov.get("dirty") else ""
     )
-    return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit)
+    config = meta.get("config") or {}
+    return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit, config)
 
 
 def variant_label(algo: str, key: str, value) -> str:
