@@ -69,17 +69,18 @@ def peer_rows(groups, plan) -> list[list[str]]:
         full = na == n and nb == n
         ok = full and c.p_improve >= 0.75 and c.lo > 0.5
         rows.append(["over SB3 SAC", task, c.improve_cell() if c else "n/a",
-                     ">= 0.75, CI above 0.5", reading(full, ok, f"{na}/{nb}"),
+                     ">= 0.75, CI above 0.5", reading(full, ok, f"{na} and {nb} of {n}"),
                      signed(c.p_improve - 0.75, "+.2f") if c else "-"])  # fmt: skip
         for mark in plan["marks"]:
             a, b = seed_band(at(form, mark), "IQM"), seed_band(at(ppo, mark), "IQM")
             full = a.n == n and b.n == n
+            seeds = f"{a.n} and {b.n} of {n}"
             rows.append([f"never below our PPO ({mark // 1000}k)", task, a.cell(),
-                         f">= {b.cell()}", reading(full, a.point >= b.point, f"{a.n}/{b.n}"),
+                         f">= {b.cell()}", reading(full, a.point >= b.point, seeds),
                          signed(a.point - b.point)])  # fmt: skip
         cost = [np.mean([x.s_per_10k for x in cs]) if cs else np.nan for cs in (form, sac)]
         full = len(form) == n and len(sac) == n and all(x.steps[-1] >= 100_000 for x in form + sac)
-        verdict = reading(full, cost[0] <= cost[1], f"{len(form)}/{len(sac)}")
+        verdict = reading(full, cost[0] <= cost[1], f"{len(form)} and {len(sac)} of {n}")
         bound, ratio = f"<= {signed(cost[1], '.0f')}", signed(cost[0] / cost[1], ".2f")
         rows.append(["cost (s per 10k real steps)", task, signed(cost[0], ".0f"), bound,
                      verdict, ratio])  # fmt: skip
@@ -96,7 +97,8 @@ def main() -> None:
         "",
         "IQM over the seeds with its interval (rliable's stratified bootstrap CI from 5 seeds,"
         " the seed range below); a goal is read only where every planned seed has reached the"
-        " mark. The distance is the IQM minus the target (or our PPO's IQM; the cost a ratio).",
+        " mark ('A and B of 5': the seeds of the form and of its peer). The distance is the"
+        " IQM minus the target (or our PPO's IQM; the cost a ratio).",
         "",
         markdown_table(head, level_rows(groups, plan) + peer_rows(groups, plan)),
         "",
