@@ -153,3 +153,21 @@ def test_mbpge_confirm_runs_a_committed_plan_once_and_refuses_an_uncommitted_one
     assert main(["confirm", str(folder / "plan.yaml")]) == 0  # finished: nothing runs again
     assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out
     assert main(["confirm", str(folder / "plan.yaml"), "--seeds", "10"]) == 2
+
+
+def test_issue_39_goal_over_the_tasks_is_read_once_the_tasks_read_decide_it():
+    """goals.py reads "on every task" / "on 2 of 3" as met or not met only when the tasks
+    read settle it, whatever the unread tasks would give."""
+    import importlib.util
+
+    path = REPO / "results/beyond/model_use/confirm/goals.py"
+    spec = importlib.util.spec_from_file_location("issue39_goals", path)
+    goals = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(goals)
+    unread = "not read (1/5 seeds)"
+    assert goals.overall(["not met", unread, unread], 3).startswith("not met")
+    assert goals.overall(["not met", unread, unread], 2).startswith("not read (1 of 3")
+    assert goals.overall(["not met", "not met", unread], 2).startswith("not met")
+    assert goals.overall(["met", "met", unread], 2).startswith("met")
+    assert goals.overall(["met", "met", unread], 3).startswith("not read (2 of 3")
+    assert goals.overall(["met", "met", "not met"], 3).startswith("not met")

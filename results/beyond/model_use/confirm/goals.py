@@ -4,8 +4,10 @@ them (its targets are the published rows the plan names). Prints a table per goa
 
     python results/beyond/model_use/confirm/goals.py
 
-A goal is read only where every planned seed of both sides has reached the mark; until then
-its rows say how many seeds each side has.
+A task's reading needs every planned seed of both sides at the mark; until then its row says
+how many seeds each side has. A goal over the tasks ("on every task", "on 2 of 3") is read as
+soon as the tasks read decide it: met once enough tasks meet it, not met once too few tasks are
+left unread to reach the count.
 """
 
 from __future__ import annotations
@@ -38,6 +40,18 @@ def reading(full: bool, ok: bool, seeds: str) -> str:
     return ("met" if ok else "not met") if full else f"not read ({seeds} seeds)"
 
 
+def overall(verdicts: list[str], needed: int, unit: str = "tasks") -> str:
+    """A goal over the tasks from its tasks' readings: decided once the tasks read settle it."""
+    met = verdicts.count("met")
+    unread = sum(v.startswith("not read") for v in verdicts)
+    read = len(verdicts) - unread
+    if met >= needed:
+        return f"met ({met} of {len(verdicts)} {unit})"
+    if met + unread < needed:
+        return f"not met ({met} of {read} {unit} read meet it, {needed} needed)"
+    return f"not read ({read} of {len(verdicts)} {unit})"
+
+
 def signed(x: float, fmt: str = "+.0f") -> str:
     return f"{x:{fmt}}" if np.isfinite(x) else "-"
 
@@ -46,20 +60,20 @@ def level_rows(groups, plan) -> list[list[str]]:
     n = len(plan["seeds"])
     rows = []
     for goal, targets in TARGETS.items():
-        met, read = 0, 0
+        verdicts = []
         for task, target in targets.items():
             band = seed_band(at(groups[task].get(FORM, []), 100_000), "IQM")
-            ok = band.n == n and band.point >= target
-            met, read = met + ok, read + (band.n == n)
-            rows.append([goal, task, band.cell(), str(target), reading(band.n == n, ok,
-                         f"{band.n}/{n}"), signed(band.point - target)])  # fmt: skip
-        verdict = f"{met} of 3 met" if read == 3 else f"not read ({read} of 3 tasks)"
-        rows.append([goal, "all", "", f"{NEEDED[goal]} of 3 tasks", verdict, ""])
+            verdicts.append(reading(band.n == n, band.point >= target, f"{band.n}/{n}"))
+            rows.append([goal, task, band.cell(), str(target), verdicts[-1],
+                         signed(band.point - target)])  # fmt: skip
+        rows.append([goal, "all", "", f"{NEEDED[goal]} of 3 tasks", overall(verdicts,
+                     NEEDED[goal]), ""])  # fmt: skip
     return rows
 
 
 def peer_rows(groups, plan) -> list[list[str]]:
     n, rows = len(plan["seeds"]), []
+    verdicts: dict[str, list[str]] = {"over SB3 SAC": [], "never below our PPO": [], "cost": []}
     for task in plan["tasks"]:
         form = groups[task].get(FORM, [])
         sac, ppo = groups[task].get("sb3-sac", []), groups[task].get("ppo", [])
@@ -68,22 +82,30 @@ def peer_rows(groups, plan) -> list[list[str]]:
         c = compare(a, b) if min(na, nb) else None
         full = na == n and nb == n
         ok = full and c.p_improve >= 0.75 and c.lo > 0.5
+        verdicts["over SB3 SAC"].append(reading(full, ok, f"{na} and {nb} of {n}"))
         rows.append(["over SB3 SAC", task, c.improve_cell() if c else "n/a",
-                     ">= 0.75, CI above 0.5", reading(full, ok, f"{na} and {nb} of {n}"),
+                     ">= 0.75, CI above 0.5", verdicts["over SB3 SAC"][-1],
                      signed(c.p_improve - 0.75, "+.2f") if c else "-"])  # fmt: skip
         for mark in plan["marks"]:
             a, b = seed_band(at(form, mark), "IQM"), seed_band(at(ppo, mark), "IQM")
             full = a.n == n and b.n == n
-            seeds = f"{a.n} and {b.n} of {n}"
+            verdicts["never below our PPO"].append(
+                reading(full, a.point >= b.point, f"{a.n} and {b.n} of {n}")
+            )
             rows.append([f"never below our PPO ({mark // 1000}k)", task, a.cell(),
-                         f">= {b.cell()}", reading(full, a.point >= b.point, seeds),
+                         f">= {b.cell()}", verdicts["never below our PPO"][-1],
                          signed(a.point - b.point)])  # fmt: skip
         cost = [np.mean([x.s_per_10k for x in cs]) if cs else np.nan for cs in (form, sac)]
         full = len(form) == n and len(sac) == n and all(x.steps[-1] >= 100_000 for x in form + sac)
-        verdict = reading(full, cost[0] <= cost[1], f"{len(form)} and {len(sac)} of {n}")
+        verdicts["cost"].append(
+            reading(full, cost[0] <= cost[1], f"{len(form)} and {len(sac)} of {n}")
+        )
         bound, ratio = f"<= {signed(cost[1], '.0f')}", signed(cost[0] / cost[1], ".2f")
         rows.append(["cost (s per 10k real steps)", task, signed(cost[0], ".0f"), bound,
-                     verdict, ratio])  # fmt: skip
+                     verdicts["cost"][-1], ratio])  # fmt: skip
+    for goal, vs in verdicts.items():  # each of these goals asks for every task (and mark)
+        unit = "task-marks" if goal == "never below our PPO" else "tasks"
+        rows.append([goal, "all", "", f"every {unit[:-1]}", overall(vs, len(vs), unit), ""])
     return rows
 
 
