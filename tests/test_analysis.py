@@ -44,6 +44,15 @@ def test_efficiency_ratio_of_a_method_twice_as_fast_is_two():
     assert efficiency_ratio(grid, base, grid[None, :] / 200.0)[3] == 0.0  # never reaches it
 
 
+def test_efficiency_ratio_counts_a_curve_at_the_target_from_the_start_at_the_first_grid_step():
+    # a resample whose R* is below the other method's start: it reaches R* "at once", counted
+    # at the grid's first point after 0 (1.0 here), so the ratio is finite (was a 0 division)
+    grid = np.linspace(0.0, 100.0, 101)
+    base, high = grid[None, :] / 100.0, np.full((1, 101), 5.0)
+    assert efficiency_ratio(grid, base, high) == (1.0, 100.0, 1.0, 100.0)
+    assert efficiency_ratio(grid, high, high)[3] == 1.0  # both there from the start: equal
+
+
 def test_sample_efficiency_table_gives_the_hand_computed_ratio():
     # PPO's 5 seeds have mean slope 1.05e-3 (target 105 at 100k); MBPGE's mean curve (slope
     # 2e-3) reaches 105 at 52.5k; PPO's mean curve at 100k: ratio 100/52.5 = 1.90

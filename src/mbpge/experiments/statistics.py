@@ -109,12 +109,14 @@ def efficiency_ratio(
     """(R*, baseline steps to R*, other's steps to R*, ratio) from per-seed curves on ``grid``
     (rows are seeds): R* is the baseline's mean return at the grid's end, and a method's steps
     are where its mean curve first reaches R* (within the grid: the budget is the same). The
-    ratio is 0 when ``other`` never reaches R*."""
+    ratio is 0 when ``other`` never reaches R*. A curve at R* from the grid's start counts as
+    reaching it at the grid's first point after 0 (its resolution): no method gets there in
+    0 steps, and a bootstrap resample with a low R* would otherwise divide by 0."""
     with warnings.catch_warnings():  # grid points before a run's first iteration are NaN
         warnings.simplefilter("ignore", RuntimeWarning)
         b, o = np.nanmean(base, axis=0), np.nanmean(other, axis=0)
-    target = float(b[-1])
-    n_base, n_other = steps_to_reach(grid, b, target), steps_to_reach(grid, o, target)
+    target, first = float(b[-1]), float(grid[grid > 0][0])
+    n_base, n_other = (max(steps_to_reach(grid, c, target), first) for c in (b, o))
     return target, n_base, n_other, (n_base / n_other if np.isfinite(n_other) else 0.0)
 
 
