@@ -104,8 +104,8 @@ def peer_rows(groups, plan) -> list[list[str]]:
         rows.append(["cost (s per 10k real steps)", task, signed(cost[0], ".0f"), bound,
                      verdicts["cost"][-1], ratio])  # fmt: skip
     for goal, vs in verdicts.items():  # each of these goals asks for every task (and mark)
-        unit = "task-marks" if goal == "never below our PPO" else "tasks"
-        rows.append([goal, "all", "", f"every {unit[:-1]}", overall(vs, len(vs), unit), ""])
+        one = "task-mark" if goal == "never below our PPO" else "task"
+        rows.append([goal, "all", "", f"every {one}", overall(vs, len(vs), one + "s"), ""])
     return rows
 
 
