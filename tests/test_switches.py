@@ -12,11 +12,11 @@ from hypothesis import strategies as st
 import mbpge
 from conftest import DriftModel, policy_for
 from mbpge.algorithms.mbpge import MBPGEConfig, mean_return
-from mbpge.algorithms.ppo import PPOLearner
+from mbpge.algorithms.ppo import PPOLearner, minibatch_bounds
 from mbpge.data import Trajectory
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig
-from mbpge.nets import GaussianPolicy, ObsNorm, ValueNet
+from mbpge.nets import GaussianPolicy, ObsNorm, ReturnNorm, ValueNet
 
 
 def tiny_config(**kw):
@@ -495,3 +495,102 @@ def test_obs_norm_statistics_survive_save_and_load_exactly(tmp_path):
     assert strip == [
         {k: v for k, v in r.items() if not k.startswith("time_")} for r in resumed.history
     ]
+
+
+# --- return normalisation (norm_reward, issue 50) ---------------------------------------------
+def test_return_norm_divides_by_the_std_of_the_discounted_running_return_hand_worked():
+    """gamma 0.5, rewards [1, 2] and [3]: G = 1, 0.5 * 1 + 2 = 2.5 and 3 (each trajectory's G
+    starts at 0), so var = mean((G - 13/6)^2) = 13/18; the reward's variance (2/3) or the
+    undiscounted return's would give other scales. A second batch [4] merges: G in {1, 2.5, 3,
+    4}, var 1.171875."""
+    norm = ReturnNorm(gamma=0.5)
+    norm.observe([np.array([1.0, 2.0]), np.array([3.0])])
+    assert norm.var.item() == pytest.approx(13 / 18, rel=1e-12)
+    r = torch.tensor([[1.0, -2.0], [100.0, 0.0]], dtype=torch.float64)
+    expected = (r / math.sqrt(13 / 18 + 1e-8)).clamp(-10, 10)  # 100 / 0.85 is clipped to 10
+    torch.testing.assert_close(norm(r), expected)
+    assert norm(r)[1, 0].item() == 10.0 and norm(r)[0, 1].item() < 0  # scaled, not centred
+    norm.observe([np.array([4.0])])
+    assert norm.var.item() == pytest.approx(np.var([1.0, 2.5, 3.0, 4.0]), rel=1e-12)
+    assert norm.std == pytest.approx(math.sqrt(1.171875 + 1e-8))
+
+
+def test_norm_reward_scales_every_trajectory_of_the_update_and_only_real_ones_count():
+    """The update's value targets are those of the rewards divided by the statistic's std, for
+    real and imagined trajectories alike; only real trajectories enter the statistic."""
+    torch.manual_seed(0)
+    policy = GaussianPolicy(2, 1, (8,), generator=torch.Generator().manual_seed(0))
+    value = ValueNet(2, (8,), torch.Generator().manual_seed(1))
+    on = PPOLearner(policy, value, mbpge.PPOConfig(norm_reward=True), torch.Generator(), "cpu")
+    off = PPOLearner(policy, value, mbpge.PPOConfig(), torch.Generator(), "cpu")
+    real = [trajectory([1.0, 2.0, 3.0]), trajectory([-4.0, 5.0])]
+    fict = [trajectory([7.0, -1.0], source="model")]
+    on.observe_real(real)
+    norm = ReturnNorm(0.99)
+    norm.observe([t.rewards for t in real])
+    assert on.return_norm.var.item() == pytest.approx(norm.var.item(), rel=1e-12)
+    std = math.sqrt(norm.var.item() + 1e-8)
+    scaled = [trajectory(t.rewards / std, source=t.source) for t in real + fict]
+    for got, want in zip(on.flatten(real + fict), off.flatten(scaled), strict=True):
+        torch.testing.assert_close(got, want)
+    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,), t_min=150, norm_reward=True), 0)
+    agent.learn(150)
+    row = agent.history[0]
+    # the first update already saw the statistic of its own real steps
+    assert agent.learner.return_norm.count.item() == row["real_steps"]
+    assert row["return_norm_std"] == pytest.approx(agent.learner.return_norm.std)
+
+
+def test_norm_reward_is_off_by_default_checked_and_survives_save_and_load(tmp_path):
+    assert not mbpge.PPOConfig().norm_reward and not MBPGEConfig().ppo.norm_reward
+    assert mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,)), 0).learner.return_norm is None
+    with pytest.raises(ValueError, match="norm_reward"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(norm_reward=1))
+    cfg = mbpge.PPOConfig(hidden=(8,), t_min=150, norm_reward=True)
+    once = mbpge.PPO("Hopper", cfg, seed=1).learn(600)
+    half = mbpge.PPO("Hopper", cfg, seed=1).learn(300)
+    half.save(tmp_path / "half.pt")
+    resumed = mbpge.PPO.load(tmp_path / "half.pt").learn(600)
+    assert resumed.learner.return_norm.count.item() == once.learner.return_norm.count.item()
+    for k, v in once.value.state_dict().items():
+        torch.testing.assert_close(resumed.value.state_dict()[k], v, rtol=0, atol=0)
+
+
+def test_mbpge_feeds_its_real_trajectories_to_the_return_statistic():
+    ppo = mbpge.PPOConfig(hidden=(16, 16), n_epochs=2, norm_reward=True)
+    cfg = tiny_config()
+    cfg.ppo = ppo
+    agent = mbpge.MBPGE("Hopper", cfg, seed=0)
+    agent.learn(1)
+    assert agent.learner.return_norm.count.item() == agent.real_steps  # real steps only
+
+
+# --- minibatches by count (n_minibatches, issue 50) -------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 5000), k=st.integers(1, 64))
+def test_n_minibatches_splits_any_batch_into_that_many_near_equal_slices(n, k):
+    bounds = minibatch_bounds(n, 64, k)
+    assert len(bounds) == min(n, k)
+    sizes = [b - a for a, b in bounds]
+    assert bounds[0][0] == 0 and bounds[-1][1] == n and min(sizes) >= 1
+    assert max(sizes) - min(sizes) <= 1
+    assert all(a[1] == b[0] for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+
+
+def test_minibatch_size_alone_keeps_slices_of_that_size():
+    assert minibatch_bounds(150, 64, None) == [(0, 64), (64, 128), (128, 150)]
+
+
+@pytest.mark.parametrize("n_steps", [37, 300, 4000])
+def test_n_minibatches_makes_the_same_gradient_steps_at_any_batch_size(n_steps):
+    """Adam's step count after one update is n_epochs x n_minibatches, whatever the batch."""
+    policy = GaussianPolicy(2, 1, (8,), generator=torch.Generator().manual_seed(0))
+    value = ValueNet(2, (8,), torch.Generator().manual_seed(1))
+    cfg = mbpge.PPOConfig(n_epochs=3, n_minibatches=8)
+    learner = PPOLearner(policy, value, cfg, torch.Generator().manual_seed(2), "cpu")
+    rng = np.random.default_rng(0)
+    learner.update([trajectory(rng.normal(size=n_steps))])
+    steps = {int(s["step"]) for s in learner.optimizer.state.values()}
+    assert steps == {3 * 8}
+    with pytest.raises(ValueError, match="n_minibatches"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(n_minibatches=0))

@@ -87,6 +87,40 @@ class ObsNorm(nn.Module):
         return self.mean.cpu().numpy().copy(), std.cpu().numpy().copy(), self.clip
 
 
+class ReturnNorm(ObsNorm):
+    """Rewards divided by the running std of the discounted return, clipped to [-clip, clip]
+    (beyond the paper; SB3's VecNormalize ``norm_reward``). The statistic is the variance of
+    every ``G_t = gamma * G_{t-1} + r_t`` of the real trajectories seen so far, each
+    trajectory's G starting at 0 (VecNormalize resets its return when an episode ends); the
+    rewards are only scaled, not centred, so their sign and the task's optimum are kept."""
+
+    def __init__(self, gamma: float, clip: float = 10.0, eps: float = 1e-8) -> None:
+        super().__init__(1, clip, eps)
+        self.gamma = gamma
+
+    @torch.no_grad()
+    def observe(self, rewards: list[np.ndarray]) -> None:
+        """Merge the discounted running returns of each reward sequence into the statistics."""
+        returns = []
+        for r in rewards:
+            g, out = 0.0, np.empty(len(r), dtype=np.float64)
+            for t, x in enumerate(r):
+                g = self.gamma * g + float(x)
+                out[t] = g
+            returns.append(out)
+        if returns:
+            self.update(np.concatenate(returns)[:, None])
+
+    @property
+    def std(self) -> float:
+        """The std rewards are divided by."""
+        return float((self.var + self.eps).sqrt())
+
+    def forward(self, rewards: torch.Tensor) -> torch.Tensor:
+        scale = (self.var + self.eps).sqrt().to(rewards.dtype)
+        return (rewards / scale).clamp(-self.clip, self.clip)
+
+
 class GaussianPolicy(nn.Module):
     """Diagonal Gaussian policy with a state-independent log standard deviation; with an
     :class:`ObsNorm` its mean sees standardised observations."""

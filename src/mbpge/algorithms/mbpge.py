@@ -443,7 +443,9 @@ class MBPGE(ModelBasedAlgorithm):
         r_real, r_fict = it.r_real, it.r_fict
         it.ratio = return_ratio(r_real, r_fict, scale)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min, scale)
-        # line 12: one PPO update on U = real + fictitious
+        # line 12: one PPO update on U = real + fictitious (norm_reward, beyond the paper:
+        # the real trajectories update the return statistics first; a no-op in Algorithm 2)
+        self.learner.observe_real(it.real)
         real_batch = TrajectoryBatch.from_trajectories(it.real, self.device)
         U = TrajectoryBatch.cat([real_batch, it.fict])
         self.total_steps += it.n_real_steps + it.fict.n_steps

@@ -6,6 +6,7 @@ imagined); MBPGE calls it with its enriched batch U_PPO.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +30,7 @@ from mbpge.config import (
     setting,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
+from mbpge.nets import ReturnNorm
 
 
 @dataclass
@@ -40,7 +42,14 @@ class PPOConfig(PolicyConfig):
     n_epochs: int = setting(10, positive_int)
     """Passes over the batch per update (paper silent; SB3 default)."""
     minibatch_size: int = setting(64, positive_int)
-    """M: minibatch size."""
+    """M: minibatch size (unused where ``n_minibatches`` is set)."""
+    n_minibatches: int | None = setting(
+        None, optional(positive_int), "an integer >= 1, or null (by minibatch_size)"
+    )
+    """Beyond the paper: each epoch splits the batch into this many minibatches of near-equal
+    size (sizes differ by at most 1; SB3's and CleanRL's ``num_minibatches``), so the gradient
+    steps per update are fixed and a larger batch lowers each step's variance instead of adding
+    steps; None: minibatches of ``minibatch_size`` (the paper). In full: docs/switches.md."""
     lr: float = setting(3e-4, positive)
     """Adam step size (policy and value)."""
     log_std_lr: float | None = setting(None, optional(positive), "a number > 0, or null (lr)")
@@ -55,6 +64,12 @@ class PPOConfig(PolicyConfig):
     """Weight of the entropy bonus (0: none)."""
     max_grad_norm: float = setting(0.5, non_negative, "a number >= 0 (0 disables)")
     """Global gradient-norm clip (0 disables)."""
+    norm_reward: bool = setting(False, boolean)
+    """Beyond the paper: the rewards of every trajectory the update sees (real and imagined) are
+    divided by the running std of the real discounted return and clipped to +-10 (SB3's
+    VecNormalize ``norm_reward``, as rl-baselines3-zoo's MuJoCo entries use); the statistics
+    take each iteration's real trajectories before its update. False: raw rewards (the
+    paper). In full: docs/switches.md."""
     normalize_advantages: bool = setting(True, boolean)
     """Normalise advantages over the whole batch to zero mean and unit std."""
     target_kl: float | None = setting(
@@ -79,6 +94,17 @@ PAPER_PPO: dict[str, Any] = {
 """PPO settings of the paper's Tables 1-2 (PPO alone also has T_min = 2048)."""
 
 
+def minibatch_bounds(n: int, size: int, count: int | None) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each minibatch of an epoch over ``n`` rows: slices of ``size`` (the
+    last one shorter), or with ``count`` exactly ``min(count, n)`` slices whose sizes differ by
+    at most 1 (``n_minibatches``: the same number of gradient steps at any batch size)."""
+    if count is None:
+        return [(s, min(s + size, n)) for s in range(0, n, size)]
+    k = min(count, n)
+    cuts = [i * n // k for i in range(k + 1)]
+    return list(zip(cuts[:-1], cuts[1:], strict=True))
+
+
 def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
     var = target.var()
     return float("nan") if var == 0 else float(1.0 - (target - pred).var() / var)
@@ -92,6 +118,7 @@ class PPOLearner:
         self.generator, self.device = generator, device
         params = list(policy.parameters()) + list(value.parameters())
         self.params = params
+        self.return_norm = ReturnNorm(config.gamma) if config.norm_reward else None
         groups: list[dict[str, Any]] = [{"params": params}]
         if config.log_std_lr is not None:  # log std in a group of its own, with its step size
             rest = [p for p in params if p is not policy.log_std]
@@ -105,14 +132,26 @@ class PPOLearner:
             else self.minibatch_loss
         )
 
+    def observe_real(self, real: list[Trajectory]) -> None:
+        """Merge an iteration's real trajectories into the return statistics of
+        ``norm_reward`` (a no-op without it); the algorithm calls it before that iteration's
+        update, so even the first update sees scaled rewards."""
+        if self.return_norm is not None:
+            self.return_norm.observe([t.rewards for t in real])
+
     def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
         """One update on whole trajectories of any source (a batch, or a list of them)."""
-        return self.update_flat(*self.flatten(trajectories))
+        stats = self.update_flat(*self.flatten(trajectories))
+        if self.return_norm is not None:
+            stats["return_norm_std"] = self.return_norm.std
+        return stats
 
     def flatten(self, trajectories: TrajectoryBatch | list[Trajectory]) -> tuple[torch.Tensor, ...]:
         """:meth:`update_flat`'s inputs from whole trajectories: the valid steps' ``(obs, act,
         logp_old, adv, ret)``, advantages and returns by GAE with the current V."""
         batch = TrajectoryBatch.of(trajectories, self.device)
+        if self.return_norm is not None:  # norm_reward: GAE and V on scaled rewards
+            batch = dataclasses.replace(batch, rewards=self.return_norm(batch.rewards))
         adv, ret = batch.advantages(
             self.value, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_at_horizon
         )
@@ -133,7 +172,8 @@ class PPOLearner:
         cfg = self.config
         if cfg.normalize_advantages and adv.numel() > 1:
             adv = normalized(adv)
-        n, mb = obs.shape[0], cfg.minibatch_size
+        n = obs.shape[0]
+        bounds = minibatch_bounds(n, cfg.minibatch_size, cfg.n_minibatches)
         stats: dict[str, list[torch.Tensor]] = {"pg": [], "vf": [], "kl": [], "clip": []}
         stop = False
         for _ in range(cfg.n_epochs):
@@ -141,8 +181,8 @@ class PPOLearner:
             # one gather per epoch; the minibatches are then contiguous slices (views), the
             # same rows in the same order as indexing each minibatch
             epoch = [x.index_select(0, perm) for x in (obs, act, logp_old, adv, ret)]
-            for start in range(0, n, mb):
-                kl = self._minibatch_step(*(x[start : start + mb] for x in epoch), stats=stats)
+            for start, stop_at in bounds:
+                kl = self._minibatch_step(*(x[start:stop_at] for x in epoch), stats=stats)
                 if cfg.target_kl is not None and kl.item() > 1.5 * cfg.target_kl:
                     stop = True
                     break
@@ -201,10 +241,15 @@ class PPOLearner:
         return loss, pg_loss, vf_loss, ratio, log_ratio
 
     def state_dict(self) -> dict[str, Any]:
-        return {"optimizer": self.optimizer.state_dict()}
+        state: dict[str, Any] = {"optimizer": self.optimizer.state_dict()}
+        if self.return_norm is not None:  # no key otherwise: older checkpoints stay the same
+            state["return_norm"] = self.return_norm.state_dict()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
+        if self.return_norm is not None:
+            self.return_norm.load_state_dict(state["return_norm"])
 
 
 @register_algorithm
@@ -227,7 +272,10 @@ class PPO(OnPolicyAlgorithm):
         self.learner = PPOLearner(self.policy, self.value, self.config, self.torch_gen, self.device)
 
     def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
-        """One PPO update on ``trajectories`` (any mix of real and imagined)."""
+        """One PPO update on ``trajectories`` (any mix of real and imagined); the real ones of a
+        list update ``norm_reward``'s return statistics first."""
+        if isinstance(trajectories, list):
+            self.learner.observe_real([t for t in trajectories if t.source == "real"])
         return self.learner.update(trajectories)
 
     def extra_state(self) -> dict[str, Any]:
