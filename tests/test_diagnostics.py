@@ -102,3 +102,54 @@ def test_updates_so_far_counts_every_ppo_update_not_the_iterations():
     assert plain.updates_so_far().tolist() == [1, 2, 3, 4]
     rows = update_size_table([logged, fixed, plain], at=(3000,), last=1)
     assert [[c.strip() for c in r.strip("|").split("|")][4] for r in rows[2:]] == ["6", "12", "3"]
+
+
+def test_log_diagnosis_reads_the_real_return_of_the_same_starts_where_logged():
+    """A branched run logs the whole-episode real return (10x larger) and the real H-step
+    return of the imagined rollouts' starts; the gains compare the imagined return with the
+    latter, never with the whole return."""
+    from mbpge.experiments.diagnostics import log_diagnosis_table
+    from mbpge.experiments.loading import Run
+
+    n = 16
+    cols = {
+        "real_steps": np.arange(1, n + 1) * 100.0,
+        "fict_steps_iter": np.full(n, 300.0),
+        "real_steps_iter": np.full(n, 100.0),
+        "return_ratio": np.full(n, 0.5),
+        "return_real_mean": 10.0 * np.arange(n),  # whole episodes: gains of 20 per window
+        "return_real_compared": np.arange(n, dtype=float),  # gains of 2 per window
+        "return_fict_mean": 2.0 * np.arange(n),
+    }
+    rows = log_diagnosis_table([Run(Path("x"), "Hopper", "mbpge", 0, cols)], 8)[2:]
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert cells[6:8] == ["4.0", "2.0"]
+
+
+def test_optimism_table_by_hand():
+    """Quarter by quarter: imagined minus real return of the same starts, relative to the
+    quarter's mean |real| (a ratio of means: 2 / 100 here, where a mean of ratios would be
+    dominated by the real return 1), the share of iterations above, and the update's own
+    columns; the gradient cosine is n/a where the run did not log it."""
+    from mbpge.experiments.diagnostics import optimism_table
+    from mbpge.experiments.loading import Run
+
+    real = np.array([1.0, 199.0, 100.0, 100.0, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10])
+    fict = real + np.array([2.0, 2.0, 2.0, 2.0, -1, -1, -1, 3, 0, 0, 0, 0, 5, 5, 5, 5])
+    cols = {
+        "real_steps": np.arange(1, 17) * 100.0,
+        "return_real_mean": 10 * real,
+        "return_real_compared": real,
+        "return_fict_mean": fict,
+        "policy_std": np.linspace(1.0, 0.25, 16),
+        "approx_kl": np.full(16, 0.02),
+        "clip_fraction": np.full(16, 0.1),
+    }
+    rows = optimism_table([Run(Path("x"), "Hopper", "mbpge", 0, cols)])[2:]
+    cells = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
+    assert cells[0][4:7] == ["+2.0", "+2.0%", "1.00"]
+    assert cells[1][4:7] == ["+0.0", "+0.0%", "0.25"]  # (-1 -1 -1 +3) / 4, one of 4 above
+    assert cells[2][6] == "0.00" and cells[3][4:7] == ["+5.0", "+50.0%", "1.00"]
+    assert cells[0][10] == "n/a"
+    logged = Run(Path("y"), "Hopper", "mbpge", 1, {**cols, "grad_cosine": np.full(16, 0.25)})
+    assert optimism_table([logged])[2].rstrip("|").split("|")[-1].strip() == "0.250"

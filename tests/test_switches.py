@@ -594,3 +594,41 @@ def test_n_minibatches_makes_the_same_gradient_steps_at_any_batch_size(n_steps):
     assert steps == {3 * 8}
     with pytest.raises(ValueError, match="n_minibatches"):
         mbpge.PPO("Hopper", mbpge.PPOConfig(n_minibatches=0))
+
+
+# --- gradient quality in the log (log_grad_cosine, issue 50) ----------------------------------
+def test_grad_cosine_of_agreeing_and_of_opposed_halves_hand_worked():
+    """Trajectories 0 and 1 with the same state and action: advantages of the same sign give
+    the same gradient (cosine 1); opposite signs give opposite gradients (cosine -1), which a
+    cosine of the whole batch with one half, or of unnormalised halves, would not."""
+    policy = GaussianPolicy(2, 1, (8,), generator=torch.Generator().manual_seed(0))
+    value = ValueNet(2, (8,), torch.Generator().manual_seed(1))
+    learner = PPOLearner(policy, value, mbpge.PPOConfig(), torch.Generator(), "cpu")
+    obs = torch.tensor([[0.3, -0.2], [0.3, -0.2], [0.1, 0.5]])
+    act = torch.tensor([[0.7], [0.7], [-0.4]])
+    logp = policy.log_prob(obs, act).detach()
+    traj, ret = torch.tensor([0, 1, 0]), torch.zeros(3)
+    opposed = learner.grad_cosine(obs[:2], act[:2], logp[:2], torch.tensor([1.0, -3.0]),
+                                  ret[:2], traj[:2])  # fmt: skip
+    assert opposed == pytest.approx(-1.0, abs=1e-6)
+    agreeing = learner.grad_cosine(obs[:2], act[:2], logp[:2], torch.tensor([2.0, 5.0]),
+                                   ret[:2], traj[:2])  # fmt: skip
+    # normalised over the batch, 2 and 5 become -1 and +1: opposed again; unnormalised, aligned
+    assert agreeing == pytest.approx(-1.0, abs=1e-6)
+    learner.config.normalize_advantages = False
+    assert learner.grad_cosine(obs[:2], act[:2], logp[:2], torch.tensor([2.0, 5.0]), ret[:2],
+                               traj[:2]) == pytest.approx(1.0, abs=1e-6)  # fmt: skip
+    mixed = learner.grad_cosine(obs, act, logp, torch.tensor([1.0, 1.0, -1.0]), ret, traj)
+    assert -1.0 < mixed < 1.0
+    assert math.isnan(learner.grad_cosine(obs, act, logp, torch.ones(3), ret, torch.zeros(3)))
+
+
+def test_grad_cosine_only_logs_and_leaves_the_run_as_it_was():
+    cfg = mbpge.PPOConfig(hidden=(8,), t_min=150)
+    plain = mbpge.PPO("Hopper", cfg, seed=3).learn(300)
+    logged = mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,), t_min=150, log_grad_cosine=True),
+                       seed=3).learn(300)  # fmt: skip
+    for k, v in plain.policy.state_dict().items():
+        torch.testing.assert_close(logged.policy.state_dict()[k], v, rtol=0, atol=0)
+    assert all(-1 <= r["grad_cosine"] <= 1 for r in logged.history)
+    assert "grad_cosine" not in plain.history[0]

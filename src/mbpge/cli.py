@@ -564,7 +564,11 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
 
 
 def diagnose_logs(args: argparse.Namespace) -> None:
-    from mbpge.experiments.diagnostics import log_diagnosis_table, update_size_table
+    from mbpge.experiments.diagnostics import (
+        log_diagnosis_table,
+        optimism_table,
+        update_size_table,
+    )
     from mbpge.experiments.loading import find_runs
 
     runs = find_runs(args.runs)
@@ -575,6 +579,9 @@ def diagnose_logs(args: argparse.Namespace) -> None:
     if mb:
         lines += ["## Where the update comes from, predicted vs realised gains", ""]
         lines += [*log_diagnosis_table(mb), ""]
+        lines += ["## Optimism and the policy update, imagined vs real return from the same "
+                  "start states", ""]  # fmt: skip
+        lines += [*optimism_table(mb), ""]
     lines += ["## Update size as the policy narrows", "", *update_size_table(runs), ""]
     Path(f"{args.out}.md").write_text("\n".join(lines))
     print("\n".join(lines))

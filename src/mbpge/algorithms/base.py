@@ -135,7 +135,9 @@ class Algorithm:
         # a private copy with every value this task and device decide resolved in it: the
         # config a run records is the one it runs with
         self.config = self.resolve_config(
-            self.default_config(self.task.name, profile) if config is None else config,
+            self.default_config(self.task.name, profile, self.task.horizon)
+            if config is None
+            else config,
             self.task,
             self.device,
         )
@@ -181,8 +183,6 @@ class Algorithm:
                     "give a config or a variant, not both (the variant's config: "
                     f"{cls.__name__}.variant_config({variant!r}, task, profile))"
                 )
-            task_name = task if isinstance(task, str) else getattr(task, "name", None)
-            config = cls.variant_config(variant, task_name, profile)
         if isinstance(task, str):
             task = make_task(task, profile=profile)
         if not isinstance(task, Task):
@@ -190,6 +190,8 @@ class Algorithm:
                 f"task must be a task name (e.g. 'Hopper') or a Task from make_task, "
                 f"got {type(task).__name__} {task!r}"
             )
+        if variant is not None:
+            config = cls.variant_config(variant, task.name, profile, task.horizon)
         return task, config
 
     # --- hooks for subclasses ---------------------------------------------------------------
@@ -198,26 +200,45 @@ class Algorithm:
         return self.config
 
     @classmethod
-    def default_config(cls, task: str | None = None, profile: str = "default") -> Any:
-        """The config ``task`` starts from in ``profile``: the config class's defaults, the
-        per-task settings of the paper (:meth:`task_settings`, e.g. MBPGE's alpha 0.8 on
-        Walker2d; in both profiles), and with ``profile='paper'`` every other setting the paper
-        states (:meth:`paper_settings`). Python and CLI both start here."""
+    def default_config(
+        cls, task: str | None = None, profile: str = "default", horizon: int | None = None
+    ) -> Any:
+        """The config ``task`` starts from in ``profile`` at episodes of ``horizon`` steps:
+        the config class's defaults, the per-task settings of the paper (:meth:`task_settings`,
+        e.g. MBPGE's alpha 0.8 on Walker2d; in both profiles), in the default profile the
+        settings this project measured for that episode length (:meth:`horizon_settings`, e.g.
+        PPO's long-episode base at Gymnasium's 1000 steps; None: none), and with
+        ``profile='paper'`` every other setting the paper states (:meth:`paper_settings`).
+        Python and CLI both start here."""
         check_profile(profile)
         values = deep_update(dataclasses.asdict(cls.config_cls()), cls.task_settings(task))
+        if profile == "default":
+            values = deep_update(values, cls.horizon_settings(horizon))
         if profile == "paper":
             values = deep_update(values, cls.paper_settings(task))
         return config_from_dict(cls.config_cls, values)
 
     @classmethod
-    def variant_config(cls, variant: str, task: str | None = None, profile: str = "default"):
+    def variant_config(
+        cls,
+        variant: str,
+        task: str | None = None,
+        profile: str = "default",
+        horizon: int | None = None,
+    ):
         """The config of a named variant (:attr:`variants`): :meth:`default_config` with the
         variant's values laid over it, as ``mbpge train --algo VARIANT`` builds it."""
         if variant not in cls.variants:
             allowed = ", ".join(cls.variants) or "none"
             raise ConfigError(f"{cls.__name__} has no variant {variant!r}; allowed: {allowed}")
-        values = dataclasses.asdict(cls.default_config(task, profile))
+        values = dataclasses.asdict(cls.default_config(task, profile, horizon))
         return config_from_dict(cls.config_cls, deep_update(values, cls.variants[variant]))
+
+    @classmethod
+    def horizon_settings(cls, horizon: int | None) -> dict[str, Any]:
+        """Values the default profile lays over the defaults for episodes of ``horizon`` steps
+        (nested dict; None: the horizon is not known, no values)."""
+        return {}
 
     @classmethod
     def task_settings(cls, task: str | None) -> dict[str, Any]:

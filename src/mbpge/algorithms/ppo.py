@@ -81,6 +81,11 @@ class PPOConfig(PolicyConfig):
     )
     """Beyond the paper: after every gradient step the policy's std is projected up to at least
     this (log_std clamped); None: no floor (the paper). In full: docs/switches.md."""
+    log_grad_cosine: bool = setting(False, boolean)
+    """Logging only: before each update, the cosine between the policy-gradient estimates of
+    two halves of its batch (trajectories alternately; ``grad_cosine`` in the log), a measure
+    of the gradient's quality (near 1: both halves agree, near 0: noise); one extra backward
+    pass per update, nothing else of the run changes. False: not logged."""
     compile_loss: bool = setting(False, boolean)
     """Speed only: each minibatch's loss through ``torch.compile`` (other rounding, so not bit for
     bit the eager run); False: eager PyTorch. Its costs: docs/speed.md."""
@@ -141,14 +146,37 @@ class PPOLearner:
 
     def update(self, trajectories: TrajectoryBatch | list[Trajectory]) -> dict[str, float]:
         """One update on whole trajectories of any source (a batch, or a list of them)."""
-        stats = self.update_flat(*self.flatten(trajectories))
+        flat = self.flatten(trajectories)
+        cosine = self.grad_cosine(*flat) if self.config.log_grad_cosine else None
+        stats = self.update_flat(*flat[:5])
         if self.return_norm is not None:
             stats["return_norm_std"] = self.return_norm.std
+        if cosine is not None:
+            stats["grad_cosine"] = cosine
         return stats
+
+    def grad_cosine(self, obs, act, logp_old, adv, ret, traj) -> float:
+        """Cosine between the policy gradients of eq. 5's surrogate (at ratio 1, advantages
+        normalised over the whole batch as the update does) on the steps of the even and of the
+        odd trajectories; NaN with fewer than two trajectories or a zero gradient."""
+        if self.config.normalize_advantages and adv.numel() > 1:
+            adv = normalized(adv)
+        params = [p for p in self.policy.parameters() if p.requires_grad]
+        grads = []
+        for half in (traj % 2 == 0, traj % 2 == 1):
+            if not bool(half.any()):
+                return float("nan")
+            ratio = (self.policy.log_prob(obs[half], act[half]) - logp_old[half]).exp()
+            g = torch.autograd.grad(-(ratio * adv[half]).mean(), params)
+            grads.append(torch.cat([x.reshape(-1) for x in g]))
+        a, b = grads
+        norm = a.norm() * b.norm()
+        return float("nan") if norm == 0 else float(a @ b / norm)
 
     def flatten(self, trajectories: TrajectoryBatch | list[Trajectory]) -> tuple[torch.Tensor, ...]:
         """:meth:`update_flat`'s inputs from whole trajectories: the valid steps' ``(obs, act,
-        logp_old, adv, ret)``, advantages and returns by GAE with the current V."""
+        logp_old, adv, ret)``, advantages and returns by GAE with the current V, then each
+        step's trajectory index (for :meth:`grad_cosine`)."""
         batch = TrajectoryBatch.of(trajectories, self.device)
         if self.return_norm is not None:  # norm_reward: GAE and V on scaled rewards
             batch = dataclasses.replace(batch, rewards=self.return_norm(batch.rewards))
@@ -158,7 +186,8 @@ class PPOLearner:
         m = batch.mask
         obs, act = batch.obs[:, :-1][m], batch.actions[m]
         logp_old, adv, ret = batch.log_probs[m], adv[m], ret[m]
-        return obs, act, logp_old, adv, ret
+        traj = torch.arange(m.shape[0], device=m.device)[:, None].expand_as(m)[m]
+        return obs, act, logp_old, adv, ret, traj
 
     def update_flat(
         self,

@@ -243,9 +243,11 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
     *predicted vs realised improvement*: over a window of iterations (the run's iterations /
     ``windows_per_run``, at least 2), the gain of the imagined mean return (the model's view
     of the policy's progress) against the gain of the real mean return, and the correlation of
-    the two across the windows of that quarter."""
+    the two across the windows of that quarter. Both gains are of returns over the same start
+    states and steps (:func:`compared_return`)."""
     header = ["task", "algo", "seeds", "quarter", "fict share of update steps", "eq. 16 ratio"]
-    header += ["imagined gain per window", "real gain per window", "corr(imagined, real gain)"]
+    header += ["imagined gain per window", "real gain per window (same starts, same steps)"]
+    header += ["corr(imagined, real gain)"]
     rows = []
     for (task, algo), members in group(runs).items():
         per_seed = np.array([_quarter_stats(run, windows_per_run) for run in members])
@@ -259,9 +261,19 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
     return markdown_table(header, rows).splitlines()
 
 
+def compared_return(run) -> np.ndarray:
+    """The real return eq. 16 compared the imagined one with, in its units: the real H-step
+    return from the imagined rollouts' start states (``return_real_compared``) where the run
+    logs it (a cut horizon or branched starts), else the real trajectories' whole return
+    (Algorithm 2: whole trajectories on both sides)."""
+    if "return_real_compared" in run.columns:
+        return run.col("return_real_compared")
+    return run.col("return_real_mean")
+
+
 def _quarter_stats(run, windows_per_run: int) -> list[list[float]]:
     fict, real = run.col("fict_steps_iter"), run.col("real_steps_iter")
-    r_real, r_fict = run.col("return_real_mean"), run.col("return_fict_mean")
+    r_real, r_fict = compared_return(run), run.col("return_fict_mean")
     n = len(fict)
     window = max(2, n // windows_per_run)
     out = []
@@ -316,3 +328,50 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
                     + [f"{kl:.4f}", f"{clip:.3f}", f"{ev:.2f}"]
                 )
     return markdown_table(header, rows).splitlines()
+
+
+def optimism_table(runs) -> list[str]:
+    """Per task, label and quarter of the run (means over seeds), in matching units: the signed
+    optimism gap, the imagined mean return minus the real one from the same start states over
+    the same steps (:func:`compared_return`), absolute and relative to the quarter's mean |real
+    return|, with the share of iterations whose imagined return is above the real one; and the
+    policy update beside it: the policy std, the approximate KL and clip fraction of the update, and
+    the gradient quality (``grad_cosine``: the cosine of the policy gradients of two halves of
+    the update batch; n/a where the run did not log it, ``ppo.log_grad_cosine``)."""
+    header = ["task", "algo", "seeds", "quarter", "imagined - real return", "relative gap"]
+    header += ["share imagined > real", "policy std", "approx KL", "clip fraction"]
+    header += ["grad cosine"]
+    rows = []
+    for (task, algo), members in group(runs).items():
+        per_seed = np.array([_optimism_stats(run) for run in members])  # [seeds, 4, 7]
+        for q in range(4):
+            gap, rel, share, std, kl, clip, cos = (_nanmean(c) for c in per_seed[:, q].T)
+            rows.append(
+                [task, algo, str(len(members)), str(q + 1), f"{gap:+.1f}", f"{rel:+.1%}"]
+                + [f"{share:.2f}", f"{std:.3f}", f"{kl:.4f}", f"{clip:.3f}"]
+                + ["n/a" if np.isnan(cos) else f"{cos:.3f}"]
+            )
+    return markdown_table(header, rows).splitlines()
+
+
+def _optimism_stats(run) -> list[list[float]]:
+    real, fict = compared_return(run), run.col("return_fict_mean")
+    gap = fict - real
+    n, out = len(gap), []
+    for q in range(4):
+        sl = slice(q * n // 4, (q + 1) * n // 4)
+        ok = np.isfinite(gap[sl])
+        share = float(np.mean(gap[sl][ok] > 0)) if ok.any() else np.nan
+        # relative to the quarter's mean |real| (a ratio of means: one iteration's near-zero
+        # real return cannot swing it)
+        scale = _nanmean(np.abs(real[sl][ok])) if ok.any() else np.nan
+        rel = _nanmean(gap[sl]) / scale if scale > 0 else np.nan
+        cols = [run.col(c)[sl] for c in ("policy_std", "approx_kl", "clip_fraction")]
+        cos = run.col("grad_cosine")[sl]
+        out.append([_nanmean(gap[sl]), rel, share, *map(_nanmean, cols), _nanmean(cos)])
+    return out
+
+
+def _nanmean(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")

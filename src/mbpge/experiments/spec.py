@@ -135,7 +135,8 @@ def run_config(
     task_obj = build_task(task, profile, horizon) if task is not None else None
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
-    values = dataclasses.asdict(cls.default_config(task, profile))
+    horizon_of = task_obj.horizon if task_obj is not None else None
+    values = dataclasses.asdict(cls.default_config(task, profile, horizon_of))
     values = deep_update(deep_update(values, variant), overrides or {})
     config = config_from_dict(cls.config_cls, values)
     return cls, cls.resolve_config(config, task_obj, device)
