@@ -632,3 +632,73 @@ def test_grad_cosine_only_logs_and_leaves_the_run_as_it_was():
         torch.testing.assert_close(logged.policy.state_dict()[k], v, rtol=0, atol=0)
     assert all(-1 <= r["grad_cosine"] <= 1 for r in logged.history)
     assert "grad_cosine" not in plain.history[0]
+
+
+# --- a window over D for branched starts (start_window, issue 50) ------------------------------
+def test_start_window_branches_from_the_newest_trajectories_of_D_that_fill_it():
+    """D holds trajectories of 3, 4 and 5 steps, oldest first; a window of 6 takes the newest
+    (5 steps, short of 6) and the one before (4): starts t = 1..4 of the newest and t = 1..3 of
+    the one before, in D's order; eq. 16's R is the mean 2-step real return over those starts."""
+    agent = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited", start_window=6), seed=0)
+    o = agent.task.obs_dim
+    d = [trajectory([1.0] * 3, o, 3), trajectory([2.0] * 4, o, 3, start=100.0),
+         trajectory([3.0] * 5, o, 3, start=200.0)]  # fmt: skip
+    agent.add_real(d)
+    this_iteration = [d[-1]]
+    starts, (prev_s, prev_a), r = agent.enrichment.starts(this_iteration, agent.dataset, 2)
+    want = np.concatenate([d[1].observations[1:4], d[2].observations[1:5]])
+    np.testing.assert_array_equal(starts, want.astype(np.float32))
+    np.testing.assert_array_equal(prev_s[:3], d[1].observations[0:3].astype(np.float32))
+    np.testing.assert_array_equal(prev_a, np.ones((7, 3)))  # D keeps actions clipped to the box
+    # 2-step returns: 4, 4, 2 from the 4-step trajectory, 6, 6, 6, 3 from the 5-step one
+    assert r == pytest.approx((4 + 4 + 2 + 6 + 6 + 6 + 3) / 7)
+    # without the window: this iteration's trajectory alone
+    plain = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
+    plain.add_real(d)
+    starts, _, r = plain.enrichment.starts(this_iteration, plain.dataset, 2)
+    np.testing.assert_array_equal(starts, d[2].observations[1:5])
+    assert r == pytest.approx((6 + 6 + 6 + 3) / 4)
+
+
+def test_start_window_is_off_by_default_and_needs_branched_starts():
+    assert MBPGEConfig().start_window is None
+    with pytest.raises(ValueError, match="start_window"):
+        mbpge.MBPGE("Hopper", tiny_config(start_window=100))
+    with pytest.raises(ValueError, match="start_window"):
+        mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited", start_window=0))
+
+
+# --- the entropy target (target_entropy, issue 50) ---------------------------------------------
+@pytest.mark.parametrize("init_std, grows", [(0.1, True), (1.0, False)])
+def test_target_entropy_moves_the_weight_towards_the_target_hand_case(init_std, grows):
+    """Target 0.215 per dimension (std 0.3). A policy of std 0.1 (entropy per dimension
+    1.419 + log 0.1 = -0.884, below) raises alpha; one of std 1.0 (1.419, above) lowers it. The
+    first Adam step moves log alpha by exactly lr, against the sign of (entropy - target)."""
+    policy = GaussianPolicy(2, 3, (8,), init_std, generator=torch.Generator().manual_seed(0))
+    value = ValueNet(2, (8,), torch.Generator().manual_seed(1))
+    cfg = mbpge.PPOConfig(target_entropy=0.215, entropy_coef=0.01, lr=1e-3)
+    learner = PPOLearner(policy, value, cfg, torch.Generator().manual_seed(2), "cpu")
+    per_dim = float(policy.entropy().detach()) / 3
+    assert per_dim == pytest.approx(0.5 * (1 + math.log(2 * math.pi)) + math.log(init_std))
+    learner.tune_alpha()
+    step = learner.log_alpha.item() - math.log(0.01)
+    assert step == pytest.approx(1e-3 if grows else -1e-3, rel=1e-3)  # float32 log alpha
+    before = learner.entropy_weight()
+    stats = learner.update([trajectory(np.linspace(-1, 1, 40))])
+    assert (stats["entropy_coef"] > before) == grows
+    assert stats["entropy_coef"] == pytest.approx(float(learner.entropy_weight()))
+
+
+def test_target_entropy_is_off_by_default_needs_a_start_and_survives_save_and_load(tmp_path):
+    assert mbpge.PPOConfig().target_entropy is None
+    with pytest.raises(ValueError, match="entropy_coef > 0"):
+        mbpge.PPO("Hopper", mbpge.PPOConfig(target_entropy=0.2))
+    with pytest.raises(ValueError, match="entropy_coef > 0"):
+        mbpge.MBPGE("Hopper", MBPGEConfig(ppo=mbpge.PPOConfig(target_entropy=0.2)))
+    cfg = mbpge.PPOConfig(hidden=(8,), t_min=150, target_entropy=0.0, entropy_coef=0.01)
+    once = mbpge.PPO("Hopper", cfg, seed=1).learn(600)
+    half = mbpge.PPO("Hopper", cfg, seed=1).learn(300)
+    half.save(tmp_path / "half.pt")
+    resumed = mbpge.PPO.load(tmp_path / "half.pt").learn(600)
+    assert resumed.learner.log_alpha.item() == once.learner.log_alpha.item()
+    assert [r["entropy_coef"] for r in resumed.history] == [r["entropy_coef"] for r in once.history]

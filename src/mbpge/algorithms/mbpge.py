@@ -21,7 +21,7 @@ from mbpge.algorithms.base import (
     return_stats,
 )
 from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
-from mbpge.algorithms.ppo import PAPER_PPO, PPOConfig, PPOLearner
+from mbpge.algorithms.ppo import PAPER_PPO, PPOConfig, PPOLearner, check_ppo
 from mbpge.collect import collect_real
 from mbpge.config import (
     ConfigError,
@@ -57,19 +57,39 @@ class InitialStarts:
 
 class VisitedStarts:
     """``imagine_start='visited'`` (beyond the paper, MBPO-style branching): imagination starts
-    from every s_t, t >= 1, of this iteration's real trajectories, with (s_{t-1}, a_{t-1}) for
-    the second-order model; eq. 16's R is the mean over those states of the real return of the
-    H steps from t (imagined starts are drawn uniformly from the same states)."""
+    from every s_t, t >= 1, of this iteration's real trajectories (with ``window``, of the newest
+    trajectories in D that hold at least ``window`` real steps: a window over D), with
+    (s_{t-1}, a_{t-1}) for the second-order model; eq. 16's R is the mean over those states of
+    the real return of the H steps from t (imagined starts are drawn uniformly from the same
+    states)."""
+
+    def __init__(self, window: int | None = None) -> None:
+        self.window = window
+
+    def pieces(self, real: list[Trajectory], dataset, box) -> list[tuple[np.ndarray, ...]]:
+        """``(observations, actions clipped to the box, rewards)`` of the trajectories to
+        branch from (those of at least 2 steps)."""
+        if self.window is None:
+            low, high = box
+            out = [(t.observations, np.clip(t.actions, low, high), t.rewards) for t in real]
+        else:
+            out, steps = [], 0
+            for t in reversed(dataset.trajectories):  # the newest first, until the window is full
+                out.append((t.obs, t.acts, t.rewards))
+                steps += len(t.acts)
+                if steps >= self.window:
+                    break
+            out.reverse()
+        return [p for p in out if len(p[1]) >= 2]
 
     def starts(self, real: list[Trajectory], dataset, H: int, whole: bool, box):
-        branch = [t for t in real if len(t) >= 2]
+        branch = self.pieces(real, dataset, box)
         if not branch:  # no state inside a trajectory to branch from
             return InitialStarts().starts(real, dataset, H, whole, box)
-        low, high = box
-        states = np.concatenate([t.observations[1 : len(t)] for t in branch])
-        prev_s = np.concatenate([t.observations[: len(t) - 1] for t in branch])
-        prev_a = np.concatenate([np.clip(t.actions[: len(t) - 1], low, high) for t in branch])
-        rets = segment_returns([t.rewards for t in branch], H)
+        states = np.concatenate([o[1 : len(a)] for o, a, _ in branch])
+        prev_s = np.concatenate([o[: len(a) - 1] for o, a, _ in branch])
+        prev_a = np.concatenate([a[: len(a) - 1] for _, a, _ in branch])
+        rets = segment_returns([r for _, _, r in branch], H)
         return states, (prev_s, prev_a), float(rets.mean())
 
     def returns_over_d(self, dataset, H: int) -> np.ndarray:
@@ -77,7 +97,7 @@ class VisitedStarts:
         return segment_returns([r for r in rewards if len(r) >= 2], H)
 
 
-IMAGINE_STARTS = {"initial": InitialStarts(), "visited": VisitedStarts()}
+IMAGINE_STARTS = {"initial": InitialStarts, "visited": VisitedStarts}
 """Where imagination starts, by the name ``MBPGEConfig.imagine_start`` gives."""
 
 RATIO_SCALES = {
@@ -103,7 +123,11 @@ class Enrichment:
         self.segments = math.ceil(task_horizon / self.horizon)
         """Imagined trajectories per one of eq. 16's: ceil(T / H) segments of H steps when the
         horizon is cut (as many imagined steps), 1 in Algorithm 2."""
-        self.start = IMAGINE_STARTS[config.imagine_start]
+        self.start = (
+            VisitedStarts(config.start_window)
+            if config.imagine_start == "visited"
+            else InitialStarts()
+        )
 
     def starts(self, real: list[Trajectory], dataset, H: int | None = None):
         """(start states, their predecessors or None, eq. 16's real mean return R)."""
@@ -147,6 +171,12 @@ class MBPGEConfig:
     imagine_start: str = setting("initial", one_of(*IMAGINE_STARTS))
     """Where imagination starts: 'initial', D's initial states (Algorithm 2); 'visited' (beyond
     the paper), this iteration's real states. In full: docs/switches.md."""
+    start_window: int | None = setting(
+        None, optional(positive_int), "an integer >= 1 (real steps), or null"
+    )
+    """Beyond the paper, with ``imagine_start='visited'``: branch from the states of the newest
+    real trajectories in D holding at least this many steps (a window over D), not only this
+    iteration's; null: this iteration's. In full: docs/switches.md."""
     ratio_scale: str = setting("none", one_of(*RATIO_SCALES))
     """How eq. 16 is read: 'none', as printed (Algorithm 2); 'real_std' (beyond the paper),
     defined near zero and across signs. In full: docs/switches.md."""
@@ -383,7 +413,7 @@ class MBPGE(ModelBasedAlgorithm):
                 f"MBPGEConfig.n_min = {config.n_min} is invalid; allowed: an integer in "
                 f"[1, n_r = {config.n_r}]"
             )
-        check_config(config.ppo)
+        check_ppo(config.ppo)
         check_config(config.model)
         for key, value, off in (
             ("imagine_horizon", config.imagine_horizon, None),
@@ -396,6 +426,11 @@ class MBPGE(ModelBasedAlgorithm):
                     f"must bootstrap the cut); allowed: {off!r}, or set "
                     "ppo.bootstrap_at_horizon=true"
                 )
+        if config.start_window is not None and config.imagine_start != "visited":
+            raise ConfigError(
+                "MBPGEConfig.start_window sets where branched rollouts start; allowed with "
+                "imagine_start = 'visited' only (set imagine_start=visited)"
+            )
         if config.updates_per_1k_real is not None and config.updates_per_iteration != 1:
             raise ConfigError(
                 "MBPGEConfig.updates_per_1k_real sets the updates per iteration itself; allowed "

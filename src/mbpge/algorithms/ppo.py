@@ -21,9 +21,11 @@ from mbpge.algorithms.base import (
 )
 from mbpge.algorithms.functional import normalized
 from mbpge.config import (
+    ConfigError,
     boolean,
     check_config,
     non_negative,
+    number,
     optional,
     positive,
     positive_int,
@@ -61,7 +63,16 @@ class PPOConfig(PolicyConfig):
     value_coef: float = setting(0.5, non_negative)
     """Weight of the value loss."""
     entropy_coef: float = setting(0.0, non_negative)
-    """Weight of the entropy bonus (0: none)."""
+    """Weight of the entropy bonus (0: none); with ``target_entropy``, its starting value."""
+    target_entropy: float | None = setting(None, optional(number), "a number, or null")
+    """Beyond the paper: the entropy bonus's weight alpha is learned so that the policy's
+    entropy per action dimension holds at this target, as SAC tunes its temperature (Haarnoja
+    et al. 2018, 'Soft Actor-Critic Algorithms and Applications', sec. 5): after every gradient
+    step, log alpha takes an Adam step (step size ``lr``) on ``log alpha x (entropy - target)``,
+    so alpha grows while the entropy is below the target and shrinks above it; it needs
+    ``entropy_coef`` > 0 (alpha's start). A Gaussian's entropy per dimension is
+    0.5 + 0.5 log(2 pi) + log std: std 0.3 is 0.215. None: a fixed weight (the paper: 0). In
+    full: docs/switches.md."""
     max_grad_norm: float = setting(0.5, non_negative, "a number >= 0 (0 disables)")
     """Global gradient-norm clip (0 disables)."""
     norm_reward: bool = setting(False, boolean)
@@ -99,6 +110,17 @@ PAPER_PPO: dict[str, Any] = {
 """PPO settings of the paper's Tables 1-2 (PPO alone also has T_min = 2048)."""
 
 
+def check_ppo(config: PPOConfig) -> None:
+    """:func:`check_config`, and the rules between PPO's fields (PPO and MBPGE's update)."""
+    check_config(config)
+    if config.target_entropy is not None and config.entropy_coef <= 0:
+        raise ConfigError(
+            f"PPOConfig.target_entropy = {config.target_entropy!r} learns the entropy weight "
+            f"from entropy_coef (its start), which is {config.entropy_coef!r}; allowed: "
+            "entropy_coef > 0 with target_entropy (e.g. entropy_coef=0.001)"
+        )
+
+
 def minibatch_bounds(n: int, size: int, count: int | None) -> list[tuple[int, int]]:
     """``(start, stop)`` of each minibatch of an epoch over ``n`` rows: slices of ``size`` (the
     last one shorter), or with ``count`` exactly ``min(count, n)`` slices whose sizes differ by
@@ -124,6 +146,11 @@ class PPOLearner:
         params = list(policy.parameters()) + list(value.parameters())
         self.params = params
         self.return_norm = ReturnNorm(config.gamma) if config.norm_reward else None
+        self.log_alpha = None  # target_entropy: the learned log weight of the entropy bonus
+        if config.target_entropy is not None:
+            start = torch.tensor(math.log(config.entropy_coef), device=device)
+            self.log_alpha = start.requires_grad_()
+            self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=config.lr)
         groups: list[dict[str, Any]] = [{"params": params}]
         if config.log_std_lr is not None:  # log std in a group of its own, with its step size
             rest = [p for p in params if p is not policy.log_std]
@@ -153,6 +180,8 @@ class PPOLearner:
             stats["return_norm_std"] = self.return_norm.std
         if cosine is not None:
             stats["grad_cosine"] = cosine
+        if self.log_alpha is not None:
+            stats["entropy_coef"] = float(self.entropy_weight())
         return stats
 
     def grad_cosine(self, obs, act, logp_old, adv, ret, traj) -> float:
@@ -247,6 +276,8 @@ class PPOLearner:
         if cfg.policy_std_min is not None:
             with torch.no_grad():  # projected gradient step: the floor binds only where crossed
                 self.policy.log_std.clamp_(min=math.log(cfg.policy_std_min))
+        if self.log_alpha is not None:
+            self.tune_alpha()
         with torch.no_grad():  # kept as tensors: no per-minibatch sync with .item()
             kl = ((ratio - 1) - log_ratio).mean()  # Schulman's k3 estimator
             stats["pg"].append(pg_loss.detach())
@@ -254,6 +285,22 @@ class PPOLearner:
             stats["kl"].append(kl)
             stats["clip"].append(((ratio - 1).abs() > cfg.clip_eps).float().mean())
         return kl
+
+    def tune_alpha(self) -> None:
+        """``target_entropy``: one Adam step on ``log alpha x (entropy - target)`` (SAC's
+        temperature loss for a state-independent std): alpha grows while the entropy per action
+        dimension is below the target."""
+        per_dim = self.policy.entropy().detach() / self.policy.act_dim
+        loss = self.log_alpha * (per_dim - self.config.target_entropy)
+        self.alpha_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.alpha_optimizer.step()
+
+    def entropy_weight(self) -> float | torch.Tensor:
+        """The entropy bonus's weight now: ``entropy_coef``, or the learned alpha."""
+        if self.log_alpha is None:
+            return self.config.entropy_coef
+        return self.log_alpha.detach().exp()
 
     def minibatch_loss(self, o, a_t, lp_old, a, r):
         """eq. 5's clipped surrogate plus the value loss (and the entropy bonus) on one
@@ -265,20 +312,27 @@ class PPOLearner:
         pg_loss = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
         vf_loss = (self.value(o) - r).pow(2).mean()
         loss = pg_loss + cfg.value_coef * vf_loss
-        if cfg.entropy_coef:
-            loss = loss - cfg.entropy_coef * self.policy.entropy()
+        if cfg.entropy_coef:  # (target_entropy needs entropy_coef > 0: alpha's start)
+            loss = loss - self.entropy_weight() * self.policy.entropy()
         return loss, pg_loss, vf_loss, ratio, log_ratio
 
     def state_dict(self) -> dict[str, Any]:
         state: dict[str, Any] = {"optimizer": self.optimizer.state_dict()}
         if self.return_norm is not None:  # no key otherwise: older checkpoints stay the same
             state["return_norm"] = self.return_norm.state_dict()
+        if self.log_alpha is not None:
+            state["log_alpha"] = self.log_alpha.detach().clone()
+            state["alpha_optimizer"] = self.alpha_optimizer.state_dict()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
         if self.return_norm is not None:
             self.return_norm.load_state_dict(state["return_norm"])
+        if self.log_alpha is not None:
+            with torch.no_grad():
+                self.log_alpha.copy_(state["log_alpha"])
+            self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
 
 
 @register_algorithm
@@ -295,7 +349,7 @@ class PPO(OnPolicyAlgorithm):
 
     @classmethod
     def validate_config(cls, config: PPOConfig) -> None:
-        check_config(config)
+        check_ppo(config)
 
     def setup(self) -> None:
         self.learner = PPOLearner(self.policy, self.value, self.config, self.torch_gen, self.device)
