@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 EXTRAS ?= dev,ray,bench,video,tune
 
-.PHONY: run test test-fast lint bench clean-venv
+.PHONY: run test test-fast guard lint bench clean-venv
 
 # constraints.txt: the versions the bit-for-bit guard was recorded with (tests/test_reproduction.py)
 $(STAMP): pyproject.toml Makefile constraints.txt
@@ -22,6 +22,10 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(PY) -m pytest -q
+
+# every recorded case of the bit-for-bit guard (make test replays one case per algorithm)
+guard: $(STAMP)
+	MBPGE_GUARD=full $(PY) -m pytest -q tests/test_reproduction.py
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"

@@ -14,6 +14,7 @@ action is the recorded one to rounding) and skips the exact check, naming what d
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections import defaultdict
 from pathlib import Path
@@ -58,11 +59,44 @@ def choose(folders: list[Path], here: dict) -> Path:
     return next((f for f in folders if not differing_conditions(record_of(f), here)), folders[0])
 
 
+FULL = os.environ.get("MBPGE_GUARD") == "full"
+"""``make guard`` (MBPGE_GUARD=full) replays every recorded case; ``make test`` the
+representative subset of :func:`representative` (the suite's 10 minutes)."""
+
+
+def representative(cases: list[str]) -> list[str]:
+    """One ``task/label`` case per label, each label on the task used least so far (ties: the
+    first in sorted order), so that every algorithm and variant replays and the tasks rotate."""
+    by_label: dict[str, list[str]] = defaultdict(list)
+    for case in sorted(cases):
+        task, label = case.split("/", 1)
+        by_label[label].append(task)
+    used: dict[str, int] = defaultdict(int)
+    chosen = []
+    for label, tasks in sorted(by_label.items()):
+        task = min(tasks, key=lambda t: (used[t], t))
+        used[task] += 1
+        chosen.append(f"{task}/{label}")
+    return chosen
+
+
+GUARD_CASES = guard_cases()
+REPLAYED = list(GUARD_CASES) if FULL else representative(list(GUARD_CASES))
 CASES = [(RESULTS / run, n, run.rsplit("/seed", 1)[0]) for run, n in SINGLE] + [
     # compared for 2 of their 3 recorded iterations (MB-MPO's cost most: 1), to keep it short
-    (folders, 1 if case.endswith("/mbmpo") else 2, f"guard/{case}")
-    for case, folders in guard_cases().items()
+    (GUARD_CASES[case], 1 if case.endswith("/mbmpo") else 2, f"guard/{case}")
+    for case in REPLAYED
 ]
+
+
+def test_the_representative_subset_replays_every_label_and_rotates_the_tasks():
+    cases = ["A/x", "B/x", "A/y", "B/y", "C/y", "A/z"]
+    assert representative(cases) == ["A/x", "B/y", "A/z"]
+    chosen = representative(list(GUARD_CASES))
+    labels = {c.split("/", 1)[1] for c in GUARD_CASES}
+    assert sorted(c.split("/", 1)[1] for c in chosen) == sorted(labels)
+    tasks = [c.split("/", 1)[0] for c in chosen]
+    assert max(tasks.count(t) for t in tasks) - min(tasks.count(t) for t in set(tasks)) <= 1
 
 
 @pytest.mark.slow
