@@ -53,7 +53,9 @@ def train_epilog() -> str:
         "config keys for --set KEY=VALUE, shown with the value a run of --profile default "
         "resolves them to\n(per-task values such as Walker2d's alpha 0.8, --profile paper and "
         "your own env's learned heads:\n`mbpge config --algo A --task T --profile P` prints "
-        "the whole resolved config):"
+        "the whole resolved config;\nat episodes of 1000 steps or more, e.g. a Gymnasium id at "
+        "its own horizon, ppo's default profile\nlays its long-episode base over these: "
+        "`mbpge config --algo ppo --task Hopper-v5` shows it):"
     ]
     for name, cls in ALGORITHMS.items():
         resolved = cls.resolve_config(cls.default_config(None, "default"), None, None)
@@ -461,6 +463,11 @@ def cmd_config(args: argparse.Namespace) -> None:
                    horizon=args.horizon, device=args.device)  # fmt: skip
     plan = plan_run(spec)
     record = {k: v for k, v in plan.record.items() if k not in ("label", "seed")}
+    base = plan.cls.horizon_settings(plan.task.horizon) if args.profile == "default" else {}
+    if base:  # say where the values that are not the config class's defaults come from
+        shown = ", ".join(f"{k}={v}" for k, v in base.items())
+        print(f"# {plan.task.horizon}-step episodes: the default profile lays {plan.cls.name}'s "
+              f"long-episode base over its defaults ({shown}; docs/profiles.md)")  # fmt: skip
     print(yaml.safe_dump(record, sort_keys=False))
 
 

@@ -102,6 +102,20 @@ class PPOConfig(PolicyConfig):
     bit the eager run); False: eager PyTorch. Its costs: docs/speed.md."""
 
 
+LONG_EPISODES = 1000
+"""Episodes of at least this many steps (Gymnasium's own horizon of its MuJoCo tasks) get PPO's
+long-episode base in the default profile (:data:`LONG_EPISODE_PPO`)."""
+
+LONG_EPISODE_PPO: dict[str, Any] = {
+    "obs_norm": True,  # observations standardised by their running statistics
+    "norm_reward": True,  # rewards scaled by the running std of the discounted return
+    "init_std": 0.135,  # rl-baselines3-zoo's log_std_init -2 (the paper's 1.0 below)
+}
+"""PPO's long-episode base (issue 50's base screens, ``results/beyond/base/``): laid over the
+defaults by the default profile at episodes of :data:`LONG_EPISODES` steps or more, so that
+``mbpge train --algo ppo --task HalfCheetah-v5`` runs it; the paper profile and the 200-step
+tasks keep their settings."""
+
 PAPER_PPO: dict[str, Any] = {
     "minibatch_size": 64,  # Tables 1-2: M
     "clip_eps": 0.2,  # Tables 1-2: epsilon
@@ -346,6 +360,11 @@ class PPO(OnPolicyAlgorithm):
     def paper_settings(cls, task: str | None) -> dict[str, Any]:
         """Table 2."""
         return {**PAPER_POLICY, **PAPER_PPO, "t_min": 2048}
+
+    @classmethod
+    def horizon_settings(cls, horizon: int | None) -> dict[str, Any]:
+        """:data:`LONG_EPISODE_PPO` at episodes of :data:`LONG_EPISODES` steps or more."""
+        return dict(LONG_EPISODE_PPO) if horizon is not None and horizon >= LONG_EPISODES else {}
 
     @classmethod
     def validate_config(cls, config: PPOConfig) -> None:
