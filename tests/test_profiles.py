@@ -199,3 +199,39 @@ def test_every_config_field_rejects_a_wrong_value_by_name(algo):
         setattr(node, path[-1], "bogus")
         with pytest.raises(ConfigError, match=rf"\.{path[-1]} = 'bogus' is invalid; allowed"):
             cls.validate_config(cfg)
+
+
+# --- the long-episode base of the default profile (issue 50) ---------------------------------
+def test_ppo_runs_its_long_episode_base_at_gymnasiums_horizon_and_nowhere_else():
+    """A Gymnasium id at its own 1000 steps, or a paper task asked for 1000, gets the base in
+    the default profile; the 200-step tasks, the paper profile, an explicit config and MBPGE
+    (Algorithm 2's PPO update) keep their settings."""
+    from mbpge.algorithms.ppo import LONG_EPISODE_PPO, PAPER_PPO
+
+    base = dict(LONG_EPISODE_PPO)
+    assert base and all(getattr(mbpge.PPOConfig(), k) != v for k, v in base.items())
+
+    def has_base(config):
+        return all(getattr(config, k) == v for k, v in base.items())
+
+    assert has_base(mbpge.PPO("HalfCheetah-v5").config)
+    assert has_base(mbpge.PPO(make_task("Hopper", horizon=1000)).config)
+    assert has_base(mbpge.PPO(make_task("Hopper", horizon=999 + 2)).config)
+    assert not has_base(mbpge.PPO("Hopper").config)  # 200 steps: the measured default
+    assert not has_base(mbpge.PPO(make_task("Hopper", horizon=999)).config)
+    paper = mbpge.PPO("HalfCheetah-v5", profile="paper").config
+    assert paper.init_std == 1.0 and not paper.obs_norm and not paper.norm_reward
+    assert paper.lr == PAPER_PPO["lr"]
+    assert not has_base(mbpge.PPO("HalfCheetah-v5", mbpge.PPOConfig()).config)
+    assert not has_base(mbpge.MBPGE("HalfCheetah-v5").config.ppo)
+    cls, config = resolve_config("ppo", {"init_std": 0.5}, "Hopper", "cpu", "default", 1000)
+    assert config.init_std == 0.5 and config.obs_norm and config.norm_reward  # overrides win
+
+
+def test_config_command_names_the_long_episode_base(capsys):
+    assert main(["config", "--algo", "ppo", "--task", "Hopper", "--horizon", "1000"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("# 1000-step episodes: the default profile lays ppo's long-episode")
+    assert yaml.safe_load(out)["config"]["norm_reward"] is True
+    assert main(["config", "--algo", "ppo", "--task", "Hopper"]) == 0
+    assert not capsys.readouterr().out.startswith("#")
