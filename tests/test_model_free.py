@@ -140,7 +140,12 @@ def test_collect_real_whole_episodes_and_log_probs():
             task.reward_fn(t.observations[:-1], a, t.observations[1:]), t.rewards, rtol=1e-6
         )
     assert len(collect_real(env, pol, np.random.default_rng(0), n_trajectories=3)) == 3
-    with pytest.raises(ValueError, match="exactly one"):
+    # both: at least 2 episodes and at least 500 steps (Hopper's random episodes are short)
+    both = collect_real(env, pol, np.random.default_rng(0), n_trajectories=2, min_steps=500)
+    assert len(both) >= 2 and sum(map(len, both)) >= 500 > sum(map(len, both[:-1]))
+    few = collect_real(env, pol, np.random.default_rng(0), n_trajectories=40, min_steps=1)
+    assert len(few) == 40
+    with pytest.raises(ValueError, match="n_trajectories, min_steps or both"):
         collect_real(env, pol, np.random.default_rng(0))
 
 

@@ -702,3 +702,15 @@ def test_target_entropy_is_off_by_default_needs_a_start_and_survives_save_and_lo
     resumed = mbpge.PPO.load(tmp_path / "half.pt").learn(600)
     assert resumed.learner.log_alpha.item() == once.learner.log_alpha.item()
     assert [r["entropy_coef"] for r in resumed.history] == [r["entropy_coef"] for r in once.history]
+
+
+# --- real steps per iteration (real_steps_min, issue 50) ---------------------------------------
+def test_real_steps_min_collects_n_k_trajectories_and_at_least_that_many_steps():
+    agent = mbpge.MBPGE("Hopper", tiny_config(real_steps_min=500), seed=0)
+    row = agent.learn(1).history[0]
+    assert row["n_real"] >= agent.config.n_r and row["real_steps_iter"] >= 500
+    plain = mbpge.MBPGE("Hopper", tiny_config(), seed=0).learn(1).history[0]
+    assert plain["n_real"] == 4 and plain["real_steps_iter"] < 500  # n_0 = N_r = 4 episodes
+    assert MBPGEConfig().real_steps_min is None
+    with pytest.raises(ValueError, match="real_steps_min"):
+        mbpge.MBPGE("Hopper", tiny_config(real_steps_min=0))

@@ -21,16 +21,15 @@ def collect_real(
     n_trajectories: int | None = None,
     min_steps: int | None = None,
 ) -> list[Trajectory]:
-    """Roll out whole episodes until ``n_trajectories`` episodes or ``min_steps`` steps are done.
-
-    Exactly one of ``n_trajectories`` / ``min_steps`` must be given. An episode ends at the
+    """Roll out whole episodes until ``n_trajectories`` episodes and ``min_steps`` steps are
+    done (each one that is given; at least one must be). An episode ends at the
     simulator's termination (``terminated=True``) or at the env's time limit (``truncated=True``);
     it is never cut in the middle, so ``min_steps`` is a lower bound. Actions are sampled
     from the Gaussian policy with ``rng``, clipped to the action box for the simulator and stored
     unclipped with their log-probabilities.
     """
-    if (n_trajectories is None) == (min_steps is None):
-        raise ValueError("give exactly one of n_trajectories or min_steps")
+    if n_trajectories is None and min_steps is None:
+        raise ValueError("give n_trajectories, min_steps or both")
     if n_trajectories is not None and n_trajectories < 1:
         raise ValueError(f"n_trajectories must be >= 1, got {n_trajectories}")
     if min_steps is not None and min_steps < 1:

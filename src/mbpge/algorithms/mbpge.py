@@ -192,6 +192,13 @@ class MBPGEConfig:
     """Beyond the paper: the imagined batch holds ceil(ñ_k / N_r x S / H) trajectories of up to
     H steps, sized by S imagined steps instead of by eq. 16's ñ_k alone; eq. 16-17 still set
     ñ_k / N_r, the model's share; null: Algorithm 2's ñ_k. In full: docs/switches.md."""
+    real_steps_min: int | None = setting(
+        None, optional(positive_int), "an integer >= 1 (real steps), or null"
+    )
+    """Beyond the paper: line 7 collects eq. 17's n_k real trajectories and more, whole, until
+    the iteration holds at least this many real steps (PPO's T_min), so that short episodes do
+    not multiply the iterations (a refit and an update each); null: n_k trajectories
+    (Algorithm 2). In full: docs/switches.md."""
     updates_per_iteration: int = setting(1, positive_int)
     """Beyond the paper: PPO updates per real collection, the first on U (real + imagined), each
     further one on a fresh imagined batch of the same size; 1: Algorithm 2, line 12."""
@@ -459,8 +466,11 @@ class MBPGE(ModelBasedAlgorithm):
     def iterate(self) -> dict[str, float]:
         cfg, enrich, clock = self.config, self.enrichment, PhaseTimer()
         it = Iteration(n_k=self.n_real, n_fict_k=self.n_fict)
-        # line 7: collect n_k real trajectories into U and D
-        it.real = collect_real(self.env, self.policy, self.np_rng, n_trajectories=it.n_k)
+        # line 7: collect n_k real trajectories into U and D (beyond the paper: and at least
+        # real_steps_min real steps, where set)
+        it.real = collect_real(
+            self.env, self.policy, self.np_rng, it.n_k, min_steps=cfg.real_steps_min
+        )
         it.n_real_steps = self.add_real(it.real)
         clock.lap("collect")
         # line 8: train the anchored ensemble on D (warm start)
