@@ -110,8 +110,11 @@ LONG_EPISODE_PPO: dict[str, Any] = {
     "obs_norm": True,  # observations standardised by their running statistics
     "norm_reward": True,  # rewards scaled by the running std of the discounted return
     "init_std": 0.135,  # rl-baselines3-zoo's log_std_init -2 (the paper's 1.0 below)
+    "t_min": 1000,  # an update per 1000-step episode, not per ~3 (HalfCheetah's gain)
+    "gamma": 0.995,  # a longer discount (Hopper's and Walker2d's gain)
 }
-"""PPO's long-episode base (issue 50's base screens, ``results/beyond/base/``): laid over the
+"""PPO's long-episode base (issue 50's base screens, rounds 1-3 on seeds 10-12,
+``results/beyond/base/README.md``): laid over the
 defaults by the default profile at episodes of :data:`LONG_EPISODES` steps or more, so that
 ``mbpge train --algo ppo --task HalfCheetah-v5`` runs it; the paper profile and the 200-step
 tasks keep their settings."""
