@@ -171,3 +171,24 @@ def test_issue_39_goal_over_the_tasks_is_read_once_the_tasks_read_decide_it():
     assert goals.overall(["met", "met", unread], 2).startswith("met")
     assert goals.overall(["met", "met", unread], 3).startswith("not read (2 of 3")
     assert goals.overall(["met", "met", "not met"], 3).startswith("not met")
+
+
+def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
+    """A costly peer re-run beside one seed only: planned there alone; a run on another seed is
+    off the plan; a seed outside the plan's is refused before anything runs."""
+    from mbpge.experiments.plans import off_plan, plan_specs
+
+    plan = {**PLAN, "compared": [PLAN["compared"][0], {**PLAN["compared"][1], "seeds": [21]}]}
+    assert planned_runs(plan) == [("mbpge-x", "Hopper", 20), ("mbpge-x", "Hopper", 21),
+                                  ("sb3-sac", "Hopper", 21)]  # fmt: skip
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump(plan))
+    specs = plan_specs(tmp_path / "plan.yaml")
+    assert [(s.name, s.seed) for s in specs] == [("mbpge-x", 20), ("mbpge-x", 21), ("sb3-sac", 21)]
+    record = {"algo": "sb3-sac", "label": "sb3-sac", "task": "Hopper", "seed": 20,
+              "horizon": 1000, "steps": 100000, "eval_every": 5000}  # fmt: skip
+    assert off_plan(record, plan) == ["seed 20 is not a planned seed [21]"]
+    assert off_plan({**record, "seed": 21}, plan) == []
+    bad = {**plan, "compared": [{**PLAN["compared"][1], "seeds": [22]}]}
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump(bad))
+    with pytest.raises(PlanError, match="not the plan's seeds"):
+        read_plan(tmp_path / "plan.yaml")

@@ -6,7 +6,7 @@ A plan is a YAML mapping (an example: ``docs/plans.md``)::
     study: what is confirmed, in one line
     compared:                       # one entry per method: its label, and how it is made
       - {label: mbpge-x, algo: mbpge-plus-nr5, set: {fict_multiplier: 4}}
-      - {label: sb3-sac, algo: sb3-sac}
+      - {label: sb3-sac, algo: sb3-sac, seeds: [20]}  # optional: a subset of the plan's seeds
     tasks: [Hopper, Walker2d, HalfCheetah]
     horizon: 1000
     steps: 100000
@@ -53,6 +53,13 @@ def read_plan(path: str | Path) -> dict:
         raise PlanError(
             f"{path}: missing {', '.join(missing)} (a plan needs {', '.join(REQUIRED)})"
         )
+    for entry in plan["compared"]:
+        off = sorted(set(entry.get("seeds", plan["seeds"])) - set(plan["seeds"]))
+        if off:
+            raise PlanError(
+                f"{path}: {entry.get('label')!r} lists seeds {off} that are not the plan's "
+                f"seeds {plan['seeds']}; allowed: a subset of them"
+            )
     seeds, screens = set(plan["seeds"]), set(plan["screen_seeds"])
     if seeds & screens:
         raise PlanError(f"{path}: seeds {sorted(seeds & screens)} are both screen and plan seeds")
@@ -92,8 +99,9 @@ def off_plan(record: dict, plan: dict) -> list[str]:
             why.append(f"{key} {got!r}, planned {planned!r}")
     if record.get("task") not in plan["tasks"]:
         why.append(f"task {record.get('task')!r} is not planned")
-    if record.get("seed") not in plan["seeds"]:
-        why.append(f"seed {record.get('seed')!r} is not a planned seed {plan['seeds']}")
+    planned_seeds = entry_seeds(entry, plan)
+    if record.get("seed") not in planned_seeds:
+        why.append(f"seed {record.get('seed')!r} is not a planned seed {planned_seeds}")
     for key, value in (entry.get("set") or {}).items():
         got = config_value(record.get("config") or {}, key, missing=KeyError)
         if got != value:
@@ -121,10 +129,19 @@ def check_plan(path: str | Path) -> list[str]:
     return problems
 
 
+def entry_seeds(entry: dict, plan: dict) -> list[int]:
+    """The seeds a compared method runs on: its own ``seeds`` (a subset of the plan's, e.g. a
+    costly peer re-run beside one seed only), else every seed of the plan."""
+    return list(entry.get("seeds", plan["seeds"]))
+
+
 def planned_runs(plan: dict) -> list[tuple[str, str, int]]:
     """(label, task, seed) of every run the plan asks for."""
     return [
-        (e["label"], t, s) for e in plan["compared"] for t in plan["tasks"] for s in plan["seeds"]
+        (e["label"], t, s)
+        for e in plan["compared"]
+        for t in plan["tasks"]
+        for s in entry_seeds(e, plan)
     ]
 
 
@@ -156,4 +173,5 @@ def plan_specs(path: str | Path, labels=None, tasks=None, seeds=None) -> list:
         for task in _subset("tasks", tasks, plan["tasks"])
         for seed in _subset("seeds", seeds, plan["seeds"])
         for label in labels
+        if seed in entry_seeds(entries[label], plan)
     ]  # fmt: skip
