@@ -337,7 +337,7 @@ def test_the_compounding_table_reaches_the_horizon():
 
 
 def test_the_committed_exploration_runs_are_the_plans():
-    """The committed runs of STANDARD_TUNED (made with ``--set``) ran the config that ``mbpge
+    """The committed runs of the standard study's forms with ``set`` ran the config that ``mbpge
     reproduce standard`` gives them, so the one command remakes them."""
     from pathlib import Path
 

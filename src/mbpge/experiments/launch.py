@@ -101,19 +101,6 @@ def peer_specs(peers, tasks, seeds: int, steps: int, common: dict) -> tuple[list
     return specs, notes
 
 
-_STANDARD = studies.load("standard")
-MIDSTD: dict[str, Any] = _STANDARD["settings"]["midstd"]
-"""mbpge-plus-nr5's exploration settings for every task (``studies/standard.yaml``)."""
-STANDARD_TUNED: dict[str, tuple[tuple[str, str, dict[str, Any]], ...]] = {
-    task: tuple((f["algo"], f["label"], f["set"]) for f in _STANDARD["forms"]
-                if "set" in f and task in f.get("tasks", _STANDARD["tasks"]))
-    for task in _STANDARD["tasks"]
-}  # fmt: skip
-"""Per task, ``(algo, label, overrides)`` of ours with exploration settings, as the study file
-lists them (``studies/standard.yaml``)."""
-STANDARD_EVAL_EVERY: int = _STANDARD["eval_every"]
-
-
 def run_spec(spec: RunSpec, on_iteration=None) -> str:
     import torch
 
