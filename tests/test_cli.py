@@ -198,3 +198,26 @@ def test_evaluate_command(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["real_steps"] >= 200 and "return_mean" in out
     assert main(["evaluate", str(tmp_path / "nope")]) == 2
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["reproduce", "figure1", "--tasks", "--out", "o"],
+        ["confirm", "plan.yaml", "--labels", "--dry-run"],
+        ["confirm", "plan.yaml", "--tasks"],
+        ["confirm", "plan.yaml", "--seeds", "--dry-run"],
+        ["train", "--set", "--steps", "10"],
+        ["config", "--set"],
+    ],
+)
+def test_every_list_option_refuses_an_empty_list(argv, capsys, tmp_path, monkeypatch):
+    """An option that takes a list, given with no value, is a usage mistake (exit 2, one line),
+    never read as 'not given' (issue 52: `--tasks` with nothing launched every task)."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected at least one argument" in err[0]
+    assert list(tmp_path.iterdir()) == []  # nothing written

@@ -102,7 +102,7 @@ def add_horizon(p: argparse.ArgumentParser) -> None:
 
 def add_set(p: argparse.ArgumentParser, help: str) -> None:
     p.add_argument(
-        "--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE", help=help
+        "--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=help
     )
 
 
@@ -219,7 +219,7 @@ def add_reproduce(sub) -> None:
     )
     r.add_argument(
         "--tasks",
-        nargs="*",
+        nargs="+",
         help="default: Hopper Walker2d HalfCheetah Swimmer (figure1) or Hopper (figure2)",
     )
     r.add_argument("--out", default="runs/reproduce")
@@ -294,9 +294,9 @@ def add_confirm(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     c.add_argument("plan", help="a committed plan.yaml; its runs go to the plan's 'runs' folder")
-    c.add_argument("--labels", nargs="*", help="default: every method the plan compares")
-    c.add_argument("--tasks", nargs="*", help="default: every planned task")
-    c.add_argument("--seeds", nargs="*", type=int, help="default: every planned seed")
+    c.add_argument("--labels", nargs="+", help="default: every method the plan compares")
+    c.add_argument("--tasks", nargs="+", help="default: every planned task")
+    c.add_argument("--seeds", nargs="+", type=int, help="default: every planned seed")
     c.add_argument("--workers", type=int, default=1, help="parallel processes")
     c.add_argument("--dry-run", action="store_true", help="list the runs, run nothing")
 
