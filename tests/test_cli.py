@@ -10,7 +10,7 @@ from conftest import TINY_MB, TINY_PPO, TINY_TRPO
 from mbpge.cli import main, parse_set
 from mbpge.config import ConfigError
 from mbpge.experiments.loading import find_runs
-from mbpge.experiments.runs import resolve_config
+from mbpge.experiments.runs import run_config
 from mbpge.experiments.tables import rliable_table, summary_table
 
 
@@ -154,9 +154,9 @@ def test_walker_default_alpha():
 
     assert mbpge.MBPGE("Walker2d").config.alpha == 0.8  # the Python API agrees with the CLI
     assert mbpge.MBPGE("Hopper").config.alpha == 1.0
-    _, cfg = resolve_config("mbpge", task="Walker2d")
+    _, cfg = run_config("mbpge", task="Walker2d")
     assert cfg.alpha == 0.8
-    _, cfg = resolve_config("mbpge", {"alpha": 0.6}, task="Walker2d")
+    _, cfg = run_config("mbpge", {"alpha": 0.6}, task="Walker2d")
     assert cfg.alpha == 0.6
 
 

@@ -19,7 +19,7 @@ import yaml
 import mbpge
 from conftest import TINY_MB, TINY_PPO, DriftModel, policy_for
 from mbpge.cli import main
-from mbpge.experiments.runs import resolve_config, train_run
+from mbpge.experiments.runs import run_config, train_run
 from mbpge.imagine import imagine
 
 
@@ -224,12 +224,12 @@ def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
     }
     for t in tasks:  # one setting for every task
         s = tuned[t, "mbpge-plus-nr5-midstd"]
-        _, mb = resolve_config(s.algo, s.overrides, t, horizon=1000)
+        _, mb = run_config(s.algo, s.overrides, t, horizon=1000)
         assert (mb.ppo.obs_norm, mb.ppo.init_std, mb.ppo.target_kl, mb.n_r) == (True, 0.6, 0.05, 5)
-    _, ppo = resolve_config("ppo", tuned["HalfCheetah", "ppo-lowstd"].overrides, "HalfCheetah")
+    _, ppo = run_config("ppo", tuned["HalfCheetah", "ppo-lowstd"].overrides, "HalfCheetah")
     assert ppo.obs_norm and ppo.init_std == 0.135 and ppo.target_kl is None
     s = tuned["HalfCheetah", "mbpge-plus-nr5-lowstd"]
-    _, mb = resolve_config(s.algo, s.overrides, "HalfCheetah", horizon=1000)
+    _, mb = run_config(s.algo, s.overrides, "HalfCheetah", horizon=1000)
     assert (mb.ppo.obs_norm, mb.ppo.init_std, mb.ppo.target_kl, mb.n_r) == (True, 0.135, 0.05, 5)
     assert {s.seed for s in specs} == {0, 1}
     assert all(s.horizon == 1000 and s.eval_every == 5000 for s in specs)
@@ -350,7 +350,7 @@ def test_the_committed_exploration_runs_are_the_plans():
     tuned = [s for s in specs if s.label != s.algo]  # the peers run under their own names
     assert len(tuned) == 5
     for spec in tuned:
-        _, config = resolve_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
+        _, config = run_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
         records = sorted((runs / spec.task / spec.label).glob("seed*/config.yaml"))
         assert records, (spec.task, spec.label)  # each is committed
         for path in records:

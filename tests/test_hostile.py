@@ -29,7 +29,7 @@ from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main, parse_set, read_config_file
 from mbpge.config import ConfigError, non_negative, positive, unit_interval
 from mbpge.errors import NonFiniteError
-from mbpge.experiments.runs import resolve_config, stop_on_signals
+from mbpge.experiments.runs import run_config, stop_on_signals
 
 FAULTY = "MbpgeTest/Faulty-v0"
 FAULT: dict = {"at": None, "what": None}
@@ -137,7 +137,7 @@ def test_an_infinite_or_nan_setting_is_refused(capsys):
         assert main(["config", "--algo", "ppo", "--set", f"lr={value}"]) == 2
         assert "lr" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="state_bound_factor"):
-        resolve_config("mbpge", {"state_bound_factor": float("inf")})
+        run_config("mbpge", {"state_bound_factor": float("inf")})
 
 
 def test_a_loss_that_overflows_stops_the_run_before_it_is_saved(tmp_path, capsys):
@@ -400,7 +400,7 @@ def test_any_set_value_parses_or_is_one_config_error(value):
         return
     assert set(out) == {"ppo"} and set(out["ppo"]) == {"lr"}
     try:
-        cls, config = resolve_config("mbpge", out)
+        cls, config = run_config("mbpge", out)
     except ConfigError:
         return
     lr = config.ppo.lr

@@ -8,7 +8,7 @@ from conftest import TINY_MB
 from mbpge.cli import main
 from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, launch_local, launch_ray, plan
-from mbpge.experiments.runs import resolve_config
+from mbpge.experiments.runs import run_config
 
 TINY = {"t_min": 128, "hidden": [16], "n_epochs": 1}
 
@@ -34,7 +34,7 @@ def test_plans():
     walker = [s for s in specs if s.task == "Walker2d" and s.label == "mbpge"]
     assert len(walker) == 2  # two seeds
     for s in walker:  # Walker2d MBPGE gets the paper's alpha = 0.8 when resolved
-        assert resolve_config(s.algo, s.overrides, s.task, profile=s.profile)[1].alpha == 0.8
+        assert run_config(s.algo, s.overrides, s.task, profile=s.profile)[1].alpha == 0.8
     specs2, _ = plan("figure2", 3, 1000, "/tmp/x")
     assert sorted({s.label for s in specs2}) == ["mbpge-alpha0.6", "mbpge-alpha0.8", "mbpge-alpha1"]
     with pytest.raises(ValueError, match="seeds"):

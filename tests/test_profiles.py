@@ -15,7 +15,7 @@ from mbpge.algorithms import ALGORITHMS
 from mbpge.cli import main
 from mbpge.config import ConfigError, check_config
 from mbpge.data import Trajectory, TrajectoryBatch
-from mbpge.experiments.runs import resolve_config
+from mbpge.experiments.runs import run_config
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
 from mbpge.tasks import make_task
 
@@ -41,7 +41,7 @@ def test_config_command_paper_profile_walker(capsys):
 def test_python_and_cli_give_the_same_paper_config(algo):
     cls = ALGORITHMS[algo]
     for task in ("Hopper", "Walker2d", "Swimmer"):
-        _, cli_cfg = resolve_config(algo, task=task, profile="paper")
+        _, cli_cfg = run_config(algo, task=task, profile="paper")
         python_task = mbpge.make_task(task, profile="paper")
         assert cls.resolve_config(cls.default_config(task, "paper"), python_task, None) == cli_cfg
         assert cli_cfg.__dict__ != cls.default_config(task).__dict__  # the profiles differ
@@ -60,7 +60,7 @@ def test_python_api_profile_builds_the_paper_task_and_config():
     with pytest.raises(ConfigError, match="unknown profile 'fast'"):
         mbpge.PPO("Hopper", profile="fast")
     with pytest.raises(ConfigError, match="unknown profile"):
-        resolve_config("ppo", task="Hopper", profile="fast")
+        run_config("ppo", task="Hopper", profile="fast")
 
 
 def test_paper_profile_checkpoint_keeps_the_task_variant(tmp_path):
@@ -224,7 +224,7 @@ def test_ppo_runs_its_long_episode_base_at_gymnasiums_horizon_and_nowhere_else()
     assert paper.lr == PAPER_PPO["lr"]
     assert not has_base(mbpge.PPO("HalfCheetah-v5", mbpge.PPOConfig()).config)
     assert not has_base(mbpge.MBPGE("HalfCheetah-v5").config.ppo)
-    cls, config = resolve_config("ppo", {"init_std": 0.5}, "Hopper", "cpu", "default", 1000)
+    cls, config = run_config("ppo", {"init_std": 0.5}, "Hopper", "cpu", "default", 1000)
     assert config.init_std == 0.5 and config.obs_norm and config.norm_reward  # overrides win
 
 

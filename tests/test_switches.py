@@ -204,11 +204,11 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
     from dataclasses import asdict
 
     from mbpge.algorithms.mbpge import PLUS_SETTINGS
-    from mbpge.experiments.runs import resolve_config
+    from mbpge.experiments.runs import run_config
 
-    _, plus = resolve_config("mbpge-plus", task="HalfCheetah", device="cpu")
-    _, by_hand = resolve_config("mbpge", PLUS_SETTINGS, task="HalfCheetah", device="cpu")
-    _, paper = resolve_config("mbpge", task="HalfCheetah", device="cpu")
+    _, plus = run_config("mbpge-plus", task="HalfCheetah", device="cpu")
+    _, by_hand = run_config("mbpge", PLUS_SETTINGS, task="HalfCheetah", device="cpu")
+    _, paper = run_config("mbpge", task="HalfCheetah", device="cpu")
     assert asdict(plus) == asdict(by_hand)
     assert (plus.deterministic_model, plus.ratio_scale) == (True, "real_std")
     assert (paper.deterministic_model, paper.ratio_scale) == (False, "none")
@@ -218,13 +218,13 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
 def test_the_capped_multiplier_variant_is_mbpge_plus_with_two_more_switches():
     from dataclasses import asdict
 
-    from mbpge.experiments.runs import resolve_config
+    from mbpge.experiments.runs import run_config
 
     # the screen's runs were made as mbpge-plus with these --set values
     by_hand = {"fict_multiplier": 4, "fict_per_real_max": 14}
-    _, variant = resolve_config("mbpge-plus-fm4-cap14", task="Hopper", device="cpu")
-    _, screened = resolve_config("mbpge-plus", by_hand, task="Hopper", device="cpu")
-    _, plus = resolve_config("mbpge-plus", task="Hopper", device="cpu")
+    _, variant = run_config("mbpge-plus-fm4-cap14", task="Hopper", device="cpu")
+    _, screened = run_config("mbpge-plus", by_hand, task="Hopper", device="cpu")
+    _, plus = run_config("mbpge-plus", task="Hopper", device="cpu")
     assert asdict(variant) == asdict(screened)
     assert (variant.fict_multiplier, variant.fict_per_real_max) == (4, 14)
     assert (plus.fict_multiplier, plus.fict_per_real_max) == (1, None)
@@ -372,11 +372,11 @@ def test_a_named_variant_is_usable_from_python_as_the_cli_resolves_it():
 
     import mbpge
     from mbpge.config import ConfigError
-    from mbpge.experiments.runs import resolve_config
+    from mbpge.experiments.runs import run_config
 
     for name in mbpge.MBPGE.variants:
         agent = mbpge.MBPGE("Walker2d", seed=0, variant=name)
-        _, cli = resolve_config(name, task="Walker2d", device="cpu")
+        _, cli = run_config(name, task="Walker2d", device="cpu")
         assert dataclasses.asdict(agent.config) == dataclasses.asdict(cli), name
     assert mbpge.MBPGE("Hopper", variant="mbpge-det").config.deterministic_model
     with pytest.raises(ConfigError, match="not both"):
@@ -390,11 +390,11 @@ def test_the_long_episode_variant_is_mbpge_plus_with_n_r_5():
     n_r=5``, which made the committed 1000-step runs) and differs from mbpge-plus in n_r only."""
     from dataclasses import asdict
 
-    from mbpge.experiments.runs import resolve_config
+    from mbpge.experiments.runs import run_config
 
-    _, variant = resolve_config("mbpge-plus-nr5", task="HalfCheetah", device="cpu", horizon=1000)
-    _, screened = resolve_config("mbpge-plus", {"n_r": 5}, "HalfCheetah", "cpu", horizon=1000)
-    _, plus = resolve_config("mbpge-plus", task="HalfCheetah", device="cpu", horizon=1000)
+    _, variant = run_config("mbpge-plus-nr5", task="HalfCheetah", device="cpu", horizon=1000)
+    _, screened = run_config("mbpge-plus", {"n_r": 5}, "HalfCheetah", "cpu", horizon=1000)
+    _, plus = run_config("mbpge-plus", task="HalfCheetah", device="cpu", horizon=1000)
     assert asdict(variant) == asdict(screened) and variant.n_r == 5 and plus.n_r == 15
     assert {k: v for k, v in asdict(variant).items() if k != "n_r"} == {
         k: v for k, v in asdict(plus).items() if k != "n_r"
@@ -457,9 +457,9 @@ def test_obs_norm_learns_from_real_observations_after_the_update(algo):
     """Each iteration's acting and update see the statistics from before it; afterwards they
     hold every real observation so far (never imagined ones), shared by policy and value, and
     the numpy acting path applies them as the torch one does."""
-    from mbpge.experiments.runs import resolve_config
+    from mbpge.experiments.runs import run_config
 
-    cls, config = resolve_config(algo, OBS_NORM_TINY[algo], "Hopper", "cpu")
+    cls, config = run_config(algo, OBS_NORM_TINY[algo], "Hopper", "cpu")
     agent = cls("Hopper", config, seed=0)
     seen, before = [], []
     observe = agent.observe_real

@@ -26,7 +26,6 @@ from mbpge.experiments.spec import (
     check_label,
     plain,
     plan_run,
-    resolve_config,
     run_config,
     run_dir,
 )
@@ -47,6 +46,6 @@ __all__ = [
     "check_finished", "check_label", "check_own_checkpoint", "differences", "differences_note",
     "evaluation_due", "extends", "finish", "load_agent", "logged_rows", "logged_walls",
     "open_run", "periodic_evaluation", "plain", "plan_run", "read_record", "rebuild_logs",
-    "resolve_config", "run_config", "run_dir", "run_log_of", "save_checkpoint",
+    "run_config", "run_dir", "run_log_of", "save_checkpoint",
     "stop_on_signals", "train", "train_plan", "train_run",
 ]  # fmt: skip

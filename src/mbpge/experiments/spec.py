@@ -230,6 +230,3 @@ def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> 
         spec.eval_every,
     )  # fmt: skip
 
-
-resolve_config = run_config
-"""The name :func:`run_config` had before it was told apart from ``Algorithm.resolve_config``."""
