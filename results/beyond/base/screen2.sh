@@ -19,15 +19,4 @@ arms=(
   "b-std0.2 init_std=0.2"
   "b-mb32 minibatch_size=32"
 )
-jobs() {
-  for seed in 10 11 12; do
-    for task in HalfCheetah Hopper Walker2d; do
-      for arm in "${arms[@]}"; do
-        set -- $arm
-        label=$1; shift
-        echo "$S --task $task --seed $seed --label ppo-$label --set $B $*"
-      done
-    done
-  done
-}
-jobs | xargs -P 2 -I{} sh -c '{} > /dev/null 2>&1 || echo "FAILED: {}"'
+. ./arms.sh

@@ -14,15 +14,4 @@ arms=(
   "c-t500-g0.995 t_min=500 gamma=0.995"
   "c-t1000-g0.999 t_min=1000 gamma=0.999"
 )
-jobs() {
-  for seed in 10 11 12; do
-    for task in HalfCheetah Hopper Walker2d; do
-      for arm in "${arms[@]}"; do
-        set -- $arm
-        label=$1; shift
-        echo "$S --task $task --seed $seed --label ppo-$label --set $B $*"
-      done
-    done
-  done
-}
-jobs | xargs -P 2 -I{} sh -c '{} > /dev/null 2>&1 || echo "FAILED: {}"'
+. ./arms.sh
