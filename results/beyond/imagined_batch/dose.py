@@ -31,11 +31,11 @@ def at_100k(curves) -> np.ndarray:
     return np.array([on_marks(c, np.array([100_000.0]))[0] for c in curves])
 
 
-def cell(x: np.ndarray) -> str:
+def cell(x: np.ndarray, f: str = ".0f") -> str:
     x = x[np.isfinite(x)]
     if not x.size:
         return "n/a"
-    return f"{x.mean():.0f}" if x.size == 1 else f"{x.mean():.0f} [{x.min():.0f}, {x.max():.0f}]"
+    return f"{x.mean():{f}}" if x.size == 1 else f"{x.mean():{f}} [{x.min():{f}}, {x.max():{f}}]"
 
 
 def last_quarter(run, column: str) -> float:
@@ -62,7 +62,7 @@ def main() -> None:
             cost = [c.s_per_10k for c in groups.get(label, [])]
             ratio = np.mean(got) / np.mean(base) if got.size and base.size else np.nan
             rows.append([task, label, str(got.size), cell(got), f"{ratio:.2f}",
-                         cell(cos) if runs else "-", cell(share * 100) if runs else "-",
+                         cell(cos, ".3f") if runs else "-", cell(share * 100) if runs else "-",
                          f"{np.mean(cost):.0f}" if cost else "-"])  # fmt: skip
             if label in DOSES and got.size:
                 points[task].append((DOSES[label], got, cos))
