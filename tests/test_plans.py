@@ -192,3 +192,55 @@ def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
     (tmp_path / "plan.yaml").write_text(yaml.safe_dump(bad))
     with pytest.raises(PlanError, match="not the plan's seeds"):
         read_plan(tmp_path / "plan.yaml")
+
+
+@pytest.mark.parametrize(
+    ("change", "why"),
+    [
+        ({"compared": [PLAN["compared"][0], {"label": "mbpge-x", "algo": "ppo"}]},
+         "label 'mbpge-x' twice"),
+        ({"seeds": ["thirty"]}, "seeds = \\['thirty'\\]; allowed: a non-empty list of integers"),
+        ({"seeds": [20, 20]}, "lists \\[20\\] more than once"),
+        ({"seeds": [-1]}, "integers >= 0"),
+        ({"steps": 0}, "steps = 0; allowed: an integer >= 1"),
+        ({"horizon": "long"}, "horizon = 'long'"),
+        ({"eval_every": 0}, "eval_every = 0"),
+        ({"compared": [{"algo": "ppo"}]}, "a mapping with label, algo"),
+    ],
+)  # fmt: skip
+def test_a_plan_with_a_bad_value_is_refused_in_one_line(tmp_path, change, why):
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump({**PLAN, **change}))
+    with pytest.raises(PlanError, match=why):
+        read_plan(tmp_path / "plan.yaml")
+
+
+def test_confirm_checks_every_spec_first_and_never_counts_an_off_plan_folder(study, capsys):
+    """A mistake in the plan's last method stops the first run from starting (nothing is
+    written); a finished folder whose record is not the plan's run (steps changed) is named,
+    never counted as done."""
+    from mbpge.cli import main
+
+    folder, _, _ = study
+    last = {"label": "x", "algo": "ppo", "set": {"no_such_key": 1}}
+    bad = {**PLAN, "compared": [{"label": "ppo", "algo": "ppo"}, last]}
+    (folder / "plan.yaml").write_text(yaml.safe_dump(bad))
+    commit_all(folder, "a plan with a bad set key")
+    assert main(["confirm", str(folder / "plan.yaml")]) == 2
+    assert "no_such_key" in capsys.readouterr().err
+    assert not (folder / "runs").exists()
+    ok = {**PLAN, "compared": [{"label": "ppo", "algo": "ppo"}], "seeds": [20]}
+    (folder / "plan.yaml").write_text(yaml.safe_dump(ok))
+    commit_all(folder, "the plan")
+    run = folder / "runs" / "Hopper" / "ppo" / "seed20"
+    run.mkdir(parents=True)
+    record = {"algo": "ppo", "label": "ppo", "task": "Hopper", "seed": 20, "horizon": 1000,
+              "steps": 600, "eval_every": 5000, "config": {}}  # fmt: skip
+    (run / "config.yaml").write_text(yaml.safe_dump(record))
+    (run / "summary.json").write_text("{}")
+    assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "not this plan's (steps 600, planned 100000)" in err and str(run) in err
+    record["steps"] = 100000
+    (run / "config.yaml").write_text(yaml.safe_dump(record))
+    assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 0
+    assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out

@@ -393,7 +393,14 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
 def cmd_confirm(args: argparse.Namespace) -> None:
     from mbpge.experiments.launch import launch_local
-    from mbpge.experiments.plans import PlanError, git, plan_commit, plan_specs
+    from mbpge.experiments.plans import (
+        PlanError,
+        git,
+        off_plan,
+        plan_commit,
+        plan_specs,
+        read_plan,
+    )
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
@@ -405,12 +412,46 @@ def cmd_confirm(args: argparse.Namespace) -> None:
         raise ConfigError(str(e)) from None
     if git(path.parent, "status", "--porcelain", "--", path.name).stdout.strip():
         raise ConfigError(f"{path}: changed since its commit; commit the plan before its runs")
-    todo = [s for s in specs if not (s.folder / "summary.json").exists()]
+    check_specs(specs)  # every planned run checked before the first one starts
+    plan = read_plan(path)
+    todo = []
+    for s in specs:
+        if not (s.folder / "summary.json").exists():
+            todo.append(s)
+            continue
+        try:  # a finished folder counts only where its record is this plan's run
+            record = yaml.safe_load((s.folder / "config.yaml").read_text())
+            why = off_plan(record, plan) if isinstance(record, dict) else ["no record"]
+        except (OSError, yaml.YAMLError) as e:
+            why = [f"its config.yaml does not read ({type(e).__name__})"]
+        if why:
+            raise ConfigError(
+                f"{s.folder} holds a finished run that is not this plan's ({'; '.join(why)}); "
+                "move it away (nothing was run)"
+            )
     print(f"{len(specs)} planned runs, {len(specs) - len(todo)} finished, {len(todo)} to run")
     for s in todo:
         print(f"  {s.task} {s.name} seed {s.seed} -> {s.folder}")
     if not args.dry_run:
         launch_local(todo, workers=args.workers)
+
+
+def check_specs(specs) -> None:
+    """Every run spec resolved and checked as its run would be, nothing written (ours by
+    :func:`plan_run`, the peers by their record): a mistake in the last method of a plan stops
+    the first run from starting."""
+    from mbpge.experiments.peers import peer_record
+    from mbpge.experiments.runs import plan_run
+
+    for s in specs:
+        if s.algo.startswith("sb3-"):
+            for name, value in (("steps", s.steps), ("seed", s.seed), ("horizon", s.horizon)):
+                low = 0 if name == "seed" else 1
+                if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
+                    raise ConfigError(f"{s.name}: {name} = {value!r}; allowed: an integer >= {low}")
+            peer_record(s.algo, s.task, s.seed, s.steps, s.horizon, s.eval_every, s.eval_episodes)
+        else:
+            plan_run(s)
 
 
 def cmd_train(args: argparse.Namespace) -> None:

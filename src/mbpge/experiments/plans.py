@@ -53,6 +53,7 @@ def read_plan(path: str | Path) -> dict:
         raise PlanError(
             f"{path}: missing {', '.join(missing)} (a plan needs {', '.join(REQUIRED)})"
         )
+    check_fields(path, plan)
     for entry in plan["compared"]:
         off = sorted(set(entry.get("seeds", plan["seeds"])) - set(plan["seeds"]))
         if off:
@@ -68,6 +69,46 @@ def read_plan(path: str | Path) -> dict:
             f"{path}: seeds from {RESERVED_SEEDS} up are reserved for independent checks"
         )
     return plan
+
+
+def _count(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def check_fields(path, plan: dict) -> None:
+    """The plan's values, each in one line: seeds integers >= 0 and each once; steps, horizon
+    and eval_every integers >= 1; every compared entry a mapping with a label (each label once)
+    and an algo, its own seeds (if any) a list."""
+    for key in ("seeds", "screen_seeds"):
+        seeds = plan[key]
+        if not isinstance(seeds, list) or not seeds or not all(_count(x) and x >= 0 for x in seeds):
+            raise PlanError(
+                f"{path}: {key} = {seeds!r}; allowed: a non-empty list of integers >= 0"
+            )
+        twice = sorted({x for x in seeds if seeds.count(x) > 1})
+        if twice:
+            raise PlanError(f"{path}: {key} lists {twice} more than once; allowed: each seed once")
+    for key in ("steps", "horizon", "eval_every"):
+        value = plan.get(key)
+        if (key != "eval_every" or value is not None) and not (_count(value) and value >= 1):
+            raise PlanError(f"{path}: {key} = {value!r}; allowed: an integer >= 1")
+    entries = plan["compared"]
+    if not isinstance(entries, list) or not entries:
+        raise PlanError(f"{path}: compared = {entries!r}; allowed: a non-empty list of methods")
+    labels = []
+    for entry in entries:
+        if not isinstance(entry, dict) or not {"label", "algo"} <= set(entry):
+            raise PlanError(f"{path}: compared entry {entry!r}; allowed: a mapping with label, "
+                            "algo (and set, seeds)")  # fmt: skip
+        if not isinstance(entry.get("seeds", []), list):
+            raise PlanError(
+                f"{path}: {entry['label']!r} seeds = {entry['seeds']!r}; allowed: a list"
+            )
+        labels.append(entry["label"])
+    twice = sorted({x for x in labels if labels.count(x) > 1})
+    if twice:
+        raise PlanError(f"{path}: label {', '.join(map(repr, twice))} twice in compared; allowed: "
+                        "each label once (a label names one method's run folders)")  # fmt: skip
 
 
 def git(repo: Path, *args: str) -> subprocess.CompletedProcess:
