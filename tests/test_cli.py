@@ -221,3 +221,21 @@ def test_every_list_option_refuses_an_empty_list(argv, capsys, tmp_path, monkeyp
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "expected at least one argument" in err[0]
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("seed", ["99999999999999999999", "4294967296", "-1"])
+@pytest.mark.parametrize("algo", ["ppo", "sb3-ppo"])
+def test_a_seed_out_of_range_is_one_line_and_writes_nothing(seed, algo, tmp_path, capsys):
+    """Every generator of a run (ours, NumPy's legacy seeding of the peers) takes 0..2**32-1:
+    a seed outside is refused before the run folder exists (issue 52 item 13)."""
+    argv = ["--algo", algo, "--seed", seed, "--steps", "10", "--out", str(tmp_path)]
+    if algo.startswith("sb3-"):
+        pytest.importorskip("stable_baselines3")
+        from mbpge.experiments.peers import main as peers_main
+
+        assert peers_main([*argv, "--task", "Hopper"]) == 2
+    else:
+        assert main(["train", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "from 0 to 4294967295" in err[0]
+    assert list(tmp_path.iterdir()) == []

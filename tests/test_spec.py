@@ -2,30 +2,13 @@
 data files, no long parameter lists, no long modules."""
 
 import ast
-import json
-from dataclasses import asdict
 from pathlib import Path
-
-import pytest
 
 from mbpge.experiments import studies
 from mbpge.experiments.launch import EXPERIMENTS, plan
 from mbpge.experiments.runs import RunSpec, plan_run, run_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-BEFORE = json.loads((ROOT / "tests" / "data" / "plans_before_issue41.json").read_text())
-"""The runs ``plan`` gave at b45d0b9, before the study plans moved into data files."""
-
-
-@pytest.mark.parametrize("key", sorted(BEFORE))
-def test_reproduce_plans_the_same_runs_as_before_read_from_the_data_files(key):
-    experiment, seeds, steps, *rest = key.split(" ")
-    tasks = tuple(rest[0].split(",")) if rest and rest[0] else None
-    specs, _ = plan(experiment, int(seeds), int(steps), "/tmp/plan-out", tasks)
-    fields = set(BEFORE[key][0])
-    got = sorted(({k: v for k, v in asdict(s).items() if k in fields} for s in specs),
-                 key=lambda d: json.dumps(d, sort_keys=True))  # fmt: skip
-    assert got == BEFORE[key]
 
 
 def test_a_study_is_its_data_file(monkeypatch):

@@ -29,6 +29,7 @@ __all__ = [
     "open_unit_interval",
     "require",
     "rules_of",
+    "seed_value",
     "setting",
     "unit_interval",
 ]
@@ -93,6 +94,16 @@ def positive_int(x: Any) -> bool:
 @says("an integer >= 0")
 def non_negative_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+
+MAX_SEED = 2**32 - 1
+"""The largest seed: NumPy's legacy seeding (the SB3 peers') and every generator here take it."""
+
+
+@says(f"an integer from 0 to {MAX_SEED} (2**32 - 1)")
+def seed_value(x: Any) -> bool:
+    """A seed every generator of a run accepts (ours and the peers')."""
+    return non_negative_int(x) and x <= MAX_SEED
 
 
 @says("a non-empty list of positive integers")

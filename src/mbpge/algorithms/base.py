@@ -39,6 +39,7 @@ from mbpge.config import (
     positive,
     positive_int,
     require,
+    seed_value,
     setting,
     unit_interval,
 )
@@ -141,7 +142,7 @@ class Algorithm:
             self.task,
             self.device,
         )
-        self.seed = require(as_int(seed), non_negative_int, "seed", "an integer >= 0")
+        self.seed = require(as_int(seed), seed_value, "seed")
         self.np_rng = np.random.default_rng(self.seed)
         self.torch_gen = torch.Generator().manual_seed(self.seed)
         # draws made on the device (imagined actions and next states) need a generator there;

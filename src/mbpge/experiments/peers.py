@@ -32,7 +32,7 @@ import torch
 import yaml
 
 from mbpge.checkpoint import write_text_atomic
-from mbpge.config import ConfigError, as_int, non_negative_int, positive_int, require
+from mbpge.config import ConfigError, as_int, positive_int, require, seed_value
 from mbpge.experiments import studies
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
@@ -140,7 +140,7 @@ def train_peer(
               "horizon": horizon}  # fmt: skip
     for name, value in counts.items():
         require(as_int(value), positive_int, name, "an integer >= 1")
-    require(as_int(seed), non_negative_int, "seed", "an integer >= 0")
+    require(as_int(seed), seed_value, "seed")
     record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)
     folder = RunFolder(run_dir(out, task, algo, seed))
     check_writable(folder.path)

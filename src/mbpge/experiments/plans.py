@@ -31,6 +31,7 @@ from pathlib import Path
 
 import yaml
 
+from mbpge.config import seed_value
 from mbpge.experiments.loading import config_value, nested, run_folders
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
@@ -81,9 +82,9 @@ def check_fields(path, plan: dict) -> None:
     and an algo, its own seeds (if any) a list."""
     for key in ("seeds", "screen_seeds"):
         seeds = plan[key]
-        if not isinstance(seeds, list) or not seeds or not all(_count(x) and x >= 0 for x in seeds):
+        if not isinstance(seeds, list) or not seeds or not all(map(seed_value, seeds)):
             raise PlanError(
-                f"{path}: {key} = {seeds!r}; allowed: a non-empty list of integers >= 0"
+                f"{path}: {key} = {seeds!r}; allowed: a non-empty list, each {seed_value.allowed}"
             )
         twice = sorted({x for x in seeds if seeds.count(x) > 1})
         if twice:

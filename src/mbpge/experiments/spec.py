@@ -14,7 +14,7 @@ import torch
 
 from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.config import ConfigError, as_int, config_from_dict
+from mbpge.config import ConfigError, as_int, config_from_dict, require, seed_value
 from mbpge.tasks import Task, available_tasks, make_task
 from mbpge.tasks.base import check_profile, is_task
 
@@ -192,9 +192,9 @@ def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> 
         spec = RunSpec.from_call(PLAN_RUN_ORDER, *args, **fields)
     check_label(spec.label)
     steps, seed = as_int(spec.steps), as_int(spec.seed)
-    for name, value, low in (("steps", steps, 1), ("seed", seed, 0)):
-        if not isinstance(value, int) or isinstance(value, bool) or value < low:
-            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise ConfigError(f"steps must be an integer >= 1, got {steps!r}")
+    require(seed, seed_value, "seed")
     counts = [("checkpoint_every", spec.checkpoint_every), ("eval_episodes", spec.eval_episodes)]
     if spec.eval_every is not None:
         counts.append(("eval_every", spec.eval_every))
