@@ -392,7 +392,8 @@ class Algorithm:
     ) -> dict[str, float]:
         """Mean and std of the undiscounted return over ``n_episodes`` fresh episodes, on a
         separate env (training randomness untouched)."""
-        require(n_episodes, positive_int, "n_episodes", "an integer >= 1")
+        n_episodes = require(as_int(n_episodes), positive_int, "n_episodes", "an integer >= 1")
+        seed = None if seed is None else require(as_int(seed), seed_value, "seed")
         env = self.task.make_env(seed=self.seed + 1_000_003 if seed is None else seed)
         pol, rng = self.policy.numpy_snapshot(), np.random.default_rng(seed)
         episodes = [run_episode(env, pol, rng, deterministic) for _ in range(n_episodes)]

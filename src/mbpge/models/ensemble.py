@@ -28,6 +28,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from mbpge.config import as_int
+
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.functional.silu}
 # in-place versions where autograd allows it (the backward of relu and tanh needs only their
 # output): saves one [K, B, width] allocation and memory pass per layer; silu needs its input
@@ -60,6 +62,7 @@ class AnchoredEnsemble(nn.Module):
             raise ValueError(f"variance must be one of {VARIANCES}, got {variance!r}")
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        ensemble_size = as_int(ensemble_size)  # a NumPy integer is an integer
         if not (isinstance(ensemble_size, int) and ensemble_size >= 1):
             raise ValueError(f"ensemble_size must be an integer >= 1, got {ensemble_size!r}")
         if not noise_var > 0:
