@@ -297,13 +297,10 @@ def test_trust_region_settings_are_checked(algo, field, value):
         getattr(mbpge, algo)("Hopper", cfg)
 
 
-def test_numpy_integers_are_integers_for_evaluate_and_the_ensemble():
+def test_numpy_integers_are_integers_for_evaluate():
     """NumPy integers are accepted where ints are (issue 52 item 17), and give the same as the
     ints they hold."""
-    from mbpge.models import AnchoredEnsemble
-
     agent = mbpge.PPO("Hopper", mbpge.PPOConfig(hidden=(8,)), seed=0)
     assert agent.evaluate(n_episodes=np.int64(2), seed=np.int64(3)) == agent.evaluate(2, seed=3)
-    assert AnchoredEnsemble(3, 2, ensemble_size=np.int64(2)).K == 2
     with pytest.raises(ValueError, match="seed"):
         agent.evaluate(1, seed=-1)

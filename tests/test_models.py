@@ -412,3 +412,11 @@ def test_scoring_hand_worked():
     assert s == pytest.approx({"precision": 2 / 3, "recall": 2 / 3, "f1": 2 / 3, "positives": 3.0})
     r = regression_scores(torch.tensor([1.0, 2.0]), torch.tensor([1.0, 4.0]), torch.tensor([0.0]))
     assert r == pytest.approx({"rmse": (4 / 2) ** 0.5, "rmse_constant": (17 / 2) ** 0.5})
+
+
+def test_a_numpy_integer_ensemble_size_is_an_integer():
+    import numpy as np
+
+    from mbpge.models import AnchoredEnsemble
+
+    assert AnchoredEnsemble(3, 2, ensemble_size=np.int64(2)).K == 2
