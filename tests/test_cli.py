@@ -239,3 +239,18 @@ def test_a_seed_out_of_range_is_one_line_and_writes_nothing(seed, algo, tmp_path
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "from 0 to 4294967295" in err[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_plot_and_diagnose_check_where_they_write_before_any_work(tmp_path, capsys):
+    """A --table in a missing folder, or an --out whose .md is a folder, is refused in one line
+    before anything is written (issue 52 item 20: the PNG was written first)."""
+    (tmp_path / "runs").mkdir()
+    out = tmp_path / "c.png"
+    table = str(tmp_path / "no" / "t.md")
+    argv = ["plot", str(tmp_path / "runs"), "--out", str(out), "--table", table]
+    assert main(argv) == 2
+    assert "no folder" in capsys.readouterr().err and not out.exists()
+    (tmp_path / "X.md").mkdir()
+    assert main(["diagnose", str(tmp_path / "runs"), "--logs", "--out", str(tmp_path / "X")]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["X.md", "runs"]

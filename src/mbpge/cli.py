@@ -545,6 +545,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
 
 
+def check_writable_file(option: str, path: Path) -> None:
+    """A file ``option`` will write: its folder exists and it is not itself a folder (checked
+    before anything is written, so a mistake leaves no partial output)."""
+    if path.is_dir():
+        raise ConfigError(f"{option} {path} is a folder; give the path of a file to write")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{option} {path}: no folder {path.parent} to write it in")
+
+
 def cmd_plot(args: argparse.Namespace) -> None:
     from mbpge.experiments.loading import find_runs
     from mbpge.experiments.plots import plot_curves
@@ -560,6 +569,9 @@ def cmd_plot(args: argparse.Namespace) -> None:
         raise ConfigError(f"--out {args.out}: give the path of a .png file to write")
     if args.evaluations and out.exists() and not out.is_dir():
         raise ConfigError(f"--out {args.out} is a file; --evaluations writes a folder of reports")
+    for option, path in (("--out", None if args.evaluations else out), ("--table", args.table)):
+        if path is not None:
+            check_writable_file(option, Path(path))
     if args.evaluations:
         from mbpge.experiments.standard import report_standard
 
@@ -584,6 +596,8 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     from mbpge.experiments.diagnostics import compounding_error, compounding_table, plot_compounding
     from mbpge.experiments.run_folder import RunFolder
 
+    for suffix in (".md",) if args.logs else (".md", ".png"):  # before any work
+        check_writable_file("--out", Path(f"{args.out}{suffix}"))
     if args.logs:
         return diagnose_logs(args)
     if args.episodes < 1 or args.copies < 1:
