@@ -714,3 +714,25 @@ def test_real_steps_min_collects_n_k_trajectories_and_at_least_that_many_steps()
     assert MBPGEConfig().real_steps_min is None
     with pytest.raises(ValueError, match="real_steps_min"):
         mbpge.MBPGE("Hopper", tiny_config(real_steps_min=0))
+
+
+def test_the_wide_variant_is_the_screens_chosen_arm():
+    """``mbpge-plus-wide`` resolves to the config of the imagined-batch screen's s64000 runs
+    (made with ``--algo mbpge-plus-branched --set ...``), the logging switch aside."""
+    from dataclasses import asdict
+    from pathlib import Path
+
+    import yaml
+
+    from mbpge.config import config_from_dict
+    from mbpge.experiments.runs import plain, run_config
+
+    root = Path(__file__).resolve().parents[1] / "results/beyond/imagined_batch/runs"
+    records = sorted(root.glob("*/s64000/seed*/config.yaml"))
+    assert records
+    for path in records:
+        recorded = yaml.safe_load(path.read_text())
+        _, wide = run_config("mbpge-plus-wide", {"ppo": {"log_grad_cosine": True}},
+                             recorded["task"], "cpu", horizon=1000)  # fmt: skip
+        stored = config_from_dict(MBPGEConfig, recorded["config"])
+        assert plain(asdict(stored)) == plain(asdict(wide)), path

@@ -21,7 +21,13 @@ from mbpge.algorithms.base import (
     return_stats,
 )
 from mbpge.algorithms.model_based import PAPER_MODEL, ModelBasedAlgorithm
-from mbpge.algorithms.ppo import PAPER_PPO, PPOConfig, PPOLearner, check_ppo
+from mbpge.algorithms.ppo import (
+    LONG_EPISODE_PPO,
+    PAPER_PPO,
+    PPOConfig,
+    PPOLearner,
+    check_ppo,
+)
 from mbpge.collect import collect_real
 from mbpge.config import (
     ConfigError,
@@ -258,6 +264,22 @@ BRANCHED_SETTINGS: dict[str, Any] = {
 model at long episodes: the form issue 39's screens chose, by a rule written before the last
 screen's 50k returns, and the one its confirmation runs (results/beyond/model_use/README.md)."""
 
+WIDE_SETTINGS: dict[str, Any] = {
+    **BRANCHED_SETTINGS,
+    "updates_per_1k_real": 0.5,  # a fixed gradient budget: 0.5 updates per 1000 real steps ...
+    "real_steps_min": 2000,  # ... of iterations of at least 2000 real steps ...
+    "start_window": 20000,  # ... branched from the newest 20k real steps of D ...
+    "imagined_steps": 64000,  # ... on a fresh imagined batch of ñ / N_r x 64k steps each
+    "ppo": {
+        **{k: v for k, v in LONG_EPISODE_PPO.items() if k != "t_min"},  # PPO's base; no T_min
+        "n_minibatches": 32,  # 10 epochs x 32 minibatches: 160 gradient steps per 1000 real
+    },
+}
+"""``--algo mbpge-plus-wide`` (beyond the paper): ``mbpge-plus-branched`` on PPO's
+long-episode base, its imagined data spent on larger minibatches at a fixed gradient budget,
+not on more steps: the form issue 50's imagined-batch screen chose by a rule written before its
+returns (results/beyond/imagined_batch/README.md)."""
+
 VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge": {},  # Algorithm 2
     "mbpge-det": {"deterministic_model": True},  # the paper's MBPGE-Deterministic
@@ -265,6 +287,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "mbpge-plus-fm4-cap14": PLUS_FM_SETTINGS,  # beyond the paper
     "mbpge-plus-nr5": PLUS_NR5_SETTINGS,  # beyond the paper: for long episodes
     "mbpge-plus-branched": BRANCHED_SETTINGS,  # beyond the paper: issue 39's chosen form
+    "mbpge-plus-wide": WIDE_SETTINGS,  # beyond the paper: issue 50's chosen form
 }
 """The named forms of MBPGE: each is Algorithm 2's config with these values laid over it
 (``MBPGE(task, variant=name)``, ``mbpge train --algo name``)."""
