@@ -91,6 +91,8 @@ def main() -> None:
             axes[0, j].legend(fontsize=7)
         axes[0, j].set_title(task)
         axes[1, j].set_xscale("log")
+        axes[1, j].set_xticks(list(DOSES.values()), [f"{v // 1000}k" for v in DOSES.values()])
+        axes[1, j].minorticks_off()
         axes[1, j].set_xlabel("imagined steps per update (S)")
     axes[0, 0].set_ylabel("evaluation return at 100k")
     axes[1, 0].set_ylabel("gradient cosine, last quarter")
