@@ -420,3 +420,25 @@ def test_a_numpy_integer_ensemble_size_is_an_integer():
     from mbpge.models import AnchoredEnsemble
 
     assert AnchoredEnsemble(3, 2, ensemble_size=np.int64(2)).K == 2
+
+
+def test_the_ensemble_takes_numpy_as_the_usage_example_calls_it():
+    """docs/usage.md's example with NumPy arrays (issue 52 item 26): fit trains, predict gives
+    NumPy arrays equal to the tensor path's; a non-numeric input is a one-line TypeError."""
+    import numpy as np
+    import pytest
+    import torch
+
+    from mbpge.models import AnchoredEnsemble
+
+    rng = np.random.default_rng(0)
+    X, Y = rng.normal(size=(64, 3)), rng.normal(size=(64, 2))
+    ens = AnchoredEnsemble(3, 2, hidden=(8, 8), ensemble_size=2)
+    ens.fit(X, Y, epochs=2, batch_size=16, lr=1e-3, generator=torch.Generator().manual_seed(0))
+    mean, var = ens.predict(X[:5])
+    assert isinstance(mean, np.ndarray) and mean.shape == var.shape == (5, 2)
+    t_mean, t_var = ens.predict(torch.as_tensor(X[:5], dtype=torch.float32))
+    np.testing.assert_array_equal(mean, t_mean.numpy())
+    np.testing.assert_array_equal(var, t_var.numpy())
+    with pytest.raises(TypeError, match="a NumPy array or a nested list of numbers"):
+        ens.predict("rows")

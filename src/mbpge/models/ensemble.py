@@ -25,6 +25,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -134,13 +135,31 @@ class AnchoredEnsemble(nn.Module):
                 return self(x)
             return torch.cat([self(c) for c in x.split(PREDICT_CHUNK)], dim=1)
 
-    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Predictive mean (eq. 14) and variance (eq. 15), ``[B, out]`` each.
+    def as_input(self, x: Any, name: str = "x") -> torch.Tensor:
+        """``x`` as a tensor: a tensor as it is, a NumPy array or a nested list of numbers as
+        float32 on the ensemble's device; anything else is a one-line error naming what is
+        accepted."""
+        if isinstance(x, torch.Tensor):
+            return x  # as given: the trainer and the members check it
+        try:
+            return torch.as_tensor(np.asarray(x, dtype=np.float32), device=self.device)
+        except (TypeError, ValueError) as e:
+            raise TypeError(
+                f"{name} must be a torch tensor, a NumPy array or a nested list of numbers, got "
+                f"{type(x).__name__} ({e})"
+            ) from None
+
+    def predict(self, x: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Predictive mean (eq. 14) and variance (eq. 15), ``[B, out]`` each (NumPy arrays for
+        NumPy input, as the agents' ``predict``).
 
         ``variance='per_dim'`` (Pearce et al. 2018's reading): ``noise_var + mean_j (f_j -
         mean)_d^2`` for each output dimension d. ``'isotropic'`` (eq. 15 as printed): ``I noise_var
         + (1/K) sum_j (f_j - mean)^T (f_j - mean)``, one scalar, the spread summed over all output
         dimensions, added to every dimension."""
+        if not isinstance(x, torch.Tensor):
+            mean, var = self.predictive(self.members(self.as_input(x)))
+            return mean.cpu().numpy(), var.cpu().numpy()
         return self.predictive(self.members(x))
 
     def predictive(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -253,6 +272,10 @@ class AnchoredEnsemble(nn.Module):
         if unknown:
             raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
         o = {**options, **trainer}
+        X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")  # NumPy arrays as tensors
+        if validation is not None:
+            validation = (self.as_input(validation[0], "validation X"),
+                          self.as_input(validation[1], "validation Y"))  # fmt: skip
         optimizer = o["optimizer"] or self.make_optimizer(o["lr"])
         fitter = EnsembleTrainer(self, optimizer, batch_size, o["early_stopping"], o["fused"])
         return fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
