@@ -58,3 +58,51 @@ def test_tune_runs_two_trials_and_asha_stops_the_worse_one_early(tmp_path, capsy
     finished = [(out / r["folder"] / "summary.json").exists() for r in rows]
     assert finished == [True, False]  # the one ASHA let run finished as a run does
     assert yaml.safe_load((out / "best.yaml").read_text()) == {"lr": 0.0003}
+
+
+@pytest.mark.parametrize(
+    ("text", "extra", "why"),
+    [
+        ("lr: {uniform: [0.1, 0.2]}\nlr: {uniform: [0.3, 0.4]}\n", [], "cannot be read as YAML"),
+        (b"lr: {uniform: [0.1, 0.2]}  # \xff\n", [], "cannot be read as YAML"),
+        ("lr: {uniform: [0.0001, 0.001]}\n", ["--set", "lr=0.001"], "lr is both in --space"),
+    ],
+)
+def test_a_space_key_twice_undecodable_or_also_set_is_refused(tmp_path, capsys, text, extra, why):
+    """A key listed twice (the second used to win), a non-UTF-8 file (a traceback) and a key
+    both searched and fixed by --set (silently overridden) are one line each (issue 52 items 6,
+    7, 16), before anything starts."""
+    space = tmp_path / "space.yaml"
+    space.write_bytes(text if isinstance(text, bytes) else text.encode())
+    out = tmp_path / "out"
+    args = ["tune", "--algo", "ppo", "--task", "Hopper", "--space", str(space), *extra]
+    assert main([*args, "--trials", "2", "--steps", "100", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and why in err
+    assert not out.exists()
+
+
+def test_the_space_reads_numbers_as_config_and_set_do():
+    """``1e-4`` is a number in a space file as in --config and --set (YAML 1.1 alone reads it as
+    text)."""
+    import tempfile
+    from pathlib import Path
+
+    from mbpge.experiments.tune import read_space
+
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / "s.yaml").write_text("lr: {log_uniform: [1e-5, 1e-3]}\n")
+        space = read_space(Path(d) / "s.yaml", "ppo", "Hopper", None)
+    assert space == {"lr": {"log_uniform": [1e-5, 1e-3]}}
+
+
+def test_best_yaml_holds_the_shared_settings_under_the_best_values(tmp_path):
+    """best.yaml trains the best trial: the search's --set values with the best trial's values
+    over them (issue 52 item 4: t_min=200 was lost, training then used 2048)."""
+    from mbpge.experiments.tune import METRIC, write_results
+
+    run = {"real_steps": 100, "stopped_early": False}
+    rows = [{"lr": 1e-3, METRIC: 5.0, **run, "folder": "a"},
+            {"lr": 1e-4, METRIC: 9.0, **run, "folder": "b"}]  # fmt: skip
+    write_results(rows, ["lr"], tmp_path, {"t_min": 200, "lr": 0.5})
+    assert yaml.safe_load((tmp_path / "best.yaml").read_text()) == {"t_min": 200, "lr": 1e-4}

@@ -324,6 +324,14 @@ def add_tune(sub) -> None:
     add_set(t, "config overrides applied to every trial")
 
 
+def dotted_keys(values: dict[str, Any], prefix: str = "") -> list[str]:
+    """The leaf keys of nested overrides, dotted (``{"ppo": {"lr": 1}}`` -> ``["ppo.lr"]``)."""
+    out = []
+    for k, v in values.items():
+        out += dotted_keys(v, f"{prefix}{k}.") if isinstance(v, dict) else [f"{prefix}{k}"]
+    return out
+
+
 def cmd_tune(args: argparse.Namespace) -> None:
     from mbpge.experiments.tune import TuneSpec, read_space, run_search
 
@@ -335,6 +343,12 @@ def cmd_tune(args: argparse.Namespace) -> None:
     overrides = overrides_of(args)
     run_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
     space = read_space(args.space, args.algo, args.task, args.horizon)
+    both = sorted(set(space) & set(dotted_keys(overrides)))
+    if both:
+        raise ConfigError(
+            f"{', '.join(both)} is both in --space {args.space} and set by --set/--config; a "
+            "key is searched or fixed, not both (leave it out of one)"
+        )
     ts = TuneSpec(
         args.algo, args.task, space, args.trials, args.steps, args.out, args.seed, args.horizon,
         args.eval_every, args.grace, overrides, args.workers, args.address,

@@ -29,6 +29,7 @@ from typing import Any
 
 import yaml
 
+from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, ray_session, run_spec
 from mbpge.experiments.loading import nested
@@ -42,10 +43,14 @@ METRIC = "eval_return_mean"
 def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> dict[str, dict]:
     """The space file at ``path``, every key and value checked against ``algo``'s config on
     ``task`` before anything runs; a ConfigError names the key and what is wrong."""
-    try:
-        space = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise ConfigError(f"--space {path}: cannot be read as YAML ({type(e).__name__})") from e
+    from omegaconf import OmegaConf
+
+    try:  # OmegaConf's YAML, as --config and --set read theirs: 1e-4 is a number, a key twice
+        # is refused
+        space = OmegaConf.to_container(OmegaConf.load(Path(path)))
+    except Exception as e:  # YAML and OmegaConf errors, undecodable bytes, an unreadable file
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        raise ConfigError(f"--space {path}: cannot be read as YAML ({first})") from None
     if not isinstance(space, dict) or not space:
         raise ConfigError(f"--space {path}: a mapping of config keys to distributions, e.g. "
                           "'ppo.lr: {log_uniform: [1.0e-5, 1.0e-3]}'")  # fmt: skip
@@ -186,13 +191,16 @@ def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
         rows.append({**values, METRIC: metrics.get(METRIC),
                      "real_steps": steps, "stopped_early": steps < ts.steps,
                      "folder": str(folder.relative_to(out))})  # fmt: skip
-    write_results(rows, list(ts.space), out)
+    write_results(rows, list(ts.space), out, ts.overrides)
     return rows
 
 
-def write_results(rows: list[dict[str, Any]], keys: list[str], out: Path) -> None:
-    """``trials.csv``, ``trials.md`` and ``best.yaml`` (the best finished trial's values as a
-    ``--config`` file) in ``out``."""
+def write_results(
+    rows: list[dict[str, Any]], keys: list[str], out: Path, shared: dict[str, Any] | None = None
+) -> None:
+    """``trials.csv``, ``trials.md`` and ``best.yaml`` (the best finished trial's values over
+    the search's ``shared`` settings, every trial's ``--set``: a ``--config`` file that trains
+    the best trial) in ``out``."""
     cols = [*keys, METRIC, "real_steps", "stopped_early", "folder"]
     rows = sorted(rows, key=lambda r: -(r[METRIC] if r[METRIC] is not None else -math.inf))
     with open(out / "trials.csv", "w", newline="") as fh:
@@ -204,5 +212,5 @@ def write_results(rows: list[dict[str, Any]], keys: list[str], out: Path) -> Non
     (out / "trials.md").write_text(markdown_table(cols, cells))
     finished = [r for r in rows if not r["stopped_early"] and r[METRIC] is not None]
     if finished:
-        best = nested({k: finished[0][k] for k in keys})
+        best = deep_update(shared or {}, nested({k: finished[0][k] for k in keys}))
         (out / "best.yaml").write_text(yaml.safe_dump(best, sort_keys=False))
