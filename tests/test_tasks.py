@@ -136,3 +136,25 @@ def test_register_own_task():
     with pytest.raises(ValueError, match="not a registered Gymnasium"):
         register_task("Nope", "NoSuchEnv-v0", pendulum_reward)
     assert gym.spec("Pendulum-v1") is not None
+
+
+def test_mujoco_warnings_leave_no_log_file_and_only_unknown_ones_show(tmp_path):
+    """Building HalfCheetah prints nothing and writes no MUJOCO_LOG.TXT into the working folder
+    (issue 52 item 18: Gymnasium's own model's settotalmass deprecation); another MuJoCo warning
+    is a Python RuntimeWarning."""
+    import subprocess
+    import sys
+    import warnings
+
+    from mbpge.tasks.base import _mujoco_warning
+
+    code = "import mbpge; mbpge.make_task('HalfCheetah').make_env(seed=0).reset()"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "settotalmass" not in out.stderr and not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        _mujoco_warning("compiler attribute 'settotalmass' is deprecated and will be removed")
+        _mujoco_warning("Nan, Inf or huge value in QACC at DOF 0")
+    assert [str(w.message) for w in seen] == ["MuJoCo: Nan, Inf or huge value in QACC at DOF 0"]

@@ -38,6 +38,7 @@ from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
 from mbpge.experiments.runs import plain, run_dir
 from mbpge.tasks import make_task
+from mbpge.tasks.base import quiet_mujoco_warnings
 
 ZOO_SOURCE: dict[str, str] = studies.load("zoo")["source"]
 """Where :data:`ZOO`'s values come from (``studies/zoo.yaml``)."""
@@ -108,6 +109,7 @@ def _make_envs(record: dict[str, Any]):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     def make():
+        quiet_mujoco_warnings()
         return Monitor(gym.make(record["env_id"], max_episode_steps=record["horizon"]))
 
     env, eval_env = DummyVecEnv([make]), DummyVecEnv([make])

@@ -8,6 +8,8 @@ arrays and torch tensors alike (paper, Appendix A.1).
 from __future__ import annotations
 
 import importlib
+import logging
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,6 +32,30 @@ PROFILES = ("default", "paper")
 """Setting profiles: 'default' (this project's measured choices) and 'paper' (every setting the
 paper states). A task may register a variant per profile (the paper's Swimmer and Ant observe
 x but not y); tasks without one are the same in both."""
+
+
+KNOWN_MUJOCO_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
+"""MuJoCo warnings about Gymnasium's own model files (HalfCheetah's ``settotalmass``, deprecated
+from mujoco 4.1): not the user's to act on, so logged at debug level only."""
+
+
+def _mujoco_warning(message: str) -> None:
+    if message.startswith(KNOWN_MUJOCO_WARNINGS):
+        logging.getLogger("mbpge").debug("MuJoCo: %s", message.strip())
+    else:  # Python's warnings: shown once per message, and a user may filter them
+        warnings.warn(f"MuJoCo: {message.strip()}", RuntimeWarning, stacklevel=2)
+
+
+def quiet_mujoco_warnings() -> None:
+    """Route MuJoCo's warnings through :func:`_mujoco_warning` instead of the C library's default
+    (three lines on stderr and a ``MUJOCO_LOG.TXT`` written into the working folder), unless the
+    process already installed a handler of its own; a no-op without mujoco."""
+    try:
+        import mujoco
+    except ImportError:
+        return
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 def check_profile(profile: Any) -> str:
@@ -105,6 +131,7 @@ class Task:
         """A Gymnasium env truncated at ``self.horizon``; seeded (reset + action space) if asked;
         ``render``: Gymnasium's render keywords (``render_mode``, ``width``, ``height``)."""
         kwargs = {**self.env_kwargs, **(render or {})}
+        quiet_mujoco_warnings()
         env = gym.make(self.env_id, max_episode_steps=self.horizon, **kwargs)
         if self.flatten_obs:
             env = gym.wrappers.FlattenObservation(env)
@@ -364,6 +391,7 @@ def check_reset(name: str, env: gym.Env) -> None:
 def _task_from_env(name: str, spec: TaskSpec, horizon: int, profile: str) -> Task:
     """The :class:`Task` of ``spec``, its dimensions and bounds read off one env of it."""
     try:
+        quiet_mujoco_warnings()
         env = gym.make(spec.env_id, **spec.env_kwargs)
     except gym.error.Error as e:  # e.g. DependencyNotInstalled: an optional extra is missing
         raise ValueError(f"task {name!r} cannot be made here: {e}") from e
