@@ -254,3 +254,21 @@ def test_plot_and_diagnose_check_where_they_write_before_any_work(tmp_path, caps
     assert main(["diagnose", str(tmp_path / "runs"), "--logs", "--out", str(tmp_path / "X")]) == 2
     assert "is a folder" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["X.md", "runs"]
+
+
+def test_evaluate_refuses_a_checkpoint_made_by_another_run(tmp_path, capsys):
+    """Seed 1's checkpoints copied into seed 0's folder are not reported as seed 0's agent
+    (issue 52 item 9), as --resume refuses them."""
+    import shutil
+
+    base = ["train", "--algo", "ppo", "--steps", "200", "--out", str(tmp_path), "--no-progress"]
+    for seed in ("0", "1"):
+        assert main([*base, "--seed", seed, "--set", *TINY_PPO]) == 0
+    runs = tmp_path / "Hopper" / "ppo"
+    shutil.rmtree(runs / "seed0" / "checkpoints")
+    shutil.copytree(runs / "seed1" / "checkpoints", runs / "seed0" / "checkpoints")
+    capsys.readouterr()
+    assert main(["evaluate", str(runs / "seed0"), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "made by another run (seed: 1 vs 0" in err and len(err.strip().splitlines()) == 1
+    assert main(["evaluate", str(runs / "seed1"), "--episodes", "1"]) == 0

@@ -527,6 +527,28 @@ def cmd_config(args: argparse.Namespace) -> None:
     print(yaml.safe_dump(record, sort_keys=False))
 
 
+def check_checkpoint_is_the_folders(folder, state: dict[str, Any]) -> None:
+    """A ConfigError where the folder's checkpoint was made by another run than its
+    ``config.yaml`` records (algo, task, horizon, seed): an agent copied in from elsewhere is
+    never reported as this run's (``--resume`` refuses the same folder)."""
+    from mbpge.experiments.recovery import differences
+
+    if not folder.record_path.is_file():
+        return  # a bare folder of checkpoints: nothing to check against
+    record = folder.read_record()
+    keys = [k for k in ("algo", "task", "horizon", "seed") if k in record]  # older records
+    mine = {k: record.get(k) for k in keys}
+    held = {k: state.get(k) for k in keys}
+    if isinstance(held.get("horizon"), int | float):
+        held["horizon"] = int(held["horizon"])
+    diff = differences(held, mine)
+    if diff:
+        raise ConfigError(
+            f"{folder.checkpoints} holds an agent made by another run ({'; '.join(diff)}: the "
+            "checkpoint's vs this folder's config.yaml); refused"
+        )
+
+
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
     from mbpge.experiments.run_folder import RunFolder
@@ -546,6 +568,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     state = folder.load_checkpoint()
     if state is None:
         raise ConfigError(f"{args.run} has no checkpoint (checkpoints/latest.pt or previous.pt)")
+    check_checkpoint_is_the_folders(folder, state)
     agent = Algorithm.from_state(state, source=str(folder.checkpoints))
     if args.video is not None:
         from mbpge.experiments.video import record_video
