@@ -86,7 +86,24 @@ def test_bad_video_arguments_are_refused_before_the_checkpoint_loads(tmp_path, c
         (["--video", str(tmp_path / "old.gif")], "exists"),
         (["--video", str(tmp_path / "v.gif"), "--size", "0"], "--size must be"),
         (["--video", str(tmp_path / "v.gif"), "--stochastic"], "mean action"),
+        (["--size", "64"], "give --video FILE with them"),
+        (["--video-steps", "5"], "give --video FILE with them"),
     ):
         assert main(["evaluate", str(tmp_path / "no-run"), *args]) == 2
         assert why in capsys.readouterr().err
     assert (tmp_path / "old.gif").read_bytes() == b"GIF89a"  # never overwritten
+
+
+def test_an_mp4_reports_the_size_it_was_written_at(trained_run, tmp_path, capsys):
+    """``--size 33``: the JSON says the frame size the file holds (issue 52 item 24: it said
+    33 x 33 where the encoder wrote 48 x 48)."""
+    why = renders()
+    if why:
+        pytest.skip(why)
+    pytest.importorskip("imageio_ffmpeg")
+    video = tmp_path / "odd.mp4"
+    capsys.readouterr()
+    assert main(["evaluate", str(trained_run), "--video", str(video), "--size", "33",
+                 "--video-steps", "3"]) == 0  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert out["size"] == list(imageio.imread(video, index=None).shape[1:3])

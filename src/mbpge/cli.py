@@ -164,7 +164,7 @@ def add_analysis(sub) -> None:
         help="instead, record --episodes deterministic episodes (default 1) into FILE (.mp4 or "
         ".gif), rendered headless (MUJOCO_GL, else EGL, then OSMesa)",
     )
-    e.add_argument("--size", type=int, default=480, help="video frames are SIZE x SIZE pixels")
+    e.add_argument("--size", type=int, help="video frames are SIZE x SIZE pixels (default: 480)")
     e.add_argument("--video-steps", type=int, help="at most this many steps per video episode")
     pl = sub.add_parser(
         "plot",
@@ -555,6 +555,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes must be an integer >= 1, got {args.episodes}")
+    if args.video is None and (args.size is not None or args.video_steps is not None):
+        raise ConfigError("--size and --video-steps set the video: give --video FILE with them")
     if args.video is not None:
         from mbpge.experiments.video import check_video_path
 
@@ -574,7 +576,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         from mbpge.experiments.video import record_video
 
         episodes = 1 if args.episodes is None else args.episodes
-        result = record_video(agent, args.video, episodes, args.size, args.video_steps)
+        size = 480 if args.size is None else args.size
+        result = record_video(agent, args.video, episodes, size, args.video_steps)
         print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
         return
     episodes = 10 if args.episodes is None else args.episodes

@@ -104,5 +104,7 @@ def record_video(
         iio.imwrite(path, video, duration=1000 / fps, loop=0)
     else:
         iio.imwrite(path, video, extension=".mp4", fps=fps)
-    return {"video": str(path), "frames": len(video), "size": list(video.shape[1:3]),
+    # the size written, read back: an MP4 encoder may round the frame up (to macroblocks)
+    written = list(iio.improps(path, index=0).shape[:2]) if path.suffix.lower() == ".mp4" else None
+    return {"video": str(path), "frames": len(video), "size": written or list(video.shape[1:3]),
             "episodes": episodes, "returns": returns, "MUJOCO_GL": backend}  # fmt: skip
