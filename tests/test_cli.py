@@ -272,3 +272,15 @@ def test_evaluate_refuses_a_checkpoint_made_by_another_run(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "made by another run (seed: 1 vs 0" in err and len(err.strip().splitlines()) == 1
     assert main(["evaluate", str(runs / "seed1"), "--episodes", "1"]) == 0
+
+
+def test_the_peers_command_line_says_a_mistake_in_one_line(capsys):
+    """python -m mbpge.experiments.peers with a bad option: one line, exit 2, as mbpge's own
+    commands (issue 52 item 19: 7 lines of usage)."""
+    from mbpge.experiments.peers import main as peers_main
+
+    with pytest.raises(SystemExit) as e:
+        peers_main(["--algo", "sb3-ppo", "--task", "Hopper", "--seed", "x"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seed" in err[0]

@@ -14,7 +14,7 @@ import yaml
 from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
-from mbpge.errors import EnvError, NonFiniteError, RenderError
+from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
 from mbpge.experiments.runs import (
     ALGO_VARIANTS,
     RunInterrupted,
@@ -262,15 +262,6 @@ def cmd_index(args: argparse.Namespace) -> int:
     from mbpge.experiments.results_index import main as index_main
 
     return index_main(["--results", args.results, *(["--check"] if args.check else [])])
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse's parser whose usage mistakes (an unknown option, ``--horizon abc``) are one
-    line on stderr, exit code 2, as every other input mistake is (``--help`` keeps the whole
-    usage)."""
-
-    def error(self, message: str):
-        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,7 @@
-"""The errors a user sees for bad input (below every package, so each can raise them)."""
+"""The errors a user sees for bad input (below every package, so each can raise them), and
+the command-line parser that reports a usage mistake as one of them: one line."""
+
+import argparse
 
 
 class ConfigError(ValueError):
@@ -19,3 +22,12 @@ class EnvError(RuntimeError):
 class RenderError(RuntimeError):
     """No OpenGL backend renders on this machine (the message says which were tried and what
     to install or set)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse's parser whose usage mistakes (an unknown option, ``--horizon abc``) are one
+    line on stderr, exit code 2, as every other input mistake is (``--help`` keeps the whole
+    usage); every command line of the project uses it."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")

@@ -33,6 +33,7 @@ import yaml
 
 from mbpge.checkpoint import write_text_atomic
 from mbpge.config import ConfigError, as_int, positive_int, require, seed_value
+from mbpge.errors import Parser
 from mbpge.experiments import studies
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
@@ -244,7 +245,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m mbpge.experiments.peers",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
