@@ -18,12 +18,13 @@ of the study::
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from pathlib import Path
 
 import yaml
+
+from mbpge.errors import Parser
 
 AREAS = {
     "paper": "The paper's experiments (Figure 1, Figure 2, Hopper to 400k) and its settings",
@@ -115,7 +116,7 @@ def build_index(results: str | Path = "results") -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="mbpge index", description=__doc__.splitlines()[0])
+    p = Parser(prog="mbpge index", description=__doc__.splitlines()[0])
     p.add_argument("--results", default="results", help="the results folder")
     p.add_argument("--check", action="store_true", help="exit 1 if README.md is out of date")
     a = p.parse_args(argv)
