@@ -57,7 +57,9 @@ def test_tune_runs_two_trials_and_asha_stops_the_worse_one_early(tmp_path, capsy
         assert (folder / "checkpoints" / "latest.pt").exists()
     finished = [(out / r["folder"] / "summary.json").exists() for r in rows]
     assert finished == [True, False]  # the one ASHA let run finished as a run does
-    assert yaml.safe_load((out / "best.yaml").read_text()) == {"lr": 0.0003}
+    # the shared --set values with the best trial's over them: it trains that trial
+    best = {"t_min": 128, "hidden": [16], "n_epochs": 1, "lr": 0.0003}
+    assert yaml.safe_load((out / "best.yaml").read_text()) == best
 
 
 @pytest.mark.parametrize(
