@@ -347,8 +347,10 @@ def test_the_committed_exploration_runs_are_the_plans():
 
     runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs"
     specs, _ = plan("standard", 1, 100_000, "/tmp/x")
-    tuned = [s for s in specs if s.label != s.algo]  # the peers run under their own names
-    assert len(tuned) == 5
+    # the forms with settings of their own: the tuned ones and plain ppo (pinned to PPO's
+    # settings before its long-episode base); the peers have no overrides
+    tuned = [s for s in specs if s.overrides]
+    assert len(tuned) == 5 + 3  # ppo on each of the 3 tasks
     for spec in tuned:
         _, config = run_config(spec.algo, spec.overrides, spec.task, "cpu", horizon=1000)
         records = sorted((runs / spec.task / spec.label).glob("seed*/config.yaml"))
