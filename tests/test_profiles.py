@@ -216,7 +216,7 @@ def test_ppo_runs_its_long_episode_base_at_gymnasiums_horizon_and_nowhere_else()
 
     assert has_base(mbpge.PPO("HalfCheetah-v5").config)
     assert has_base(mbpge.PPO(make_task("Hopper", horizon=1000)).config)
-    assert has_base(mbpge.PPO(make_task("Hopper", horizon=999 + 2)).config)
+    assert has_base(mbpge.PPO(make_task("Hopper", horizon=1001)).config)
     assert not has_base(mbpge.PPO("Hopper").config)  # 200 steps: the measured default
     assert not has_base(mbpge.PPO(make_task("Hopper", horizon=999)).config)
     paper = mbpge.PPO("HalfCheetah-v5", profile="paper").config

@@ -518,7 +518,6 @@ def test_return_norm_divides_by_the_std_of_the_discounted_running_return_hand_wo
 def test_norm_reward_scales_every_trajectory_of_the_update_and_only_real_ones_count():
     """The update's value targets are those of the rewards divided by the statistic's std, for
     real and imagined trajectories alike; only real trajectories enter the statistic."""
-    torch.manual_seed(0)
     policy = GaussianPolicy(2, 1, (8,), generator=torch.Generator().manual_seed(0))
     value = ValueNet(2, (8,), torch.Generator().manual_seed(1))
     on = PPOLearner(policy, value, mbpge.PPOConfig(norm_reward=True), torch.Generator(), "cpu")
@@ -732,7 +731,10 @@ def test_the_wide_variant_is_the_screens_chosen_arm():
     assert records
     for path in records:
         recorded = yaml.safe_load(path.read_text())
-        _, wide = run_config("mbpge-plus-wide", {"ppo": {"log_grad_cosine": True}},
-                             recorded["task"], "cpu", horizon=1000)  # fmt: skip
+        # bf16 'auto' resolves by the CPU (True with AMX): the record's own value, so that the
+        # comparison holds on any CPU
+        bf16 = recorded["config"]["model"]["bf16"]
+        over = {"ppo": {"log_grad_cosine": True}, "model": {"bf16": bf16}}
+        _, wide = run_config("mbpge-plus-wide", over, recorded["task"], "cpu", horizon=1000)
         stored = config_from_dict(MBPGEConfig, recorded["config"])
         assert plain(asdict(stored)) == plain(asdict(wide)), path

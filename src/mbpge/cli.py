@@ -445,15 +445,14 @@ def check_specs(specs) -> None:
     """Every run spec resolved and checked as its run would be, nothing written (ours by
     :func:`plan_run`, the peers by their record): a mistake in the last method of a plan stops
     the first run from starting."""
-    from mbpge.config import require, seed_value
+    from mbpge.config import positive_int, require, seed_value
     from mbpge.experiments.peers import peer_record
     from mbpge.experiments.runs import plan_run
 
     for s in specs:
         if s.algo.startswith("sb3-"):
             for name, value in (("steps", s.steps), ("horizon", s.horizon)):
-                if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                    raise ConfigError(f"{s.name}: {name} = {value!r}; allowed: an integer >= 1")
+                require(value, positive_int, f"{s.name}: {name}")
             require(s.seed, seed_value, f"{s.name}: seed")
             peer_record(s.algo, s.task, s.seed, s.steps, s.horizon, s.eval_every, s.eval_episodes)
         else:

@@ -101,13 +101,9 @@ class ReturnNorm(ObsNorm):
     @torch.no_grad()
     def observe(self, rewards: list[np.ndarray]) -> None:
         """Merge the discounted running returns of each reward sequence into the statistics."""
-        returns = []
-        for r in rewards:
-            g, out = 0.0, np.empty(len(r), dtype=np.float64)
-            for t, x in enumerate(r):
-                g = self.gamma * g + float(x)
-                out[t] = g
-            returns.append(out)
+        from scipy.signal import lfilter  # the recursion G_t = r_t + gamma G_{t-1} in C
+
+        returns = [lfilter([1.0], [1.0, -self.gamma], np.asarray(r, np.float64)) for r in rewards]
         if returns:
             self.update(np.concatenate(returns)[:, None])
 

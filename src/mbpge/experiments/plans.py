@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from mbpge.config import seed_value
+from mbpge.config import positive_int, seed_value
 from mbpge.experiments.loading import config_value, nested, run_folders
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
@@ -72,10 +72,6 @@ def read_plan(path: str | Path) -> dict:
     return plan
 
 
-def _count(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
 def check_fields(path, plan: dict) -> None:
     """The plan's values, each in one line: seeds integers >= 0 and each once; steps, horizon
     and eval_every integers >= 1; every compared entry a mapping with a label (each label once)
@@ -91,7 +87,7 @@ def check_fields(path, plan: dict) -> None:
             raise PlanError(f"{path}: {key} lists {twice} more than once; allowed: each seed once")
     for key in ("steps", "horizon", "eval_every"):
         value = plan.get(key)
-        if (key != "eval_every" or value is not None) and not (_count(value) and value >= 1):
+        if (key != "eval_every" or value is not None) and not positive_int(value):
             raise PlanError(f"{path}: {key} = {value!r}; allowed: an integer >= 1")
     entries = plan["compared"]
     if not isinstance(entries, list) or not entries:
