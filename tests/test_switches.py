@@ -14,7 +14,7 @@ from conftest import DriftModel, policy_for
 from mbpge.algorithms.mbpge import MBPGEConfig, mean_return
 from mbpge.algorithms.ppo import PPOLearner, minibatch_bounds
 from mbpge.data import Trajectory
-from mbpge.imagine import imagine
+from mbpge.imagine import Imagination, imagine
 from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy, ObsNorm, ReturnNorm, ValueNet
 
@@ -631,6 +631,44 @@ def test_grad_cosine_only_logs_and_leaves_the_run_as_it_was():
         torch.testing.assert_close(logged.policy.state_dict()[k], v, rtol=0, atol=0)
     assert all(-1 <= r["grad_cosine"] <= 1 for r in logged.history)
     assert "grad_cosine" not in plain.history[0]
+
+
+# --- one member per imagined trajectory (member_rollouts, issue 50) ----------------------------
+class MemberDriftModel:
+    """Member k moves every state by k per step (its own deterministic model)."""
+
+    device = torch.device("cpu")
+
+    def step_members(self, s, a, s_prev=None, a_prev=None, members=None):
+        return s + torch.tensor(members, dtype=s.dtype)[:, None, None]
+
+
+def test_member_rollouts_give_each_member_ceil_n_over_K_whole_trajectories():
+    """7 rollouts on K = 5 members: ceil(7 / 5) = 2 on each, 10 in all, member-major; a
+    trajectory on member k drifts by k at every one of its 3 steps, never by a mix of members
+    (the members' mean would drift by 2 everywhere)."""
+    agent = mbpge.MBPGE("Hopper", tiny_config(deterministic_model=True, member_rollouts=True))
+    assert agent.imagination().propagation == "per_member"
+    task = agent.task
+    task.termination_fn = lambda s: torch.zeros(len(s), dtype=torch.bool)
+    engine = Imagination(MemberDriftModel(), task, torch.Generator().manual_seed(0), "per_member")
+    starts = np.zeros((1, task.obs_dim), dtype=np.float32)
+    batch, _ = agent.imagine(engine, starts, 7, 3, None)
+    assert batch.n_trajectories == 10 and batch.n_steps == 30
+    drift = batch.obs[:, 1:4, 0] - batch.obs[:, 0:3, 0]  # [10, 3]
+    want = torch.arange(5, dtype=torch.float32).repeat_interleave(2)[:, None].expand(10, 3)
+    torch.testing.assert_close(drift, want, rtol=0, atol=0)
+
+
+def test_member_rollouts_are_off_by_default_need_the_mean_and_run_end_to_end():
+    assert MBPGEConfig().member_rollouts is False
+    assert mbpge.MBPGE("Hopper", tiny_config()).imagination().propagation == "sample"
+    with pytest.raises(ValueError, match="deterministic_model = true"):
+        mbpge.MBPGE("Hopper", tiny_config(member_rollouts=True))
+    cfg = tiny_config(deterministic_model=True, member_rollouts=True)
+    h = mbpge.MBPGE("Hopper", cfg, seed=0).learn(300).history
+    # ñ_k rollouts become ceil(ñ_k / 5) on each of the 5 members (diverged ones dropped)
+    assert all(r["n_fict_used"] + r["n_fict_diverged"] == 5 * -(-r["n_fict_k"] // 5) for r in h)
 
 
 # --- a window over D for branched starts (start_window, issue 50) ------------------------------

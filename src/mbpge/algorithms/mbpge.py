@@ -168,6 +168,11 @@ class MBPGEConfig:
     """alpha in [0, 1]: cap on the fictitious share (eq. 16); the paper uses 0.8 for Walker2d."""
     deterministic_model: bool = setting(False, boolean)
     """True: MBPGE-Deterministic, imagined next state = the ensemble mean (paper's ablation)."""
+    member_rollouts: bool = setting(False, boolean)
+    """Beyond the paper (PETS's TS-inf, Chua et al. 2018), with ``deterministic_model``: each
+    imagined trajectory follows one member of the ensemble for its whole length, the K members
+    taking equal shares (ceil(n / K) each), instead of the members' mean; false: Algorithm 2's
+    propagation. In full: docs/switches.md."""
     state_bound_factor: float = setting(10.0, positive)
     """Imagined trajectories leaving |s| <= factor * (max |s| seen in D) + 1 are dropped as
     diverged (counted in the log)."""
@@ -456,6 +461,12 @@ class MBPGE(ModelBasedAlgorithm):
                     f"must bootstrap the cut); allowed: {off!r}, or set "
                     "ppo.bootstrap_at_horizon=true"
                 )
+        if config.member_rollouts and not config.deterministic_model:
+            raise ConfigError(
+                "MBPGEConfig.member_rollouts steps each member's mean (there is no per-member "
+                "draw); allowed with deterministic_model = true only (set "
+                "deterministic_model=true)"
+            )
         if config.start_window is not None and config.imagine_start != "visited":
             raise ConfigError(
                 "MBPGEConfig.start_window sets where branched rollouts start; allowed with "
@@ -504,7 +515,7 @@ class MBPGE(ModelBasedAlgorithm):
         starts, prev, it.r_real = enrich.starts(it.real, self.dataset)
         n_rollouts, H = enrich.count(it.n_k, it.n_fict_k), enrich.horizon
         engine = self.imagination()
-        it.fict, it.info = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
+        it.fict, it.info = self.imagine(engine, starts, n_rollouts, H, prev)
         clock.lap("imagine")
         # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
         it.r_fict, scale = mean_return(it.fict), enrich.scale(self.dataset)
@@ -520,7 +531,7 @@ class MBPGE(ModelBasedAlgorithm):
         ppo_stats = self.learner.update(U)
         it.n_updates = self.n_updates(it.n_real_steps)
         for _ in range(it.n_updates - 1):  # beyond the paper: fresh imagined batches
-            more, _ = engine.rollout(self.policy, starts, n_rollouts, H, start_prev=prev)
+            more, _ = self.imagine(engine, starts, n_rollouts, H, prev)
             if more.n_trajectories:
                 self.total_steps += more.n_steps
                 ppo_stats = self.learner.update(more)
@@ -586,11 +597,24 @@ class MBPGE(ModelBasedAlgorithm):
         self.steps_since_fit = 0
         return {**self.model.fit(self.dataset), "model_refit": 1}
 
+    def imagine(self, engine: Imagination, starts, n: int, H: int, prev):
+        """Line 9's rollouts of up to H steps with the current policy: n on the ensemble, or
+        with ``member_rollouts`` ceil(n / K) on each of its K members."""
+        if not self.config.member_rollouts:
+            return engine.rollout(self.policy, starts, n, H, start_prev=prev)
+        K = self.config.model.ensemble_size
+        members = list(range(K))
+        return engine.rollout(self.policy, starts, -(-n // K), H, start_prev=prev, members=members)
+
     def imagination(self) -> Imagination:
         """This iteration's imagination engine: the ensemble's predictive Gaussian sampled
-        (Algorithm 2) or its mean (``deterministic_model``), within the state bound (and the
-        disagreement cut where ``imagine_cut_quantile`` is set)."""
-        mode = "mean" if self.config.deterministic_model else "sample"
+        (Algorithm 2), its mean (``deterministic_model``) or each member's own
+        (``member_rollouts``), within the state bound (and the disagreement cut where
+        ``imagine_cut_quantile`` is set)."""
+        cfg = self.config
+        mode = (
+            "per_member" if cfg.member_rollouts else "mean" if cfg.deterministic_model else "sample"
+        )
         bound, on_diverge = self.state_bound(), self.config.on_diverge
         cut = self.cut_threshold()
         return Imagination(self.model, self.task, self.device_gen, mode, bound, on_diverge, cut)
