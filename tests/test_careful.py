@@ -159,26 +159,6 @@ def test_failures_leave_no_folder_behind(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_runs_that_are_not_comparable_are_reported_apart(tmp_path, caplog):
-    root = copy_runs(tmp_path, "Hopper/ppo/seed0")
-    other = root / "other" / "Hopper" / "ppo" / "seed0"
-    shutil.copytree(root / "Hopper/ppo/seed0", other)
-    record = yaml.safe_load((other / "config.yaml").read_text())
-    record["horizon"], record["eval_episodes"] = 200, 2
-    (other / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
-    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep")]) == 0
-    table = (tmp_path / "rep" / "Hopper.md").read_text()
-    assert "| ppo (horizon 1000) | 1 |" in table and "| ppo (horizon 200) | 1 |" in table
-    assert "Note: Hopper ppo: runs of 2 different settings" in table
-    # the same seed twice under one setting counts once
-    again = root / "again" / "Hopper" / "ppo" / "seed0"
-    shutil.copytree(root / "Hopper/ppo/seed0", again)
-    shutil.rmtree(other)
-    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep2")]) == 0
-    table = (tmp_path / "rep2" / "Hopper.md").read_text()
-    assert "| ppo | 1 |" in table and "seed 0 twice" in table
-
-
 # --- 7-8. reproduce and the peers refuse what train refuses --------------------------------------
 @pytest.mark.parametrize("option", ["--seeds", "--steps", "--horizon", "--workers"])
 def test_reproduce_refuses_zero_instead_of_reading_it_as_not_given(tmp_path, capsys, option):

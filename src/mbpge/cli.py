@@ -352,7 +352,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
 def cmd_reproduce(args: argparse.Namespace) -> None:
     from mbpge.experiments import studies
     from mbpge.experiments.launch import launch_local, launch_ray, plan
-    from mbpge.experiments.loading import find_runs
+    from mbpge.experiments.loading import comparable, find_runs
     from mbpge.experiments.plots import plot_curves
     from mbpge.experiments.tables import report
 
@@ -387,10 +387,11 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
             every = studies.load(args.experiment)["eval_every"]
             print(f"no evaluation yet: the runs evaluate every {every:,} real steps")
         return
-    runs = find_runs(folders)
+    runs, notes = comparable(find_runs(folders))
     steps = specs[0].steps
     png = plot_curves(runs, out / f"{args.experiment}.png")
-    table = report(runs, at=tuple(a for a in (25_000, 50_000, 100_000) if a < steps) + (steps,))
+    at = tuple(a for a in (25_000, 50_000, 100_000) if a < steps) + (steps,)
+    table = noted(notes) + report(runs, at=at)
     (out / f"{args.experiment}.md").write_text(table)
     print(table)
     print(f"figure: {png}\ntables: {out / (args.experiment + '.md')}")
@@ -585,7 +586,7 @@ def check_writable_file(option: str, path: Path) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from mbpge.experiments.loading import find_runs
+    from mbpge.experiments.loading import comparable, find_runs
     from mbpge.experiments.plots import plot_curves
     from mbpge.experiments.tables import report
 
@@ -614,11 +615,20 @@ def cmd_plot(args: argparse.Namespace) -> None:
     runs = find_runs(args.runs, label_by=args.label_by)
     if not runs:
         raise ConfigError(f"no readable run folders (with progress.csv) under {args.runs}")
+    runs, notes = comparable(runs)
     print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
-    table = report(runs, at, args.window)
+    table = noted(notes) + report(runs, at, args.window)
     print(table)
     if args.table:
         Path(args.table).write_text(table)
+
+
+def noted(notes: list[str]) -> str:
+    """The notes of :func:`~mbpge.experiments.loading.comparable`, printed to stderr too, as
+    the lines that open a report (empty without any)."""
+    text = "".join(f"Note: {n}.\n" for n in notes)
+    print(text, end="", file=sys.stderr)
+    return text + "\n" if text else ""
 
 
 def cmd_diagnose(args: argparse.Namespace) -> None:

@@ -4,18 +4,13 @@ many real steps), ours and the peers' alike, pooled only where their settings ag
 from __future__ import annotations
 
 import csv
-import dataclasses
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from mbpge.algorithms import ALGORITHMS
-from mbpge.config import config_from_dict
-from mbpge.experiments.loading import load_folders, read_folder
-from mbpge.experiments.runs import ALGO_VARIANTS
+from mbpge.experiments.loading import load_folders, read_folder, settings_json
 
 log = logging.getLogger("mbpge")
 
@@ -72,18 +67,8 @@ def load_eval_curve(f: Path) -> EvalCurve | None:
         _seconds_per_10k(f),
         horizon=meta.get("horizon"),
         eval_episodes=meta.get("eval_episodes"),
-        settings=json.dumps(settings_of(meta), sort_keys=True, default=str),
+        settings=settings_json(meta),
     )
-
-
-def settings_of(meta: dict) -> object:
-    """What a run trained with: our config read back through its dataclass (a record from
-    before a key existed gets the key's default, as ``--resume`` reads it), or the peers'
-    hyperparameters."""
-    if "hyperparameters" in meta or meta.get("algo") not in ALGO_VARIANTS or "config" not in meta:
-        return meta.get("hyperparameters", meta.get("config"))
-    cls = ALGORITHMS[ALGO_VARIANTS[meta["algo"]][0]]
-    return dataclasses.asdict(config_from_dict(cls.config_cls, meta["config"]))
 
 
 def _seconds_per_10k(folder: Path) -> float:
@@ -94,43 +79,6 @@ def _seconds_per_10k(folder: Path) -> float:
         return float(rows[-1]["wall_s"]) / float(rows[-1]["real_steps"]) * 1e4
     except (OSError, IndexError, KeyError, TypeError, ValueError, ZeroDivisionError, csv.Error):
         return float("nan")
-
-
-def pooled(curves: list[EvalCurve]) -> tuple[list[EvalCurve], list[str]]:
-    """The curves relabelled so that one label pools only comparable runs (the same horizon,
-    evaluation episodes and settings), each seed once; and notes saying what was kept apart."""
-    notes: list[str] = []
-    groups: dict[tuple[str, str], dict[tuple, list[EvalCurve]]] = {}
-    for c in curves:
-        groups.setdefault((c.task, c.label), {}).setdefault(c.pool_key, []).append(c)
-    out: list[EvalCurve] = []
-    for (task, label), kinds in sorted(groups.items()):
-        for i, (key, cs) in enumerate(sorted(kinds.items(), key=lambda kv: -len(kv[1]))):
-            name = label if len(kinds) == 1 else f"{label} ({describe_key(key, kinds, i)})"
-            seen: dict[int, EvalCurve] = {}
-            for c in cs:
-                if c.seed in seen:
-                    notes.append(f"{task} {name}: seed {c.seed} twice ({seen[c.seed].folder} "
-                                 f"and {c.folder}); the second left out")  # fmt: skip
-                    continue
-                seen[c.seed] = c
-                out.append(dataclasses.replace(c, label=name))
-        if len(kinds) > 1:
-            notes.append(
-                f"{task} {label}: runs of {len(kinds)} different settings (horizon, evaluation "
-                "episodes or config) are reported apart"
-            )
-    return out, notes
-
-
-def describe_key(key: tuple, kinds: dict[tuple, list[EvalCurve]], i: int) -> str:
-    """What tells this group of one label from the others: horizon, episodes, or a number."""
-    horizon, episodes, _ = key
-    if len({k[0] for k in kinds}) > 1:
-        return f"horizon {horizon}"
-    if len({k[1] for k in kinds}) > 1:
-        return f"{episodes} eval episodes"
-    return f"settings {i + 1}"
 
 
 def on_marks(curve: EvalCurve, marks: np.ndarray) -> np.ndarray:
@@ -150,5 +98,3 @@ def by_label(curves: list[EvalCurve], task: str) -> dict[str, list[EvalCurve]]:
         if c.task == task:
             out.setdefault(c.label, []).append(c)
     return dict(sorted(out.items()))
-
-

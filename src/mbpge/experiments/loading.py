@@ -4,6 +4,7 @@ finding and loading them, labels, and grouping by task and method."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import logging
 from collections import defaultdict
@@ -29,6 +30,20 @@ class Run:
     config.yaml provenance; ``unrecorded`` for runs made before provenance was written."""
     config: dict = field(default_factory=dict)
     """The run's resolved config (``config.yaml``'s ``config``)."""
+    horizon: int | None = None
+    """The run's episode horizon (its record's ``horizon``; None where it has none)."""
+    settings: str = ""
+    """What the run trained with, as canonical JSON (:func:`settings_json`)."""
+
+    @property
+    def label(self) -> str:
+        """The name the run is reported under (its ``algo``, or its label)."""
+        return self.algo
+
+    @property
+    def pool_key(self) -> tuple:
+        """Runs pool as seeds of one method only where this agrees (:func:`pooled`)."""
+        return (self.horizon, None, self.settings)
 
     def col(self, name: str) -> np.ndarray:
         return self.columns.get(name, np.full(len(self.columns["real_steps"]), np.nan))
@@ -128,7 +143,93 @@ def load_run(folder: Path, label_by: str | None = None) -> Run | None:
         "+dirty" if prov.get("dirty") else ""
     )
     config = meta.get("config") or {}
-    return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit, config)
+    return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit, config,
+               horizon=meta.get("horizon"), settings=settings_json(meta))  # fmt: skip
+
+
+def settings_json(meta: dict) -> str:
+    """What a run trained with, as canonical JSON: our config read back through its dataclass
+    (a record from before a key existed gets the key's default, as ``--resume`` reads it), or
+    the peers' hyperparameters."""
+    from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
+    from mbpge.config import config_from_dict
+
+    if "hyperparameters" in meta or meta.get("algo") not in ALGO_VARIANTS or "config" not in meta:
+        settings = meta.get("hyperparameters", meta.get("config"))
+    else:
+        cls = ALGORITHMS[ALGO_VARIANTS[meta["algo"]][0]]
+        settings = dataclasses.asdict(config_from_dict(cls.config_cls, meta["config"]))
+    return json.dumps(settings, sort_keys=True, default=str)
+
+
+def pooled(items: list, label: str = "label") -> tuple[list, list[str]]:
+    """Runs or evaluation curves (anything with ``task``, ``seed``, ``folder``, ``pool_key``
+    and the field ``label`` names) relabelled so that one label pools only comparable runs (the
+    same horizon, evaluation episodes and settings), each seed once; and notes saying what was
+    kept apart or left out."""
+    notes: list[str] = []
+    groups: dict[tuple[str, str], dict[tuple, list]] = {}
+    for c in items:
+        groups.setdefault((c.task, getattr(c, label)), {}).setdefault(c.pool_key, []).append(c)
+    out: list = []
+    for (task, name), kinds in sorted(groups.items()):
+        for i, (key, cs) in enumerate(sorted(kinds.items(), key=lambda kv: -len(kv[1]))):
+            shown = name if len(kinds) == 1 else f"{name} ({describe_key(key, kinds, i)})"
+            seen: dict[int, object] = {}
+            for c in cs:
+                if c.seed in seen:
+                    notes.append(f"{task} {shown}: seed {c.seed} twice ({seen[c.seed].folder} "
+                                 f"and {c.folder}); the second left out")  # fmt: skip
+                    continue
+                seen[c.seed] = c
+                out.append(dataclasses.replace(c, **{label: shown}))
+        if len(kinds) > 1:
+            notes.append(
+                f"{task} {name}: runs of {len(kinds)} different settings (horizon, evaluation "
+                "episodes or config) are reported apart"
+            )
+    return out, notes
+
+
+def describe_key(key: tuple, kinds: dict[tuple, list], i: int) -> str:
+    """What tells this group of one label from the others: horizon, episodes, or a number."""
+    horizon, episodes, _ = key
+    if len({k[0] for k in kinds}) > 1:
+        return f"horizon {horizon}"
+    if len({k[1] for k in kinds}) > 1:
+        return f"{episodes} eval episodes"
+    return f"settings {i + 1}"
+
+
+def comparable(runs: list[Run]) -> tuple[list[Run], list[str]]:
+    """What the learning-curve report compares, as ``--evaluations`` reports do: each horizon
+    a task of its own (:func:`horizons_apart`), a method's seeds pooled only where their
+    settings agree and each seed once (:func:`pooled`); and the notes of both."""
+    runs, apart = horizons_apart(runs)
+    runs, left = pooled(runs, label="algo")
+    return runs, apart + left
+
+
+def by_number(h) -> tuple:
+    """Sort key of horizons (or episode counts): by value, an unrecorded one (None) last."""
+    return (h is None, h or 0)
+
+
+def horizons_apart(items: list) -> tuple[list, list[str]]:
+    """Runs or curves with each task that has runs at more than one horizon split into one
+    task per horizon (``Hopper (horizon 200)``), so that no table pools, compares or ranks a
+    200-step run with a 1000-step one; and a note per split task."""
+    per_task: dict[str, set] = defaultdict(set)
+    for c in items:
+        per_task[c.task].add(c.horizon)
+    split = {t for t, hs in per_task.items() if len(hs) > 1}
+    notes = [f"{t}: runs at horizons {', '.join(map(str, sorted(per_task[t], key=by_number)))} are "
+             "reported as separate tasks" for t in sorted(split)]  # fmt: skip
+    out = [
+        dataclasses.replace(c, task=f"{c.task} (horizon {c.horizon})") if c.task in split else c
+        for c in items
+    ]
+    return out, notes
 
 
 def variant_label(algo: str, key: str, value) -> str:

@@ -23,7 +23,6 @@ from mbpge.experiments.spec import RunPlan, plain
 log = logging.getLogger("mbpge")
 
 
-
 def read_record(plan: RunPlan, folder: RunFolder, resume: bool) -> dict[str, Any] | None:
     """The folder's ``config.yaml``; with ``resume``, one that is missing or damaged is rebuilt
     from a checkpoint of this very run (with a warning), else None is returned for a folder

@@ -21,7 +21,6 @@ from mbpge.tasks.base import check_profile, is_task
 log = logging.getLogger("mbpge")
 
 
-
 @dataclass(frozen=True)
 class RunSpec:
     """What one run is, from the CLI, the launchers, Ray and Python alike: an algorithm (or a
@@ -229,4 +228,3 @@ def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> 
         cls, config, task_obj, steps, spec.checkpoint_every, spec.eval_episodes, plain(record),
         spec.eval_every,
     )  # fmt: skip
-

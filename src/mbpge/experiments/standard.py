@@ -17,16 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from mbpge.experiments import studies
-from mbpge.experiments.evaluations import (  # noqa: F401 (importable from here, as before)
-    EvalCurve,
-    by_label,
-    describe_key,
-    load_eval_curve,
-    load_eval_curves,
-    on_marks,
-    pooled,
-    settings_of,
-)
+from mbpge.experiments.evaluations import EvalCurve, by_label, load_eval_curves, on_marks
+from mbpge.experiments.loading import by_number, pooled
 from mbpge.experiments.plots import plot_seeds, save_figure
 from mbpge.experiments.statistics import (
     BOOT_SEED,
@@ -43,6 +35,7 @@ from mbpge.experiments.tables import markdown_table
 
 log = logging.getLogger("mbpge")
 MARKS = (25_000, 50_000, 75_000, 100_000)
+
 
 def load_published() -> tuple[dict, str]:
     """(method -> task -> real steps -> per-'seed' values, the source in one sentence), from
@@ -76,10 +69,18 @@ def marks_band(cs: list[EvalCurve], marks: np.ndarray) -> list[Band]:
     return [seed_band(vals[:, j]) for j in range(len(marks))]
 
 
-def standard_table(curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo") -> str:
+PUBLISHED_HORIZON = 1000
+"""The episode horizon of the published rows (Gymnasium's own for the MuJoCo tasks): they stand
+beside runs of this horizon only."""
+
+
+def standard_table(
+    curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo", published: bool = True
+) -> str:
     """Markdown: per method of ``task``, the evaluation return at :data:`MARKS` (mean and the
     interval its last column names), the IQM at 100k from 5 seeds, the steps ratio against
-    ``baseline`` at 100k and the seconds per 10k real steps; then the published rows."""
+    ``baseline`` at 100k and the seconds per 10k real steps; then, with ``published``, the
+    published rows. ``curves`` are of one horizon (:func:`report_standard` splits them)."""
     marks = np.array(MARKS, dtype=float)
     grid = np.linspace(0.0, MARKS[-1], 401)
     groups = by_label(curves, task)
@@ -101,7 +102,7 @@ def standard_table(curves: list[EvalCurve], task: str, baseline: str = "sb3-ppo"
         wall = np.nanmean([c.s_per_10k for c in cs])
         names = sorted({b.statistic for b in bands if b.n})
         rows.append([label, str(len(cs)), *cells, iqm_cell, ratio, f"{wall:.0f}", "; ".join(names)])
-    for method, tasks in PUBLISHED.items():
+    for method, tasks in PUBLISHED.items() if published else ():
         if task in tasks:
             cells = [f"{tasks[task][m]:.0f}" if m in tasks[task] else "" for m in MARKS]
             name = method.split(" (")[0]
@@ -236,9 +237,12 @@ def plot_profile(curves: list[EvalCurve], tasks: list[str], out: str | Path) -> 
     return save_figure(fig, out, dpi=120)
 
 
-def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
+def plot_standard(
+    curves: list[EvalCurve], task: str, out: str | Path, published: bool = True
+) -> Path:
     """Evaluation return vs real steps of every method on ``task``: each seed a thin line, the
-    mean bold (with a 95% bootstrap band from 5 seeds), the published rows as markers."""
+    mean bold (with a 95% bootstrap band from 5 seeds), with ``published`` the published rows
+    as markers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -250,12 +254,12 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
     for i, (label, cs) in enumerate(by_label(curves, task).items()):
         vals = np.stack([on_marks(c, grid) for c in cs])
         plot_seeds(ax, grid, vals, f"C{i}", f"{label} (n={len(cs)})")
-    for j, (method, tasks) in enumerate(PUBLISHED.items()):
+    for j, (method, tasks) in enumerate(PUBLISHED.items() if published else ()):
         if task in tasks:
             xs = sorted(tasks[task])
             ax.plot(xs, [tasks[task][x] for x in xs], "k" + "s^vD"[j % 4], ls="", label=method)
-    horizons = sorted({c.horizon for c in mine}, key=str)
-    episodes = sorted({c.eval_episodes for c in mine}, key=str)
+    horizons = sorted({c.horizon for c in mine}, key=by_number)
+    episodes = sorted({c.eval_episodes for c in mine}, key=by_number)
     ax.set(
         title=f"{task} ({' / '.join(map(str, horizons))}-step episodes; thin: seeds, bold: mean)",
         xlabel="real environment steps",
@@ -267,10 +271,17 @@ def plot_standard(curves: list[EvalCurve], task: str, out: str | Path) -> Path:
 
 
 def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
-    """``<Task>.md`` and ``<Task>.png`` per task in ``out_dir``, and across tasks
-    ``aggregate.md`` and ``profile.png``; returns the files written (none, and no folder made,
-    where no run has an evaluation)."""
-    curves, notes = pooled(load_eval_curves(paths))
+    """``<Task>.md`` and ``<Task>.png`` per task in ``out_dir`` (``<Task>-h<H>.md`` per horizon
+    H where a task has runs at several: no table pools or compares runs of two horizons), and
+    across the tasks' runs at the published rows' horizon ``aggregate.md`` and ``profile.png``;
+    returns the files written (none, and no folder made, where no run has an evaluation)."""
+    found = load_eval_curves(paths)
+    horizons = sorted({c.horizon for c in found}, key=by_number)
+    curves, notes = [], []
+    for h in horizons:  # pooled per horizon: a label's seeds and settings within one horizon
+        got, said = pooled([c for c in found if c.horizon == h])
+        curves += got
+        notes += [f"{n} ({h}-step)" for n in said]
     if not curves:
         return []
     out_dir = Path(out_dir)
@@ -278,27 +289,49 @@ def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
     written = []
     for note in notes:
         log.warning("note: %s", note)
-    tasks = sorted({c.task for c in curves})
-    for task in tasks:
-        md = out_dir / f"{task}.md"
-        apart = "".join(f"Note: {n}.\n" for n in notes if n.startswith(f"{task} "))
-        md.write_text(
-            f"# {task}: the standard benchmark\n\n{standard_table(curves, task)}\n"
-            f"{apart}Published rows: {PUBLISHED_SOURCE}.\n\n"
-            f"## Against the peers at {MARKS[-1] // 1000}k\n\n{comparison_table(curves, task)}\n"
-            f"{COMPARISON_NOTE}\n"
-        )
-        written += [md, plot_standard(curves, task, out_dir / f"{task}.png")]
+    for task in sorted({c.task for c in curves}):
+        at = [h for h in horizons if any(c.task == task and c.horizon == h for c in curves)]
+        for h in at:
+            mine = [c for c in curves if c.task == task and c.horizon == h]
+            name = task if len(at) == 1 else f"{task}-h{h}"
+            said = [n for n in notes if n.startswith(f"{task} ") and f"({h}-step)" in n]
+            written += write_task_report(mine, task, h, out_dir / name, said)
+    standard = [c for c in curves if c.horizon == PUBLISHED_HORIZON]
+    tasks = sorted({c.task for c in standard})
     known = [t for t in tasks if all(t in PUBLISHED[f"{b} (published)"] for b in NORMALISERS)]
-    several = [m for m in normalised_scores(curves, known, "MBPO").values() if len(m) > 1]
+    several = [m for m in normalised_scores(standard, known, "MBPO").values() if len(m) > 1]
     if len(known) > 1 and several:  # a screen of one seed per task has nothing to aggregate
         md = out_dir / "aggregate.md"
         md.write_text(
-            f"# Across {', '.join(known)}: the standard benchmark at {MARKS[-1] // 1000}k\n\n"
-            f"{aggregate_table(curves, known)}\n{AGGREGATE_NOTE}\n"
+            f"# Across {', '.join(known)} at {PUBLISHED_HORIZON}-step episodes: the standard "
+            f"benchmark at {MARKS[-1] // 1000}k\n\n{aggregate_table(standard, known)}\n"
+            f"{AGGREGATE_NOTE}\n"
         )
-        written += [md, plot_profile(curves, known, out_dir / "profile.png")]
+        written += [md, plot_profile(standard, known, out_dir / "profile.png")]
     return written
+
+
+def write_task_report(
+    curves: list[EvalCurve], task: str, horizon, stem: Path, notes: list[str]
+) -> list[Path]:
+    """``stem.md`` and ``stem.png`` for ``task``'s runs of one horizon: the table, the notes of
+    what was kept apart, the published rows only at :data:`PUBLISHED_HORIZON`, the comparisons,
+    the figure."""
+    published = horizon == PUBLISHED_HORIZON
+    rows = "".join(f"Note: {n}.\n" for n in notes) + (
+        f"Published rows: {PUBLISHED_SOURCE}.\n"
+        if published
+        else f"No published rows: they are at {PUBLISHED_HORIZON}-step episodes, these runs at "
+        f"{horizon}.\n"
+    )
+    md = stem.with_suffix(".md")
+    md.write_text(
+        f"# {task}, {horizon}-step episodes: the standard benchmark\n\n"
+        f"{standard_table(curves, task, published=published)}\n{rows}\n"
+        f"## Against the peers at {MARKS[-1] // 1000}k\n\n{comparison_table(curves, task)}\n"
+        f"{COMPARISON_NOTE}\n"
+    )
+    return [md, plot_standard(curves, task, stem.with_suffix(".png"), published)]
 
 
 COMPARISON_NOTE = (

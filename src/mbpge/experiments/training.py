@@ -48,7 +48,6 @@ from mbpge.experiments.spec import (
 log = logging.getLogger("mbpge")
 
 
-
 class RunInterrupted(Exception):
     """Training stopped by SIGTERM/SIGINT after a checkpoint was written; resume with --resume."""
 

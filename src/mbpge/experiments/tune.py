@@ -58,7 +58,7 @@ def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> d
         where = f"--space {path}: {key}"
         if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in KINDS:
             raise ConfigError(f"{where}: one of {', '.join(KINDS)} with its values, got {dist!r}")
-        (kind, values), = dist.items()
+        ((kind, values),) = dist.items()
         for value in bounds(where, kind, values):
             try:
                 run_config(algo, nested({key: value}), task, horizon=horizon)

@@ -1,0 +1,80 @@
+"""The reports of run folders: the standard benchmark's (``plot --evaluations``,
+``experiments.standard``) and the learning-curve report (plain ``plot``), which pool a method's
+seeds only where the runs are comparable (``experiments.loading.pooled``, ``horizons_apart``)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import yaml
+
+from mbpge.cli import main
+
+STANDARD = Path(__file__).resolve().parents[1] / "results" / "beyond" / "standard" / "runs"
+
+
+def copy_run(root: Path, run: str, to: str | None = None, **record) -> Path:
+    """A committed run copied under ``root`` (at ``to``), its record's fields set to ``record``."""
+    folder = root / (to or run)
+    shutil.copytree(STANDARD / run, folder)
+    if record:
+        meta = yaml.safe_load((folder / "config.yaml").read_text())
+        meta.update(record)
+        (folder / "config.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    return folder
+
+
+def test_the_standard_report_puts_each_horizon_in_its_own_table(tmp_path):
+    """A 200-step ppo beside a 1000-step ppo and sb3-ppo: two tables, each naming its horizon;
+    the published (1000-step) rows and the sb3-ppo steps ratio only in the 1000-step one."""
+    root = tmp_path / "runs"
+    copy_run(root, "Hopper/ppo/seed0")
+    copy_run(root, "Hopper/sb3-ppo/seed0")
+    copy_run(root, "Hopper/ppo/seed1", "short/Hopper/ppo/seed1", horizon=200)
+    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep")]) == 0
+    long = (tmp_path / "rep" / "Hopper-h1000.md").read_text()
+    short = (tmp_path / "rep" / "Hopper-h200.md").read_text()
+    assert long.startswith("# Hopper, 1000-step episodes") and "MBPO (published)" in long
+    assert short.startswith("# Hopper, 200-step episodes") and "(published)" not in short
+    assert "No published rows: they are at 1000-step episodes, these runs at 200" in short
+    assert "| ppo | 1 |" in long and "| ppo | 1 |" in short  # one seed each, not pooled
+    assert "| sb3-ppo |" not in short and "| ppo | sb3-ppo |" not in short  # no row, no test
+    assert "| ppo | sb3-ppo |" in long
+    assert not (tmp_path / "rep" / "Hopper.md").exists()
+
+
+def test_the_standard_report_keeps_other_settings_apart_and_counts_a_seed_once(tmp_path):
+    root = tmp_path / "runs"
+    copy_run(root, "Hopper/ppo/seed0")
+    copy_run(root, "Hopper/ppo/seed0", "other/Hopper/ppo/seed0", eval_episodes=2)
+    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep")]) == 0
+    table = (tmp_path / "rep" / "Hopper.md").read_text()
+    assert table.startswith("# Hopper, 1000-step episodes")
+    assert "| ppo (10 eval episodes) | 1 |" in table and "| ppo (2 eval episodes) | 1 |" in table
+    assert "Note: Hopper ppo: runs of 2 different settings" in table and "(1000-step)" in table
+    shutil.rmtree(root / "other")
+    copy_run(root, "Hopper/ppo/seed0", "again/Hopper/ppo/seed0")  # the same run twice
+    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep2")]) == 0
+    table = (tmp_path / "rep2" / "Hopper.md").read_text()
+    assert "| ppo | 1 |" in table and "seed 0 twice" in table
+
+
+def test_the_learning_curve_report_splits_horizons_and_counts_a_copied_run_once(tmp_path, capsys):
+    """Plain ``plot``: a task's runs of two horizons become two tasks, so no row pools them and
+    no P(algo > ppo) compares them; a run copied into a second folder is one seed."""
+    root = tmp_path / "runs"
+    copy_run(root, "Hopper/ppo/seed0")
+    copy_run(root, "Hopper/ppo/seed0", "copy/Hopper/ppo/seed0")
+    copy_run(root, "Hopper/sb3-ppo/seed0", horizon=200)
+    copy_run(root, "Hopper/sb3-ppo/seed1", horizon=200)
+    md = tmp_path / "t.md"
+    assert main(["plot", str(root), "--out", str(tmp_path / "c.png"), "--table", str(md)]) == 0
+    table = md.read_text()
+    assert "Note: Hopper: runs at horizons 200, 1000 are reported as separate tasks." in table
+    assert "seed 0 twice" in table and "Note:" in capsys.readouterr().err
+    rows = [line for line in table.splitlines() if line.startswith("| Hopper")]
+    assert any(r.startswith("| Hopper (horizon 1000) | ppo | 1 |") for r in rows), rows
+    assert any(r.startswith("| Hopper (horizon 200) | sb3-ppo | 2 |") for r in rows), rows
+    # sb3-ppo is never compared with a ppo of another horizon
+    assert not any("sb3-ppo" in r and "(horizon 1000)" in r for r in rows), rows
