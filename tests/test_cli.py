@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -12,6 +13,8 @@ from mbpge.config import ConfigError
 from mbpge.experiments.loading import find_runs
 from mbpge.experiments.runs import run_config
 from mbpge.experiments.tables import rliable_table, summary_table
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def test_parse_set_nested_yaml_values():
@@ -272,6 +275,16 @@ def test_evaluate_refuses_a_checkpoint_made_by_another_run(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "made by another run (seed: 1 vs 0" in err and len(err.strip().splitlines()) == 1
     assert main(["evaluate", str(runs / "seed1"), "--episodes", "1"]) == 0
+
+
+def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_path, capsys):
+    """Issue 52 item 21: both were "has no checkpoint"."""
+    peer = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "sb3-ppo" / "seed0"
+    peer_says = "is a run of an SB3 peer (sb3-ppo): it keeps no mbpge checkpoint"
+    for run, says in ((tmp_path / "nope", "no such run folder"), (peer, peer_says)):
+        assert main(["evaluate", str(run)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0]
 
 
 def test_the_peers_command_line_says_a_mistake_in_one_line(capsys):

@@ -144,6 +144,7 @@ def test_another_cpu_runs_the_cross_cpu_check_and_says_why_it_skips(tmp_path):
         f"recorded on {record['provenance']['hardware']}, this is Some Other CPU (AVX2; torch "
         "2.13.0+cpu)"
     )
+
     # the cross-CPU check can fail: a first action off by more than rounding
     def nudge(r):
         r["guard"]["first_action"][0] += 1e-3

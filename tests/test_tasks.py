@@ -158,3 +158,30 @@ def test_mujoco_warnings_leave_no_log_file_and_only_unknown_ones_show(tmp_path):
         _mujoco_warning("compiler attribute 'settotalmass' is deprecated and will be removed")
         _mujoco_warning("Nan, Inf or huge value in QACC at DOF 0")
     assert [str(w.message) for w in seen] == ["MuJoCo: Nan, Inf or huge value in QACC at DOF 0"]
+
+
+def test_a_mujoco_gl_mujoco_refuses_stops_only_rendering():
+    """Issue 52 item 15: ``MUJOCO_GL=bogus`` made ``import mbpge`` (so every command) a MuJoCo
+    RuntimeError traceback. Now everything but rendering works, and a video is refused in one
+    line naming the allowed values; the user's value is left as it was."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import os, mbpge\n"
+        "from mbpge.errors import RenderError\n"
+        "from mbpge.experiments.video import render_env\n"
+        "mbpge.make_task('Hopper').make_env(seed=0).reset()\n"
+        "assert os.environ['MUJOCO_GL'] == 'bogus'\n"
+        "try:\n"
+        "    render_env(mbpge.make_task('Hopper'), 0, 32, 32)\n"
+        "except RenderError as e:\n"
+        "    print(e)\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, env=env)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "MUJOCO_GL=bogus is not an OpenGL backend MuJoCo knows" in out.stdout
+    assert "allowed: egl, osmesa" in out.stdout and out.stderr == ""

@@ -3,6 +3,7 @@ headless, checked for count, size and content; the error where no OpenGL backend
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -85,6 +86,7 @@ def test_bad_video_arguments_are_refused_before_the_checkpoint_loads(tmp_path, c
         (["--video", str(tmp_path / "v.avi")], "allowed formats are .mp4, .gif"),
         (["--video", str(tmp_path / "old.gif")], "exists"),
         (["--video", str(tmp_path / "v.gif"), "--size", "0"], "--size must be"),
+        (["--video", str(tmp_path / "v.gif"), "--size", "100000"], "from 1 to 4096"),
         (["--video", str(tmp_path / "v.gif"), "--stochastic"], "mean action"),
         (["--size", "64"], "give --video FILE with them"),
         (["--video-steps", "5"], "give --video FILE with them"),
@@ -107,3 +109,64 @@ def test_an_mp4_reports_the_size_it_was_written_at(trained_run, tmp_path, capsys
                  "--video-steps", "3"]) == 0  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert out["size"] == list(imageio.imread(video, index=None).shape[1:3])
+
+
+class NoFrames(gym.Env):
+    """A user env that declares no render mode (Gymnasium's default)."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+    def __init__(self, render_mode=None):
+        self.render_mode = render_mode
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, dtype=np.float32), 0.0, False, False, {}
+
+
+class EmptyFrames(NoFrames):
+    """A user env that declares rgb_array frames, and whose render() gives None."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def render(self):
+        return None
+
+
+if "MbpgeTest/NoFrames-v0" not in gym.registry:
+    gym.register("MbpgeTest/NoFrames-v0", entry_point=NoFrames, max_episode_steps=5)
+    gym.register("MbpgeTest/EmptyFrames-v0", entry_point=EmptyFrames, max_episode_steps=5)
+
+
+def test_an_env_that_renders_no_frame_is_one_error_that_says_so_not_a_backend_one():
+    """Issue 52 items 14 and 21: a non-MuJoCo env got MuJoCo's width / height (TypeError), and
+    one without frames was told to install EGL."""
+    import mbpge
+    from mbpge.errors import RenderError
+    from mbpge.experiments.video import render_env
+
+    with pytest.raises(RenderError, match=r"render_modes are \[\], a video needs 'rgb_array'"):
+        render_env(mbpge.make_task("MbpgeTest/NoFrames-v0"), 0, 32, 32)
+    with pytest.raises(RenderError, match="renders no RGB frame .* gave NoneType"):
+        render_env(mbpge.make_task("MbpgeTest/EmptyFrames-v0"), 0, 32, 32)
+
+
+def test_a_failed_backend_prints_nothing_but_its_one_line(trained_run, tmp_path):
+    """Issue 52 item 21: a backend whose library is missing printed 17 lines of its objects'
+    destructors' errors before the one-line error."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    code = "import sys; from mbpge.cli import main; sys.exit(main(sys.argv[1:]))"
+    out = subprocess.run([sys.executable, "-c", code, "evaluate", str(trained_run), "--video",
+                          str(tmp_path / "v.gif"), "--video-steps", "2"], capture_output=True,
+                         text=True, timeout=300, env=env)  # fmt: skip
+    if out.returncode == 0:
+        pytest.skip("OSMesa renders here: no backend fails")
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr

@@ -124,7 +124,9 @@ class ImaginationWatch:
             log.warning(
                 "warning: iteration %d: no usable imagined trajectory for %d iterations in a "
                 "row (%d diverged in the last): the updates use real data alone",
-                stats["iteration"], self.streak, stats.get("n_fict_diverged", 0),
+                stats["iteration"],
+                self.streak,
+                stats.get("n_fict_diverged", 0),
             )
 
 

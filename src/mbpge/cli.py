@@ -101,9 +101,7 @@ def add_horizon(p: argparse.ArgumentParser) -> None:
 
 
 def add_set(p: argparse.ArgumentParser, help: str) -> None:
-    p.add_argument(
-        "--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=help
-    )
+    p.add_argument("--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=help)
 
 
 def add_train(sub) -> None:
@@ -549,15 +547,25 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     if args.video is None and (args.size is not None or args.video_steps is not None):
         raise ConfigError("--size and --video-steps set the video: give --video FILE with them")
     if args.video is not None:
-        from mbpge.experiments.video import check_video_path
+        from mbpge.experiments.video import SIZE_MAX, check_video_path
 
         check_video_path(args.video)  # before the checkpoint loads
-        for name, value in (("--size", args.size), ("--video-steps", args.video_steps)):
-            if value is not None and value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value}")
+        if args.size is not None and not 1 <= args.size <= SIZE_MAX:
+            raise ConfigError(f"--size must be an integer from 1 to {SIZE_MAX}, got {args.size}")
+        if args.video_steps is not None and args.video_steps < 1:
+            raise ConfigError(f"--video-steps must be an integer >= 1, got {args.video_steps}")
         if args.stochastic:
             raise ConfigError("--video records the policy's mean action; leave out --stochastic")
     folder = RunFolder(args.run)
+    if not Path(args.run).is_dir():
+        raise ConfigError(f"{args.run}: no such run folder")
+    meta = peer_record_of(folder)
+    if meta is not None:
+        raise ConfigError(
+            f"{args.run} is a run of an SB3 peer ({meta.get('algo')}): it keeps "
+            "no mbpge checkpoint; its periodic evaluations are in its evaluations.csv (mbpge "
+            "plot --evaluations)"
+        )
     state = folder.load_checkpoint()
     if state is None:
         raise ConfigError(f"{args.run} has no checkpoint (checkpoints/latest.pt or previous.pt)")
@@ -574,6 +582,18 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     episodes = 10 if args.episodes is None else args.episodes
     result = agent.evaluate(episodes, deterministic=not args.stochastic)
     print(json.dumps({"run": args.run, "real_steps": agent.real_steps, **result}, indent=2))
+
+
+def peer_record_of(folder) -> dict | None:
+    """The record of the SB3 peer run in ``folder`` (it has ``hyperparameters``, not a
+    ``config``), or None where the folder holds none (or no readable record at all)."""
+    import yaml
+
+    try:
+        meta = yaml.safe_load(folder.record_path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    return meta if isinstance(meta, dict) and "hyperparameters" in meta else None
 
 
 def check_writable_file(option: str, path: Path) -> None:

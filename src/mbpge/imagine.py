@@ -163,7 +163,6 @@ class Imagination:
         batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding
         return batch, out.info()
 
-
     def uncertain(self):
         """``(s, a, s_prev, a_prev) -> [N] bool``: the steps past ``cut`` (None without one)."""
         if self.cut is None:

@@ -9,7 +9,10 @@ error names ``MUJOCO_GL`` and what to install.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -50,26 +53,69 @@ def camera_names(env) -> list[str]:
     return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
 
 
+SIZE_MAX = 4096
+"""The largest ``--size`` (a 4096 x 4096 frame): MuJoCo renders into an offscreen framebuffer of
+the frame's size, and OpenGL drivers cap it (commonly at 8192 or 16384 pixels a side)."""
+
+
+def is_mujoco(env) -> bool:
+    """Whether ``env`` (or what it wraps) is one of Gymnasium's MuJoCo envs, which render at a
+    size they are given and from a named camera."""
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+    return isinstance(env.unwrapped, MujocoEnv)
+
+
 def render_env(task, seed: int, width: int, height: int):
-    """The task's env rendering ``rgb_array`` frames of ``width`` x ``height``, reset once to
-    prove a backend works: ``(env, backend)``; raises :class:`RenderError` where none does."""
+    """The task's env rendering ``rgb_array`` frames, reset and rendered once to prove it works:
+    ``(env, backend)``; raises :class:`RenderError` where it does not. A MuJoCo env renders at
+    ``width`` x ``height`` (from its tracking camera where it has one) through the OpenGL
+    backend ``MUJOCO_GL`` names, or EGL and then OSMesa; another env at its own size (backend
+    None)."""
+    if not 1 <= min(width, height) <= max(width, height) <= SIZE_MAX:
+        raise ConfigError(f"--size must be an integer from 1 to {SIZE_MAX}, got {width}")
+    plain = task.make_env()
+    modes = list(plain.unwrapped.metadata.get("render_modes") or [])
+    plain.close()
+    if "rgb_array" not in modes:
+        raise RenderError(
+            f"the env of {task.name} does not render frames: its metadata's render_modes are "
+            f"{modes}, a video needs 'rgb_array'"
+        )
+    env = task.make_env(seed=seed, render={"render_mode": "rgb_array"})
+    if not is_mujoco(env):
+        try:
+            first_frame(env, seed, task.name)
+        except RenderError:
+            env.close()
+            raise
+        except Exception as e:  # noqa: BLE001 - the env's own renderer failed: say what it said
+            env.close()
+            first = (str(e).splitlines() or [""])[0]
+            said = f"{type(e).__name__}: {first}" if first else type(e).__name__
+            raise RenderError(f"the env of {task.name} cannot render frames ({said})") from None
+        return env, None
+    env.close()
+    from mbpge.tasks.base import mujoco_gl_problem
+
+    problem = mujoco_gl_problem()
+    if problem is not None:
+        raise RenderError(problem)
     asked = os.environ.get("MUJOCO_GL")
     tried, errors = (asked,) if asked else GL_BACKENDS, []
     for backend in tried:
         os.environ["MUJOCO_GL"] = backend
-        render = {"render_mode": "rgb_array", "width": width, "height": height}
-        env = task.make_env(seed=seed, render=render)
-        if TRACK in camera_names(env):  # the camera that follows the body, where there is one
-            env.close()
-            env = task.make_env(seed=seed, render={**render, "camera_name": TRACK})
-        try:
-            env.reset(seed=seed)
-            env.render()
-            return env, backend
-        except Exception as e:  # noqa: BLE001 - any failure to make a GL context: try the next
-            first = (str(e).splitlines() or [""])[0]
-            errors.append(f"{backend}: {type(e).__name__}: {first}")
-            env.close()
+        with quiet_teardown():  # a backend that fails leaves objects whose __del__ fails too
+            try:
+                env = mujoco_env(task, seed, width, height)
+                first_frame(env, seed, task.name)
+                return env, backend
+            except RenderError:
+                raise
+            except Exception as e:  # noqa: BLE001 - any failure to make a GL context: try the next
+                first = (str(e).splitlines() or [""])[0]
+                errors.append(f"{backend}: {type(e).__name__}: {first}")
+                env = None
     if not asked:
         del os.environ["MUJOCO_GL"]
     raise RenderError(
@@ -77,6 +123,45 @@ def render_env(task, seed: int, width: int, height: int):
         f"{'; '.join(errors)}); install EGL (libegl1) or OSMesa (libosmesa6), or set MUJOCO_GL "
         "to a backend that works on this machine"
     )
+
+
+def mujoco_env(task, seed: int, width: int, height: int):
+    """The task's MuJoCo env rendering ``width`` x ``height`` frames, from the camera that
+    follows the body where the model has one."""
+    render = {"render_mode": "rgb_array", "width": width, "height": height}
+    env = task.make_env(seed=seed, render=render)
+    if TRACK in camera_names(env):
+        env.close()
+        env = task.make_env(seed=seed, render={**render, "camera_name": TRACK})
+    return env
+
+
+def first_frame(env, seed: int, name: str) -> np.ndarray:
+    """Reset ``env`` and render one frame; an env that gives no RGB frame is a RenderError."""
+    env.reset(seed=seed)
+    frame = env.render()
+    shape = getattr(frame, "shape", None)
+    if shape is None or len(shape) != 3 or shape[-1] != 3:
+        raise RenderError(
+            f"the env of {name} renders no RGB frame in render_mode='rgb_array' (render() gave "
+            f"{type(frame).__name__}{'' if shape is None else ' of shape ' + str(shape)}): a "
+            "video needs an env whose render() returns H x W x 3 arrays"
+        )
+    return frame
+
+
+@contextlib.contextmanager
+def quiet_teardown():
+    """Within: the garbage of a failed OpenGL context is collected without printing its
+    destructors' errors ("Exception ignored in ... __del__"), which say nothing the RenderError
+    does not."""
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
 
 
 def record_video(

@@ -4,11 +4,14 @@ from mbpge.tasks.base import (
     DEFAULT_HORIZON,
     Task,
     available_tasks,
+    import_mujoco,
     make_task,
     never_terminates,
     register_task,
 )
-from mbpge.tasks.mujoco import PaperAntEnv, register_paper_tasks
+
+import_mujoco()  # before Gymnasium's MuJoCo envs import it: see import_mujoco
+from mbpge.tasks.mujoco import PaperAntEnv, register_paper_tasks  # noqa: E402
 
 register_paper_tasks()
 

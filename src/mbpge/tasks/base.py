@@ -46,6 +46,54 @@ def _mujoco_warning(message: str) -> None:
         warnings.warn(f"MuJoCo: {message.strip()}", RuntimeWarning, stacklevel=2)
 
 
+MUJOCO_GL_OFF = ("disable", "disabled", "off", "false", "0")
+MUJOCO_GL_VALUES = {
+    "Linux": ("egl", "osmesa", "glfw", "glx"),
+    "Windows": ("glfw", "wgl"),
+    "Darwin": ("glfw", "cgl"),
+}
+"""The OpenGL backends ``MUJOCO_GL`` may name, per system (MuJoCo's own list, less its
+on/off spellings)."""
+
+
+def mujoco_gl_problem() -> str | None:
+    """What is wrong with ``MUJOCO_GL`` for MuJoCo on this system, in one line; None where it is
+    unset or a value MuJoCo accepts."""
+    import os
+    import platform
+
+    value = os.environ.get("MUJOCO_GL")
+    if value is None:
+        return None
+    v = value.lower().strip()
+    allowed = MUJOCO_GL_VALUES.get(platform.system(), ("glfw",))
+    if v in (*allowed, *MUJOCO_GL_OFF, "enable", "enabled", "on", "true", "1", ""):
+        return None
+    return (
+        f"MUJOCO_GL={value} is not an OpenGL backend MuJoCo knows on {platform.system()}; "
+        f"allowed: {', '.join(allowed)} (or unset it: egl, then osmesa, are tried)"
+    )
+
+
+def import_mujoco() -> None:
+    """Import MuJoCo so that a ``MUJOCO_GL`` it would refuse (:func:`mujoco_gl_problem`) stops
+    only rendering, not every command: MuJoCo reads it once, at import, and raises there; here
+    it imports with its renderer's context off and the user's value is put back, for the video
+    code to name (``experiments.video``)."""
+    import os
+
+    if mujoco_gl_problem() is None:
+        import mujoco  # noqa: F401
+
+        return
+    value = os.environ["MUJOCO_GL"]
+    os.environ["MUJOCO_GL"] = "disable"
+    try:
+        import mujoco  # noqa: F401
+    finally:
+        os.environ["MUJOCO_GL"] = value
+
+
 def quiet_mujoco_warnings() -> None:
     """Route MuJoCo's warnings through :func:`_mujoco_warning` instead of the C library's default
     (three lines on stderr and a ``MUJOCO_LOG.TXT`` written into the working folder), unless the
