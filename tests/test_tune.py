@@ -108,3 +108,49 @@ def test_best_yaml_holds_the_shared_settings_under_the_best_values(tmp_path):
             {"lr": 1e-4, METRIC: 9.0, **run, "folder": "b"}]  # fmt: skip
     write_results(rows, ["lr"], tmp_path, {"t_min": 200, "lr": 0.5})
     assert yaml.safe_load((tmp_path / "best.yaml").read_text()) == {"t_min": 200, "lr": 1e-4}
+
+
+def test_space_values_are_checked_with_the_shared_settings():
+    """Issue 52 item 10: each value was checked alone, so a value the shared settings make
+    invalid failed inside every trial (~130 lines of Ray), and one they make valid was refused."""
+    import tempfile
+    from pathlib import Path
+
+    from mbpge.config import ConfigError
+    from mbpge.experiments.tune import read_space
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "s.yaml"
+        path.write_text("n_r: {int: [3, 10]}\n")
+        with pytest.raises(ConfigError, match="n_r: the value 3 is refused"):
+            read_space(path, "mbpge", "Hopper", None, {"n_min": 5})
+        assert read_space(path, "mbpge", "Hopper", None, {"n_min": 3})
+        path.write_text("target_entropy: {uniform: [-1.0, 0.0]}\n")
+        with pytest.raises(ConfigError, match="entropy_coef > 0"):
+            read_space(path, "ppo", "Hopper", None)
+        assert read_space(path, "ppo", "Hopper", None, {"entropy_coef": 0.01})
+
+
+@pytest.mark.parametrize(
+    ("extra", "why"),
+    [
+        (["--eval-every", "5000"], "--eval-every 5000 is past --steps 300"),
+        (["--grace", "600"], "--grace 600 is past --steps 300"),
+        (["--out", "FULL"], "is not empty (a search there already?)"),
+        (["--out", "FILE"], "is a file; give a folder"),
+    ],
+)
+def test_a_search_that_cannot_run_is_one_line_before_ray_starts(tmp_path, capsys, extra, why):
+    """Issue 52 items 10, 12 and 20: a search into its own --out, and one whose trials never
+    evaluate, were Ray tracebacks; --out a file started Ray first."""
+    (tmp_path / "space.yaml").write_text("lr: {uniform: [0.0001, 0.001]}\n")
+    (tmp_path / "FULL").mkdir()
+    (tmp_path / "FULL" / "trials.csv").write_text("lr\n")
+    (tmp_path / "FILE").write_text("")
+    extra = [str(tmp_path / e) if e in ("FULL", "FILE") else e for e in extra]
+    out = [] if "--out" in extra else ["--out", str(tmp_path / "out")]
+    args = ["tune", "--algo", "ppo", "--task", "Hopper", "--space", str(tmp_path / "space.yaml")]
+    assert main([*args, "--trials", "2", "--steps", "300", *out, *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and why in err
+    assert not (tmp_path / "out").exists() and (tmp_path / "FULL" / "trials.csv").read_text()

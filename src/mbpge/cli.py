@@ -322,7 +322,7 @@ def dotted_keys(values: dict[str, Any], prefix: str = "") -> list[str]:
 
 
 def cmd_tune(args: argparse.Namespace) -> None:
-    from mbpge.experiments.tune import TuneSpec, read_space, run_search
+    from mbpge.experiments.tune import TuneSpec, check_search, read_space, run_search
 
     for name in ("trials", "steps", "workers", "eval_every", "grace"):
         value = getattr(args, name)
@@ -331,7 +331,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
             raise ConfigError(f"{flag} must be an integer >= 1, got {value}")
     overrides = overrides_of(args)
     run_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
-    space = read_space(args.space, args.algo, args.task, args.horizon)
+    space = read_space(args.space, args.algo, args.task, args.horizon, overrides)
     both = sorted(set(space) & set(dotted_keys(overrides)))
     if both:
         raise ConfigError(
@@ -342,6 +342,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
         args.algo, args.task, space, args.trials, args.steps, args.out, args.seed, args.horizon,
         args.eval_every, args.grace, overrides, args.workers, args.address,
     )  # fmt: skip
+    check_search(Path(args.out), ts.steps, ts.every, ts.grace)
     rows = run_search(ts)
     stopped = sum(r["stopped_early"] for r in rows)
     print(f"{len(rows)} trials ({stopped} stopped early by ASHA): {Path(args.out) / 'trials.md'}")

@@ -40,9 +40,12 @@ KINDS = ("uniform", "log_uniform", "int", "choice")
 METRIC = "eval_return_mean"
 
 
-def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> dict[str, dict]:
+def read_space(
+    path: str | Path, algo: str, task: str, horizon: int | None, shared: dict | None = None
+) -> dict[str, dict]:
     """The space file at ``path``, every key and value checked against ``algo``'s config on
-    ``task`` before anything runs; a ConfigError names the key and what is wrong."""
+    ``task`` with the search's ``shared`` settings (nested overrides) before anything runs; a
+    ConfigError names the key and what is wrong."""
     from omegaconf import OmegaConf
 
     try:  # OmegaConf's YAML, as --config and --set read theirs: 1e-4 is a number, a key twice
@@ -61,10 +64,30 @@ def read_space(path: str | Path, algo: str, task: str, horizon: int | None) -> d
         ((kind, values),) = dist.items()
         for value in bounds(where, kind, values):
             try:
-                run_config(algo, nested({key: value}), task, horizon=horizon)
+                run_config(algo, deep_update(shared or {}, nested({key: value})), task,
+                           horizon=horizon)  # fmt: skip
             except ConfigError as e:
                 raise ConfigError(f"{where}: the value {value!r} is refused: {e}") from None
     return space
+
+
+def check_search(out: Path, steps: int, every: int, grace: int | None) -> None:
+    """What ``mbpge tune`` checks before Ray starts, beyond the space: ``--out`` is a new or
+    empty folder (a search already there is never overwritten, nor mixed with this one), and a
+    trial evaluates (ASHA's rungs) before its budget ends."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; give a folder for the search")
+    if out.is_dir() and any(out.iterdir()):
+        raise ConfigError(
+            f"--out {out} is not empty (a search there already?); give a new folder: a search "
+            "is never written over another"
+        )
+    for flag, value in (("--eval-every", every), ("--grace", grace)):
+        if value is not None and value > steps:
+            raise ConfigError(
+                f"{flag} {value} is past --steps {steps}: a trial reports to ASHA at its "
+                f"evaluations, so it needs one within its budget ({flag} <= --steps)"
+            )
 
 
 def bounds(where: str, kind: str, values: Any) -> list[Any]:
