@@ -254,3 +254,29 @@ def test_resume_with_more_steps_extends_a_finished_run_exactly(tmp_path):
         for f in (folder_a, folder_b)
     )
     assert summary_a == summary_b
+
+
+@pytest.mark.parametrize("log", ["progress.csv", "evaluations.csv"])
+@pytest.mark.parametrize("damage", ["text in a field", "junk last row"])
+def test_resume_of_a_finished_run_rebuilds_a_log_the_reports_would_skip(
+    tmp_path, caplog, log, damage
+):
+    """Issue 52 item 22: a row of the right length holding text passed as complete, so
+    ``--resume`` said "nothing to do" and ``plot`` kept skipping the run; and a rebuilt
+    evaluations.csv got no warning. Either log is now rebuilt, with a warning naming it."""
+    run = ["train", "--algo", "ppo", "--task", "InvertedPendulum-v5", "--steps", "600",
+           "--eval-every", "200", "--eval-episodes", "1", "--out", str(tmp_path), "--no-progress",
+           "--set", *TINY["ppo"]]  # fmt: skip
+    assert main(run) == 0
+    path = tmp_path / "InvertedPendulum-v5" / "ppo" / "seed0" / log
+    whole = path.read_text()
+    header, first, *rest = whole.splitlines(keepends=True)
+    if damage == "text in a field":
+        path.write_text(header + "abc" + first[first.index(",") :] + "".join(rest))
+    else:
+        path.write_text(whole + ",".join(["junk"] * len(header.split(","))) + "\n")
+    caplog.clear()
+    assert main([*run, "--resume"]) == 0
+    assert path.read_text() == whole
+    assert f"{log} is missing or torn; rebuilt from the checkpoint" in caplog.text
+    assert main(["plot", str(tmp_path), "--evaluations", "--out", str(tmp_path / "r")]) == 0

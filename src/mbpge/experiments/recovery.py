@@ -218,12 +218,17 @@ def rebuild_logs(plan: RunPlan, folder: RunFolder) -> None:
         rows = [{"wall_s": w, **h} for w, h in zip(run_log.wall_s, agent.history, strict=True)]
         CSVLogger(folder.progress_path, rows)
     if plan.eval_every and logged_rows(folder.evaluations_path) != len(run_log.evaluations):
+        log.warning(
+            "warning: %s is missing or torn; rebuilt from the checkpoint", folder.evaluations_path
+        )
         CSVLogger(folder.evaluations_path, run_log.evaluations)
 
 
 def logged_rows(path: Path) -> int:
-    """Complete rows of a CSV log (-1 when it is missing or cannot be read). A log ends each
-    row with a newline: a last row without one was cut inside a field and is not complete."""
+    """Complete rows of a CSV log: rows of the header's length; -1 when it is missing, cannot be
+    read, or holds a row with text where the logs write numbers (junk: the reports would skip
+    the run for it). A log ends each row with a newline: a last row without one was cut inside
+    a field and is not complete."""
     try:
         with open(path, newline="") as f:
             text = f.read()
@@ -232,7 +237,17 @@ def logged_rows(path: Path) -> int:
         return -1
     if rows and not text.endswith("\n"):
         rows = rows[:-1]
-    return sum(1 for row in rows if len(row) == len(header))
+    whole = [row for row in rows if len(row) == len(header)]
+    return len(whole) if all(all(map(numeric, row)) for row in whole) else -1
+
+
+def numeric(field: str) -> bool:
+    """A CSV log's field as the logs write them: a number (NaN and inf included) or empty."""
+    try:
+        float(field or "nan")
+    except ValueError:
+        return False
+    return True
 
 
 def logged_walls(folder: RunFolder, history: list[dict[str, float]]) -> list[float]:
