@@ -280,3 +280,47 @@ def test_resume_of_a_finished_run_rebuilds_a_log_the_reports_would_skip(
     assert path.read_text() == whole
     assert f"{log} is missing or torn; rebuilt from the checkpoint" in caplog.text
     assert main(["plot", str(tmp_path), "--evaluations", "--out", str(tmp_path / "r")]) == 0
+
+
+def test_an_iteration_that_overruns_the_stop_grace_is_dropped_and_resume_is_exact(
+    tmp_path, monkeypatch, capsys
+):
+    """Issue 52 item 25: SIGTERM waited for the iteration in progress however long it took (57 s
+    on a 1000-step model-based run). Past the grace it is dropped at once and the last
+    checkpoint stands, from which --resume is exact."""
+    import mbpge.experiments.training as training
+    from mbpge.algorithms.ppo import PPO
+
+    monkeypatch.setattr(training, "STOP_GRACE_S", 0.3)
+
+    def args(out, *extra):
+        return ["train", "--algo", "ppo", "--task", "Hopper", "--steps", "1500", "--seed", "3",
+                "--out", str(out), "--no-progress", "--checkpoint-every", "2", *extra,
+                "--set", *TINY["ppo"]]  # fmt: skip
+
+    assert main(args(tmp_path / "once")) == 0
+    iterate = PPO.iterate
+
+    def overruns(self):
+        row = iterate(self)
+        if self.iteration == 2:  # the third iteration, after the checkpoint of the second
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(30)  # an iteration far longer than the grace
+        return row
+
+    monkeypatch.setattr(PPO, "iterate", overruns)
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    assert main(args(tmp_path / "b")) == 128 + signal.SIGTERM
+    assert time.perf_counter() - t0 < 10
+    err = capsys.readouterr().err
+    assert "did not end within 0.3 s and was dropped; the last checkpoint (iteration 2," in err
+    assert signal.getsignal(signal.SIGALRM) is signal.SIG_DFL  # the alarm handler is gone
+    monkeypatch.setattr(PPO, "iterate", iterate)
+    assert main(args(tmp_path / "b", "--resume")) == 0
+    a, b = (tmp_path / x / "Hopper" / "ppo" / "seed3" for x in ("once", "b"))
+    assert progress_rows(a) == progress_rows(b)
+    pa = load_checkpoint(a / "checkpoints" / "latest.pt")["policy"]
+    pb = load_checkpoint(b / "checkpoints" / "latest.pt")["policy"]
+    for k in pa:
+        torch.testing.assert_close(pa[k], pb[k], rtol=0, atol=0)

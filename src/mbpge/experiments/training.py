@@ -48,14 +48,32 @@ from mbpge.experiments.spec import (
 log = logging.getLogger("mbpge")
 
 
-class RunInterrupted(Exception):
-    """Training stopped by SIGTERM/SIGINT after a checkpoint was written; resume with --resume."""
+STOP_GRACE_S = 20.0
+"""Seconds a SIGTERM/SIGINT leaves the iteration in progress to end (and be checkpointed):
+past them it is dropped and the run exits at once, to resume from its last checkpoint, within
+the grace a scheduler gives (often 30 s) however long an iteration takes."""
 
-    def __init__(self, folder: Path, signum: int) -> None:
-        super().__init__(
-            f"run {folder} interrupted by signal {signum}; checkpoint saved, continue with --resume"
+
+class RunInterrupted(Exception):
+    """Training stopped by SIGTERM/SIGINT: after a checkpoint of the iteration in progress, or,
+    where that iteration did not end within :data:`STOP_GRACE_S`, with it dropped (the last
+    checkpoint stands); resume with --resume."""
+
+    def __init__(self, folder: Path, signum: int, dropped: str | None = None) -> None:
+        how = (
+            "checkpoint saved"
+            if dropped is None
+            else f"the iteration in progress did not end within {STOP_GRACE_S:g} s and was "
+            f"dropped; the last checkpoint ({dropped}) stands"
         )
+        super().__init__(f"run {folder} interrupted by signal {signum}; {how}, continue with "
+                         "--resume")  # fmt: skip
         self.folder, self.signum = folder, signum
+
+
+class IterationDropped(BaseException):
+    """Raised in the main thread once :data:`STOP_GRACE_S` has passed since a stop signal (a
+    BaseException, as KeyboardInterrupt: no `except Exception` on the way may swallow it)."""
 
 
 def train_run(
@@ -125,32 +143,56 @@ def train_plan(
             prov["resumed_from"] = resumed_from  # the code that made the first part of the run
         folder.write_record({**plan.record, "steps": steps, "provenance": prov})
         folder.remove_stale_temps()
-        stopped = train(agent, plan, folder, run_log, progress, tensorboard, on_iteration)
+        try:
+            stopped = train(agent, plan, folder, run_log, progress, tensorboard, on_iteration)
+        except IterationDropped as e:
+            raise RunInterrupted(folder.path, e.args[0], last_checkpoint(folder)) from None
         if stopped is not None:
             raise RunInterrupted(folder.path, stopped)
         finish(agent, plan, folder, run_log, prov)
     return folder.path
 
 
+def last_checkpoint(folder: RunFolder) -> str:
+    """Where the run's last checkpoint stands, in words (for the message of a dropped
+    iteration)."""
+    state = folder.load_checkpoint()
+    if state is None:
+        return "none: the run starts again from iteration 0"
+    return f"iteration {state.get('iteration')}, {state.get('real_steps', 0):,} real steps"
+
+
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[list[int]]:
     """Collects SIGTERM/SIGINT instead of dying on them, so that the iteration in progress
-    ends and is checkpointed. Handlers can only be set from the main thread (Ray runs function
-    trainables in a thread; there Ray's own stop mechanism applies and checkpoints stay
-    periodic)."""
+    ends and is checkpointed; where it has not ended :data:`STOP_GRACE_S` later, an alarm
+    raises :class:`IterationDropped` wherever the main thread is (the folder then holds what a
+    SIGKILL would leave, from which ``--resume`` is exact). A second signal quits at once.
+    Handlers can only be set from the main thread (Ray runs function trainables in a thread;
+    there Ray's own stop mechanism applies and checkpoints stay periodic)."""
     stop: list[int] = []
     in_main = threading.current_thread() is threading.main_thread()
     sigs = (signal.SIGTERM, signal.SIGINT) if in_main else ()
+    alarm = in_main and hasattr(signal, "setitimer")
 
     def handler(signum: int, frame: Any) -> None:
         if stop:  # a second signal forces the quit: no checkpoint of the iteration in progress
             raise KeyboardInterrupt
         stop.append(signum)
+        if alarm:
+            signal.setitimer(signal.ITIMER_REAL, STOP_GRACE_S)
+
+    def overdue(signum: int, frame: Any) -> None:
+        raise IterationDropped(stop[0])
 
     old = {sig: signal.signal(sig, handler) for sig in sigs}
+    if alarm:
+        old[signal.SIGALRM] = signal.signal(signal.SIGALRM, overdue)
     try:
         yield stop
     finally:
+        if alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0)
         for sig, handler in old.items():
             signal.signal(sig, handler)
 
