@@ -98,3 +98,27 @@ def test_reproduce_cli_tiny(tmp_path, capsys):
     assert (tmp_path / "figure2.png").stat().st_size > 10_000
     text = (tmp_path / "figure2.md").read_text()
     assert "mbpge-alpha0.6" in text and "IQM" in text
+
+
+@pytest.mark.parametrize(
+    ("address", "why"),
+    [("nonsense", "give the Ray head's HOST:PORT"), ("127.0.0.1:99999", "HOST:PORT"),
+     ("127.0.0.1:1", "nothing accepts connections there")],
+)  # fmt: skip
+def test_a_bad_ray_address_is_one_line_before_ray_starts(tmp_path, capsys, address, why):
+    """Issue 52 item 21: a malformed address was 22 lines of Ray; a dead one, minutes of Ray
+    retrying (both now within seconds, nothing written)."""
+    out = tmp_path / "o"
+    args = ["reproduce", "figure1", "--launcher", "ray", "--address", address, "--seeds", "1",
+            "--steps", "100", "--out", str(out)]  # fmt: skip
+    assert main(args) == 2
+    cap = capsys.readouterr()
+    assert len(cap.err.strip().splitlines()) == 1 and why in cap.err and cap.out == ""
+    assert not out.exists()
+
+
+def test_a_seed_count_past_the_limit_is_refused_before_planning():
+    """``reproduce --seeds 10000000`` planned ten million runs in silence (issue 52)."""
+    with pytest.raises(ConfigError, match="an integer from 1 to 100"):
+        plan("standard", seeds=10_000_000)
+    assert len({s.seed for s in plan("figure1", seeds=100)[0]}) == 100

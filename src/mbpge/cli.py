@@ -343,6 +343,10 @@ def cmd_tune(args: argparse.Namespace) -> None:
         args.eval_every, args.grace, overrides, args.workers, args.address,
     )  # fmt: skip
     check_search(Path(args.out), ts.steps, ts.every, ts.grace)
+    if args.address is not None:
+        from mbpge.experiments.launch import check_address
+
+        check_address(args.address)
     rows = run_search(ts)
     stopped = sum(r["stopped_early"] for r in rows)
     print(f"{len(rows)} trials ({stopped} stopped early by ASHA): {Path(args.out) / 'trials.md'}")
@@ -350,7 +354,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
     from mbpge.experiments import studies
-    from mbpge.experiments.launch import launch_local, launch_ray, plan
+    from mbpge.experiments.launch import check_address, launch_local, launch_ray, plan
     from mbpge.experiments.loading import comparable, find_runs
     from mbpge.experiments.plots import plot_curves
     from mbpge.experiments.tables import report
@@ -358,6 +362,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     evaluated = studies.load(args.experiment).get("eval_every") is not None
     if args.workers < 1:  # plan() refuses --seeds and --steps 0, which are no longer "not given"
         raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
+    if args.launcher == "ray" and args.address is not None:
+        check_address(args.address)
     specs, notes = plan(
         args.experiment,
         args.seeds,  # None: the study's own (studies/<experiment>.yaml)

@@ -38,6 +38,11 @@ def study(experiment: str) -> dict[str, Any]:
     return studies.load(experiment)
 
 
+MAX_SEEDS = 100
+"""The most seeds a study runs (0..99): a count past it is a typo, not a study (10 million
+specs took minutes to plan before any output)."""
+
+
 def plan(
     experiment: str,
     seeds: int | None = None,
@@ -55,7 +60,8 @@ def plan(
     data = study(experiment)
     seeds = data["seeds"] if seeds is None else seeds
     steps = data["steps"] if steps is None else steps
-    require(seeds, positive_int, "seeds", "an integer >= 1")
+    require(seeds, lambda n: positive_int(n) and n <= MAX_SEEDS, "seeds",
+            f"an integer from 1 to {MAX_SEEDS} (seeds 0..seeds-1)")  # fmt: skip
     require(steps, positive_int, "steps", "an integer >= 1")
     out = str(Path(out).resolve())
     horizon = data.get("horizon") if horizon is None else horizon
@@ -180,6 +186,30 @@ def launch_ray(
     return [str(s.folder) for s in specs]
 
 
+def check_address(address: str, timeout_s: float = 5.0) -> None:
+    """``--address`` checked before Ray tries it (Ray retries a dead address for minutes,
+    logging every try): ``auto``, or ``HOST:PORT`` / ``ray://HOST:PORT`` where something
+    accepts a TCP connection within ``timeout_s``; else a ConfigError saying which."""
+    import socket
+
+    if address == "auto":
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(
+            f"--address {address}: give the Ray head's HOST:PORT (e.g. 10.0.0.5:6379), "
+            "ray://HOST:PORT for Ray Client, or auto"
+        )
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise ConfigError(
+            f"--address {address}: nothing accepts connections there within {timeout_s:g} s "
+            f"({e.strerror or type(e).__name__}); start the cluster (ray start --head) or give "
+            "its head's address"
+        ) from None
+
+
 @contextmanager
 def ray_session(address: str | None, num_cpus: int | None):
     """Ray, started here (locally with ``num_cpus``, or joined at ``address``) unless it runs
@@ -189,6 +219,8 @@ def ray_session(address: str | None, num_cpus: int | None):
     except ImportError as e:
         raise ConfigError("Ray is an optional extra: pip install 'mbpge[ray]'") from e
     started = not ray.is_initialized()
+    if started and address is not None:
+        check_address(address)
     if started:
         ray.init(address=address, num_cpus=None if address else num_cpus,
                  include_dashboard=False, log_to_driver=False)  # fmt: skip
