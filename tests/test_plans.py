@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from mbpge.experiments.plans import PlanError, check_plan, planned_runs, read_plan
 
@@ -206,11 +208,23 @@ def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
         ({"horizon": "long"}, "horizon = 'long'"),
         ({"eval_every": 0}, "eval_every = 0"),
         ({"compared": [{"algo": "ppo"}]}, "a mapping with label, algo"),
+        ({"tasks": "Hopper"}, "tasks = 'Hopper'; allowed: a non-empty list of task names"),
+        ({"marks": [0]}, "marks = \\[0\\]; allowed: a non-empty list of integers >= 1"),
+        ({"compared": [{"label": "a", "algo": "ppo", "seeds": ["x"]}]}, "'a' seeds = \\['x'\\]"),
+        ({"compared": [{"label": "a", "algo": "ppo", "set": [1]}]}, "'a' set = \\[1\\]"),
     ],
 )  # fmt: skip
 def test_a_plan_with_a_bad_value_is_refused_in_one_line(tmp_path, change, why):
     (tmp_path / "plan.yaml").write_text(yaml.safe_dump({**PLAN, **change}))
     with pytest.raises(PlanError, match=why):
+        read_plan(tmp_path / "plan.yaml")
+
+
+@pytest.mark.parametrize("text", [b"\xff\xfe not text", b"compared: [\n"])
+def test_a_plan_that_is_not_yaml_text_is_refused_in_one_line(tmp_path, text):
+    """Issue 52 item 16: a non-UTF-8 or non-YAML plan was a traceback."""
+    (tmp_path / "plan.yaml").write_bytes(text)
+    with pytest.raises(PlanError, match="cannot be read as a YAML plan"):
         read_plan(tmp_path / "plan.yaml")
 
 
@@ -244,3 +258,91 @@ def test_confirm_checks_every_spec_first_and_never_counts_an_off_plan_folder(stu
     (run / "config.yaml").write_text(yaml.safe_dump(record))
     assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 0
     assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out
+
+
+# --- a property over confirm plans (issue 52) --------------------------------------------------
+ALGOS = ("ppo", "mbpge", "no-such-algo")
+SET_KEYS = ("lr", "ppo.lr", "n_r", "no_such_key")
+SET_VALUES = (0.001, -1.0, 3, 0)
+
+
+def valid_entry(entry: dict) -> bool:
+    """The oracle: the entry's algorithm knows every key of its set and takes its values."""
+    from mbpge.config import ConfigError
+    from mbpge.experiments.loading import nested
+    from mbpge.experiments.runs import run_config
+
+    try:
+        run_config(entry["algo"], nested(entry.get("set") or {}), "Hopper", horizon=1000)
+    except (ConfigError, KeyError, ValueError, TypeError):
+        return False
+    return True
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    entries=st.lists(
+        st.fixed_dictionaries(
+            {"label": st.sampled_from(["a", "b", "c"]), "algo": st.sampled_from(ALGOS)},
+            optional={"set": st.dictionaries(st.sampled_from(SET_KEYS),
+                                             st.sampled_from(SET_VALUES), max_size=2)},
+        ),
+        min_size=1, max_size=3,
+    ),
+    seeds=st.lists(st.sampled_from([20, 21, -1, 10, 100]), min_size=1, max_size=3),
+    finished=st.lists(st.tuples(st.integers(0, 8), st.booleans()), max_size=4),
+)  # fmt: skip
+def test_confirm_validates_every_spec_before_any_run_and_counts_only_on_plan_folders(
+    tmp_path_factory, entries, seeds, finished
+):
+    """Whatever the plan: ``confirm --dry-run`` accepts it exactly where every label is once,
+    every seed a valid plan seed once, and every method's config valid, and writes nothing
+    where it refuses; on an accepted plan a finished folder counts as done exactly where its
+    record is the planned run's, and one off the plan (steps changed) is named, never counted."""
+    import contextlib
+    import io
+
+    from mbpge.cli import main
+    from mbpge.experiments.runs import plan_run
+
+    folder = tmp_path_factory.mktemp("plan")
+    git(folder, "init", "-q")
+    plan = {**PLAN, "compared": entries, "seeds": seeds}
+    (folder / "plan.yaml").write_text(yaml.safe_dump(plan))
+    commit_all(folder, "the plan")
+    labels = [e["label"] for e in entries]
+    ok = (
+        len(set(labels)) == len(labels)
+        and len(set(seeds)) == len(seeds)
+        and all(0 <= s < 100 and s not in PLAN["screen_seeds"] for s in seeds)
+        and all(valid_entry(e) for e in entries)
+    )
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["confirm", str(folder / "plan.yaml"), "--dry-run"])
+    assert code == (0 if ok else 2), err.getvalue()
+    assert not (folder / "runs").exists()
+    if not ok:
+        assert len(err.getvalue().strip().splitlines()) == 1
+        return
+    from mbpge.experiments.plans import plan_specs
+
+    specs = plan_specs(folder / "plan.yaml")
+    done, off = set(), set()
+    for i, on_plan in finished:
+        s = specs[i % len(specs)]
+        s.folder.mkdir(parents=True, exist_ok=True)
+        record = {**plan_run(s).record, "steps": s.steps if on_plan else s.steps + 1}
+        (s.folder / "config.yaml").write_text(yaml.safe_dump(record))
+        (s.folder / "summary.json").write_text("{}")
+        (done if on_plan else off).add(s.folder)
+        (off if on_plan else done).discard(s.folder)
+    out = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        code = main(["confirm", str(folder / "plan.yaml"), "--dry-run"])
+    if off:
+        assert code == 2 and "not this plan's (steps" in err.getvalue()
+    else:
+        assert code == 0
+        n = len(specs)
+        assert f"{n} planned runs, {len(done)} finished, {n - len(done)} to run" in out.getvalue()

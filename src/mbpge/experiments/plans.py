@@ -46,7 +46,11 @@ class PlanError(ValueError):
 
 def read_plan(path: str | Path) -> dict:
     """The plan at ``path``, its keys and seeds checked; raises :class:`PlanError`."""
-    plan = yaml.safe_load(Path(path).read_text())
+    try:
+        plan = yaml.safe_load(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        raise PlanError(f"{path}: cannot be read as a YAML plan ({first})") from None
     if not isinstance(plan, dict):
         raise PlanError(f"{path}: a plan is a YAML mapping with keys {', '.join(REQUIRED)}")
     missing = [k for k in REQUIRED if k not in plan]
@@ -89,6 +93,11 @@ def check_fields(path, plan: dict) -> None:
         value = plan.get(key)
         if (key != "eval_every" or value is not None) and not positive_int(value):
             raise PlanError(f"{path}: {key} = {value!r}; allowed: an integer >= 1")
+    tasks, marks = plan["tasks"], plan["marks"]
+    if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
+        raise PlanError(f"{path}: tasks = {tasks!r}; allowed: a non-empty list of task names")
+    if not isinstance(marks, list) or not marks or not all(map(positive_int, marks)):
+        raise PlanError(f"{path}: marks = {marks!r}; allowed: a non-empty list of integers >= 1")
     entries = plan["compared"]
     if not isinstance(entries, list) or not entries:
         raise PlanError(f"{path}: compared = {entries!r}; allowed: a non-empty list of methods")
@@ -97,10 +106,13 @@ def check_fields(path, plan: dict) -> None:
         if not isinstance(entry, dict) or not {"label", "algo"} <= set(entry):
             raise PlanError(f"{path}: compared entry {entry!r}; allowed: a mapping with label, "
                             "algo (and set, seeds)")  # fmt: skip
-        if not isinstance(entry.get("seeds", []), list):
-            raise PlanError(
-                f"{path}: {entry['label']!r} seeds = {entry['seeds']!r}; allowed: a list"
-            )
+        own = entry.get("seeds", [])
+        if not isinstance(own, list) or not all(map(seed_value, own)):
+            raise PlanError(f"{path}: {entry['label']!r} seeds = {own!r}; allowed: a list, each "
+                            f"{seed_value.allowed}")  # fmt: skip
+        if not isinstance(entry.get("set", {}), dict):
+            raise PlanError(f"{path}: {entry['label']!r} set = {entry['set']!r}; allowed: a "
+                            "mapping of config keys to values")  # fmt: skip
         labels.append(entry["label"])
     twice = sorted({x for x in labels if labels.count(x) > 1})
     if twice:
