@@ -59,8 +59,9 @@ def facts(paths: list[str], start: float, step: float, pairs: list[str]) -> str:
         span = grid >= start
         for a in labels:
             c = curves[a]
-            lo, hi = int(np.nanargmin(np.where(span, c, np.nan))), int(
-                np.nanargmax(np.where(span, c, np.nan))
+            lo, hi = (
+                int(np.nanargmin(np.where(span, c, np.nan))),
+                int(np.nanargmax(np.where(span, c, np.nan))),
             )
             rows.append(
                 [a, str(len(groups[(task, a)])), *(f"{c[i]:.0f}" for i in idx)]

@@ -22,7 +22,7 @@ import torch
 import mbpge
 from mbpge.algorithms import ALGO_VARIANTS
 from mbpge.cli import parse_set
-from mbpge.experiments.runs import run_config
+from mbpge.experiments.spec import run_config
 from mbpge.experiments.tables import markdown_table
 from mbpge.hardware import describe
 

@@ -26,7 +26,7 @@ from mbpge.callbacks import CSVLogger
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.replay import first_action, rebuild
 from mbpge.experiments.run_folder import RunFolder
-from mbpge.experiments.runs import RunSpec, plain, plan_run
+from mbpge.experiments.spec import RunSpec, plain, plan_run
 from mbpge.hardware import cpu_kind, describe
 
 TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant")

@@ -11,7 +11,7 @@ from conftest import TINY_MB, TINY_PPO, TINY_TRPO
 from mbpge.cli import main, parse_set
 from mbpge.config import ConfigError
 from mbpge.experiments.loading import find_runs
-from mbpge.experiments.runs import run_config
+from mbpge.experiments.spec import run_config
 from mbpge.experiments.tables import rliable_table, summary_table
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"

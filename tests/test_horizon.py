@@ -19,7 +19,8 @@ import yaml
 import mbpge
 from conftest import TINY_MB, TINY_PPO, DriftModel, policy_for
 from mbpge.cli import main
-from mbpge.experiments.runs import run_config, train_run
+from mbpge.experiments.spec import run_config
+from mbpge.experiments.training import train_run
 from mbpge.imagine import imagine
 
 
@@ -343,7 +344,7 @@ def test_the_committed_exploration_runs_are_the_plans():
 
     from mbpge.config import config_from_dict
     from mbpge.experiments.launch import plan
-    from mbpge.experiments.runs import plain
+    from mbpge.experiments.spec import plain
 
     runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs"
     specs, _ = plan("standard", 1, 100_000, "/tmp/x")

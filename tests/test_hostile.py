@@ -29,7 +29,8 @@ from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main, parse_set, read_config_file
 from mbpge.config import ConfigError, non_negative, positive, unit_interval
 from mbpge.errors import NonFiniteError
-from mbpge.experiments.runs import run_config, stop_on_signals
+from mbpge.experiments.spec import run_config
+from mbpge.experiments.training import stop_on_signals
 
 FAULTY = "MbpgeTest/Faulty-v0"
 FAULT: dict = {"at": None, "what": None}

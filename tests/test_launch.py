@@ -8,7 +8,7 @@ from conftest import TINY_MB
 from mbpge.cli import main
 from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, launch_local, launch_ray, plan
-from mbpge.experiments.runs import run_config
+from mbpge.experiments.spec import run_config
 
 TINY = {"t_min": 128, "hidden": [16], "n_epochs": 1}
 

@@ -270,7 +270,7 @@ def valid_entry(entry: dict) -> bool:
     """The oracle: the entry's algorithm knows every key of its set and takes its values."""
     from mbpge.config import ConfigError
     from mbpge.experiments.loading import nested
-    from mbpge.experiments.runs import run_config
+    from mbpge.experiments.spec import run_config
 
     try:
         run_config(entry["algo"], nested(entry.get("set") or {}), "Hopper", horizon=1000)
@@ -303,7 +303,7 @@ def test_confirm_validates_every_spec_before_any_run_and_counts_only_on_plan_fol
     import io
 
     from mbpge.cli import main
-    from mbpge.experiments.runs import plan_run
+    from mbpge.experiments.spec import plan_run
 
     folder = tmp_path_factory.mktemp("plan")
     git(folder, "init", "-q")

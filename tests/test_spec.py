@@ -6,7 +6,7 @@ from pathlib import Path
 
 from mbpge.experiments import studies
 from mbpge.experiments.launch import EXPERIMENTS, plan
-from mbpge.experiments.runs import RunSpec, plan_run, run_dir
+from mbpge.experiments.spec import RunSpec, plan_run, run_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 

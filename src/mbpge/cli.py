@@ -11,17 +11,13 @@ from typing import Any
 import torch
 import yaml
 
+from mbpge.algorithms import ALGO_VARIANTS
 from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
-from mbpge.experiments.runs import (
-    ALGO_VARIANTS,
-    RunInterrupted,
-    RunSpec,
-    run_config,
-    train_run,
-)
+from mbpge.experiments.spec import RunSpec, run_config
+from mbpge.experiments.training import RunInterrupted, train_run
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -453,7 +449,7 @@ def check_specs(specs) -> None:
     the first run from starting."""
     from mbpge.config import positive_int, require, seed_value
     from mbpge.experiments.peers import peer_record
-    from mbpge.experiments.runs import plan_run
+    from mbpge.experiments.spec import plan_run
 
     for s in specs:
         if s.algo.startswith("sb3-"):
@@ -509,7 +505,7 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_config(args: argparse.Namespace) -> None:
-    from mbpge.experiments.runs import plan_run
+    from mbpge.experiments.spec import plan_run
 
     spec = RunSpec(args.algo, args.task, 0, 1, overrides=overrides_of(args), profile=args.profile,
                    horizon=args.horizon, device=args.device)  # fmt: skip

@@ -13,8 +13,9 @@ import torch
 
 from mbpge.experiments.loading import find_runs
 from mbpge.experiments.plots import plot_curves
-from mbpge.experiments.runs import RunSpec, train_run
+from mbpge.experiments.spec import RunSpec
 from mbpge.experiments.tables import summary_table
+from mbpge.experiments.training import train_run
 
 
 def main(argv: list[str] | None = None) -> None:

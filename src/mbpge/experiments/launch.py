@@ -6,7 +6,7 @@
   ``tune.with_resources`` (1 CPU per run by default), ``tune.report`` after every iteration;
   ``address="auto"`` joins an existing cluster.
 
-Both launchers call :func:`~mbpge.experiments.runs.train_run` with the same arguments, so they
+Both launchers call :func:`~mbpge.experiments.training.train_run` with the same arguments, so they
 write identical run folders; a finished run is skipped when a plan is launched again.
 """
 

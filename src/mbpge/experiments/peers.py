@@ -37,7 +37,7 @@ from mbpge.errors import Parser
 from mbpge.experiments import studies
 from mbpge.experiments.provenance import provenance
 from mbpge.experiments.run_folder import RunFolder, check_writable
-from mbpge.experiments.runs import plain, run_dir
+from mbpge.experiments.spec import plain, run_dir
 from mbpge.tasks import make_task
 from mbpge.tasks.base import quiet_mujoco_warnings
 

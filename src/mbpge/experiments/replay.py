@@ -20,12 +20,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from mbpge.algorithms import ALGORITHMS
+from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
 from mbpge.algorithms.base import Algorithm
 from mbpge.config import config_from_dict
 from mbpge.experiments.provenance import versions
 from mbpge.experiments.run_folder import RunFolder
-from mbpge.experiments.runs import ALGO_VARIANTS, plain
+from mbpge.experiments.spec import plain
 from mbpge.hardware import describe
 from mbpge.tasks import make_task
 

@@ -33,7 +33,7 @@ from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError
 from mbpge.experiments.launch import RunSpec, ray_session, run_spec
 from mbpge.experiments.loading import nested
-from mbpge.experiments.runs import run_config, run_dir
+from mbpge.experiments.spec import run_config, run_dir
 from mbpge.experiments.tables import markdown_table
 
 KINDS = ("uniform", "log_uniform", "int", "choice")
