@@ -7,6 +7,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import pytest
 import yaml
 
 from mbpge.cli import main
@@ -78,3 +79,31 @@ def test_the_learning_curve_report_splits_horizons_and_counts_a_copied_run_once(
     assert any(r.startswith("| Hopper (horizon 200) | sb3-ppo | 2 |") for r in rows), rows
     # sb3-ppo is never compared with a ppo of another horizon
     assert not any("sb3-ppo" in r and "(horizon 1000)" in r for r in rows), rows
+
+
+BEYOND = STANDARD.parents[1]
+REPORTS = {
+    "standard": ["standard/runs"],
+    "standard_exploration": ["standard_exploration/runs"],
+    "standard_screen": ["standard_screen/runs"],
+    "base": ["base/runs", "model_use/confirm/runs/*/sb3-ppo", "standard/runs/*/sb3-ppo"],
+    "base/confirm": ["base/confirm/runs"],
+    "model_use/confirm": ["model_use/confirm/runs"],
+}
+"""Every committed ``plot --evaluations`` report under results/beyond/ and the runs it is made
+from (its command in results/README.md)."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("report", sorted(REPORTS))
+def test_every_committed_report_is_regenerated_from_its_runs_byte_for_byte(tmp_path, report):
+    """A report edited by hand, or one whose code changed without it being made again, fails
+    here (issue 51): each of its tables is what the committed runs give today."""
+    runs = [str(p) for pattern in REPORTS[report] for p in sorted(BEYOND.glob(pattern))]
+    assert runs, report
+    assert main(["plot", *runs, "--evaluations", "--out", str(tmp_path)]) == 0
+    committed = sorted(p.name for p in (BEYOND / report).glob("*.md") if p.name != "README.md")
+    made = sorted(p.name for p in tmp_path.glob("*.md"))
+    assert made and set(made) <= set(committed), (made, committed)  # no report goes unchecked
+    for name in made:
+        assert (tmp_path / name).read_text() == (BEYOND / report / name).read_text(), name
