@@ -169,8 +169,23 @@ def test_an_interval_of_fewer_than_5_seeds_is_their_range_and_says_so():
     assert "seed 0" in five.statistic  # the bootstrap's seed is fixed and printed
     assert five.point == 4.0 and 1.0 <= five.lo < 4.0 < five.hi <= 10.0
     assert seed_band([1.0, 2.0, 3.0, 4.0, 10.0]) == five  # the same seed: the same interval
-    iqm = seed_band([1.0, 2.0, 3.0, 4.0, 10.0, 100.0, -50.0, 5.0], "IQM")
-    assert iqm.point == pytest.approx(3.5)  # the mean of the middle half, 2, 3, 4, 5
+    iqm = seed_band([0.0, 0.0, 1.0, 2.0, 3.0, 10.0, 10.0, 100.0], "IQM")
+    # the mean of the middle half, 1, 2, 3, 10: not the median (2.5) nor the mean (15.75)
+    assert iqm.point == pytest.approx(4.0)
+
+
+def test_the_iqm_interval_is_the_iqm_s_not_the_mean_s():
+    """12 seeds, one far out: the IQM's bootstrap interval stays near the others (a resample
+    needs 4 copies of the outlier, under 2% of them, to move it), the mean's reaches past 100
+    (issue 51: an interval of the IQM computed on the mean passed)."""
+    from mbpge.experiments.statistics import seed_band
+
+    v = [*map(float, range(1, 12)), 1000.0]
+    iqm, mean = seed_band(v, "IQM"), seed_band(v)
+    assert iqm.statistic.startswith("95% stratified bootstrap CI of the IQM, 12 seeds")
+    assert iqm.point == pytest.approx(6.5)  # the mean of 4..9
+    assert iqm.lo < iqm.point < iqm.hi < 20.0
+    assert mean.hi > 100.0
 
 
 def test_every_bootstrap_interval_is_the_same_whatever_the_global_numpy_state():
@@ -219,7 +234,20 @@ def test_probability_of_improvement_and_the_exact_permutation_p_on_hand_cases():
 def test_the_aggregate_iqm_is_over_every_run_of_every_task():
     from mbpge.experiments.statistics import aggregate_iqm
 
-    scores = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 100.0]])  # 3 seeds x 2 tasks
+    scores = np.array([[0.0, 1.0], [2.0, 7.0], [4.0, 100.0]])  # 3 seeds x 2 tasks
     band = aggregate_iqm(scores)
-    assert band.point == pytest.approx(2.5)  # middle half of 0, 1, 2, 3, 4, 100 (scipy's trim)
+    # middle half of 0, 1, 2, 4, 7, 100 (scipy's trim: 1 off each end): 1, 2, 4, 7 -> 3.5, not
+    # the median 3
+    assert band.point == pytest.approx(3.5)
     assert (band.lo, band.hi) == (0.0, 100.0) and band.statistic.startswith("min-max of 6 runs")
+
+
+def test_the_aggregate_bootstrap_resamples_within_each_task():
+    """Task A scores 0 on every seed, task B 1: a resample stratified by task always holds five
+    of each, so the IQM is 0.5 in every one and the interval has no width; resampling the ten
+    runs as one pool would move it (issue 51: an unstratified bootstrap passed)."""
+    from mbpge.experiments.statistics import aggregate_iqm
+
+    band = aggregate_iqm(np.array([[0.0, 1.0]] * 5))
+    assert band.statistic.startswith("95% stratified bootstrap CI")
+    assert band.point == band.lo == band.hi == 0.5

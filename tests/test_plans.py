@@ -110,11 +110,36 @@ def test_a_plan_must_be_committed_and_keep_its_seeds_apart(tmp_path):
         read_plan(tmp_path / "plan.yaml")
 
 
+IN_PROGRESS: set[str] = set()
+"""Committed plans whose runs are still coming (results/<study>/confirm), by folder; every
+other plan must be carried out whole."""
+
+
 def test_every_committed_plan_is_kept_by_its_runs():
+    """Each committed plan: no run off it or made before it, and every planned run finished
+    (issue 51: a missing run passed)."""
+    from mbpge.experiments.plans import unfinished_runs
+
     if not (REPO / ".git").exists():
         pytest.skip("not a git checkout: commits cannot be compared")
-    for plan in sorted(REPO.glob("results/**/plan.yaml")):
+    plans = sorted(REPO.glob("results/**/plan.yaml"))
+    assert len(plans) >= 3
+    for plan in plans:
         assert check_plan(plan) == [], plan
+        if str(plan.parent.relative_to(REPO)) not in IN_PROGRESS:
+            assert unfinished_runs(plan) == [], plan
+
+
+def test_a_planned_run_that_is_missing_or_unfinished_is_named(study):
+    from mbpge.experiments.plans import unfinished_runs
+
+    folder, _, after = study
+    write_run(folder, "mbpge-x", 20, after)
+    (folder / "runs" / "Hopper" / "mbpge-x" / "seed20" / "summary.json").write_text("{}")
+    write_run(folder, "sb3-sac", 20, after)  # started, not finished
+    assert unfinished_runs(folder / "plan.yaml") == [
+        "Hopper sb3-sac seed 20", "Hopper mbpge-x seed 21", "Hopper sb3-sac seed 21"
+    ]  # fmt: skip
 
 
 def test_plan_specs_are_the_planned_runs_in_batches_and_refuse_what_is_not_planned(study):

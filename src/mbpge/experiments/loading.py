@@ -143,8 +143,12 @@ def load_run(folder: Path, label_by: str | None = None) -> Run | None:
         "+dirty" if prov.get("dirty") else ""
     )
     config = meta.get("config") or {}
+    try:
+        settings = settings_json(meta)
+    except (ValueError, TypeError):  # a config of another version: pooled by its raw values
+        settings = json.dumps(config, sort_keys=True, default=str)
     return Run(folder, meta["task"], label, int(meta["seed"]), cols, summary, commit, config,
-               horizon=meta.get("horizon"), settings=settings_json(meta))  # fmt: skip
+               horizon=meta.get("horizon"), settings=settings)  # fmt: skip
 
 
 def settings_json(meta: dict) -> str:

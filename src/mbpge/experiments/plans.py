@@ -179,6 +179,13 @@ def check_plan(path: str | Path) -> list[str]:
     return problems
 
 
+def unfinished_runs(path: str | Path) -> list[str]:
+    """The planned runs of the plan at ``path`` whose folder holds no finished run (no
+    ``summary.json``), as ``task label seed``: empty once the plan is carried out."""
+    return [f"{s.task} {s.name} seed {s.seed}" for s in plan_specs(path)
+            if not (s.folder / "summary.json").exists()]  # fmt: skip
+
+
 def entry_seeds(entry: dict, plan: dict) -> list[int]:
     """The seeds a compared method runs on: its own ``seeds`` (a subset of the plan's, e.g. a
     costly peer re-run beside one seed only), else every seed of the plan."""
