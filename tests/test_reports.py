@@ -89,6 +89,12 @@ REPORTS = {
     "base": ["base/runs", "model_use/confirm/runs/*/sb3-ppo", "standard/runs/*/sb3-ppo"],
     "base/confirm": ["base/confirm/runs"],
     "model_use/confirm": ["model_use/confirm/runs"],
+    "imagined_batch/confirm": [
+        "imagined_batch/confirm/runs",
+        "model_use/confirm/runs/*/sb3-sac",
+        "model_use/confirm/runs/*/sb3-ppo",
+        "base/confirm/runs/*/ppo",
+    ],
 }
 """Every committed ``plot --evaluations`` report under results/beyond/ and the runs it is made
 from (its command in results/README.md)."""

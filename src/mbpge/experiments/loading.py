@@ -100,13 +100,15 @@ def load_folders(paths: list[str | Path], marker: str, load) -> list:
 
 
 def run_folders(paths: list[str | Path], marker: str) -> list[Path]:
-    """The folders at or under ``paths`` that hold a file named ``marker``, sorted."""
+    """The folders at or under ``paths`` that hold a file named ``marker``, sorted by where
+    they are (their resolved path), so that a report reads them in one order however its
+    paths were spelled."""
     folders = set()
     for p in map(Path, paths):
         if (p / marker).exists():
             folders.add(p)
         folders.update(f.parent for f in p.rglob(marker))
-    return sorted(folders)
+    return sorted(folders, key=lambda f: f.resolve())
 
 
 def read_folder(folder: Path, log_file: str) -> tuple[dict, list[dict[str, str]]]:
@@ -166,11 +168,12 @@ def settings_json(meta: dict) -> str:
     return json.dumps(settings, sort_keys=True, default=str)
 
 
-def pooled(items: list, label: str = "label") -> tuple[list, list[str]]:
+def pooled(items: list, label: str = "label", where=str) -> tuple[list, list[str]]:
     """Runs or evaluation curves (anything with ``task``, ``seed``, ``folder``, ``pool_key``
     and the field ``label`` names) relabelled so that one label pools only comparable runs (the
-    same horizon, evaluation episodes and settings), each seed once; and notes saying what was
-    kept apart or left out."""
+    same horizon, evaluation episodes and settings), each seed once (the first folder in
+    :func:`run_folders`' order); and notes saying what was kept apart or left out, naming
+    folders by ``where(folder)``."""
     notes: list[str] = []
     groups: dict[tuple[str, str], dict[tuple, list]] = {}
     for c in items:
@@ -182,8 +185,9 @@ def pooled(items: list, label: str = "label") -> tuple[list, list[str]]:
             seen: dict[int, object] = {}
             for c in cs:
                 if c.seed in seen:
-                    notes.append(f"{task} {shown}: seed {c.seed} twice ({seen[c.seed].folder} "
-                                 f"and {c.folder}); the second left out")  # fmt: skip
+                    first, second = where(seen[c.seed].folder), where(c.folder)
+                    notes.append(f"{task} {shown}: seed {c.seed} twice ({first} and {second}); "
+                                 "the second left out")  # fmt: skip
                     continue
                 seen[c.seed] = c
                 out.append(dataclasses.replace(c, **{label: shown}))

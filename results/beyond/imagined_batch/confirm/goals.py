@@ -91,7 +91,7 @@ def rows_of(plan: dict) -> list[list[str]]:
         rows.append([goal, "all", "", "every task", overall(vs), ""])
     if all(np.isfinite(s).sum() == n for s in scores):
         agg = aggregate_iqm(np.stack(scores, axis=1))  # runs x tasks
-        rows.append(["step", "all", agg.cell(), ">= 0.5", word(agg.point >= 0.5), ""])
+        rows.append(["step", "all", agg.cell(".2f"), ">= 0.5", word(agg.point >= 0.5), ""])
     else:
         rows.append(["step", "all", "", ">= 0.5", "not read", ""])
     return rows
@@ -103,7 +103,10 @@ def main() -> None:
     lines = ["# Issue 50's form confirmation: the goals (`goals.py`)", "",
              "IQM over the 5 seeds with rliable's 95% stratified bootstrap CI (2000 resamples, "
              "seed 0); SB3 SAC's returns are issue 39's committed runs, our PPO's the base "
-             "confirmation's (unpaired); the cost compares the seed-20 runs of one batch.", "",
+             "confirmation's (unpaired); the cost compares the seed-20 runs of one `mbpge "
+             "confirm` batch on Hopper and HalfCheetah; on Walker2d the form's seed 20 ran in the "
+             "batch before SB3 SAC's (whose first try the session's end cut), on a CPU of the "
+             "same kind (AMD EPYC, 2 cores, two runs at a time).", "",
              markdown_table(head, rows_of(plan)), ""]  # fmt: skip
     (HERE / "goals.md").write_text("\n".join(lines))
     print("\n".join(lines))
