@@ -4,6 +4,7 @@ seeds only where the runs are comparable (``experiments.loading.pooled``, ``hori
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -102,10 +103,16 @@ from (its command in results/README.md)."""
 
 @pytest.mark.slow
 @pytest.mark.parametrize("report", sorted(REPORTS))
-def test_every_committed_report_is_regenerated_from_its_runs_byte_for_byte(tmp_path, report):
+def test_every_committed_report_is_regenerated_from_its_runs_byte_for_byte(
+    tmp_path, monkeypatch, report
+):
     """A report edited by hand, or one whose code changed without it being made again, fails
-    here (issue 51): each of its tables is what the committed runs give today."""
-    runs = [str(p) for pattern in REPORTS[report] for p in sorted(BEYOND.glob(pattern))]
+    here (issue 51): each of its tables is what the committed runs give today. Made as its
+    command is run, in its folder with paths from there (a note names folders as given)."""
+    here = BEYOND / report
+    monkeypatch.chdir(here)
+    runs = [os.path.relpath(p, here) for pattern in REPORTS[report]
+            for p in sorted(BEYOND.glob(pattern))]  # fmt: skip
     assert runs, report
     assert main(["plot", *runs, "--evaluations", "--out", str(tmp_path)]) == 0
     committed = sorted(p.name for p in (BEYOND / report).glob("*.md") if p.name != "README.md")

@@ -168,12 +168,12 @@ def settings_json(meta: dict) -> str:
     return json.dumps(settings, sort_keys=True, default=str)
 
 
-def pooled(items: list, label: str = "label", where=str) -> tuple[list, list[str]]:
+def pooled(items: list, label: str = "label") -> tuple[list, list[str]]:
     """Runs or evaluation curves (anything with ``task``, ``seed``, ``folder``, ``pool_key``
     and the field ``label`` names) relabelled so that one label pools only comparable runs (the
     same horizon, evaluation episodes and settings), each seed once (the first folder in
     :func:`run_folders`' order); and notes saying what was kept apart or left out, naming
-    folders by ``where(folder)``."""
+    folders as their paths were given."""
     notes: list[str] = []
     groups: dict[tuple[str, str], dict[tuple, list]] = {}
     for c in items:
@@ -185,7 +185,7 @@ def pooled(items: list, label: str = "label", where=str) -> tuple[list, list[str
             seen: dict[int, object] = {}
             for c in cs:
                 if c.seed in seen:
-                    first, second = where(seen[c.seed].folder), where(c.folder)
+                    first, second = seen[c.seed].folder, c.folder
                     notes.append(f"{task} {shown}: seed {c.seed} twice ({first} and {second}); "
                                  "the second left out")  # fmt: skip
                     continue

@@ -12,7 +12,6 @@ IQM of normalised scores and a performance profile.
 from __future__ import annotations
 
 import logging
-import os
 from pathlib import Path
 
 import numpy as np
@@ -279,12 +278,8 @@ def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
     found = load_eval_curves(paths)
     horizons = sorted({c.horizon for c in found}, key=by_number)
     curves, notes = [], []
-
-    def where(folder: Path) -> str:  # as seen from the report's folder
-        return os.path.relpath(Path(folder).resolve(), Path(out_dir).resolve())
-
     for h in horizons:  # pooled per horizon: a label's seeds and settings within one horizon
-        got, said = pooled([c for c in found if c.horizon == h], where=where)
+        got, said = pooled([c for c in found if c.horizon == h])
         curves += got
         notes += [f"{n} ({h}-step)" for n in said]
     if not curves:
