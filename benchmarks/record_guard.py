@@ -41,7 +41,7 @@ CASES = [(a, t, None, {}) for t in TASKS for a in ALGOS] + [
 
 def record_case(algo: str, task: str, label: str | None, overrides: dict, out: Path,
                 iterations: int) -> Path:  # fmt: skip
-    plan = plan_run(RunSpec(algo, task, 0, 10**9, label=label, overrides=overrides))
+    plan = plan_run(RunSpec(algo, task, seed=0, steps=10**9, label=label, overrides=overrides))
     agent = plan.new_agent()
     action = first_action(agent)
     agent.learn(10**9, callback=lambda a, _: a.iteration < iterations)

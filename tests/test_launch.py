@@ -22,7 +22,10 @@ def rows(folder):
 
 
 def tiny_specs(out):
-    return [RunSpec("ppo", "Hopper", seed, 300, str(out), "ppo", TINY) for seed in (0, 1)]
+    return [
+        RunSpec("ppo", "Hopper", seed=seed, steps=300, out=str(out), label="ppo", overrides=TINY)
+        for seed in (0, 1)
+    ]
 
 
 def test_plans():

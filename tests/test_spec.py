@@ -4,6 +4,8 @@ data files, no long parameter lists, no long modules."""
 import ast
 from pathlib import Path
 
+import pytest
+
 from mbpge.experiments import studies
 from mbpge.experiments.launch import EXPERIMENTS, plan
 from mbpge.experiments.spec import RunSpec, plan_run, run_dir
@@ -27,14 +29,30 @@ def test_a_study_is_its_data_file(monkeypatch):
 
 
 def test_one_run_spec_and_one_folder_formula_for_every_caller():
-    spec = RunSpec("mbpge", "Hopper", 3, 1000, "/tmp/o", label="x", overrides={"n_r": 4})
+    spec = RunSpec("mbpge", "Hopper", seed=3, steps=1000, out="/tmp/o", label="x",
+                   overrides={"n_r": 4})  # fmt: skip
     assert spec.folder == run_dir("/tmp/o", "Hopper", "x", 3) == Path("/tmp/o/Hopper/x/seed3")
-    assert RunSpec("ppo", "Hopper", 0, 10).folder == Path("runs/Hopper/ppo/seed0")
-    new = plan_run(spec)
-    old = plan_run("mbpge", "Hopper", 1000, 3, {"n_r": 4}, "cpu", "x", "default")  # the older call
-    assert new.record == old.record and new.steps == old.steps == 1000
+    assert RunSpec("ppo", "Hopper", seed=0, steps=10).folder == Path("runs/Hopper/ppo/seed0")
+    assert plan_run(spec).steps == 1000 and plan_run(spec).record["seed"] == 3
     source = "\n".join(p.read_text() for p in (ROOT / "src").rglob("*.py"))
     assert source.count('f"seed{') == 1  # the formula, written once (run_dir)
+
+
+def test_a_run_spec_takes_algo_and_task_by_position_and_the_rest_by_name():
+    """Issue 51: ``RunSpec(algo, task, seed, steps)`` beside an older ``(..., steps, seed)``
+    order was a trap; now a positional seed or steps is a TypeError, as is the older call of
+    ``plan_run`` and ``train_run``."""
+    from mbpge.experiments.training import train_run
+
+    with pytest.raises(TypeError):
+        RunSpec("ppo", "Hopper", 3, 1000)
+    with pytest.raises(TypeError):
+        plan_run("mbpge", "Hopper", 1000, 3)
+    with pytest.raises(TypeError, match="takes a RunSpec"):
+        plan_run("mbpge")
+    with pytest.raises(TypeError):
+        train_run("ppo", "Hopper", 1000, 3)
+    assert RunSpec("ppo", "Hopper", seed=3, steps=1000).seed == 3
 
 
 def public_functions(path: Path):

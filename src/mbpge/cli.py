@@ -467,9 +467,10 @@ def cmd_train(args: argparse.Namespace) -> None:
     overrides = overrides_of(args)
     torch.set_num_threads(args.threads)
     spec = RunSpec(
-        args.algo, args.task, args.seed, args.steps, args.out, args.label, overrides,
-        args.profile, args.horizon, args.eval_every, args.eval_episodes, args.device,
-        args.checkpoint_every,
+        args.algo, args.task, seed=args.seed, steps=args.steps, out=args.out, label=args.label,
+        overrides=overrides, profile=args.profile, horizon=args.horizon,
+        eval_every=args.eval_every, eval_episodes=args.eval_episodes, device=args.device,
+        checkpoint_every=args.checkpoint_every,
     )  # fmt: skip
     folder = train_run(spec, progress=not args.no_progress, resume=args.resume)
     print(f"run folder: {folder}")
@@ -507,8 +508,8 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_config(args: argparse.Namespace) -> None:
     from mbpge.experiments.spec import plan_run
 
-    spec = RunSpec(args.algo, args.task, 0, 1, overrides=overrides_of(args), profile=args.profile,
-                   horizon=args.horizon, device=args.device)  # fmt: skip
+    spec = RunSpec(args.algo, args.task, seed=0, steps=1, overrides=overrides_of(args),
+                   profile=args.profile, horizon=args.horizon, device=args.device)  # fmt: skip
     plan = plan_run(spec)
     record = {k: v for k, v in plan.record.items() if k not in ("label", "seed")}
     base = plan.cls.horizon_settings(plan.task.horizon) if args.profile == "default" else {}

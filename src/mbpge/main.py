@@ -29,7 +29,9 @@ def main(argv: list[str] | None = None) -> None:
     folders = []
     for algo in ("mbpge", "ppo"):
         print(f"training {algo} on Hopper for {args.steps} real steps (seed {args.seed})")
-        folders.append(train_run(RunSpec(algo, "Hopper", args.seed, args.steps, args.out)))
+        folders.append(
+            train_run(RunSpec(algo, "Hopper", seed=args.seed, steps=args.steps, out=args.out))
+        )
     png = plot_curves(find_runs(folders), f"{args.out}/curves.png")
     print(summary_table(find_runs(folders), at=(args.steps // 2, args.steps)))
     for f in folders:

@@ -74,7 +74,8 @@ def plan(
             if task not in tasks:
                 continue
             run_config(form["algo"], values, task, profile=profile, horizon=horizon)
-            specs += [RunSpec(form["algo"], task, s, steps, label=form.get("label", form["algo"]),
+            label = form.get("label", form["algo"])
+            specs += [RunSpec(form["algo"], task, seed=s, steps=steps, label=label,
                               overrides=values, **common) for s in range(seeds)]  # fmt: skip
     peers, notes = peer_specs(data.get("peers", ()), tasks, seeds, steps, common)
     return specs + peers, notes
@@ -103,7 +104,9 @@ def peer_specs(peers, tasks, seeds: int, steps: int, common: dict) -> tuple[list
             if task not in ZOO[peer]:
                 notes.append(f"{peer} left out on {task}: the zoo has no tuned values for it")
                 continue
-            specs += [RunSpec(peer, task, s, steps, label=peer, **common) for s in range(seeds)]
+            specs += [
+                RunSpec(peer, task, seed=s, steps=steps, label=peer, **common) for s in range(seeds)
+            ]
     return specs, notes
 
 

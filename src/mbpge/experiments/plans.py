@@ -225,7 +225,7 @@ def plan_specs(path: str | Path, labels=None, tasks=None, seeds=None) -> list:
     out = str(path.parent / plan["runs"])
     common = {"horizon": plan["horizon"], "eval_every": plan.get("eval_every"), "out": out}
     return [
-        RunSpec(entries[label]["algo"], task, seed, plan["steps"], label=label,
+        RunSpec(entries[label]["algo"], task, seed=seed, steps=plan["steps"], label=label,
                 overrides=nested(entries[label].get("set") or {}), **common)
         for task in _subset("tasks", tasks, plan["tasks"])
         for seed in _subset("seeds", seeds, plan["seeds"])

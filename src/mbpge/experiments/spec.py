@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,7 @@ class RunSpec:
 
     algo: str
     task: str
+    _: KW_ONLY  # the rest by name: a positional seed / steps swap cannot happen
     seed: int
     steps: int
     out: str = "runs"
@@ -56,25 +57,6 @@ class RunSpec:
     @property
     def folder(self) -> Path:
         return run_dir(self.out, self.task, self.name, self.seed)
-
-    @classmethod
-    def from_call(cls, order: tuple[str, ...], *args: Any, **fields: Any) -> RunSpec:
-        """A spec from the positional and keyword arguments of an older call whose positional
-        parameters were named ``order``."""
-        if len(args) > len(order):
-            raise TypeError(f"at most {len(order)} positional arguments ({', '.join(order)})")
-        values = {**dict(zip(order, args, strict=False)), **fields}
-        values["overrides"] = dict(values.get("overrides") or {})
-        if "out" in values:
-            values["out"] = str(values["out"])
-        return cls(**values)
-
-
-TRAIN_RUN_ORDER = ("algo", "task", "steps", "seed", "out", "overrides", "device")
-"""The positional parameters of ``train_run`` before :class:`RunSpec`."""
-PLAN_RUN_ORDER = ("algo", "task", "steps", "seed", "overrides", "device", "label", "profile")
-PLAN_RUN_ORDER += ("checkpoint_every", "eval_episodes", "horizon", "eval_every")
-"""The positional parameters of ``plan_run`` before :class:`RunSpec`."""
 
 
 def check_label(label: str | None) -> None:
@@ -183,12 +165,10 @@ class RunPlan:
         return {**stored, "config": plain(dataclasses.asdict(resolved))} == self.record
 
 
-def plan_run(spec: RunSpec | str | None = None, *legacy: Any, **fields: Any) -> RunPlan:
-    """Every input of the run ``spec`` checked and resolved (nothing written). The older call,
-    ``plan_run(algo, task, steps, seed, overrides, device, label, profile, ...)``, still works."""
-    if not isinstance(spec, RunSpec):  # the older call, positional or all keywords
-        args = (spec, *legacy) if spec is not None else legacy
-        spec = RunSpec.from_call(PLAN_RUN_ORDER, *args, **fields)
+def plan_run(spec: RunSpec) -> RunPlan:
+    """Every input of the run ``spec`` checked and resolved (nothing written)."""
+    if not isinstance(spec, RunSpec):
+        raise TypeError(f"plan_run takes a RunSpec, got {type(spec).__name__}")
     check_label(spec.label)
     steps, seed = as_int(spec.steps), as_int(spec.seed)
     if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:

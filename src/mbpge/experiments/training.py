@@ -38,7 +38,6 @@ from mbpge.experiments.recovery import (
 )
 from mbpge.experiments.run_folder import RunFolder, check_writable
 from mbpge.experiments.spec import (
-    TRAIN_RUN_ORDER,
     RunPlan,
     RunSpec,
     plan_run,
@@ -77,25 +76,20 @@ class IterationDropped(BaseException):
 
 
 def train_run(
-    spec: RunSpec | str | None = None,
-    *legacy: Any,
+    spec: RunSpec,
+    *,
     resume: bool = False,
     progress: bool = True,
     tensorboard: bool = True,
     on_iteration: Callable[[dict[str, float]], None] | None = None,
-    **fields: Any,
 ) -> Path:
     """Train the run ``spec`` into its folder and return the folder. Everything is checked
     before anything is written; one process at a time writes a folder; a finished run (its
     ``summary.json`` present) that is the run asked for is skipped. ``on_iteration(stats)`` is
     called after every iteration, with the iteration's evaluation where one ran (the Ray
-    launchers report from it). The older call, ``train_run(algo, task, steps, seed, out,
-    overrides, device, ...)`` with the other fields as keywords, still works."""
-    if not isinstance(spec, RunSpec):  # the older call, positional or all keywords
-        args = (spec, *legacy) if spec is not None else legacy
-        spec = RunSpec.from_call(TRAIN_RUN_ORDER, *args, **fields)
-    elif legacy or fields:
-        raise TypeError("train_run(spec, ...) takes the run's fields in the RunSpec")
+    launchers report from it)."""
+    if not isinstance(spec, RunSpec):
+        raise TypeError(f"train_run takes a RunSpec, got {type(spec).__name__}")
     return train_plan(plan_run(spec), spec.out, progress, resume, tensorboard, on_iteration)
 
 

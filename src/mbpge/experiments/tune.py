@@ -184,7 +184,8 @@ def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
     from ray.tune.search.optuna import OptunaSearch
 
     out = Path(ts.out).resolve()
-    spec = RunSpec(ts.algo, ts.task, ts.seed, ts.steps, str(out), ts.algo, dict(ts.overrides),
+    spec = RunSpec(ts.algo, ts.task, seed=ts.seed, steps=ts.steps, out=str(out), label=ts.algo,
+                   overrides=dict(ts.overrides),
                    horizon=ts.horizon, eval_every=ts.every)  # fmt: skip
     first = [{"params": p} for p in ts.first] or None
     searcher = OptunaSearch(metric=METRIC, mode="max", seed=ts.seed, points_to_evaluate=first)
