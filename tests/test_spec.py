@@ -53,6 +53,10 @@ def test_a_run_spec_takes_algo_and_task_by_position_and_the_rest_by_name():
     with pytest.raises(TypeError):
         train_run("ppo", "Hopper", 1000, 3)
     assert RunSpec("ppo", "Hopper", seed=3, steps=1000).seed == 3
+    from mbpge.experiments.tune import TuneSpec
+
+    with pytest.raises(TypeError):
+        TuneSpec("ppo", "Hopper", {"lr": {"uniform": [0.1, 0.2]}}, 2, 100, "out")
 
 
 def public_functions(path: Path):

@@ -335,8 +335,9 @@ def cmd_tune(args: argparse.Namespace) -> None:
             "key is searched or fixed, not both (leave it out of one)"
         )
     ts = TuneSpec(
-        args.algo, args.task, space, args.trials, args.steps, args.out, args.seed, args.horizon,
-        args.eval_every, args.grace, overrides, args.workers, args.address,
+        args.algo, args.task, space=space, trials=args.trials, steps=args.steps, out=args.out,
+        seed=args.seed, horizon=args.horizon, eval_every=args.eval_every, grace=args.grace,
+        overrides=overrides, workers=args.workers, address=args.address,
     )  # fmt: skip
     check_search(Path(args.out), ts.steps, ts.every, ts.grace)
     if args.address is not None:

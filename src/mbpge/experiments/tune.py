@@ -23,7 +23,7 @@ import dataclasses
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -136,6 +136,7 @@ class TuneSpec:
 
     algo: str
     task: str
+    _: KW_ONLY  # the rest by name, as RunSpec's
     space: dict[str, dict]
     trials: int
     steps: int
