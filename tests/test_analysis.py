@@ -251,3 +251,21 @@ def test_the_aggregate_bootstrap_resamples_within_each_task():
     band = aggregate_iqm(np.array([[0.0, 1.0]] * 5))
     assert band.statistic.startswith("95% stratified bootstrap CI")
     assert band.point == band.lo == band.hi == 0.5
+
+
+def test_the_probability_of_improvement_is_rliable_s_value_for_value():
+    """Ours counts the Mann-Whitney U with NumPy (rliable asks SciPy per task, the slow part
+    of a report's 2000 resamples): the same float on runs x tasks arrays with ties, equal
+    arrays and uneven run counts."""
+    from rliable import metrics
+
+    from mbpge.experiments.statistics import probability_of_improvement
+
+    rng = np.random.default_rng(0)
+    for n, m, tasks in ((5, 5, 1), (3, 7, 1), (5, 4, 3), (8, 8, 2)):
+        for _ in range(20):
+            x = rng.integers(0, 6, (n, tasks)).astype(float)  # small integers: many ties
+            y = rng.integers(0, 6, (m, tasks)).astype(float)
+            assert probability_of_improvement(x, y) == metrics.probability_of_improvement(x, y)
+    same = rng.normal(size=(5, 2))
+    assert probability_of_improvement(same, same) == 0.5

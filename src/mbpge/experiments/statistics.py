@@ -248,17 +248,29 @@ class Comparison:
         return f"{self.p_improve:.2f} [{self.lo:.2f}, {self.hi:.2f}]"
 
 
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """rliable's ``metrics.probability_of_improvement`` (Agarwal et al. 2021) of runs x tasks
+    scores ``x`` over ``y``, value for value (tested): per task the Mann-Whitney U of ``x``
+    over the pairs, count(x > y) + count(x = y) / 2, divided by their number, then the mean
+    over tasks. rliable asks SciPy for each U, whose per-call overhead made 2000 bootstrap
+    resamples of it most of a report's time; here U is counted with NumPy."""
+    per_task = []
+    for t in range(x.shape[1]):
+        xt, yt = x[:, t, None], y[None, :, t]
+        u = np.count_nonzero(xt > yt) + 0.5 * np.count_nonzero(xt == yt)
+        per_task.append(u / (x.shape[0] * y.shape[0]))
+    return np.mean(per_task)
+
+
 def compare(a, b, seed: int = BOOT_SEED) -> Comparison:
     """:class:`Comparison` of the finite per-seed scores ``a`` against ``b``."""
-    from rliable import metrics
-
     a, b = (np.asarray(x, dtype=float) for x in (a, b))
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     pair = (a[:, None], b[:, None])
     if min(len(a), len(b)) < MIN_SEEDS_FOR_CI:
-        p, lo, hi = float(metrics.probability_of_improvement(*pair)), np.nan, np.nan
+        p, lo, hi = float(probability_of_improvement(*pair)), np.nan, np.nan
     else:
-        p, lo, hi = _rliable_interval(metrics.probability_of_improvement, pair, seed)
+        p, lo, hi = _rliable_interval(probability_of_improvement, pair, seed)
     return Comparison(p, lo, hi, permutation_p(a, b), len(a), len(b))
 
 
