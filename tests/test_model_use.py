@@ -23,39 +23,44 @@ def tiny_config(**kw):
 
 def test_the_forms_are_off_by_default_and_checked():
     c = MBPGEConfig()
-    assert (c.imagined_steps, c.updates_per_iteration, c.model_refit_every, c.on_diverge) == (
-        None, 1, None, "drop",
-    )  # fmt: skip
-    for bad in ({"imagined_steps": 0}, {"updates_per_iteration": 0}, {"model_refit_every": -5},
-                {"on_diverge": "keep"}):  # fmt: skip
+    assert (c.imagined_steps, c.updates_per_iteration, c.model_refit_every) == (None, 1, None)
+    for bad in ({"imagined_steps": 0}, {"updates_per_iteration": 0}, {"model_refit_every": -5}):
         with pytest.raises(ConfigError, match="allowed"):
             mbpge.MBPGE("Hopper", tiny_config(**bad), seed=0)
     with pytest.raises(ConfigError, match="bootstrap_at_horizon"):
-        cfg = tiny_config(on_diverge="truncate")
+        cfg = tiny_config(imagine_cut_quantile=0.9)
         cfg.ppo.bootstrap_at_horizon = False
         mbpge.MBPGE("Hopper", cfg, seed=0)
     with pytest.raises(ConfigError, match="imagined_steps sizes the imagined batch itself"):
         mbpge.MBPGE("Hopper", tiny_config(imagined_steps=1000, fict_multiplier=4), seed=0)
 
 
-def test_a_diverging_trajectory_is_cut_at_its_last_state_inside_the_bound():
-    # s_t = 5 t in every dimension; the bound is 12: s_3 = 15 leaves it at step t = 2
+class TrustedModel(DriftModel):
+    """A stand-in whose members always agree: a disagreement cut never fires by itself."""
+
+    def disagreement(self, s, a, s_prev=None, a_prev=None):
+        return torch.zeros(len(s))
+
+
+def test_with_a_cut_a_diverging_trajectory_is_cut_at_its_last_state_inside_the_bound():
+    # s_t = 5 t in every dimension; the bound is 12: s_3 = 15 leaves it at step t = 2. Without
+    # a disagreement cut it is dropped (Algorithm 2); with one it is truncated there.
     task = mbpge.make_task("HalfCheetah")
     gen = torch.Generator().manual_seed(0)
     starts = np.zeros((1, task.obs_dim), dtype=np.float32)
-    model = DriftModel(torch.full((task.obs_dim,), 5.0))
+    model = TrustedModel(torch.full((task.obs_dim,), 5.0))
     drop = Imagination(model, task, gen, "mean", 12.0)
     batch, info = drop.rollout(policy_for(task), starts, 3, 20)
     assert batch.n_trajectories == 0 and info.n_diverged == 3
     assert info.diverged_step == 2.0 and info.diverged_dim == 0  # every dimension at once: 0
-    cut = Imagination(model, task, gen, "mean", 12.0, on_diverge="truncate")
+    cut = Imagination(model, task, gen, "mean", 12.0, cut=1.0)
     batch, info = cut.rollout(policy_for(task), starts, 3, 20)
     assert info.n_diverged == 3 and info.steps == 6
     assert batch.lengths.tolist() == [2, 2, 2] and batch.bootstrap.all()  # V(s_2) bootstraps
     # the states kept are s_0, s_1 and the last one inside the bound, s_2 = 10
     np.testing.assert_array_equal(batch.obs[0, :3, 0].numpy(), [0.0, 5.0, 10.0])
     # one that leaves the bound at its first step keeps nothing and is dropped
-    batch, _ = Imagination(model, task, gen, "mean", 4.0, on_diverge="truncate").rollout(
+    batch, _ = Imagination(model, task, gen, "mean", 4.0, cut=1.0).rollout(
         policy_for(task), starts, 2, 20
     )
     assert batch.n_trajectories == 0
@@ -132,7 +137,8 @@ def test_refit_every_n_real_steps_and_resume_keeps_the_count(tmp_path):
 def test_algorithm_2_logs_no_column_of_the_forms():
     row = mbpge.MBPGE("Hopper", tiny_config(), seed=0).iterate()
     assert not {"model_refit", "fict_diverged_step", "fict_diverged_dim"} & set(row)
-    on = mbpge.MBPGE("Hopper", tiny_config(on_diverge="truncate", model_refit_every=10), seed=0)
+    on = mbpge.MBPGE("Hopper", tiny_config(imagine_cut_quantile=0.9, model_refit_every=10),
+                     seed=0)  # fmt: skip
     assert {"model_refit", "fict_diverged_step", "fict_diverged_dim"} <= set(on.iterate())
 
 

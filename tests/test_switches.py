@@ -145,16 +145,19 @@ def test_switches_are_off_by_default_and_checked():
 
 
 def test_a_removed_switch_loads_at_algorithm_2_and_is_refused_otherwise():
-    """value_targets and epochs_by_real were screened and removed (issue 33): records and
+    """value_targets and epochs_by_real were screened and removed (issue 33), on_diverge
+    (issue 51: used by no run): records and
     checkpoints that hold them at Algorithm 2's value still load; another value names the commit
     that runs it."""
     from dataclasses import asdict
 
     from mbpge.config import ConfigError, config_from_dict
 
-    old = {**asdict(MBPGEConfig()), "value_targets": "all", "epochs_by_real": False}
+    old = {**asdict(MBPGEConfig()), "value_targets": "all", "epochs_by_real": False,
+           "on_diverge": "drop"}  # fmt: skip
     assert asdict(config_from_dict(MBPGEConfig, old)) == asdict(MBPGEConfig())
-    for key, value in (("value_targets", "real"), ("epochs_by_real", True)):
+    for key, value in (("value_targets", "real"), ("epochs_by_real", True),
+                       ("on_diverge", "truncate")):  # fmt: skip
         with pytest.raises(ConfigError, match=rf"{key} = .* removed.*docs/switches.md names"):
             config_from_dict(MBPGEConfig, {**old, key: value})
 

@@ -175,7 +175,7 @@ def check_sections(config: Any) -> None:
 
 
 REMOVED: dict[str, dict[str, Any]] = {
-    "MBPGEConfig": {"value_targets": "all", "epochs_by_real": False},
+    "MBPGEConfig": {"value_targets": "all", "epochs_by_real": False, "on_diverge": "drop"},
 }
 """Switches screened and removed, per config class: key -> the value that is Algorithm 2. A
 record or checkpoint that holds the key at that value still loads (the run is Algorithm 2

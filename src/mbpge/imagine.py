@@ -19,7 +19,7 @@ task's functions, or from the model's learned heads where it has them
 termination (later steps masked out); one that reaches the horizon is truncated
 (bootstrapped). A trajectory whose state becomes non-finite or leaves ``|s| <= state_bound``
 has diverged: it is dropped, or with ``drop_diverged=False`` kept with length 0 and an empty
-mask (so the batch keeps its member-major layout). With ``on_diverge='truncate'`` (beyond the
+mask (so the batch keeps its member-major layout). With a disagreement ``cut`` (beyond the
 paper) it is kept up to its last state inside the bound instead, cut there and bootstrapped
 like a trajectory that reaches the horizon (dropped only where it diverged at its first step).
 """
@@ -55,10 +55,6 @@ class ImagineInfo:
     """The observation dimension that most often left the bound first (-1 where none did)."""
 
 
-ON_DIVERGE = ("drop", "truncate")
-"""What becomes of a diverged imagined trajectory: 'drop' it, or 'truncate' it at its last state
-inside the bound (bootstrapped there)."""
-
 PROPAGATIONS = ("sample", "mean", "per_member")
 """How an imagined state steps: 'sample' draws it from the ensemble's predictive Gaussian (eq.
 14-15; MBPGE), 'mean' takes its mean (MBPGE-Deterministic), 'per_member' steps each listed
@@ -72,10 +68,11 @@ class Imagination:
     trajectory has diverged, and the generator of every draw. :meth:`rollout` does the rest.
 
     ``state_bound``: imagined states must keep ``|s| <= state_bound`` (elementwise), else the
-    trajectory has diverged; None: no bound. ``on_diverge``: :data:`ON_DIVERGE`. ``cut``
-    (beyond the paper, MACURA's idea): a second-order step whose ensemble disagreement
-    (``model.disagreement``) exceeds it ends the trajectory there as a divergence would, and the
-    trajectory is truncated (bootstrapped) at its last trusted state."""
+    trajectory has diverged; None: no bound. ``cut`` (beyond the paper, MACURA's idea): a
+    second-order step whose ensemble disagreement (``model.disagreement``) exceeds it ends the
+    trajectory there as a divergence would, and the trajectory is truncated (bootstrapped) at
+    its last trusted state; with a cut, a trajectory that leaves the state bound is truncated
+    there too, not dropped."""
 
     def __init__(
         self,
@@ -84,12 +81,8 @@ class Imagination:
         generator: torch.Generator,
         propagation: str = "sample",
         state_bound: np.ndarray | torch.Tensor | float | None = None,
-        on_diverge: str = "drop",
         cut: float | None = None,
     ) -> None:
-        if on_diverge not in ON_DIVERGE:
-            allowed = ", ".join(ON_DIVERGE)
-            raise ValueError(f"on_diverge must be one of {allowed}, got {on_diverge!r}")
         if propagation not in PROPAGATIONS:
             raise ValueError(
                 f"propagation must be one of {', '.join(PROPAGATIONS)}, got {propagation!r}"
@@ -102,7 +95,7 @@ class Imagination:
         self.model, self.task, self.generator = model, task, generator
         self.propagation, self.state_bound = propagation, state_bound
         self.cut = cut  # a step whose ensemble disagreement passes it leaves the trusted region
-        self.truncate = on_diverge == "truncate" or cut is not None
+        self.truncate = cut is not None  # a cut trajectory, and a diverged one, bootstraps
 
     def rollout(
         self,

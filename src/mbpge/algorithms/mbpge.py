@@ -42,7 +42,7 @@ from mbpge.config import (
     unit_interval,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
-from mbpge.imagine import ON_DIVERGE, Imagination
+from mbpge.imagine import Imagination
 from mbpge.models import DynamicsConfig
 
 
@@ -222,10 +222,6 @@ class MBPGEConfig:
     )
     """Beyond the paper: refit the model (warm start) only once this many real steps have come
     since its last fit; null: every iteration (Algorithm 2, line 8)."""
-    on_diverge: str = setting("drop", one_of(*ON_DIVERGE))
-    """An imagined trajectory that leaves the state bound: 'drop' it (Algorithm 2 as run here);
-    'truncate' (beyond the paper) keeps it up to its last state inside the bound, where V
-    bootstraps the cut. In full: docs/switches.md."""
     imagine_cut_quantile: float | None = setting(None, optional(open_unit_interval))
     """Beyond the paper (MACURA's idea): an imagined trajectory is cut, V bootstrapping it, at
     the first step where the ensemble's disagreement passes this quantile of its disagreement
@@ -452,7 +448,6 @@ class MBPGE(ModelBasedAlgorithm):
         check_config(config.model)
         for key, value, off in (
             ("imagine_horizon", config.imagine_horizon, None),
-            ("on_diverge", config.on_diverge, "drop"),
             ("imagine_cut_quantile", config.imagine_cut_quantile, None),
         ):
             if value != off and not config.ppo.bootstrap_at_horizon:
@@ -577,7 +572,7 @@ class MBPGE(ModelBasedAlgorithm):
     def form_stats(self, it: Iteration) -> dict[str, float]:
         """The log columns of the forms beyond the paper that are on (none in Algorithm 2)."""
         cfg, out, info, learned = self.config, {}, it.info, it.learned
-        if cfg.on_diverge != "drop" or cfg.imagine_cut_quantile is not None:
+        if cfg.imagine_cut_quantile is not None:
             out.update(fict_diverged_step=info.diverged_step, fict_diverged_dim=info.diverged_dim)
         if cfg.model_refit_every is not None:
             out["model_refit"] = learned["model_refit"]
@@ -615,9 +610,9 @@ class MBPGE(ModelBasedAlgorithm):
         mode = (
             "per_member" if cfg.member_rollouts else "mean" if cfg.deterministic_model else "sample"
         )
-        bound, on_diverge = self.state_bound(), self.config.on_diverge
+        bound = self.state_bound()
         cut = self.cut_threshold()
-        return Imagination(self.model, self.task, self.device_gen, mode, bound, on_diverge, cut)
+        return Imagination(self.model, self.task, self.device_gen, mode, bound, cut=cut)
 
     def cut_threshold(self) -> float | None:
         """``imagine_cut_quantile`` of the ensemble's disagreement on D's real transitions (None
