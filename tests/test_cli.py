@@ -277,6 +277,28 @@ def test_evaluate_refuses_a_checkpoint_made_by_another_run(tmp_path, capsys):
     assert main(["evaluate", str(runs / "seed1"), "--episodes", "1"]) == 0
 
 
+def test_evaluate_reads_a_named_variant_s_run_and_refuses_another_config_s_agent(tmp_path, capsys):
+    """A variant's folder holds its algorithm's agent (it was refused: 'mbpge' vs
+    'mbpge-plus'); checkpoints of a run with another config (t_min) are refused, as --resume
+    refuses them (the QA probe of issue 52)."""
+    import shutil
+
+    base = ["train", "--steps", "200", "--out", str(tmp_path), "--no-progress"]
+    assert main([*base, "--algo", "mbpge-plus", "--set", *TINY_MB]) == 0
+    assert main(["evaluate", str(tmp_path / "Hopper" / "mbpge-plus" / "seed0"),
+                 "--episodes", "1"]) == 0  # fmt: skip
+    assert main([*base, "--algo", "ppo", "--set", *TINY_PPO]) == 0
+    other = tmp_path / "other"
+    assert main([*base[:-2], str(other), "--no-progress", "--algo", "ppo", "--set", *TINY_PPO,
+                 "t_min=96"]) == 0  # fmt: skip
+    mine = tmp_path / "Hopper" / "ppo" / "seed0"
+    shutil.rmtree(mine / "checkpoints")
+    shutil.copytree(other / "Hopper" / "ppo" / "seed0" / "checkpoints", mine / "checkpoints")
+    capsys.readouterr()
+    assert main(["evaluate", str(mine), "--episodes", "1"]) == 2
+    assert "made by another run (config.t_min" in capsys.readouterr().err
+
+
 def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_path, capsys):
     """Issue 52 item 21: both were "has no checkpoint"."""
     peer = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "sb3-ppo" / "seed0"

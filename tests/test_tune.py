@@ -154,3 +154,22 @@ def test_a_search_that_cannot_run_is_one_line_before_ray_starts(tmp_path, capsys
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and why in err
     assert not (tmp_path / "out").exists() and (tmp_path / "FULL" / "trials.csv").read_text()
+
+
+def test_a_trial_lays_its_values_over_the_shared_settings_key_by_key(monkeypatch):
+    """A searched ``ppo.clip_eps`` replaced the whole shared ``ppo`` section (``ppo.lr`` lost),
+    while best.yaml merged them: the trial trained another config than best.yaml holds (the
+    QA probe of issue 52)."""
+    import dataclasses
+
+    import mbpge.experiments.tune as tune
+    from mbpge.experiments.spec import RunSpec
+
+    seen = []
+    monkeypatch.setattr(tune, "run_spec", lambda spec, on_iteration: seen.append(spec))
+    shared = {"ppo": {"lr": 0.001}, "model": {"hidden": [16]}, "n_r": 3}
+    spec = RunSpec("mbpge", "Hopper", seed=10, steps=300, overrides=shared)
+    tune._trial({"spec": dataclasses.asdict(spec),
+                 "params": {"ppo.clip_eps": 0.1, "model.lr": 0.01}})  # fmt: skip
+    assert seen[0].overrides == {"ppo": {"lr": 0.001, "clip_eps": 0.1},
+                                 "model": {"hidden": [16], "lr": 0.01}, "n_r": 3}  # fmt: skip

@@ -521,6 +521,24 @@ def cmd_config(args: argparse.Namespace) -> None:
     print(yaml.safe_dump(record, sort_keys=False))
 
 
+def configs_of(algo: str, *configs: dict) -> list[dict]:
+    """``configs`` read through ``algo``'s config dataclass (a record from before a key existed
+    gets its default), as comparable dicts; a config that does not read stays as it is."""
+    import dataclasses
+
+    from mbpge.algorithms import ALGORITHMS
+    from mbpge.config import config_from_dict
+
+    cls = ALGORITHMS.get(algo)
+    out = []
+    for c in configs:
+        try:
+            out.append(dataclasses.asdict(config_from_dict(cls.config_cls, c)))
+        except (AttributeError, ConfigError, TypeError, ValueError):
+            out.append(c)
+    return out
+
+
 def check_checkpoint_is_the_folders(folder, state: dict[str, Any]) -> None:
     """A ConfigError where the folder's checkpoint was made by another run than its
     ``config.yaml`` records (algo, task, horizon, seed): an agent copied in from elsewhere is
@@ -532,10 +550,16 @@ def check_checkpoint_is_the_folders(folder, state: dict[str, Any]) -> None:
     record = folder.read_record()
     keys = [k for k in ("algo", "task", "horizon", "seed") if k in record]  # older records
     mine = {k: record.get(k) for k in keys}
+    if mine.get("algo") in ALGO_VARIANTS:  # a named variant's run holds its algorithm's agent
+        mine["algo"] = ALGO_VARIANTS[mine["algo"]][0]
     held = {k: state.get(k) for k in keys}
     if isinstance(held.get("horizon"), int | float):
         held["horizon"] = int(held["horizon"])
     diff = differences(held, mine)
+    if not diff and "config" in state:  # and the config, read through one dataclass
+        theirs = configs_of(state["algo"], record["config"], state["config"])
+        mine["config"], held["config"] = theirs
+        diff = differences(held, mine)
     if diff:
         raise ConfigError(
             f"{folder.checkpoints} holds an agent made by another run ({'; '.join(diff)}: the "

@@ -166,7 +166,7 @@ def _trial(config: dict[str, Any]) -> None:
     values = dict(config["params"])
     spec = dataclasses.replace(
         spec,
-        overrides={**spec.overrides, **nested(values)},
+        overrides=deep_update(spec.overrides, nested(values)),  # as best.yaml lays them
         label=trial_label(spec.algo, values),
     )
 
