@@ -237,6 +237,18 @@ def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
         ({"marks": [0]}, "marks = \\[0\\]; allowed: a non-empty list of integers >= 1"),
         ({"compared": [{"label": "a", "algo": "ppo", "seeds": ["x"]}]}, "'a' seeds = \\['x'\\]"),
         ({"compared": [{"label": "a", "algo": "ppo", "set": [1]}]}, "'a' set = \\[1\\]"),
+        ({"tasks": ["Hopper", "Hopper"]}, "lists a task twice"),
+        ({"compared": [{"label": None, "algo": "ppo"}]}, "label = None; allowed: a non-empty"),
+        ({"compared": [{"label": ["a"], "algo": "ppo"}]}, "label = \\['a'\\]"),
+        ({"compared": [{"label": "a", "algo": 5}]}, "algo = 5"),
+        ({"compared": [{"label": "a", "algo": "ppo", "sets": {}}]}, "unknown keys \\['sets'\\]"),
+        ({"compared": [{"label": "a", "algo": "ppo", "seeds": [20, 20]}]}, "each seed once"),
+        ({"compared": [{"label": "a", "algo": "ppo", "seeds": []}]}, "a non-empty list"),
+        ({"compared": [{"label": "mine", "algo": "sb3-sac"}]}, "label = algo, no set"),
+        ({"compared": [{"label": "sb3-ppo", "algo": "sb3-ppo", "set": {"lr": 5}}]}, "no set"),
+        ({"runs": None}, "runs = None"),
+        ({"runs": 5}, "runs = 5"),
+        ({"seed": 3}, "unknown keys \\['seed'\\]"),
     ],
 )  # fmt: skip
 def test_a_plan_with_a_bad_value_is_refused_in_one_line(tmp_path, change, why):
@@ -245,7 +257,9 @@ def test_a_plan_with_a_bad_value_is_refused_in_one_line(tmp_path, change, why):
         read_plan(tmp_path / "plan.yaml")
 
 
-@pytest.mark.parametrize("text", [b"\xff\xfe not text", b"compared: [\n"])
+@pytest.mark.parametrize(
+    "text", [b"\xff\xfe not text", b"compared: [\n", b"steps: 300\nsteps: 99999\n"]
+)  # a key twice: not the last
 def test_a_plan_that_is_not_yaml_text_is_refused_in_one_line(tmp_path, text):
     """Issue 52 item 16: a non-UTF-8 or non-YAML plan was a traceback."""
     (tmp_path / "plan.yaml").write_bytes(text)
@@ -281,8 +295,21 @@ def test_confirm_checks_every_spec_first_and_never_counts_an_off_plan_folder(stu
     assert "not this plan's (steps 600, planned 100000)" in err and str(run) in err
     record["steps"] = 100000
     (run / "config.yaml").write_text(yaml.safe_dump(record))
+    assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 2
+    err = capsys.readouterr().err  # the plan's set is empty, but its config is not the run's:
+    assert "another config" in err  # a run with other --set values is never counted as done
+    from mbpge.experiments.plans import plan_specs
+    from mbpge.experiments.spec import plan_run
+
+    (spec,) = plan_specs(folder / "plan.yaml")
+    record = {**plan_run(spec).record, "steps": 100000}
+    (run / "config.yaml").write_text(yaml.safe_dump(record))
     assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 0
     assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out
+    record["config"] = {**record["config"], "lr": 0.5}
+    (run / "config.yaml").write_text(yaml.safe_dump(record))
+    assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 2
+    assert "another config: config.lr: 0.5 vs 0.0003" in capsys.readouterr().err
 
 
 # --- a property over confirm plans (issue 52) --------------------------------------------------

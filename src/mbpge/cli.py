@@ -427,9 +427,10 @@ def cmd_confirm(args: argparse.Namespace) -> None:
         if not (s.folder / "summary.json").exists():
             todo.append(s)
             continue
-        try:  # a finished folder counts only where its record is this plan's run
+        try:  # a finished folder counts only where its record is this plan's run, whole
             record = yaml.safe_load((s.folder / "config.yaml").read_text())
             why = off_plan(record, plan) if isinstance(record, dict) else ["no record"]
+            why = why or run_differs(s, record)
         except (OSError, yaml.YAMLError) as e:
             why = [f"its config.yaml does not read ({type(e).__name__})"]
         if why:
@@ -442,6 +443,26 @@ def cmd_confirm(args: argparse.Namespace) -> None:
         print(f"  {s.task} {s.name} seed {s.seed} -> {s.folder}")
     if not args.dry_run:
         launch_local(todo, workers=args.workers)
+
+
+def run_differs(spec, record: dict) -> list[str]:
+    """How a finished run's record differs from the run ``spec`` would make (empty where it is
+    that run): ours by the whole resolved config, profile, horizon and evaluation (not only the
+    plan's ``set``), the peers by the zoo's hyperparameters and the evaluation."""
+    from mbpge.experiments.peers import peer_record
+    from mbpge.experiments.recovery import differences_note
+    from mbpge.experiments.spec import plan_run
+
+    if spec.algo.startswith("sb3-"):
+        want = peer_record(spec.algo, spec.task, spec.seed, spec.steps, spec.horizon,
+                           spec.eval_every, spec.eval_episodes)  # fmt: skip
+        keys = ("hyperparameters", "horizon", "eval_every", "eval_episodes")
+        return [f"{k} {record.get(k)!r}, planned {want[k]!r}" for k in keys
+                if record.get(k) != want[k]]  # fmt: skip
+    plan = plan_run(spec)
+    if plan.same_run(record):
+        return []
+    return [f"another config{differences_note(plan, record) or ''}"]
 
 
 def check_specs(specs) -> None:

@@ -36,6 +36,10 @@ from mbpge.experiments.loading import config_value, nested, run_folders
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
+OPTIONAL = ("eval_every", "reused")
+"""The keys a plan may hold beyond :data:`REQUIRED`; any other (a misspelling) is refused."""
+ENTRY_KEYS = ("label", "algo", "set", "seeds")
+"""The keys of one compared method."""
 RESERVED_SEEDS = 100
 """Seeds from here up are kept for independent checks: no plan may use them."""
 
@@ -46,11 +50,14 @@ class PlanError(ValueError):
 
 def read_plan(path: str | Path) -> dict:
     """The plan at ``path``, its keys and seeds checked; raises :class:`PlanError`."""
-    try:
-        plan = yaml.safe_load(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
-        first = (str(e).splitlines() or [type(e).__name__])[0]
-        raise PlanError(f"{path}: cannot be read as a YAML plan ({first})") from None
+    from omegaconf import OmegaConf
+
+    try:  # OmegaConf's YAML, as --config, --set and --space read theirs: 1e-4 is a number, a
+        # key twice is refused
+        plan = OmegaConf.to_container(OmegaConf.create(Path(path).read_text()))
+    except Exception as e:  # YAML and OmegaConf errors, undecodable bytes, an unreadable file
+        said = " ".join(str(e).split())[:200] or type(e).__name__
+        raise PlanError(f"{path}: cannot be read as a YAML plan ({said})") from None
     if not isinstance(plan, dict):
         raise PlanError(f"{path}: a plan is a YAML mapping with keys {', '.join(REQUIRED)}")
     missing = [k for k in REQUIRED if k not in plan]
@@ -58,6 +65,10 @@ def read_plan(path: str | Path) -> dict:
         raise PlanError(
             f"{path}: missing {', '.join(missing)} (a plan needs {', '.join(REQUIRED)})"
         )
+    unknown = sorted(set(plan) - set(REQUIRED) - set(OPTIONAL))
+    if unknown:
+        allowed = ", ".join(REQUIRED + OPTIONAL)
+        raise PlanError(f"{path}: unknown keys {unknown}; allowed: {allowed}")
     check_fields(path, plan)
     for entry in plan["compared"]:
         off = sorted(set(entry.get("seeds", plan["seeds"])) - set(plan["seeds"]))
@@ -93,9 +104,14 @@ def check_fields(path, plan: dict) -> None:
         value = plan.get(key)
         if (key != "eval_every" or value is not None) and not positive_int(value):
             raise PlanError(f"{path}: {key} = {value!r}; allowed: an integer >= 1")
-    tasks, marks = plan["tasks"], plan["marks"]
+    tasks, marks, runs = plan["tasks"], plan["marks"], plan["runs"]
     if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
         raise PlanError(f"{path}: tasks = {tasks!r}; allowed: a non-empty list of task names")
+    if len(set(tasks)) != len(tasks):
+        raise PlanError(f"{path}: tasks = {tasks!r} lists a task twice; allowed: each task once")
+    if not isinstance(runs, str) or not runs.strip() or (Path(path).parent / runs).is_file():
+        raise PlanError(f"{path}: runs = {runs!r}; allowed: the name of the folder of the "
+                        "plan's run folders, beside the plan")  # fmt: skip
     if not isinstance(marks, list) or not marks or not all(map(positive_int, marks)):
         raise PlanError(f"{path}: marks = {marks!r}; allowed: a non-empty list of integers >= 1")
     entries = plan["compared"]
@@ -106,10 +122,25 @@ def check_fields(path, plan: dict) -> None:
         if not isinstance(entry, dict) or not {"label", "algo"} <= set(entry):
             raise PlanError(f"{path}: compared entry {entry!r}; allowed: a mapping with label, "
                             "algo (and set, seeds)")  # fmt: skip
-        own = entry.get("seeds", [])
-        if not isinstance(own, list) or not all(map(seed_value, own)):
-            raise PlanError(f"{path}: {entry['label']!r} seeds = {own!r}; allowed: a list, each "
-                            f"{seed_value.allowed}")  # fmt: skip
+        extra = sorted(set(entry) - set(ENTRY_KEYS))
+        if extra:
+            raise PlanError(f"{path}: compared entry {entry!r} has unknown keys {extra}; "
+                            f"allowed: {', '.join(ENTRY_KEYS)}")  # fmt: skip
+        for key in ("label", "algo"):
+            if not isinstance(entry[key], str) or not entry[key].strip():
+                raise PlanError(f"{path}: compared entry {entry!r}: {key} = {entry[key]!r}; "
+                                "allowed: a non-empty name")  # fmt: skip
+        peer = entry["algo"].startswith("sb3-")
+        if peer and (entry["label"] != entry["algo"] or entry.get("set")):
+            raise PlanError(f"{path}: {entry['label']!r}: an SB3 peer runs the zoo's values in "
+                            f"a folder named {entry['algo']}; allowed: label = algo, no "
+                            "set")  # fmt: skip
+        own = entry.get("seeds", plan["seeds"])
+        if not (isinstance(own, list) and own and all(map(seed_value, own))) or len(
+            set(own)
+        ) != len(own):
+            raise PlanError(f"{path}: {entry['label']!r} seeds = {own!r}; allowed: a non-empty "
+                            f"list, each seed once, each {seed_value.allowed}")  # fmt: skip
         if not isinstance(entry.get("set", {}), dict):
             raise PlanError(f"{path}: {entry['label']!r} set = {entry['set']!r}; allowed: a "
                             "mapping of config keys to values")  # fmt: skip
