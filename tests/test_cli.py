@@ -299,6 +299,41 @@ def test_evaluate_reads_a_named_variant_s_run_and_refuses_another_config_s_agent
     assert "made by another run (config.t_min" in capsys.readouterr().err
 
 
+def test_no_report_writes_into_a_run_folder_nor_over_its_own_figure(tmp_path, capsys):
+    """``plot --table RUN/progress.csv`` replaced the run's log with markdown (exit 0), and
+    ``--table`` equal to ``--out`` left a text file named .png (the QA probe of issue 52)."""
+    import shutil
+
+    run = tmp_path / "r" / "seed0"
+    shutil.copytree(RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "ppo" / "seed0", run)
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    for args, says in (
+        (["--out", str(tmp_path / "c.png"), "--table", str(run / "progress.csv")],
+         "inside the run folder"),
+        (["--out", str(run / "c.png")], "inside the run folder"),
+        (["--out", str(tmp_path / "c.png"), "--table", str(tmp_path / "c.png")],
+         "is --out's file"),
+        (["--evaluations", "--out", str(run)], "is a run folder"),
+    ):  # fmt: skip
+        assert main(["plot", str(run), *args]) == 2
+        assert says in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    assert not (tmp_path / "c.png").exists()
+
+
+@pytest.mark.parametrize("seed", ["-1", "4294967296"])
+def test_diagnose_and_tune_refuse_a_seed_out_of_range_before_any_work(tmp_path, capsys, seed):
+    run = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "ppo" / "seed0"
+    assert main(["diagnose", str(run), "--seed", seed, "--out", str(tmp_path / "d")]) == 2
+    assert "an integer from 0 to 4294967295" in capsys.readouterr().err
+    (tmp_path / "s.yaml").write_text("lr: {uniform: [0.0001, 0.001]}\n")
+    assert main(["tune", "--algo", "ppo", "--task", "Hopper", "--space", str(tmp_path / "s.yaml"),
+                 "--trials", "2", "--steps", "300", "--out", str(tmp_path / "t"),
+                 "--seed", seed]) == 2  # fmt: skip
+    assert "an integer from 0 to 4294967295" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml"]
+
+
 def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_path, capsys):
     """Issue 52 item 21: both were "has no checkpoint"."""
     peer = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "sb3-ppo" / "seed0"

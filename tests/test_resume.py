@@ -257,7 +257,8 @@ def test_resume_with_more_steps_extends_a_finished_run_exactly(tmp_path):
 
 
 @pytest.mark.parametrize("log", ["progress.csv", "evaluations.csv"])
-@pytest.mark.parametrize("damage", ["text in a field", "junk last row"])
+@pytest.mark.parametrize("damage", ["text in a field", "junk last row", "short junk row",
+                                    "trailing comma"])  # fmt: skip
 def test_resume_of_a_finished_run_rebuilds_a_log_the_reports_would_skip(
     tmp_path, caplog, log, damage
 ):
@@ -273,8 +274,12 @@ def test_resume_of_a_finished_run_rebuilds_a_log_the_reports_would_skip(
     header, first, *rest = whole.splitlines(keepends=True)
     if damage == "text in a field":
         path.write_text(header + "abc" + first[first.index(",") :] + "".join(rest))
-    else:
+    elif damage == "junk last row":
         path.write_text(whole + ",".join(["junk"] * len(header.split(","))) + "\n")
+    elif damage == "short junk row":
+        path.write_text(whole + "garbage,,x\n")
+    else:
+        path.write_text(whole[:-1] + ",\n")
     caplog.clear()
     assert main([*run, "--resume"]) == 0
     assert path.read_text() == whole

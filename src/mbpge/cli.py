@@ -325,6 +325,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
         if value is not None and value < 1:
             flag = "--" + name.replace("_", "-")
             raise ConfigError(f"{flag} must be an integer >= 1, got {value}")
+    check_seed(args.seed)
     overrides = overrides_of(args)
     run_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
     space = read_space(args.space, args.algo, args.task, args.horizon, overrides)
@@ -646,6 +647,13 @@ def peer_record_of(folder) -> dict | None:
     return meta if isinstance(meta, dict) and "hyperparameters" in meta else None
 
 
+def check_seed(seed) -> None:
+    """``--seed`` as every run takes it (0..2**32-1), before any work (Ray, gymnasium)."""
+    from mbpge.config import require, seed_value
+
+    require(seed, seed_value, "--seed")
+
+
 def check_writable_file(option: str, path: Path) -> None:
     """A file ``option`` will write: its folder exists and it is not itself a folder (checked
     before anything is written, so a mistake leaves no partial output)."""
@@ -653,6 +661,15 @@ def check_writable_file(option: str, path: Path) -> None:
         raise ConfigError(f"{option} {path} is a folder; give the path of a file to write")
     if not path.parent.is_dir():
         raise ConfigError(f"{option} {path}: no folder {path.parent} to write it in")
+    if any((path.parent / marker).exists() for marker in RUN_MARKERS):
+        raise ConfigError(
+            f"{option} {path} is inside the run folder {path.parent}; a report is written "
+            "outside run folders (nothing of a run is overwritten)"
+        )
+
+
+RUN_MARKERS = ("config.yaml", "progress.csv", "evaluations.csv", "summary.json")
+"""Files that make a folder a run folder, which no report writes into."""
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
@@ -673,6 +690,10 @@ def cmd_plot(args: argparse.Namespace) -> None:
     for option, path in (("--out", None if args.evaluations else out), ("--table", args.table)):
         if path is not None:
             check_writable_file(option, Path(path))
+    if args.table is not None and Path(args.table).resolve() == out.resolve():
+        raise ConfigError(f"--table {args.table} is --out's file; give the table its own file")
+    if args.evaluations and any((out / marker).exists() for marker in RUN_MARKERS):
+        raise ConfigError(f"--out {out} is a run folder; a report is written outside run folders")
     if args.evaluations:
         from mbpge.experiments.standard import report_standard
 
@@ -706,6 +727,7 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     from mbpge.experiments.diagnostics import compounding_error, compounding_table, plot_compounding
     from mbpge.experiments.run_folder import RunFolder
 
+    check_seed(args.seed)
     for suffix in (".md",) if args.logs else (".md", ".png"):  # before any work
         check_writable_file("--out", Path(f"{args.out}{suffix}"))
     if args.logs:

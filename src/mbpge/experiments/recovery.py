@@ -225,10 +225,9 @@ def rebuild_logs(plan: RunPlan, folder: RunFolder) -> None:
 
 
 def logged_rows(path: Path) -> int:
-    """Complete rows of a CSV log: rows of the header's length; -1 when it is missing, cannot be
-    read, or holds a row with text where the logs write numbers (junk: the reports would skip
-    the run for it). A log ends each row with a newline: a last row without one was cut inside
-    a field and is not complete."""
+    """The rows of a CSV log; -1 where it is missing, cannot be read, or holds a row the
+    reports would skip the run for: one of another length than the header, one with text where
+    the logs write numbers, or a last row without its newline (cut inside a field)."""
     try:
         with open(path, newline="") as f:
             text = f.read()
@@ -236,9 +235,9 @@ def logged_rows(path: Path) -> int:
     except (OSError, ValueError, csv.Error, UnicodeDecodeError):
         return -1
     if rows and not text.endswith("\n"):
-        rows = rows[:-1]
-    whole = [row for row in rows if len(row) == len(header)]
-    return len(whole) if all(all(map(numeric, row)) for row in whole) else -1
+        return -1  # a last row cut inside a field: the reports would read it as junk
+    whole = all(len(row) == len(header) and all(map(numeric, row)) for row in rows)
+    return len(rows) if whole else -1
 
 
 def numeric(field: str) -> bool:
