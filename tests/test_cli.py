@@ -334,6 +334,24 @@ def test_diagnose_and_tune_refuse_a_seed_out_of_range_before_any_work(tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml"]
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [["train", "--out", ""], ["train", "--config", ""], ["config", "--config", " "],
+     ["plot", "", "--out", "x.png"], ["plot", "r", "--evaluations", "--out", ""],
+     ["diagnose", "r", "--out", ""], ["reproduce", "figure1", "--out", ""], ["evaluate", ""],
+     ["confirm", ""], ["tune", "--algo", "ppo", "--task", "Hopper", "--space", "", "--trials",
+                       "1", "--steps", "10"]],
+)  # fmt: skip
+def test_an_empty_path_is_a_mistake_not_here(argv, tmp_path, capsys, monkeypatch):
+    """``--out ''`` trained into the current folder, ``--config ''`` ran the defaults (the QA
+    probe of issue 52): every path option refuses an empty value."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and "an empty path" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_path, capsys):
     """Issue 52 item 21: both were "has no checkpoint"."""
     peer = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "sb3-ppo" / "seed0"

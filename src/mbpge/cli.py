@@ -20,6 +20,14 @@ from mbpge.experiments.spec import RunSpec, run_config
 from mbpge.experiments.training import RunInterrupted, train_run
 
 
+def path_text(text: str) -> str:
+    """A path option's value: an empty one (``--out ''``) is a mistake, not "here" or "not
+    given"."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path; give a file or folder name")
+    return text
+
+
 def parse_set(items: list[str]) -> dict[str, Any]:
     """``key=value`` pairs (dotted keys for nested configs, YAML values) -> nested dict, parsed
     by OmegaConf's dot-list grammar (``1e-4`` is a float, ``null`` is None, ``[16, 16]`` a
@@ -83,7 +91,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     add_horizon(p)
     p.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    p.add_argument("--config", help="YAML file of config overrides (a mapping)")
+    p.add_argument("--config", type=path_text, help="YAML file of config overrides (a mapping)")
     add_set(p, "config overrides on top of --config, e.g. alpha=0.8 ppo.lr=1e-4 model.preset=paper")
 
 
@@ -110,7 +118,7 @@ def add_train(sub) -> None:
     add_run_options(t)
     t.add_argument("--steps", type=int, default=100_000, help="real environment steps")
     t.add_argument("--seed", type=int, default=0, help="the run's seed")
-    t.add_argument("--out", default="runs", help="folder of run folders")
+    t.add_argument("--out", default="runs", type=path_text, help="folder of run folders")
     t.add_argument(
         "--label",
         help="name of the run's folder and curve (OUT/TASK/LABEL/seedN; default: the algo), "
@@ -149,7 +157,7 @@ def add_analysis(sub) -> None:
     )
     add_run_options(c)
     e = sub.add_parser("evaluate", help="evaluate the latest checkpoint of a run folder")
-    e.add_argument("run", help="a run folder")
+    e.add_argument("run", type=path_text, help="a run folder")
     e.add_argument("--episodes", type=int, help="episodes (default: 10; 1 with --video)")
     e.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     e.add_argument(
@@ -165,15 +173,19 @@ def add_analysis(sub) -> None:
         help="learning curves (each seed thin, the mean bold) and tables of run folders",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    pl.add_argument("runs", nargs="+", help="run folders or folders that contain them")
-    pl.add_argument("--out", default="curves.png", help="PNG to write (--evaluations: a folder)")
+    pl.add_argument(
+        "runs", nargs="+", type=path_text, help="run folders or folders that contain them"
+    )
+    pl.add_argument(
+        "--out", default="curves.png", type=path_text, help="PNG to write (--evaluations: a folder)"
+    )
     pl.add_argument(
         "--evaluations",
         action="store_true",
         help="the standard benchmark's report from the runs' evaluations.csv (ours and the "
         "peers'): OUT/<task>.md and OUT/<task>.png",
     )
-    pl.add_argument("--table", help="also write a markdown summary table here")
+    pl.add_argument("--table", type=path_text, help="also write a markdown summary table here")
     pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
     pl.add_argument(
         "--label-by",
@@ -216,7 +228,7 @@ def add_reproduce(sub) -> None:
         nargs="+",
         help="default: Hopper Walker2d HalfCheetah Swimmer (figure1) or Hopper (figure2)",
     )
-    r.add_argument("--out", default="runs/reproduce")
+    r.add_argument("--out", default="runs/reproduce", type=path_text)
     add_horizon(r)
     r.add_argument("--profile", choices=list(PROFILES), default="default", help=PROFILE_HELP)
     r.add_argument("--launcher", choices=["local", "ray"], default="local")
@@ -232,11 +244,11 @@ def add_diagnose(sub) -> None:
         "(closed loop) and the open-loop state error per step",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    d.add_argument("runs", nargs="+", help="run folders of mbpge or mbpge-det runs")
+    d.add_argument("runs", nargs="+", type=path_text, help="run folders of mbpge or mbpge-det runs")
     d.add_argument("--episodes", type=int, default=10, help="fresh real episodes")
     d.add_argument("--copies", type=int, default=10, help="imagined copies per episode")
     d.add_argument("--seed", type=int, default=12345)
-    d.add_argument("--out", default="compounding", help="writes OUT.md and OUT.png")
+    d.add_argument("--out", default="compounding", type=path_text, help="writes OUT.md and OUT.png")
     d.add_argument(
         "--logs",
         action="store_true",
@@ -278,7 +290,11 @@ def add_confirm(sub) -> None:
         "the labels, tasks and seeds named; finished runs are skipped, unfinished ones resumed",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    c.add_argument("plan", help="a committed plan.yaml; its runs go to the plan's 'runs' folder")
+    c.add_argument(
+        "plan",
+        type=path_text,
+        help="a committed plan.yaml; its runs go to the plan's 'runs' folder",
+    )
     c.add_argument("--labels", nargs="+", help="default: every method the plan compares")
     c.add_argument("--tasks", nargs="+", help="default: every planned task")
     c.add_argument("--seeds", nargs="+", type=int, help="default: every planned seed")
@@ -295,17 +311,24 @@ def add_tune(sub) -> None:
     )
     t.add_argument("--algo", choices=list(ALGO_VARIANTS), required=True)
     t.add_argument("--task", required=True, help="a paper task or a Gymnasium id")
-    t.add_argument("--space", required=True, help="YAML: key -> distribution (docs/tuning.md)")
+    t.add_argument(
+        "--space", required=True, type=path_text, help="YAML: key -> distribution (docs/tuning.md)"
+    )
     t.add_argument("--trials", type=int, required=True, help="trials Optuna proposes")
     t.add_argument("--steps", type=int, required=True, help="real steps of an unstopped trial")
     add_horizon(t)
     t.add_argument("--seed", type=int, default=10, help="every trial's seed (screens: 10-19)")
     t.add_argument("--eval-every", type=int, help="real steps between evaluations (steps/10)")
     t.add_argument("--grace", type=int, help="real steps before ASHA may stop (one evaluation)")
-    t.add_argument("--out", default="runs/tune", help="run folders, trials.md/csv and best.yaml")
+    t.add_argument(
+        "--out",
+        default="runs/tune",
+        type=path_text,
+        help="run folders, trials.md/csv and best.yaml",
+    )
     t.add_argument("--workers", type=int, default=1, help="trials at once (CPUs locally)")
     t.add_argument("--address", help="a Ray cluster's address, e.g. auto (default: local)")
-    t.add_argument("--config", help="YAML file of config overrides for every trial")
+    t.add_argument("--config", type=path_text, help="YAML file of config overrides for every trial")
     add_set(t, "config overrides applied to every trial")
 
 
