@@ -173,3 +173,15 @@ def test_a_trial_lays_its_values_over_the_shared_settings_key_by_key(monkeypatch
                  "params": {"ppo.clip_eps": 0.1, "model.lr": 0.01}})  # fmt: skip
     assert seen[0].overrides == {"ppo": {"lr": 0.001, "clip_eps": 0.1},
                                  "model": {"hidden": [16], "lr": 0.01}, "n_r": 3}  # fmt: skip
+
+
+def test_space_values_refused_together_are_one_line_before_ray(tmp_path, capsys):
+    """n_r in [3, 15] and n_min in [1, 10]: each end is valid alone, n_r 3 with n_min 10 is
+    not; every such trial raised inside Ray (the QA probe of issue 52)."""
+    (tmp_path / "space.yaml").write_text("n_r: {int: [3, 15]}\nn_min: {int: [1, 10]}\n")
+    out = tmp_path / "out"
+    args = ["tune", "--algo", "mbpge", "--task", "Hopper", "--space", str(tmp_path / "space.yaml")]
+    assert main([*args, "--trials", "2", "--steps", "300", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "refused together" in err and "'n_r': 3" in err
+    assert not out.exists()

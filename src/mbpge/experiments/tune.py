@@ -68,7 +68,34 @@ def read_space(
                            horizon=horizon)  # fmt: skip
             except ConfigError as e:
                 raise ConfigError(f"{where}: the value {value!r} is refused: {e}") from None
+    check_corners(path, space, algo, task, horizon, shared or {})
     return space
+
+
+MAX_CORNERS = 256
+"""The most combinations of the space's ends :func:`check_corners` tries."""
+
+
+def check_corners(path, space: dict, algo: str, task: str, horizon, shared: dict) -> None:
+    """Every combination of the space's ends (a range's two, a choice's every value) checked
+    together with the shared settings: values each valid alone may be refused together (n_r 3
+    with n_min 10), which every such trial would then raise inside Ray. Past
+    :data:`MAX_CORNERS` combinations, the all-low and all-high corners only."""
+    import itertools
+
+    ends = {k: bounds(k, *next(iter(d.items()))) for k, d in space.items()}
+    combos = math.prod(len(v) for v in ends.values())
+    if combos <= MAX_CORNERS:
+        corners = itertools.product(*ends.values())
+    else:
+        corners = iter([[v[0] for v in ends.values()], [v[-1] for v in ends.values()]])
+    for values in corners:
+        point = dict(zip(ends, values, strict=True))
+        try:
+            run_config(algo, deep_update(shared, nested(point)), task, horizon=horizon)
+        except ConfigError as e:
+            raise ConfigError(f"--space {path}: the values {point} are refused together: "
+                              f"{e}") from None  # fmt: skip
 
 
 def check_search(out: Path, steps: int, every: int, grace: int | None) -> None:
@@ -207,8 +234,9 @@ def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
         results = tuner.fit()
     rows = []
     for r in results:
-        if r.error is not None:
-            raise RuntimeError(f"a trial failed: {r.error}")
+        if r.error is not None:  # one line: the trial's own error, its last line
+            said = (str(r.error).strip().splitlines() or [type(r.error).__name__])[-1]
+            raise ConfigError(f"a trial failed ({said}); its folder is under {out}")
         values = dict(r.config["params"])
         metrics = r.metrics or {}
         steps = int(metrics.get("real_steps", 0))
