@@ -352,6 +352,21 @@ def test_an_empty_path_is_a_mistake_not_here(argv, tmp_path, capsys, monkeypatch
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [(["plot", "r", "--evaluations", "--out", "o", "--table", "t.md"], "leave them out"),
+     (["plot", "r", "--evaluations", "--out", "o", "--label-by", "alpha"], "leave them out"),
+     (["reproduce", "figure1", "--address", "auto", "--out", "o"], "with --launcher ray")],
+)  # fmt: skip
+def test_an_option_its_command_would_ignore_is_refused(argv, says, tmp_path, capsys,
+                                                      monkeypatch):  # fmt: skip
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "r").mkdir()
+    assert main(argv) == 2
+    assert says in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
 def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_path, capsys):
     """Issue 52 item 21: both were "has no checkpoint"."""
     peer = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "sb3-ppo" / "seed0"

@@ -249,6 +249,9 @@ def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
         ({"runs": None}, "runs = None"),
         ({"runs": 5}, "runs = 5"),
         ({"seed": 3}, "unknown keys \\['seed'\\]"),
+        ({"marks": [50000, 50000]}, "each once, none past steps"),
+        ({"marks": [200000]}, "each once, none past steps"),
+        ({"eval_every": 200000}, "no run would evaluate"),
     ],
 )  # fmt: skip
 def test_a_plan_with_a_bad_value_is_refused_in_one_line(tmp_path, change, why):
@@ -398,3 +401,23 @@ def test_confirm_validates_every_spec_before_any_run_and_counts_only_on_plan_fol
         assert code == 0
         n = len(specs)
         assert f"{n} planned runs, {len(done)} finished, {n - len(done)} to run" in out.getvalue()
+
+
+def test_confirm_names_an_unfinished_folder_of_another_run_before_any_run(study, capsys):
+    """A planned folder held an unfinished run of another config: the first method trained
+    to its end, then the second exited 2 on --resume's refusal (the QA probe of issue 52)."""
+    from mbpge.cli import main
+
+    folder, _, _ = study
+    ok = {**PLAN, "compared": [{"label": "ppo", "algo": "ppo"}], "seeds": [20, 21]}
+    (folder / "plan.yaml").write_text(yaml.safe_dump(ok))
+    commit_all(folder, "the plan")
+    run = folder / "runs" / "Hopper" / "ppo" / "seed21"
+    run.mkdir(parents=True)
+    record = {"algo": "ppo", "label": "ppo", "task": "Hopper", "seed": 21, "horizon": 1000,
+              "steps": 100000, "eval_every": 5000, "config": {"lr": 0.5}}  # fmt: skip
+    (run / "config.yaml").write_text(yaml.safe_dump(record))
+    assert main(["confirm", str(folder / "plan.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert "holds an unfinished run that is not this plan's (another config" in err
+    assert not (folder / "runs" / "Hopper" / "ppo" / "seed20").exists()  # nothing was run

@@ -65,7 +65,7 @@ def test_tune_runs_two_trials_and_asha_stops_the_worse_one_early(tmp_path, capsy
 @pytest.mark.parametrize(
     ("text", "extra", "why"),
     [
-        ("lr: {uniform: [0.1, 0.2]}\nlr: {uniform: [0.3, 0.4]}\n", [], "cannot be read as YAML"),
+        ("lr: {uniform: [0.1, 0.2]}\nlr: {uniform: [0.3, 0.4]}\n", [], "found duplicate key lr"),
         (b"lr: {uniform: [0.1, 0.2]}  # \xff\n", [], "cannot be read as YAML"),
         ("lr: {uniform: [0.0001, 0.001]}\n", ["--set", "lr=0.001"], "lr is both in --space"),
     ],

@@ -383,6 +383,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     evaluated = studies.load(args.experiment).get("eval_every") is not None
     if args.workers < 1:  # plan() refuses --seeds and --steps 0, which are no longer "not given"
         raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
+    if args.address is not None and args.launcher != "ray":
+        raise ConfigError("--address is the Ray cluster's; give it with --launcher ray")
     if args.launcher == "ray" and args.address is not None:
         check_address(args.address)
     specs, notes = plan(
@@ -462,6 +464,17 @@ def cmd_confirm(args: argparse.Namespace) -> None:
                 f"{s.folder} holds a finished run that is not this plan's ({'; '.join(why)}); "
                 "move it away (nothing was run)"
             )
+    for s in todo:  # an unfinished run there is resumed: it must be the planned one
+        started = s.folder / "config.yaml"
+        try:
+            record = yaml.safe_load(started.read_text()) if started.is_file() else None
+        except (OSError, yaml.YAMLError, UnicodeDecodeError):
+            record = "unreadable"
+        why = ["its config.yaml does not read"] if record == "unreadable" else (
+            run_differs(s, record) if isinstance(record, dict) else [])  # fmt: skip
+        if why:
+            raise ConfigError(f"{s.folder} holds an unfinished run that is not this plan's "
+                              f"({'; '.join(why)}); move it away (nothing was run)")  # fmt: skip
     print(f"{len(specs)} planned runs, {len(specs) - len(todo)} finished, {len(todo)} to run")
     for s in todo:
         print(f"  {s.task} {s.name} seed {s.seed} -> {s.folder}")
@@ -533,7 +546,7 @@ def read_config_file(path: str) -> dict[str, Any]:
     try:
         values = OmegaConf.load(p)
     except Exception as e:  # YAML errors, undecodable bytes, a top level that is no mapping
-        first = (str(e).splitlines() or [type(e).__name__])[0]
+        first = " ".join(str(e).split())[:240] or type(e).__name__  # one line, the key named
         if "Invalid loaded object type" in first:
             values = None
         else:
@@ -713,6 +726,11 @@ def cmd_plot(args: argparse.Namespace) -> None:
     for option, path in (("--out", None if args.evaluations else out), ("--table", args.table)):
         if path is not None:
             check_writable_file(option, Path(path))
+    if args.evaluations and (args.table is not None or args.label_by is not None):
+        raise ConfigError(
+            "--evaluations writes its own tables into --out; --table and --label-by are for "
+            "the learning-curve report (leave them out)"
+        )
     if args.table is not None and Path(args.table).resolve() == out.resolve():
         raise ConfigError(f"--table {args.table} is --out's file; give the table its own file")
     if args.evaluations and any((out / marker).exists() for marker in RUN_MARKERS):

@@ -114,6 +114,12 @@ def check_fields(path, plan: dict) -> None:
                         "plan's run folders, beside the plan")  # fmt: skip
     if not isinstance(marks, list) or not marks or not all(map(positive_int, marks)):
         raise PlanError(f"{path}: marks = {marks!r}; allowed: a non-empty list of integers >= 1")
+    if len(set(marks)) != len(marks) or max(marks) > plan["steps"]:
+        raise PlanError(f"{path}: marks = {marks!r}; allowed: each once, none past steps = "
+                        f"{plan['steps']}")  # fmt: skip
+    if (plan.get("eval_every") or 0) > plan["steps"]:
+        raise PlanError(f"{path}: eval_every = {plan['eval_every']} is past steps = "
+                        f"{plan['steps']}: no run would evaluate")  # fmt: skip
     entries = plan["compared"]
     if not isinstance(entries, list) or not entries:
         raise PlanError(f"{path}: compared = {entries!r}; allowed: a non-empty list of methods")

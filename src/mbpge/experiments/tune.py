@@ -52,7 +52,7 @@ def read_space(
         # is refused
         space = OmegaConf.to_container(OmegaConf.load(Path(path)))
     except Exception as e:  # YAML and OmegaConf errors, undecodable bytes, an unreadable file
-        first = (str(e).splitlines() or [type(e).__name__])[0]
+        first = " ".join(str(e).split())[:240] or type(e).__name__  # one line, the key named
         raise ConfigError(f"--space {path}: cannot be read as YAML ({first})") from None
     if not isinstance(space, dict) or not space:
         raise ConfigError(f"--space {path}: a mapping of config keys to distributions, e.g. "

@@ -102,6 +102,8 @@ def render_env(task, seed: int, width: int, height: int):
     if problem is not None:
         raise RenderError(problem)
     asked = os.environ.get("MUJOCO_GL")
+    if asked:  # as MuJoCo reads it: EGL is egl
+        os.environ["MUJOCO_GL"] = asked = asked.lower().strip()
     tried, errors = (asked,) if asked else GL_BACKENDS, []
     for backend in tried:
         os.environ["MUJOCO_GL"] = backend
