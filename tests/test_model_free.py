@@ -304,3 +304,21 @@ def test_numpy_integers_are_integers_for_evaluate():
     assert agent.evaluate(n_episodes=np.int64(2), seed=np.int64(3)) == agent.evaluate(2, seed=3)
     with pytest.raises(ValueError, match="seed"):
         agent.evaluate(1, seed=-1)
+
+
+def test_numpy_values_in_a_config_are_the_python_values_they_hold():
+    """``PPOConfig(t_min=np.int64(128))`` was refused as "np.int64(128) is invalid; allowed: an
+    integer >= 1" (the QA probe of issue 52); the config now keeps plain Python values, so its
+    record is plain YAML."""
+    import dataclasses
+
+    import yaml
+
+    cfg = mbpge.PPOConfig(t_min=np.int64(128), lr=np.float64(1e-3), obs_norm=np.bool_(True),
+                          hidden=np.array([16, 16]))  # fmt: skip
+    agent = mbpge.PPO("Hopper", cfg, seed=0)
+    c = agent.config
+    assert (c.t_min, c.lr, c.obs_norm, c.hidden) == (128, 1e-3, True, (16, 16))
+    assert type(c.t_min) is int and type(c.obs_norm) is bool
+    yaml.safe_dump(dataclasses.asdict(c))  # plain values only: safe_dump refuses NumPy's
+    assert type(mbpge.MBPGE("Hopper", mbpge.MBPGE.config_cls(n_r=np.int64(3))).config.n_r) is int

@@ -309,6 +309,10 @@ def test_confirm_checks_every_spec_first_and_never_counts_an_off_plan_folder(stu
     (run / "config.yaml").write_text(yaml.safe_dump(record))
     assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 0
     assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out
+    (run / "summary.json").write_text("{bad")  # a damaged summary: not a finished run
+    assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 2
+    assert "its summary.json does not read" in capsys.readouterr().err
+    (run / "summary.json").write_text("{}")
     record["config"] = {**record["config"], "lr": 0.5}
     (run / "config.yaml").write_text(yaml.safe_dump(record))
     assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 2

@@ -457,8 +457,11 @@ def cmd_confirm(args: argparse.Namespace) -> None:
             record = yaml.safe_load((s.folder / "config.yaml").read_text())
             why = off_plan(record, plan) if isinstance(record, dict) else ["no record"]
             why = why or run_differs(s, record)
-        except (OSError, yaml.YAMLError) as e:
+            json.loads((s.folder / "summary.json").read_text())
+        except (OSError, yaml.YAMLError, UnicodeDecodeError) as e:
             why = [f"its config.yaml does not read ({type(e).__name__})"]
+        except json.JSONDecodeError:
+            why = ["its summary.json does not read: resume the run with mbpge train ... --resume"]
         if why:
             raise ConfigError(
                 f"{s.folder} holds a finished run that is not this plan's ({'; '.join(why)}); "

@@ -10,6 +10,8 @@ import numbers
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from mbpge.errors import ConfigError
 
 __all__ = [
@@ -65,7 +67,9 @@ def check_config(config: Any, rules: dict[str, Rule] | None = None) -> None:
     """Raise :class:`ConfigError` for the first field of ``config`` that breaks its rule (the
     rules declared with its fields unless ``rules`` are given)."""
     for name, (ok, allowed) in (rules_of(config) if rules is None else rules).items():
-        value = getattr(config, name)
+        value = python_value(getattr(config, name))
+        if value is not getattr(config, name):  # a NumPy value kept as the Python one it holds
+            setattr(config, name, value)
         if not ok(value):
             raise ConfigError(
                 f"{type(config).__name__}.{name} = {value!r} is invalid; allowed: {allowed}"
@@ -78,6 +82,19 @@ def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str | Non
     if not ok(value):
         raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed or ok.allowed}")
     return value
+
+
+def python_value(x: Any) -> Any:
+    """A NumPy scalar as the Python number or bool it holds, a NumPy array or a list holding
+    NumPy scalars as a tuple of them (layer sizes); anything else as it is. Configs accept
+    NumPy values where they accept Python ones, and record plain YAML."""
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray) or (
+        isinstance(x, list | tuple) and any(isinstance(v, np.generic) for v in x)
+    ):
+        return tuple(v.item() if isinstance(v, np.generic) else v for v in list(x))
+    return x
 
 
 def as_int(x: Any) -> Any:
