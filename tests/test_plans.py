@@ -166,7 +166,8 @@ def test_mbpge_confirm_runs_a_committed_plan_once_and_refuses_an_uncommitted_one
 
     folder, _, _ = study
     tiny = {**PLAN, "compared": [{"label": "ppo-tiny", "algo": "ppo", "set": {"n_epochs": 1}}],
-            "horizon": 50, "steps": 300, "eval_every": 150, "seeds": [20]}  # fmt: skip
+            "horizon": 50, "steps": 300, "eval_every": 150, "seeds": [20],
+            "marks": [150, 300]}  # fmt: skip
     (folder / "plan.yaml").write_text(yaml.safe_dump(tiny))
     assert main(["confirm", str(folder / "plan.yaml")]) == 2  # changed since its commit
     assert "commit the plan before its runs" in capsys.readouterr().err
