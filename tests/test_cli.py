@@ -356,7 +356,10 @@ def test_an_empty_path_is_a_mistake_not_here(argv, tmp_path, capsys, monkeypatch
     ("argv", "says"),
     [(["plot", "r", "--evaluations", "--out", "o", "--table", "t.md"], "leave them out"),
      (["plot", "r", "--evaluations", "--out", "o", "--label-by", "alpha"], "leave them out"),
-     (["reproduce", "figure1", "--address", "auto", "--out", "o"], "with --launcher ray")],
+     (["reproduce", "figure1", "--address", "auto", "--out", "o"], "with --launcher ray"),
+     (["diagnose", "r", "--logs", "--episodes", "3", "--out", "d"], "(leave them out)"),
+     (["train", "--threads", "100000", "--out", "o"], "from 1 to 1024"),
+     (["train", "--steps", "99999999999999999999", "--out", "o"], "from 1 to 1e+12")],
 )  # fmt: skip
 def test_an_option_its_command_would_ignore_is_refused(argv, says, tmp_path, capsys,
                                                       monkeypatch):  # fmt: skip

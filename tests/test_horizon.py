@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -298,10 +299,15 @@ def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
 @pytest.mark.slow
 def test_a_peer_run_writes_what_ours_write(tmp_path):
     pytest.importorskip("stable_baselines3")
+    import tempfile
+
     from mbpge.config import ConfigError
     from mbpge.experiments.peers import train_peer
 
+    sb3_tmp = set(Path(tempfile.gettempdir()).glob("SB3-*"))
     folder = train_peer("sb3-ppo", "Hopper", 1024, 0, tmp_path, eval_every=512, eval_episodes=2)
+    # SB3's logger made an empty /tmp/SB3-<time> folder per run (the QA probe of issue 52)
+    assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == sb3_tmp
     record = yaml.safe_load((folder / "config.yaml").read_text())
     assert record["env_id"] == "Hopper-v5" and record["horizon"] == 1000
     assert record["hyperparameters"]["learning_rate"] == 9.80828e-05

@@ -245,9 +245,9 @@ def add_diagnose(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     d.add_argument("runs", nargs="+", type=path_text, help="run folders of mbpge or mbpge-det runs")
-    d.add_argument("--episodes", type=int, default=10, help="fresh real episodes")
-    d.add_argument("--copies", type=int, default=10, help="imagined copies per episode")
-    d.add_argument("--seed", type=int, default=12345)
+    d.add_argument("--episodes", type=int, help="fresh real episodes (default: 10)")
+    d.add_argument("--copies", type=int, help="imagined copies per episode (default: 10)")
+    d.add_argument("--seed", type=int, help="the episodes' seed (default: 12345)")
     d.add_argument("--out", default="compounding", type=path_text, help="writes OUT.md and OUT.png")
     d.add_argument(
         "--logs",
@@ -523,9 +523,15 @@ def check_specs(specs) -> None:
             plan_run(s)
 
 
+MAX_THREADS = 1024
+"""The most torch threads a run takes (100,000 crashed the process inside torch)."""
+
+
 def cmd_train(args: argparse.Namespace) -> None:
-    if args.threads < 1:
-        raise ConfigError(f"--threads must be an integer >= 1, got {args.threads}")
+    if not 1 <= args.threads <= MAX_THREADS:
+        raise ConfigError(
+            f"--threads must be an integer from 1 to {MAX_THREADS}, got {args.threads}"
+        )
     overrides = overrides_of(args)
     torch.set_num_threads(args.threads)
     spec = RunSpec(
@@ -771,6 +777,12 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     from mbpge.experiments.diagnostics import compounding_error, compounding_table, plot_compounding
     from mbpge.experiments.run_folder import RunFolder
 
+    given = [f"--{k}" for k in ("episodes", "copies", "seed") if getattr(args, k) is not None]
+    if args.logs and given:
+        raise ConfigError(f"--logs reads the runs' logs; {', '.join(given)} set the compounding "
+                          "run (leave them out)")  # fmt: skip
+    for name, default in (("episodes", 10), ("copies", 10), ("seed", 12345)):
+        setattr(args, name, default if getattr(args, name) is None else getattr(args, name))
     check_seed(args.seed)
     for suffix in (".md",) if args.logs else (".md", ".png"):  # before any work
         check_writable_file("--out", Path(f"{args.out}{suffix}"))

@@ -168,7 +168,12 @@ def train_into(folder: RunFolder, algo: str, record: dict[str, Any], cls) -> Non
     seed, steps = record["seed"], record["steps"]
     eval_every, eval_episodes = record["eval_every"], record["eval_episodes"]
     env, eval_env = _make_envs(record)
+    from stable_baselines3.common.logger import configure
+
     model = cls("MlpPolicy", env, seed=seed, device="cpu", **_kwargs(record["hyperparameters"]))
+    # SB3's own logger writes nothing here (the callback logs), so it gets no folder: unset, it
+    # makes an empty /tmp/SB3-<time> folder per run
+    model.set_logger(configure(str(folder.path), []))
     log = _logger(eval_env, eval_every, eval_episodes)
     model.learn(total_timesteps=steps, callback=log, progress_bar=False)
     wall = log.training_seconds()

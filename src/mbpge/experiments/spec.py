@@ -59,6 +59,11 @@ class RunSpec:
         return run_dir(self.out, self.task, self.name, self.seed)
 
 
+MAX_STEPS = 10**12
+"""The most real steps a run takes: past it a count is a typo (a run of 10^12 steps would take
+years here)."""
+
+
 def check_label(label: str | None) -> None:
     """:class:`ConfigError` unless ``label`` names one folder inside ``OUT/<task>``."""
     if label is None:
@@ -171,8 +176,8 @@ def plan_run(spec: RunSpec) -> RunPlan:
         raise TypeError(f"plan_run takes a RunSpec, got {type(spec).__name__}")
     check_label(spec.label)
     steps, seed = as_int(spec.steps), as_int(spec.seed)
-    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-        raise ConfigError(f"steps must be an integer >= 1, got {steps!r}")
+    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= MAX_STEPS:
+        raise ConfigError(f"steps must be an integer from 1 to {MAX_STEPS:.0e}, got {steps!r}")
     require(seed, seed_value, "seed")
     counts = [("checkpoint_every", spec.checkpoint_every), ("eval_episodes", spec.eval_episodes)]
     if spec.eval_every is not None:

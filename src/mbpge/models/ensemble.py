@@ -66,6 +66,11 @@ class AnchoredEnsemble(nn.Module):
         ensemble_size = as_int(ensemble_size)  # a NumPy integer is an integer
         if not (isinstance(ensemble_size, int) and ensemble_size >= 1):
             raise ValueError(f"ensemble_size must be an integer >= 1, got {ensemble_size!r}")
+        in_dim, out_dim = as_int(in_dim), as_int(out_dim)
+        hidden = tuple(as_int(h) for h in hidden)
+        for name, n in (("in_dim", in_dim), ("out_dim", out_dim), *(("hidden", h) for h in hidden)):
+            if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+                raise ValueError(f"{name} must hold integers >= 1, got {n!r}")
         if not noise_var > 0:
             raise ValueError(f"noise_var must be > 0, got {noise_var!r}")
         self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
@@ -139,8 +144,8 @@ class AnchoredEnsemble(nn.Module):
         """``x`` as a tensor: a tensor as it is, a NumPy array or a nested list of numbers as
         float32 on the ensemble's device; anything else is a one-line error naming what is
         accepted."""
-        if isinstance(x, torch.Tensor):
-            return x  # as given: the trainer and the members check it
+        if isinstance(x, torch.Tensor):  # float32, as the members are (a float64 tensor too)
+            return x if x.dtype == torch.float32 or not x.is_floating_point() else x.float()
         try:
             return torch.as_tensor(np.asarray(x, dtype=np.float32), device=self.device)
         except (TypeError, ValueError) as e:
@@ -160,7 +165,7 @@ class AnchoredEnsemble(nn.Module):
         if not isinstance(x, torch.Tensor):
             mean, var = self.predictive(self.members(self.as_input(x)))
             return mean.cpu().numpy(), var.cpu().numpy()
-        return self.predictive(self.members(x))
+        return self.predictive(self.members(self.as_input(x)))
 
     def predictive(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """eq. 14-15 from the members' predictions ``f`` ``[K, B, out]`` (see :meth:`predict`)."""
@@ -272,6 +277,11 @@ class AnchoredEnsemble(nn.Module):
         if unknown:
             raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
         o = {**options, **trainer}
+        batch_size = as_int(batch_size)
+        if not (
+            isinstance(batch_size, int) and not isinstance(batch_size, bool) and batch_size >= 1
+        ):
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
         X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")  # NumPy arrays as tensors
         if validation is not None:
             validation = (self.as_input(validation[0], "validation X"),
