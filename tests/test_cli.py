@@ -355,6 +355,8 @@ def test_an_empty_path_is_a_mistake_not_here(argv, tmp_path, capsys, monkeypatch
 @pytest.mark.parametrize(
     ("argv", "says"),
     [(["plot", "r", "--evaluations", "--out", "o", "--table", "t.md"], "leave them out"),
+     (["plot", "r", "--evaluations", "--out", "o", "--at", "5000"], "leave them out"),
+     (["plot", "r", "--evaluations", "--out", "o", "--window", "3"], "leave them out"),
      (["plot", "r", "--evaluations", "--out", "o", "--label-by", "alpha"], "leave them out"),
      (["reproduce", "figure1", "--address", "auto", "--out", "o"], "with --launcher ray"),
      (["diagnose", "r", "--logs", "--episodes", "3", "--out", "d"], "(leave them out)"),

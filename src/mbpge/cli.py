@@ -186,7 +186,7 @@ def add_analysis(sub) -> None:
         "peers'): OUT/<task>.md and OUT/<task>.png",
     )
     pl.add_argument("--table", type=path_text, help="also write a markdown summary table here")
-    pl.add_argument("--window", type=int, default=10, help="episodes averaged per curve point")
+    pl.add_argument("--window", type=int, help="episodes averaged per curve point (10)")
     pl.add_argument(
         "--label-by",
         metavar="KEY",
@@ -197,8 +197,7 @@ def add_analysis(sub) -> None:
         "--at",
         type=int,
         nargs="+",
-        default=[25_000, 50_000, 100_000],
-        help="real steps at which the table gives the return",
+        help="real steps at which the table gives the return (25000 50000 100000)",
     )
 
 
@@ -722,7 +721,13 @@ def cmd_plot(args: argparse.Namespace) -> None:
     from mbpge.experiments.plots import plot_curves
     from mbpge.experiments.tables import report
 
-    at = tuple(args.at)
+    ignored = [f for f, v in (("--at", args.at), ("--window", args.window)) if v is not None]
+    if args.evaluations and ignored:
+        raise ConfigError(f"--evaluations reports at 25k / 50k / 75k / 100k from the evaluations; "
+                          f"{', '.join(ignored)} are for the learning-curve report (leave them "
+                          "out)")  # fmt: skip
+    args.window = 10 if args.window is None else args.window
+    at = tuple(args.at or (25_000, 50_000, 100_000))
     if not at or any(a <= 0 for a in at):
         raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
     if args.window < 1:
