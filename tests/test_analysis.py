@@ -269,3 +269,16 @@ def test_the_probability_of_improvement_is_rliable_s_value_for_value():
             assert probability_of_improvement(x, y) == metrics.probability_of_improvement(x, y)
     same = rng.normal(size=(5, 2))
     assert probability_of_improvement(same, same) == 0.5
+
+
+def test_the_finite_mean_leaves_out_nan_and_inf_without_a_warning():
+    """A run with damaged logs made every report print NumPy's "Mean of empty slice" (the QA
+    probe of issue 52)."""
+    import warnings
+
+    from mbpge.experiments.statistics import finite_mean
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.isnan(finite_mean([np.nan, np.inf])) and np.isnan(finite_mean([]))
+        assert finite_mean([1.0, np.nan, 3.0, -np.inf]) == 2.0

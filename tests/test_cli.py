@@ -361,6 +361,7 @@ def test_an_empty_path_is_a_mistake_not_here(argv, tmp_path, capsys, monkeypatch
      (["reproduce", "figure1", "--address", "auto", "--out", "o"], "with --launcher ray"),
      (["diagnose", "r", "--logs", "--episodes", "3", "--out", "d"], "(leave them out)"),
      (["train", "--threads", "100000", "--out", "o"], "from 1 to 1024"),
+     (["train", "--eval-every", "5000", "--steps", "300", "--out", "o"], "never evaluate"),
      (["train", "--steps", "99999999999999999999", "--out", "o"], "from 1 to 1e+12")],
 )  # fmt: skip
 def test_an_option_its_command_would_ignore_is_refused(argv, says, tmp_path, capsys,

@@ -25,6 +25,7 @@ from mbpge.algorithms.mbpge import return_ratio
 from mbpge.collect import collect_real
 from mbpge.data import TrajectoryBatch
 from mbpge.experiments.loading import group
+from mbpge.experiments.statistics import finite_mean
 from mbpge.experiments.tables import markdown_table
 from mbpge.imagine import imagine
 
@@ -251,7 +252,8 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
     rows = []
     for (task, algo), members in group(runs).items():
         per_seed = np.array([_quarter_stats(run, windows_per_run) for run in members])
-        mean = np.nanmean(per_seed, axis=0)  # [4 quarters, 5 stats]
+        mean = [[finite_mean(per_seed[:, q, j]) for j in range(per_seed.shape[2])]
+                for q in range(4)]  # [4 quarters, 5 stats], means over the seeds  # fmt: skip
         for q in range(4):
             share, ratio, gi, gr, corr = mean[q]
             rows.append(
@@ -282,8 +284,8 @@ def _quarter_stats(run, windows_per_run: int) -> list[list[float]]:
         share = np.nansum(fict[sl]) / max(np.nansum(fict[sl] + real[sl]), 1)
         gi, gr = _window_gains(r_fict[sl], window), _window_gains(r_real[sl], window)
         corr = np.corrcoef(gi, gr)[0, 1] if len(gi) > 2 else np.nan
-        ratio = np.nanmean(run.col("return_ratio")[sl])
-        out.append([share, ratio, np.nanmean(gi), np.nanmean(gr), corr])
+        ratio = finite_mean(run.col("return_ratio")[sl])
+        out.append([share, ratio, finite_mean(gi), finite_mean(gr), corr])
     return out
 
 
@@ -291,7 +293,7 @@ def _window_gains(x: np.ndarray, window: int) -> np.ndarray:
     """Mean of the next ``window`` values minus mean of the previous ``window`` (stride
     ``window``): a gain per window with single-iteration noise averaged out."""
     k = len(x) // window
-    means = np.array([np.nanmean(x[i * window : (i + 1) * window]) for i in range(k)])
+    means = np.array([finite_mean(x[i * window : (i + 1) * window]) for i in range(k)])
     return np.diff(means)
 
 
@@ -316,9 +318,9 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
                     [
                         run.updates_so_far()[i],
                         run.col("policy_std")[i],
-                        np.nanmean(run.col("approx_kl")[sl]),
-                        np.nanmean(run.col("clip_fraction")[sl]),
-                        np.nanmean(run.col("explained_variance")[sl]),
+                        finite_mean(run.col("approx_kl")[sl]),
+                        finite_mean(run.col("clip_fraction")[sl]),
+                        finite_mean(run.col("explained_variance")[sl]),
                     ]
                 )
             if vals:
@@ -345,7 +347,7 @@ def optimism_table(runs) -> list[str]:
     for (task, algo), members in group(runs).items():
         per_seed = np.array([_optimism_stats(run) for run in members])  # [seeds, 4, 7]
         for q in range(4):
-            gap, rel, share, std, kl, clip, cos = (_nanmean(c) for c in per_seed[:, q].T)
+            gap, rel, share, std, kl, clip, cos = (finite_mean(c) for c in per_seed[:, q].T)
             rows.append(
                 [task, algo, str(len(members)), str(q + 1), f"{gap:+.1f}", f"{rel:+.1%}"]
                 + [f"{share:.2f}", f"{std:.3f}", f"{kl:.4f}", f"{clip:.3f}"]
@@ -364,14 +366,9 @@ def _optimism_stats(run) -> list[list[float]]:
         share = float(np.mean(gap[sl][ok] > 0)) if ok.any() else np.nan
         # relative to the quarter's mean |real| (a ratio of means: one iteration's near-zero
         # real return cannot swing it)
-        scale = _nanmean(np.abs(real[sl][ok])) if ok.any() else np.nan
-        rel = _nanmean(gap[sl]) / scale if scale > 0 else np.nan
+        scale = finite_mean(np.abs(real[sl][ok])) if ok.any() else np.nan
+        rel = finite_mean(gap[sl]) / scale if scale > 0 else np.nan
         cols = [run.col(c)[sl] for c in ("policy_std", "approx_kl", "clip_fraction")]
         cos = run.col("grad_cosine")[sl]
-        out.append([_nanmean(gap[sl]), rel, share, *map(_nanmean, cols), _nanmean(cos)])
+        out.append([finite_mean(gap[sl]), rel, share, *map(finite_mean, cols), finite_mean(cos)])
     return out
-
-
-def _nanmean(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if x.size else float("nan")

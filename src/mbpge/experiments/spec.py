@@ -179,6 +179,9 @@ def plan_run(spec: RunSpec) -> RunPlan:
     if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= MAX_STEPS:
         raise ConfigError(f"steps must be an integer from 1 to {MAX_STEPS:.0e}, got {steps!r}")
     require(seed, seed_value, "seed")
+    if spec.eval_every is not None and isinstance(spec.eval_every, int) and spec.eval_every > steps:
+        raise ConfigError(f"eval_every = {spec.eval_every} is past steps = {steps}: the run would "
+                          "never evaluate; allowed: eval_every <= steps")  # fmt: skip
     counts = [("checkpoint_every", spec.checkpoint_every), ("eval_episodes", spec.eval_episodes)]
     if spec.eval_every is not None:
         counts.append(("eval_every", spec.eval_every))

@@ -28,6 +28,7 @@ from mbpge.experiments.statistics import (
     compare,
     efficiency_interval,
     efficiency_ratio,
+    finite_mean,
     profile_intervals,
     seed_band,
 )
@@ -99,7 +100,7 @@ def standard_table(
         ratio = "-"
         if base and label != baseline and all(c.steps[-1] >= MARKS[-1] for c in cs + base):
             ratio = ratio_cell(grid, base, cs)
-        wall = np.nanmean([c.s_per_10k for c in cs])
+        wall = finite_mean([c.s_per_10k for c in cs])
         names = sorted({b.statistic for b in bands if b.n})
         rows.append([label, str(len(cs)), *cells, iqm_cell, ratio, f"{wall:.0f}", "; ".join(names)])
     for method, tasks in PUBLISHED.items() if published else ():

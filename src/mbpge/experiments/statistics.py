@@ -188,6 +188,14 @@ def _rliable_interval(func: Callable, scores, seed: int) -> tuple[float, float, 
     return float(point), float(ci[0][0]), float(ci[1][0])
 
 
+def finite_mean(x) -> float:
+    """The mean of the finite values of ``x`` (NaN where there are none, without NumPy's
+    "Mean of empty slice" warning, which a run with damaged logs printed in every report)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
 def seed_band(values, what: str = "mean", seed: int = BOOT_SEED) -> Band:
     """``what`` (``mean`` or ``IQM``) of the finite ``values`` (one per seed) and its interval:
     the seed range below :data:`MIN_SEEDS_FOR_CI` seeds, rliable's stratified bootstrap CI from
