@@ -21,7 +21,7 @@ import mbpge
 from conftest import TINY_MB, TINY_PPO, DriftModel, policy_for
 from mbpge.cli import main
 from mbpge.experiments.spec import RunSpec, run_config
-from mbpge.experiments.training import train_run as run_spec
+from mbpge.experiments.training import train_run
 from mbpge.imagine import imagine
 
 
@@ -177,12 +177,12 @@ def test_the_periodic_evaluation_leaves_training_untouched_and_resumes(tmp_path)
     common = dict(algo="ppo", task="InvertedPendulum-v5", steps=1200, seed=0, horizon=50,
                   overrides={"t_min": 128, "hidden": [16]})  # fmt: skip
 
-    def train_run(resume=False, **fields):
+    def train(resume=False, **fields):
         spec = RunSpec(**{**common, **fields, "out": str(fields["out"])})
-        return run_spec(spec, resume=resume, progress=False, tensorboard=False)
+        return train_run(spec, resume=resume, progress=False, tensorboard=False)
 
-    plain = train_run(out=tmp_path / "plain")
-    evald = train_run(out=tmp_path / "eval", eval_every=300, eval_episodes=2)
+    plain = train(out=tmp_path / "plain")
+    evald = train(out=tmp_path / "eval", eval_every=300, eval_episodes=2)
     assert untimed(plain / "progress.csv") == untimed(evald / "progress.csv")
     evals = rows(evald / "evaluations.csv")
     steps = [int(float(r["real_steps"])) for r in evals]
@@ -190,12 +190,12 @@ def test_the_periodic_evaluation_leaves_training_untouched_and_resumes(tmp_path)
     assert all(float(r["eval_length_mean"]) <= 50 for r in evals)
     assert not (plain / "evaluations.csv").exists()
     # stopped after its second checkpoint (resumed from it), the run rebuilds the same rows
-    cut = train_run(out=tmp_path / "cut", eval_every=300, eval_episodes=2, checkpoint_every=3,
+    cut = train(out=tmp_path / "cut", eval_every=300, eval_episodes=2, checkpoint_every=3,
                     steps=700)  # fmt: skip
     (cut / "summary.json").unlink()  # as if it had been killed after its last checkpoint
     with open(cut / "evaluations.csv", "a") as f:
         f.write("99,9999,0,0,0,0\n")  # a row the checkpoint never saw
-    train_run(out=tmp_path / "cut", eval_every=300, eval_episodes=2, resume=True)
+    train(out=tmp_path / "cut", eval_every=300, eval_episodes=2, resume=True)
     assert untimed(cut / "evaluations.csv") == untimed(evald / "evaluations.csv")
     assert untimed(cut / "progress.csv") == untimed(evald / "progress.csv")
 

@@ -36,11 +36,6 @@ class Run:
     """What the run trained with, as canonical JSON (:func:`settings_json`)."""
 
     @property
-    def label(self) -> str:
-        """The name the run is reported under (its ``algo``, or its label)."""
-        return self.algo
-
-    @property
     def pool_key(self) -> tuple:
         """Runs pool as seeds of one method only where this agrees (:func:`pooled`)."""
         return (self.horizon, None, self.settings)

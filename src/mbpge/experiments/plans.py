@@ -87,10 +87,41 @@ def read_plan(path: str | Path) -> dict:
     return plan
 
 
+def check_entry(path, plan: dict, entry) -> None:
+    """One compared method, in one line where it is wrong: a mapping of known keys, a label and
+    an algo that are names (an SB3 peer's label its algo, and no set), its own seeds a
+    non-empty list of seeds each once, its set a mapping."""
+    if not isinstance(entry, dict) or not {"label", "algo"} <= set(entry):
+        raise PlanError(f"{path}: compared entry {entry!r}; allowed: a mapping with label, "
+                        "algo (and set, seeds)")  # fmt: skip
+    extra = sorted(set(entry) - set(ENTRY_KEYS))
+    if extra:
+        raise PlanError(f"{path}: compared entry {entry!r} has unknown keys {extra}; "
+                        f"allowed: {', '.join(ENTRY_KEYS)}")  # fmt: skip
+    for key in ("label", "algo"):
+        if not isinstance(entry[key], str) or not entry[key].strip():
+            raise PlanError(f"{path}: compared entry {entry!r}: {key} = {entry[key]!r}; "
+                            "allowed: a non-empty name")  # fmt: skip
+    peer = entry["algo"].startswith("sb3-")
+    if peer and (entry["label"] != entry["algo"] or entry.get("set")):
+        raise PlanError(f"{path}: {entry['label']!r}: an SB3 peer runs the zoo's values in "
+                        f"a folder named {entry['algo']}; allowed: label = algo, no "
+                        "set")  # fmt: skip
+    own = entry.get("seeds", plan["seeds"])
+    if not (isinstance(own, list) and own and all(map(seed_value, own))) or len(set(own)) != len(
+        own
+    ):
+        raise PlanError(f"{path}: {entry['label']!r} seeds = {own!r}; allowed: a non-empty "
+                        f"list, each seed once, each {seed_value.allowed}")  # fmt: skip
+    if not isinstance(entry.get("set", {}), dict):
+        raise PlanError(f"{path}: {entry['label']!r} set = {entry['set']!r}; allowed: a "
+                        "mapping of config keys to values")  # fmt: skip
+
+
 def check_fields(path, plan: dict) -> None:
     """The plan's values, each in one line: seeds integers >= 0 and each once; steps, horizon
-    and eval_every integers >= 1; every compared entry a mapping with a label (each label once)
-    and an algo, its own seeds (if any) a list."""
+    and eval_every integers >= 1 (eval_every and every mark within steps); tasks and marks each
+    once; every compared method as :func:`check_entry` checks it, each label once."""
     for key in ("seeds", "screen_seeds"):
         seeds = plan[key]
         if not isinstance(seeds, list) or not seeds or not all(map(seed_value, seeds)):
@@ -123,34 +154,9 @@ def check_fields(path, plan: dict) -> None:
     entries = plan["compared"]
     if not isinstance(entries, list) or not entries:
         raise PlanError(f"{path}: compared = {entries!r}; allowed: a non-empty list of methods")
-    labels = []
     for entry in entries:
-        if not isinstance(entry, dict) or not {"label", "algo"} <= set(entry):
-            raise PlanError(f"{path}: compared entry {entry!r}; allowed: a mapping with label, "
-                            "algo (and set, seeds)")  # fmt: skip
-        extra = sorted(set(entry) - set(ENTRY_KEYS))
-        if extra:
-            raise PlanError(f"{path}: compared entry {entry!r} has unknown keys {extra}; "
-                            f"allowed: {', '.join(ENTRY_KEYS)}")  # fmt: skip
-        for key in ("label", "algo"):
-            if not isinstance(entry[key], str) or not entry[key].strip():
-                raise PlanError(f"{path}: compared entry {entry!r}: {key} = {entry[key]!r}; "
-                                "allowed: a non-empty name")  # fmt: skip
-        peer = entry["algo"].startswith("sb3-")
-        if peer and (entry["label"] != entry["algo"] or entry.get("set")):
-            raise PlanError(f"{path}: {entry['label']!r}: an SB3 peer runs the zoo's values in "
-                            f"a folder named {entry['algo']}; allowed: label = algo, no "
-                            "set")  # fmt: skip
-        own = entry.get("seeds", plan["seeds"])
-        if not (isinstance(own, list) and own and all(map(seed_value, own))) or len(
-            set(own)
-        ) != len(own):
-            raise PlanError(f"{path}: {entry['label']!r} seeds = {own!r}; allowed: a non-empty "
-                            f"list, each seed once, each {seed_value.allowed}")  # fmt: skip
-        if not isinstance(entry.get("set", {}), dict):
-            raise PlanError(f"{path}: {entry['label']!r} set = {entry['set']!r}; allowed: a "
-                            "mapping of config keys to values")  # fmt: skip
-        labels.append(entry["label"])
+        check_entry(path, plan, entry)
+    labels = [entry["label"] for entry in entries]
     twice = sorted({x for x in labels if labels.count(x) > 1})
     if twice:
         raise PlanError(f"{path}: label {', '.join(map(repr, twice))} twice in compared; allowed: "
