@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpge.experiments.loading import find_runs, group
-from mbpge.experiments.statistics import on_grid
-from mbpge.experiments.tables import markdown_table
+from mbpge.reporting.loading import find_runs, group
+from mbpge.reporting.statistics import on_grid
+from mbpge.reporting.tables import markdown_table
 
 
 def mean_curve(runs, grid: np.ndarray) -> np.ndarray:

@@ -34,7 +34,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from mbpge.experiments.provenance import measured_on, write_report
+from benchlib import measured_on, write_report
 from mbpge.models import PRESETS, AnchoredEnsemble
 
 IN, OUT, K, BATCH, PRED_BATCH = 28, 12, 5, 256, 4096

@@ -26,9 +26,9 @@ import numpy as np
 import torch
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
-from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.hardware import resolve_bf16
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
 from mbpge.nets import GaussianPolicy

@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
-from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
 

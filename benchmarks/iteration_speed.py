@@ -36,8 +36,8 @@ import numpy as np
 import torch
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.hardware import resolve_bf16
 
 warnings.filterwarnings("ignore")

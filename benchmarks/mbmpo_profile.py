@@ -21,9 +21,9 @@ import torch
 from torch.func import functional_call
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.algorithms import mbmpo as M
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import measured_on, write_report
 
 warnings.filterwarnings("ignore")
 

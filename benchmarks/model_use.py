@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mbpge.experiments.loading import policy_updates, run_folders
-from mbpge.experiments.tables import markdown_table
 from mbpge.hardware import describe
+from mbpge.reporting.loading import policy_updates, run_folders
+from mbpge.reporting.tables import markdown_table
 
 PHASES = ("collect", "model_fit", "imagine", "update")
 

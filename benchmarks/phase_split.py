@@ -22,9 +22,9 @@ import torch
 import mbpge
 from mbpge.algorithms import ALGO_VARIANTS
 from mbpge.cli import parse_set
-from mbpge.experiments.spec import run_config
-from mbpge.experiments.tables import markdown_table
 from mbpge.hardware import describe
+from mbpge.reporting.tables import markdown_table
+from mbpge.running.spec import run_config
 
 PHASES = ("collect", "model_fit", "imagine", "update")
 
@@ -48,7 +48,7 @@ def time_form(form: str, task: str, warmup: int, iterations: int, seed: int) -> 
 def time_sac(task: str, steps: int, seed: int) -> list[str]:
     from stable_baselines3 import SAC
 
-    from mbpge.experiments.peers import ZOO
+    from mbpge.running.peers import ZOO
 
     env = mbpge.make_task(task, horizon=1000).make_env(seed=seed)
     hp = dict(ZOO["sb3-sac"][task])

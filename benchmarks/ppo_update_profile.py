@@ -24,8 +24,8 @@ import torch
 from torch.profiler import profile
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import measured_on, write_report
 
 warnings.filterwarnings("ignore")
 

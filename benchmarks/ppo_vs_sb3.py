@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 import mbpge
-from mbpge.experiments.provenance import measured_on
+from benchlib import measured_on
 
 warnings.filterwarnings("ignore")
 

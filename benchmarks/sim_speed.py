@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 import mbpge
-from mbpge.experiments.provenance import measured_on, write_report
+from benchlib import measured_on, write_report
 
 warnings.filterwarnings("ignore")
 

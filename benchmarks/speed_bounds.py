@@ -32,8 +32,8 @@ from pathlib import Path
 import torch
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.collect import collect_real
-from mbpge.experiments.provenance import measured_on, write_report
 from mbpge.hardware import cpu_name
 from mbpge.models import AnchoredEnsemble
 

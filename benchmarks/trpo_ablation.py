@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 import mbpge
+from benchlib import measured_on
 from mbpge.data import Trajectory
-from mbpge.experiments.provenance import measured_on
 
 VARIANTS = ("episodes", "cut2048", "adam_eps", "matched_kl", "matched_kl_eps", "sb3_like")
 

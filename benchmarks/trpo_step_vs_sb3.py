@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 import mbpge
+from benchlib import measured_on, write_report
 from mbpge.algorithms.trpo import gaussian_kl
 from mbpge.data import Trajectory, TrajectoryBatch, gae
-from mbpge.experiments.provenance import measured_on, write_report
 
 POLICY = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2", "action_net"]
 VALUE = ["mlp_extractor.value_net.0", "mlp_extractor.value_net.2", "value_net"]

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpge.experiments.loading import find_runs
-from mbpge.experiments.tables import markdown_table
+from mbpge.reporting.loading import find_runs
+from mbpge.reporting.tables import markdown_table
 
 
 def budget_table(paths: list[str], by: float) -> str:

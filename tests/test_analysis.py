@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
-from mbpge.experiments.loading import Run, find_runs
-from mbpge.experiments.statistics import efficiency_ratio, steps_to_reach
-from mbpge.experiments.tables import (
+from mbpge.reporting.loading import Run, find_runs
+from mbpge.reporting.statistics import efficiency_ratio, steps_to_reach
+from mbpge.reporting.tables import (
     diagnostics_table,
     report,
     sample_efficiency_table,
@@ -142,8 +142,8 @@ def test_label_by_names_runs_by_their_resolved_config_value(tmp_path):
 
 
 def test_one_bootstrap_and_one_table_writer():
-    from mbpge.experiments.statistics import bootstrap, bootstrap_band
-    from mbpge.experiments.tables import markdown_table
+    from mbpge.reporting.statistics import bootstrap, bootstrap_band
+    from mbpge.reporting.tables import markdown_table
 
     a, b = np.array([[1.0], [2.0], [3.0]]), np.array([[10.0], [20.0]])
     draws = bootstrap(lambda x, y: float(x.sum() + y.sum()), [a, b], 4, np.random.default_rng(7))
@@ -159,7 +159,7 @@ def test_one_bootstrap_and_one_table_writer():
 
 
 def test_an_interval_of_fewer_than_5_seeds_is_their_range_and_says_so():
-    from mbpge.experiments.statistics import seed_band
+    from mbpge.reporting.statistics import seed_band
 
     band = seed_band([3.0, 1.0, 2.0, np.nan])  # a seed that has not reached the mark: left out
     assert (band.point, band.lo, band.hi, band.n) == (2.0, 1.0, 3.0, 3)
@@ -178,7 +178,7 @@ def test_the_iqm_interval_is_the_iqm_s_not_the_mean_s():
     """12 seeds, one far out: the IQM's bootstrap interval stays near the others (a resample
     needs 4 copies of the outlier, under 2% of them, to move it), the mean's reaches past 100
     (issue 51: an interval of the IQM computed on the mean passed)."""
-    from mbpge.experiments.statistics import seed_band
+    from mbpge.reporting.statistics import seed_band
 
     v = [*map(float, range(1, 12)), 1000.0]
     iqm, mean = seed_band(v, "IQM"), seed_band(v)
@@ -191,7 +191,7 @@ def test_the_iqm_interval_is_the_iqm_s_not_the_mean_s():
 def test_every_bootstrap_interval_is_the_same_whatever_the_global_numpy_state():
     """rliable 1.2 draws its resamples from the global ``np.random``; ours come from the seeded
     generator, so a report prints the same interval in any process."""
-    from mbpge.experiments.statistics import aggregate_iqm, compare, profile_intervals, seed_band
+    from mbpge.reporting.statistics import aggregate_iqm, compare, profile_intervals, seed_band
 
     five, other = [1.0, 2.0, 3.0, 4.0, 10.0], [2.0, 2.5, 6.0, 7.0, 9.0]
     table = np.random.default_rng(3).random((5, 3))
@@ -212,7 +212,7 @@ def test_every_bootstrap_interval_is_the_same_whatever_the_global_numpy_state():
 
 
 def test_probability_of_improvement_and_the_exact_permutation_p_on_hand_cases():
-    from mbpge.experiments.statistics import compare, permutation_p
+    from mbpge.reporting.statistics import compare, permutation_p
 
     # 3 against 3, completely apart: 2 of the 20 splits are as extreme (p = 0.10, the least
     # two 3-seed groups can give) and every seed of a beats every seed of b
@@ -232,7 +232,7 @@ def test_probability_of_improvement_and_the_exact_permutation_p_on_hand_cases():
 
 
 def test_the_aggregate_iqm_is_over_every_run_of_every_task():
-    from mbpge.experiments.statistics import aggregate_iqm
+    from mbpge.reporting.statistics import aggregate_iqm
 
     scores = np.array([[0.0, 1.0], [2.0, 7.0], [4.0, 100.0]])  # 3 seeds x 2 tasks
     band = aggregate_iqm(scores)
@@ -246,7 +246,7 @@ def test_the_aggregate_bootstrap_resamples_within_each_task():
     """Task A scores 0 on every seed, task B 1: a resample stratified by task always holds five
     of each, so the IQM is 0.5 in every one and the interval has no width; resampling the ten
     runs as one pool would move it (issue 51: an unstratified bootstrap passed)."""
-    from mbpge.experiments.statistics import aggregate_iqm
+    from mbpge.reporting.statistics import aggregate_iqm
 
     band = aggregate_iqm(np.array([[0.0, 1.0]] * 5))
     assert band.statistic.startswith("95% stratified bootstrap CI")
@@ -259,7 +259,7 @@ def test_the_probability_of_improvement_is_rliable_s_value_for_value():
     arrays and uneven run counts."""
     from rliable import metrics
 
-    from mbpge.experiments.statistics import probability_of_improvement
+    from mbpge.reporting.statistics import probability_of_improvement
 
     rng = np.random.default_rng(0)
     for n, m, tasks in ((5, 5, 1), (3, 7, 1), (5, 4, 3), (8, 8, 2)):
@@ -276,7 +276,7 @@ def test_the_finite_mean_leaves_out_nan_and_inf_without_a_warning():
     probe of issue 52)."""
     import warnings
 
-    from mbpge.experiments.statistics import finite_mean
+    from mbpge.reporting.statistics import finite_mean
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")

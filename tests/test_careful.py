@@ -21,8 +21,8 @@ import mbpge
 from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main
 from mbpge.errors import NonFiniteError
-from mbpge.experiments.run_folder import RunFolder
 from mbpge.imagine import _Rollout
+from mbpge.running.run_folder import RunFolder
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 STANDARD = RESULTS / "beyond" / "standard" / "runs"
@@ -173,7 +173,7 @@ def test_reproduce_refuses_zero_instead_of_reading_it_as_not_given(tmp_path, cap
 )  # fmt: skip
 def test_the_peers_check_every_input_before_writing(tmp_path, capsys, bad):
     pytest.importorskip("stable_baselines3")
-    from mbpge.experiments.peers import main as peers_main
+    from mbpge.running.peers import main as peers_main
 
     (tmp_path / "FILE").write_text("")
     bad = [str(tmp_path / "FILE") if b == "FILE" else b for b in bad]
@@ -185,12 +185,12 @@ def test_the_peers_check_every_input_before_writing(tmp_path, capsys, bad):
 
 def test_two_peer_processes_on_one_folder_the_second_is_refused(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from mbpge.experiments.peers import train_peer
-    from mbpge.experiments.run_folder import FolderInUse
+    from mbpge.running.peers import train_peer
+    from mbpge.running.run_folder import FolderInUse
 
     folder = RunFolder(tmp_path / "Hopper" / "sb3-ppo" / "seed0")
     holder = subprocess.Popen(  # the first peer process, holding the folder
-        [sys.executable, "-c", "import sys, time\nfrom mbpge.experiments.run_folder import "
+        [sys.executable, "-c", "import sys, time\nfrom mbpge.running.run_folder import "
          f"RunFolder\nwith RunFolder({str(folder.path)!r}).lock():\n    print('held', "
          "flush=True)\n    time.sleep(60)"],
         stdout=subprocess.PIPE, text=True,

@@ -10,9 +10,9 @@ import yaml
 from conftest import TINY_MB, TINY_PPO, TINY_TRPO
 from mbpge.cli import main, parse_set
 from mbpge.config import ConfigError
-from mbpge.experiments.loading import find_runs
-from mbpge.experiments.spec import run_config
-from mbpge.experiments.tables import rliable_table, summary_table
+from mbpge.reporting.loading import find_runs
+from mbpge.reporting.tables import rliable_table, summary_table
+from mbpge.running.spec import run_config
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
@@ -234,7 +234,7 @@ def test_a_seed_out_of_range_is_one_line_and_writes_nothing(seed, algo, tmp_path
     argv = ["--algo", algo, "--seed", seed, "--steps", "10", "--out", str(tmp_path)]
     if algo.startswith("sb3-"):
         pytest.importorskip("stable_baselines3")
-        from mbpge.experiments.peers import main as peers_main
+        from mbpge.running.peers import main as peers_main
 
         assert peers_main([*argv, "--task", "Hopper"]) == 2
     else:
@@ -384,9 +384,9 @@ def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_pa
 
 
 def test_the_peers_command_line_says_a_mistake_in_one_line(capsys):
-    """python -m mbpge.experiments.peers with a bad option: one line, exit 2, as mbpge's own
+    """python -m mbpge.running.peers with a bad option: one line, exit 2, as mbpge's own
     commands (issue 52 item 19: 7 lines of usage)."""
-    from mbpge.experiments.peers import main as peers_main
+    from mbpge.running.peers import main as peers_main
 
     with pytest.raises(SystemExit) as e:
         peers_main(["--algo", "sb3-ppo", "--task", "Hopper", "--seed", "x"])

@@ -8,7 +8,7 @@ import pytest
 
 from conftest import TINY_MB
 from mbpge.cli import main
-from mbpge.experiments.diagnostics import prefix_returns
+from mbpge.reporting.diagnostics import prefix_returns
 
 
 def test_prefix_returns_by_hand():
@@ -38,8 +38,8 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
 
 
 def test_log_diagnosis_by_hand():
-    from mbpge.experiments.diagnostics import log_diagnosis_table
-    from mbpge.experiments.loading import Run
+    from mbpge.reporting.diagnostics import log_diagnosis_table
+    from mbpge.reporting.loading import Run
 
     n = 16  # 4 iterations per quarter, window 2: one gain per quarter
     cols = {
@@ -60,8 +60,8 @@ def test_log_diagnosis_by_hand():
 
 
 def test_update_size_table_by_hand():
-    from mbpge.experiments.diagnostics import update_size_table
-    from mbpge.experiments.loading import Run
+    from mbpge.reporting.diagnostics import update_size_table
+    from mbpge.reporting.loading import Run
 
     n = 10
     cols = {
@@ -82,8 +82,8 @@ def test_update_size_table_by_hand():
 def test_updates_so_far_counts_every_ppo_update_not_the_iterations():
     """A form with several PPO updates per iteration (``ppo_updates`` logged, or a fixed
     ``updates_per_iteration``) shows its updates, not its iterations, in the update table."""
-    from mbpge.experiments.diagnostics import update_size_table
-    from mbpge.experiments.loading import Run
+    from mbpge.reporting.diagnostics import update_size_table
+    from mbpge.reporting.loading import Run
 
     n = 4
     cols = {
@@ -108,8 +108,8 @@ def test_log_diagnosis_reads_the_real_return_of_the_same_starts_where_logged():
     """A branched run logs the whole-episode real return (10x larger) and the real H-step
     return of the imagined rollouts' starts; the gains compare the imagined return with the
     latter, never with the whole return."""
-    from mbpge.experiments.diagnostics import log_diagnosis_table
-    from mbpge.experiments.loading import Run
+    from mbpge.reporting.diagnostics import log_diagnosis_table
+    from mbpge.reporting.loading import Run
 
     n = 16
     cols = {
@@ -131,8 +131,8 @@ def test_optimism_table_by_hand():
     quarter's mean |real| (a ratio of means: 2 / 100 here, where a mean of ratios would be
     dominated by the real return 1), the share of iterations above, and the update's own
     columns; the gradient cosine is n/a where the run did not log it."""
-    from mbpge.experiments.diagnostics import optimism_table
-    from mbpge.experiments.loading import Run
+    from mbpge.reporting.diagnostics import optimism_table
+    from mbpge.reporting.loading import Run
 
     real = np.array([1.0, 199.0, 100.0, 100.0, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10])
     fict = real + np.array([2.0, 2.0, 2.0, 2.0, -1, -1, -1, 3, 0, 0, 0, 0, 5, 5, 5, 5])

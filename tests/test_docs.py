@@ -109,8 +109,8 @@ def test_every_command_line_parses(where, line):
 
 def test_the_documented_plan_and_space_read_and_plan_valid_runs(tmp_path):
     from mbpge.cli import check_specs
-    from mbpge.experiments.plans import plan_specs, read_plan
-    from mbpge.experiments.tune import read_space
+    from mbpge.workflows.confirm import plan_specs, read_plan
+    from mbpge.workflows.tune import read_space
 
     (plan,) = [t for w, t in blocks("yaml") if w.startswith("docs/plans.md")]
     (space,) = [t for w, t in blocks("yaml") if w.startswith("docs/tuning.md")]

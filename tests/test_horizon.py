@@ -20,9 +20,9 @@ import yaml
 import mbpge
 from conftest import TINY_MB, TINY_PPO, DriftModel, policy_for
 from mbpge.cli import main
-from mbpge.experiments.spec import RunSpec, run_config
-from mbpge.experiments.training import train_run
 from mbpge.imagine import imagine
+from mbpge.running.spec import RunSpec, run_config
+from mbpge.running.training import train_run
 
 
 def rows(path):
@@ -201,9 +201,9 @@ def test_the_periodic_evaluation_leaves_training_untouched_and_resumes(tmp_path)
 
 
 def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
-    from mbpge.experiments.launch import plan
+    from mbpge.running.launch import study_runs
 
-    specs, notes = plan("standard", 2, 100_000, tmp_path)
+    specs, notes = study_runs("standard", 2, 100_000, tmp_path)
     ours = [s for s in specs if not s.algo.startswith("sb3-")]
     peers = [s for s in specs if s.algo.startswith("sb3-")]
     tasks = ("Hopper", "Walker2d", "HalfCheetah")
@@ -229,7 +229,7 @@ def test_the_standard_plan_runs_ours_and_the_peers_at_1000_steps(tmp_path):
     assert all(s.horizon == 1000 and s.eval_every == 5000 for s in specs)
     pytest.importorskip("stable_baselines3")
     assert not notes and {s.algo for s in peers} == {"sb3-ppo", "sb3-sac"} and len(peers) == 12
-    fig1, _ = plan("figure1", 1, 1000, tmp_path, ("Hopper",))
+    fig1, _ = study_runs("figure1", 1, 1000, tmp_path, ("Hopper",))
     assert all(s.horizon is None and s.eval_every is None for s in fig1)
 
 
@@ -248,7 +248,7 @@ def write_evals(folder, task, label, seed, points, wall_per_10k):
 def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
     """Hand-made evaluations: returns at the marks interpolate between evaluations, the SB3
     PPO steps ratio is where the method's mean first reaches SB3 PPO's 100k mean."""
-    from mbpge.experiments.standard import (
+    from mbpge.reporting.standard import (
         comparison_table,
         load_eval_curves,
         on_marks,
@@ -302,7 +302,7 @@ def test_a_peer_run_writes_what_ours_write(tmp_path):
     import tempfile
 
     from mbpge.config import ConfigError
-    from mbpge.experiments.peers import train_peer
+    from mbpge.running.peers import train_peer
 
     sb3_tmp = set(Path(tempfile.gettempdir()).glob("SB3-*"))
     folder = train_peer("sb3-ppo", "Hopper", 1024, 0, tmp_path, eval_every=512, eval_episodes=2)
@@ -328,7 +328,7 @@ def test_a_peer_run_writes_what_ours_write(tmp_path):
 
 
 def test_the_compounding_table_reaches_the_horizon():
-    from mbpge.experiments.diagnostics import PREFIXES, prefixes_for
+    from mbpge.reporting.diagnostics import PREFIXES, prefixes_for
 
     assert prefixes_for(200) == PREFIXES  # the paper's tasks: the table as it was
     assert prefixes_for(1000)[-4:] == (300, 500, 750, 1000)
@@ -341,11 +341,11 @@ def test_the_committed_exploration_runs_are_the_plans():
     from pathlib import Path
 
     from mbpge.config import config_from_dict
-    from mbpge.experiments.launch import plan
-    from mbpge.experiments.spec import plain
+    from mbpge.running.launch import study_runs
+    from mbpge.running.spec import plain
 
     runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs"
-    specs, _ = plan("standard", 1, 100_000, "/tmp/x")
+    specs, _ = study_runs("standard", 1, 100_000, "/tmp/x")
     # the forms with settings of their own: the tuned ones and plain ppo (pinned to PPO's
     # settings before its long-episode base); the peers have no overrides
     tuned = [s for s in specs if s.overrides]

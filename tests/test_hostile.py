@@ -29,8 +29,8 @@ from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main, parse_set, read_config_file
 from mbpge.config import ConfigError, non_negative, positive, unit_interval
 from mbpge.errors import NonFiniteError
-from mbpge.experiments.spec import run_config
-from mbpge.experiments.training import stop_on_signals
+from mbpge.running.spec import run_config
+from mbpge.running.training import stop_on_signals
 
 FAULTY = "MbpgeTest/Faulty-v0"
 FAULT: dict = {"at": None, "what": None}
@@ -309,7 +309,7 @@ def test_plot_writes_the_path_it_prints(tmp_path, reference, capsys):
 
 
 def test_summary_json_is_strict_json_and_says_what_was_not_finite(tmp_path):
-    from mbpge.experiments.run_folder import RunFolder
+    from mbpge.running.run_folder import RunFolder
 
     folder = RunFolder(tmp_path)
     folder.write_summary({"eval_return_mean": float("nan"), "real_steps": 5})
@@ -339,12 +339,12 @@ def test_a_finished_run_says_so(reference, caplog):
 
 
 def test_ctrl_c_before_training_is_one_line(tmp_path, capsys, monkeypatch):
-    import mbpge.experiments.training as training
+    import mbpge.running.training as training
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(training, "plan_run", interrupted)
+    monkeypatch.setattr(training, "resolve_run", interrupted)
     assert main(args(tmp_path)) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("interrupted")

@@ -7,8 +7,8 @@ import yaml
 from conftest import TINY_MB
 from mbpge.cli import main
 from mbpge.config import ConfigError
-from mbpge.experiments.launch import RunSpec, launch_local, launch_ray, plan
-from mbpge.experiments.spec import run_config
+from mbpge.running.launch import RunSpec, launch_local, launch_ray, study_runs
+from mbpge.running.spec import run_config
 
 TINY = {"t_min": 128, "hidden": [16], "n_epochs": 1}
 
@@ -29,7 +29,7 @@ def tiny_specs(out):
 
 
 def test_plans():
-    specs, notes = plan("figure1", 2, 1000, "/tmp/x")
+    specs, notes = study_runs("figure1", 2, 1000, "/tmp/x")
     assert {s.task for s in specs} == {"Hopper", "Walker2d", "HalfCheetah", "Swimmer"}
     assert {s.label for s in specs} >= {"ppo", "trpo", "mbpge", "mbpge-det"}
     assert len({(s.task, s.label, s.seed) for s in specs}) == len(specs)
@@ -38,16 +38,16 @@ def test_plans():
     assert len(walker) == 2  # two seeds
     for s in walker:  # Walker2d MBPGE gets the paper's alpha = 0.8 when resolved
         assert run_config(s.algo, s.overrides, s.task, profile=s.profile)[1].alpha == 0.8
-    specs2, _ = plan("figure2", 3, 1000, "/tmp/x")
+    specs2, _ = study_runs("figure2", 3, 1000, "/tmp/x")
     assert sorted({s.label for s in specs2}) == ["mbpge-alpha0.6", "mbpge-alpha0.8", "mbpge-alpha1"]
     with pytest.raises(ValueError, match="seeds"):
-        plan("figure1", 0, 1000, "/tmp/x")
+        study_runs("figure1", 0, 1000, "/tmp/x")
     with pytest.raises(ValueError, match="alpha"):
-        plan("figure1", 1, 1000, "/tmp/x", overrides={"alpha": 2.0})
-    paper, _ = plan("figure1", 1, 1000, "/tmp/x", tasks=("Swimmer",), profile="paper")
+        study_runs("figure1", 1, 1000, "/tmp/x", overrides={"alpha": 2.0})
+    paper, _ = study_runs("figure1", 1, 1000, "/tmp/x", tasks=("Swimmer",), profile="paper")
     assert {s.profile for s in paper} == {"paper"} and {s.profile for s in specs} == {"default"}
     with pytest.raises(ConfigError, match="unknown profile"):
-        plan("figure2", 1, 1000, "/tmp/x", profile="fast")
+        study_runs("figure2", 1, 1000, "/tmp/x", profile="fast")
 
 
 @pytest.mark.slow
@@ -123,5 +123,5 @@ def test_a_bad_ray_address_is_one_line_before_ray_starts(tmp_path, capsys, addre
 def test_a_seed_count_past_the_limit_is_refused_before_planning():
     """``reproduce --seeds 10000000`` planned ten million runs in silence (issue 52)."""
     with pytest.raises(ConfigError, match="an integer from 1 to 100"):
-        plan("standard", seeds=10_000_000)
-    assert len({s.seed for s in plan("figure1", seeds=100)[0]}) == 100
+        study_runs("standard", seeds=10_000_000)
+    assert len({s.seed for s in study_runs("figure1", seeds=100)[0]}) == 100

@@ -9,7 +9,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mbpge.experiments.plans import PlanError, check_plan, planned_runs, read_plan
+from mbpge.workflows.confirm import PlanError, check_plan, planned_runs, read_plan
 
 REPO = Path(__file__).resolve().parents[1]
 PLAN = {
@@ -118,7 +118,7 @@ other plan must be carried out whole."""
 def test_every_committed_plan_is_kept_by_its_runs():
     """Each committed plan: no run off it or made before it, and every planned run finished
     (issue 51: a missing run passed)."""
-    from mbpge.experiments.plans import unfinished_runs
+    from mbpge.workflows.confirm import unfinished_runs
 
     if not (REPO / ".git").exists():
         pytest.skip("not a git checkout: commits cannot be compared")
@@ -131,7 +131,7 @@ def test_every_committed_plan_is_kept_by_its_runs():
 
 
 def test_a_planned_run_that_is_missing_or_unfinished_is_named(study):
-    from mbpge.experiments.plans import unfinished_runs
+    from mbpge.workflows.confirm import unfinished_runs
 
     folder, _, after = study
     write_run(folder, "mbpge-x", 20, after)
@@ -143,7 +143,7 @@ def test_a_planned_run_that_is_missing_or_unfinished_is_named(study):
 
 
 def test_plan_specs_are_the_planned_runs_in_batches_and_refuse_what_is_not_planned(study):
-    from mbpge.experiments.plans import plan_specs
+    from mbpge.workflows.confirm import plan_specs
 
     folder, _, _ = study
     specs = plan_specs(folder / "plan.yaml")
@@ -204,7 +204,7 @@ def test_issue_39_goal_over_the_tasks_is_read_once_the_tasks_read_decide_it():
 def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
     """A costly peer re-run beside one seed only: planned there alone; a run on another seed is
     off the plan; a seed outside the plan's is refused before anything runs."""
-    from mbpge.experiments.plans import off_plan, plan_specs
+    from mbpge.workflows.confirm import off_plan, plan_specs
 
     plan = {**PLAN, "compared": [PLAN["compared"][0], {**PLAN["compared"][1], "seeds": [21]}]}
     assert planned_runs(plan) == [("mbpge-x", "Hopper", 20), ("mbpge-x", "Hopper", 21),
@@ -302,11 +302,11 @@ def test_confirm_checks_every_spec_first_and_never_counts_an_off_plan_folder(stu
     assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 2
     err = capsys.readouterr().err  # the plan's set is empty, but its config is not the run's:
     assert "another config" in err  # a run with other --set values is never counted as done
-    from mbpge.experiments.plans import plan_specs
-    from mbpge.experiments.spec import plan_run
+    from mbpge.running.spec import resolve_run
+    from mbpge.workflows.confirm import plan_specs
 
     (spec,) = plan_specs(folder / "plan.yaml")
-    record = {**plan_run(spec).record, "steps": 100000}
+    record = {**resolve_run(spec).record, "steps": 100000}
     (run / "config.yaml").write_text(yaml.safe_dump(record))
     assert main(["confirm", str(folder / "plan.yaml"), "--dry-run"]) == 0
     assert "1 planned runs, 1 finished, 0 to run" in capsys.readouterr().out
@@ -329,8 +329,8 @@ SET_VALUES = (0.001, -1.0, 3, 0)
 def valid_entry(entry: dict) -> bool:
     """The oracle: the entry's algorithm knows every key of its set and takes its values."""
     from mbpge.config import ConfigError
-    from mbpge.experiments.loading import nested
-    from mbpge.experiments.spec import run_config
+    from mbpge.reporting.loading import nested
+    from mbpge.running.spec import run_config
 
     try:
         run_config(entry["algo"], nested(entry.get("set") or {}), "Hopper", horizon=1000)
@@ -363,7 +363,7 @@ def test_confirm_validates_every_spec_before_any_run_and_counts_only_on_plan_fol
     import io
 
     from mbpge.cli import main
-    from mbpge.experiments.spec import plan_run
+    from mbpge.running.spec import resolve_run
 
     folder = tmp_path_factory.mktemp("plan")
     git(folder, "init", "-q")
@@ -385,14 +385,14 @@ def test_confirm_validates_every_spec_before_any_run_and_counts_only_on_plan_fol
     if not ok:
         assert len(err.getvalue().strip().splitlines()) == 1
         return
-    from mbpge.experiments.plans import plan_specs
+    from mbpge.workflows.confirm import plan_specs
 
     specs = plan_specs(folder / "plan.yaml")
     done, off = set(), set()
     for i, on_plan in finished:
         s = specs[i % len(specs)]
         s.folder.mkdir(parents=True, exist_ok=True)
-        record = {**plan_run(s).record, "steps": s.steps if on_plan else s.steps + 1}
+        record = {**resolve_run(s).record, "steps": s.steps if on_plan else s.steps + 1}
         (s.folder / "config.yaml").write_text(yaml.safe_dump(record))
         (s.folder / "summary.json").write_text("{}")
         (done if on_plan else off).add(s.folder)

@@ -15,8 +15,8 @@ from mbpge.algorithms import ALGORITHMS
 from mbpge.cli import main
 from mbpge.config import ConfigError, check_config
 from mbpge.data import Trajectory, TrajectoryBatch
-from mbpge.experiments.spec import run_config
 from mbpge.models import AnchoredEnsemble, DynamicsConfig, DynamicsModel
+from mbpge.running.spec import run_config
 from mbpge.tasks import make_task
 
 

@@ -3,7 +3,7 @@
 Each case rebuilds a committed run from its ``config.yaml`` (algorithm, task, profile, seed and
 the resolved config it recorded), trains it in this process for its first iterations, and
 compares every logged value that is not a timing with the committed ``progress.csv``, exactly
-(:func:`mbpge.experiments.replay.replay`).
+(:func:`project.replay.replay`).
 
 Floating-point results depend on the CPU's kernels and the computing packages' versions. The
 guard keeps one recording per CPU kind (``results/guard/<kind>/``); a case replays exactly
@@ -22,13 +22,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mbpge.experiments.replay import (
+from mbpge.running.run_folder import RunFolder
+from project.replay import (
     ReplayMismatch,
     conditions_here,
     differing_conditions,
     replay,
 )
-from mbpge.experiments.run_folder import RunFolder
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 GUARD = RESULTS / "guard"
@@ -47,7 +47,7 @@ def record_of(folder: Path) -> dict:
 
 
 def guard_cases() -> dict[str, list[Path]]:
-    """``task/label`` -> its recordings, one per CPU kind (benchmarks/record_guard.py)."""
+    """``task/label`` -> its recordings, one per CPU kind (project/record_guard.py)."""
     cases: dict[str, list[Path]] = defaultdict(list)
     for f in sorted(GUARD.glob("*/*/*/seed0/config.yaml")):
         cases[f"{f.parts[-4]}/{f.parts[-3]}"].append(f.parent)

@@ -1,17 +1,17 @@
-"""The results index is what ``mbpge index`` builds from the studies' own headers (issue 33)."""
+"""The results index is what ``make index`` builds from the studies' own headers (issue 33)."""
 
 from pathlib import Path
 
 import pytest
 
-from mbpge.experiments.results_index import AREAS, build_index, read_header, studies
+from project.index import AREAS, build_index, read_header, studies
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def test_the_committed_index_is_up_to_date():
     assert (RESULTS / "README.md").read_text() == build_index(RESULTS), (
-        "results/README.md is out of date: run `mbpge index`"
+        "results/README.md is out of date: run `make index`"
     )
 
 
@@ -27,7 +27,7 @@ def test_results_follow_one_scheme_and_every_study_has_a_header():
 
 
 def test_a_header_that_is_not_yaml_is_one_line_naming_the_file(tmp_path):
-    from mbpge.experiments.results_index import read_header
+    from project.index import read_header
 
     readme = tmp_path / "README.md"
     readme.write_text("<!-- index\n- files: a\n  commit: x (8: y), z\n-->\n# study\n")

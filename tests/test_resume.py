@@ -16,7 +16,7 @@ import torch
 import mbpge
 from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main
-from mbpge.experiments.run_folder import RunFolder
+from mbpge.running.run_folder import RunFolder
 
 TINY = {
     "ppo": ["t_min=256", "hidden=[16]", "n_epochs=2"],
@@ -293,7 +293,7 @@ def test_an_iteration_that_overruns_the_stop_grace_is_dropped_and_resume_is_exac
     """Issue 52 item 25: SIGTERM waited for the iteration in progress however long it took (57 s
     on a 1000-step model-based run). Past the grace it is dropped at once and the last
     checkpoint stands, from which --resume is exact."""
-    import mbpge.experiments.training as training
+    import mbpge.running.training as training
     from mbpge.algorithms.ppo import PPO
 
     monkeypatch.setattr(training, "STOP_GRACE_S", 0.3)

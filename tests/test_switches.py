@@ -207,7 +207,7 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
     from dataclasses import asdict
 
     from mbpge.algorithms.mbpge import PLUS_SETTINGS
-    from mbpge.experiments.spec import run_config
+    from mbpge.running.spec import run_config
 
     _, plus = run_config("mbpge-plus", task="HalfCheetah", device="cpu")
     _, by_hand = run_config("mbpge", PLUS_SETTINGS, task="HalfCheetah", device="cpu")
@@ -221,7 +221,7 @@ def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
 def test_the_capped_multiplier_variant_is_mbpge_plus_with_two_more_switches():
     from dataclasses import asdict
 
-    from mbpge.experiments.spec import run_config
+    from mbpge.running.spec import run_config
 
     # the screen's runs were made as mbpge-plus with these --set values
     by_hand = {"fict_multiplier": 4, "fict_per_real_max": 14}
@@ -375,7 +375,7 @@ def test_a_named_variant_is_usable_from_python_as_the_cli_resolves_it():
 
     import mbpge
     from mbpge.config import ConfigError
-    from mbpge.experiments.spec import run_config
+    from mbpge.running.spec import run_config
 
     for name in mbpge.MBPGE.variants:
         agent = mbpge.MBPGE("Walker2d", seed=0, variant=name)
@@ -393,7 +393,7 @@ def test_the_long_episode_variant_is_mbpge_plus_with_n_r_5():
     n_r=5``, which made the committed 1000-step runs) and differs from mbpge-plus in n_r only."""
     from dataclasses import asdict
 
-    from mbpge.experiments.spec import run_config
+    from mbpge.running.spec import run_config
 
     _, variant = run_config("mbpge-plus-nr5", task="HalfCheetah", device="cpu", horizon=1000)
     _, screened = run_config("mbpge-plus", {"n_r": 5}, "HalfCheetah", "cpu", horizon=1000)
@@ -460,7 +460,7 @@ def test_obs_norm_learns_from_real_observations_after_the_update(algo):
     """Each iteration's acting and update see the statistics from before it; afterwards they
     hold every real observation so far (never imagined ones), shared by policy and value, and
     the numpy acting path applies them as the torch one does."""
-    from mbpge.experiments.spec import run_config
+    from mbpge.running.spec import run_config
 
     cls, config = run_config(algo, OBS_NORM_TINY[algo], "Hopper", "cpu")
     agent = cls("Hopper", config, seed=0)
@@ -765,7 +765,7 @@ def test_the_wide_variant_is_the_screens_chosen_arm():
     import yaml
 
     from mbpge.config import config_from_dict
-    from mbpge.experiments.spec import plain, run_config
+    from mbpge.running.spec import plain, run_config
 
     root = Path(__file__).resolve().parents[1] / "results/beyond/imagined_batch/runs"
     records = sorted(root.glob("*/s64000/seed*/config.yaml"))

@@ -171,7 +171,7 @@ def test_a_mujoco_gl_mujoco_refuses_stops_only_rendering():
     code = (
         "import os, mbpge\n"
         "from mbpge.errors import RenderError\n"
-        "from mbpge.experiments.video import render_env\n"
+        "from mbpge.reporting.video import render_env\n"
         "mbpge.make_task('Hopper').make_env(seed=0).reset()\n"
         "assert os.environ['MUJOCO_GL'] == 'bogus'\n"
         "try:\n"

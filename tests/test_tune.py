@@ -90,7 +90,7 @@ def test_the_space_reads_numbers_as_config_and_set_do():
     import tempfile
     from pathlib import Path
 
-    from mbpge.experiments.tune import read_space
+    from mbpge.workflows.tune import read_space
 
     with tempfile.TemporaryDirectory() as d:
         (Path(d) / "s.yaml").write_text("lr: {log_uniform: [1e-5, 1e-3]}\n")
@@ -101,7 +101,7 @@ def test_the_space_reads_numbers_as_config_and_set_do():
 def test_best_yaml_holds_the_shared_settings_under_the_best_values(tmp_path):
     """best.yaml trains the best trial: the search's --set values with the best trial's values
     over them (issue 52 item 4: t_min=200 was lost, training then used 2048)."""
-    from mbpge.experiments.tune import METRIC, write_results
+    from mbpge.workflows.tune import METRIC, write_results
 
     run = {"real_steps": 100, "stopped_early": False}
     rows = [{"lr": 1e-3, METRIC: 5.0, **run, "folder": "a"},
@@ -117,7 +117,7 @@ def test_space_values_are_checked_with_the_shared_settings():
     from pathlib import Path
 
     from mbpge.config import ConfigError
-    from mbpge.experiments.tune import read_space
+    from mbpge.workflows.tune import read_space
 
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "s.yaml"
@@ -162,8 +162,8 @@ def test_a_trial_lays_its_values_over_the_shared_settings_key_by_key(monkeypatch
     QA probe of issue 52)."""
     import dataclasses
 
-    import mbpge.experiments.tune as tune
-    from mbpge.experiments.spec import RunSpec
+    import mbpge.workflows.tune as tune
+    from mbpge.running.spec import RunSpec
 
     seen = []
     monkeypatch.setattr(tune, "run_spec", lambda spec, on_iteration: seen.append(spec))

@@ -25,7 +25,7 @@ def renders() -> str | None:
     """Why no backend renders here, or None where one does."""
     import mbpge
     from mbpge.errors import RenderError
-    from mbpge.experiments.video import render_env
+    from mbpge.reporting.video import render_env
 
     try:
         env, _ = render_env(mbpge.make_task("Hopper"), 0, 32, 32)
@@ -66,7 +66,7 @@ def test_a_video_holds_one_frame_per_step_of_the_size_asked_and_shows_something(
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_no_opengl_backend_is_one_line_naming_mujoco_gl(trained_run, tmp_path, capsys,
                                                          monkeypatch):  # fmt: skip
-    import mbpge.experiments.video as video
+    import mbpge.reporting.video as video
 
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.setattr(video, "GL_BACKENDS", ("no-such-backend",))
@@ -147,7 +147,7 @@ def test_an_env_that_renders_no_frame_is_one_error_that_says_so_not_a_backend_on
     one without frames was told to install EGL."""
     import mbpge
     from mbpge.errors import RenderError
-    from mbpge.experiments.video import render_env
+    from mbpge.reporting.video import render_env
 
     with pytest.raises(RenderError, match=r"render_modes are \[\], a video needs 'rgb_array'"):
         render_env(mbpge.make_task("MbpgeTest/NoFrames-v0"), 0, 32, 32)

@@ -16,8 +16,8 @@ from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
-from mbpge.experiments.spec import RunSpec, run_config
-from mbpge.experiments.training import RunInterrupted, train_run
+from mbpge.running.spec import RunSpec, run_config
+from mbpge.running.training import RunInterrupted, train_run
 
 
 def path_text(text: str) -> str:
@@ -51,7 +51,7 @@ def train_epilog() -> str:
     """Every config key ``--set`` accepts, per algorithm, with the value a run resolves it to
     (``--profile default``, a task with known reward and termination) and its docstring."""
     from mbpge.algorithms import ALGORITHMS
-    from mbpge.experiments.configdoc import config_help
+    from mbpge.configdoc import config_help
 
     parts = [
         "config keys for --set KEY=VALUE, shown with the value a run of --profile default "
@@ -209,12 +209,12 @@ def add_reproduce(sub) -> None:
         help="the paper's experiments, multi-seed, then plots",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    from mbpge.experiments import studies
+    from mbpge.running import studies
 
     r.add_argument(
         "experiment",
-        choices=list(studies.plans()),
-        help="a study file of mbpge/experiments/studies/ (standard: Hopper, Walker2d, "
+        choices=list(studies.launchable()),
+        help="a study file of mbpge/running/studies/ (standard: Hopper, Walker2d, "
         "HalfCheetah with 1000-step episodes, ours and the "
         "SB3 peers (extra 'bench'), scored by an evaluation every 5k real steps",
     )
@@ -257,18 +257,6 @@ def add_diagnose(sub) -> None:
     )
 
 
-def add_index(sub) -> None:
-    i = sub.add_parser("index", help="write results/README.md from the studies' own headers")
-    i.add_argument("--results", default="results", help="the results folder (default: results)")
-    i.add_argument("--check", action="store_true", help="only say whether it is up to date")
-
-
-def cmd_index(args: argparse.Namespace) -> int:
-    from mbpge.experiments.results_index import main as index_main
-
-    return index_main(["--results", args.results, *(["--check"] if args.check else [])])
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="mbpge", description="Model-Based Policy Gradient Enrichment")
     sub = p.add_subparsers(dest="command", required=True)
@@ -276,7 +264,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_analysis(sub)
     add_reproduce(sub)
     add_diagnose(sub)
-    add_index(sub)
     add_tune(sub)
     add_confirm(sub)
     return p
@@ -340,7 +327,7 @@ def dotted_keys(values: dict[str, Any], prefix: str = "") -> list[str]:
 
 
 def cmd_tune(args: argparse.Namespace) -> None:
-    from mbpge.experiments.tune import TuneSpec, check_search, read_space, run_search
+    from mbpge.workflows.tune import TuneSpec, check_search, read_space, run_search
 
     for name in ("trials", "steps", "workers", "eval_every", "grace"):
         value = getattr(args, name)
@@ -364,7 +351,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
     )  # fmt: skip
     check_search(Path(args.out), ts.steps, ts.every, ts.grace)
     if args.address is not None:
-        from mbpge.experiments.launch import check_address
+        from mbpge.running.launch import check_address
 
         check_address(args.address)
     rows = run_search(ts)
@@ -373,20 +360,22 @@ def cmd_tune(args: argparse.Namespace) -> None:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
-    from mbpge.experiments import studies
-    from mbpge.experiments.launch import check_address, launch_local, launch_ray, plan
-    from mbpge.experiments.loading import comparable, find_runs
-    from mbpge.experiments.plots import plot_curves
-    from mbpge.experiments.tables import report
+    from mbpge.reporting.loading import comparable, find_runs
+    from mbpge.reporting.plots import plot_curves
+    from mbpge.reporting.tables import report
+    from mbpge.running import studies
+    from mbpge.running.launch import check_address, launch_local, launch_ray, study_runs
 
     evaluated = studies.load(args.experiment).get("eval_every") is not None
-    if args.workers < 1:  # plan() refuses --seeds and --steps 0, which are no longer "not given"
+    if (
+        args.workers < 1
+    ):  # study_runs() refuses --seeds and --steps 0, which are no longer "not given"
         raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
     if args.address is not None and args.launcher != "ray":
         raise ConfigError("--address is the Ray cluster's; give it with --launcher ray")
     if args.launcher == "ray" and args.address is not None:
         check_address(args.address)
-    specs, notes = plan(
+    specs, notes = study_runs(
         args.experiment,
         args.seeds,  # None: the study's own (studies/<experiment>.yaml)
         args.steps,
@@ -405,7 +394,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         folders = launch_local(specs, workers=args.workers)
     out = Path(args.out)
     if evaluated:  # scored by the periodic evaluation, ours and the peers' alike
-        from mbpge.experiments.standard import report_standard
+        from mbpge.reporting.standard import report_standard
 
         written = report_standard(folders, out)
         for path in written:
@@ -425,8 +414,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
 
 def cmd_confirm(args: argparse.Namespace) -> None:
-    from mbpge.experiments.launch import launch_local
-    from mbpge.experiments.plans import (
+    from mbpge.running.launch import launch_local
+    from mbpge.workflows.confirm import (
         PlanError,
         git,
         off_plan,
@@ -488,9 +477,9 @@ def run_differs(spec, record: dict) -> list[str]:
     """How a finished run's record differs from the run ``spec`` would make (empty where it is
     that run): ours by the whole resolved config, profile, horizon and evaluation (not only the
     plan's ``set``), the peers by the zoo's hyperparameters and the evaluation."""
-    from mbpge.experiments.peers import peer_record
-    from mbpge.experiments.recovery import differences_note
-    from mbpge.experiments.spec import plan_run
+    from mbpge.running.peers import peer_record
+    from mbpge.running.recovery import differences_note
+    from mbpge.running.spec import resolve_run
 
     if spec.algo.startswith("sb3-"):
         want = peer_record(spec.algo, spec.task, spec.seed, spec.steps, spec.horizon,
@@ -498,19 +487,19 @@ def run_differs(spec, record: dict) -> list[str]:
         keys = ("hyperparameters", "horizon", "eval_every", "eval_episodes")
         return [f"{k} {record.get(k)!r}, planned {want[k]!r}" for k in keys
                 if record.get(k) != want[k]]  # fmt: skip
-    plan = plan_run(spec)
-    if plan.same_run(record):
+    resolved = resolve_run(spec)
+    if resolved.same_run(record):
         return []
-    return [f"another config{differences_note(plan, record) or ''}"]
+    return [f"another config{differences_note(resolved, record) or ''}"]
 
 
 def check_specs(specs) -> None:
     """Every run spec resolved and checked as its run would be, nothing written (ours by
-    :func:`plan_run`, the peers by their record): a mistake in the last method of a plan stops
+    :func:`resolve_run`, the peers by their record): a mistake in the last method of a plan stops
     the first run from starting."""
     from mbpge.config import positive_int, require, seed_value
-    from mbpge.experiments.peers import peer_record
-    from mbpge.experiments.spec import plan_run
+    from mbpge.running.peers import peer_record
+    from mbpge.running.spec import resolve_run
 
     for s in specs:
         if s.algo.startswith("sb3-"):
@@ -519,7 +508,7 @@ def check_specs(specs) -> None:
             require(s.seed, seed_value, f"{s.name}: seed")
             peer_record(s.algo, s.task, s.seed, s.steps, s.horizon, s.eval_every, s.eval_episodes)
         else:
-            plan_run(s)
+            resolve_run(s)
 
 
 MAX_THREADS = 1024
@@ -573,16 +562,17 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_config(args: argparse.Namespace) -> None:
-    from mbpge.experiments.spec import plan_run
+    from mbpge.running.spec import resolve_run
 
     spec = RunSpec(args.algo, args.task, seed=0, steps=1, overrides=overrides_of(args),
                    profile=args.profile, horizon=args.horizon, device=args.device)  # fmt: skip
-    plan = plan_run(spec)
-    record = {k: v for k, v in plan.record.items() if k not in ("label", "seed")}
-    base = plan.cls.horizon_settings(plan.task.horizon) if args.profile == "default" else {}
+    resolved = resolve_run(spec)
+    record = {k: v for k, v in resolved.record.items() if k not in ("label", "seed")}
+    base = resolved.cls.horizon_settings(resolved.task.horizon) if args.profile == "default" else {}
     if base:  # say where the values that are not the config class's defaults come from
         shown = ", ".join(f"{k}={v}" for k, v in base.items())
-        print(f"# {plan.task.horizon}-step episodes: the default profile lays {plan.cls.name}'s "
+        task, name = resolved.task, resolved.cls.name
+        print(f"# {task.horizon}-step episodes: the default profile lays {name}'s "
               f"long-episode base over its defaults ({shown}; docs/profiles.md)")  # fmt: skip
     print(yaml.safe_dump(record, sort_keys=False))
 
@@ -609,7 +599,7 @@ def check_checkpoint_is_the_folders(folder, state: dict[str, Any]) -> None:
     """A ConfigError where the folder's checkpoint was made by another run than its
     ``config.yaml`` records (algo, task, horizon, seed): an agent copied in from elsewhere is
     never reported as this run's (``--resume`` refuses the same folder)."""
-    from mbpge.experiments.recovery import differences
+    from mbpge.running.recovery import differences
 
     if not folder.record_path.is_file():
         return  # a bare folder of checkpoints: nothing to check against
@@ -635,14 +625,14 @@ def check_checkpoint_is_the_folders(folder, state: dict[str, Any]) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
-    from mbpge.experiments.run_folder import RunFolder
+    from mbpge.running.run_folder import RunFolder
 
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes must be an integer >= 1, got {args.episodes}")
     if args.video is None and (args.size is not None or args.video_steps is not None):
         raise ConfigError("--size and --video-steps set the video: give --video FILE with them")
     if args.video is not None:
-        from mbpge.experiments.video import SIZE_MAX, check_video_path
+        from mbpge.reporting.video import SIZE_MAX, check_video_path
 
         check_video_path(args.video)  # before the checkpoint loads
         if args.size is not None and not 1 <= args.size <= SIZE_MAX:
@@ -667,7 +657,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     check_checkpoint_is_the_folders(folder, state)
     agent = Algorithm.from_state(state, source=str(folder.checkpoints))
     if args.video is not None:
-        from mbpge.experiments.video import record_video
+        from mbpge.reporting.video import record_video
 
         episodes = 1 if args.episodes is None else args.episodes
         size = 480 if args.size is None else args.size
@@ -717,9 +707,9 @@ RUN_MARKERS = ("config.yaml", "progress.csv", "evaluations.csv", "summary.json")
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from mbpge.experiments.loading import comparable, find_runs
-    from mbpge.experiments.plots import plot_curves
-    from mbpge.experiments.tables import report
+    from mbpge.reporting.loading import comparable, find_runs
+    from mbpge.reporting.plots import plot_curves
+    from mbpge.reporting.tables import report
 
     ignored = [f for f, v in (("--at", args.at), ("--window", args.window)) if v is not None]
     if args.evaluations and ignored:
@@ -750,7 +740,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     if args.evaluations and any((out / marker).exists() for marker in RUN_MARKERS):
         raise ConfigError(f"--out {out} is a run folder; a report is written outside run folders")
     if args.evaluations:
-        from mbpge.experiments.standard import report_standard
+        from mbpge.reporting.standard import report_standard
 
         written = report_standard(args.runs, args.out)
         if not written:
@@ -770,7 +760,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 
 
 def noted(notes: list[str]) -> str:
-    """The notes of :func:`~mbpge.experiments.loading.comparable`, printed to stderr too, as
+    """The notes of :func:`~mbpge.reporting.loading.comparable`, printed to stderr too, as
     the lines that open a report (empty without any)."""
     text = "".join(f"Note: {n}.\n" for n in notes)
     print(text, end="", file=sys.stderr)
@@ -779,8 +769,8 @@ def noted(notes: list[str]) -> str:
 
 def cmd_diagnose(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
-    from mbpge.experiments.diagnostics import compounding_error, compounding_table, plot_compounding
-    from mbpge.experiments.run_folder import RunFolder
+    from mbpge.reporting.diagnostics import compounding_error, compounding_table, plot_compounding
+    from mbpge.running.run_folder import RunFolder
 
     given = [f"--{k}" for k in ("episodes", "copies", "seed") if getattr(args, k) is not None]
     if args.logs and given:
@@ -820,12 +810,12 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
 
 
 def diagnose_logs(args: argparse.Namespace) -> None:
-    from mbpge.experiments.diagnostics import (
+    from mbpge.reporting.diagnostics import (
         log_diagnosis_table,
         optimism_table,
         update_size_table,
     )
-    from mbpge.experiments.loading import find_runs
+    from mbpge.reporting.loading import find_runs
 
     runs = find_runs(args.runs)
     if not runs:
@@ -850,7 +840,6 @@ COMMANDS = {
     "evaluate": cmd_evaluate,
     "plot": cmd_plot,
     "reproduce": cmd_reproduce,
-    "index": cmd_index,
     "tune": cmd_tune,
     "confirm": cmd_confirm,
 }

@@ -11,11 +11,11 @@ import warnings
 
 import torch
 
-from mbpge.experiments.loading import find_runs
-from mbpge.experiments.plots import plot_curves
-from mbpge.experiments.spec import RunSpec
-from mbpge.experiments.tables import summary_table
-from mbpge.experiments.training import train_run
+from mbpge.reporting.loading import find_runs
+from mbpge.reporting.plots import plot_curves
+from mbpge.reporting.tables import summary_table
+from mbpge.running.spec import RunSpec
+from mbpge.running.training import train_run
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -16,9 +16,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mbpge.experiments.evaluations import by_label, load_eval_curves, on_marks  # noqa: E402
-from mbpge.experiments.loading import find_runs  # noqa: E402
-from mbpge.experiments.tables import markdown_table  # noqa: E402
+from mbpge.reporting.evaluations import by_label, load_eval_curves, on_marks  # noqa: E402
+from mbpge.reporting.loading import find_runs  # noqa: E402
+from mbpge.reporting.tables import markdown_table  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TASKS = ("HalfCheetah", "Hopper", "Walker2d")

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpge.experiments.diagnostics import _optimism_stats
-from mbpge.experiments.evaluations import by_label, load_eval_curves, on_marks
-from mbpge.experiments.loading import find_runs
-from mbpge.experiments.tables import markdown_table
+from mbpge.reporting.diagnostics import _optimism_stats
+from mbpge.reporting.evaluations import by_label, load_eval_curves, on_marks
+from mbpge.reporting.loading import find_runs
+from mbpge.reporting.tables import markdown_table
 
 HERE = Path(__file__).resolve().parent
 SCREEN = HERE.parent / "imagined_batch" / "runs"

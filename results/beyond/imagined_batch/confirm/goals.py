@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mbpge.experiments.evaluations import by_label, load_eval_curves, on_marks
-from mbpge.experiments.statistics import aggregate_iqm, compare, seed_band
-from mbpge.experiments.tables import markdown_table
+from mbpge.reporting.evaluations import by_label, load_eval_curves, on_marks
+from mbpge.reporting.statistics import aggregate_iqm, compare, seed_band
+from mbpge.reporting.tables import markdown_table
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE.parents[2]

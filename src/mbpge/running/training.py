@@ -27,8 +27,8 @@ from mbpge.callbacks import (
     imagination_summary,
 )
 from mbpge.config import ConfigError
-from mbpge.experiments.provenance import provenance
-from mbpge.experiments.recovery import (
+from mbpge.running.provenance import provenance
+from mbpge.running.recovery import (
     RunLog,
     check_finished,
     extends,
@@ -36,11 +36,11 @@ from mbpge.experiments.recovery import (
     read_record,
     rebuild_logs,
 )
-from mbpge.experiments.run_folder import RunFolder, check_writable
-from mbpge.experiments.spec import (
-    RunPlan,
+from mbpge.running.run_folder import RunFolder, check_writable
+from mbpge.running.spec import (
+    ResolvedRun,
     RunSpec,
-    plan_run,
+    resolve_run,
     run_dir,
 )
 
@@ -90,20 +90,22 @@ def train_run(
     launchers report from it)."""
     if not isinstance(spec, RunSpec):
         raise TypeError(f"train_run takes a RunSpec, got {type(spec).__name__}")
-    return train_plan(plan_run(spec), spec.out, progress, resume, tensorboard, on_iteration)
+    return train_resolved(resolve_run(spec), spec.out, progress, resume, tensorboard, on_iteration)
 
 
-def train_plan(
-    plan: RunPlan,
+def train_resolved(
+    resolved: ResolvedRun,
     out: str | Path,
     progress: bool = True,
     resume: bool = False,
     tensorboard: bool = True,
     on_iteration: Callable[[dict[str, float]], None] | None = None,
 ) -> Path:
-    """:func:`train_run` of a checked :class:`RunPlan` into ``OUT/<task>/<label>/seed<seed>``."""
-    steps, device = plan.steps, plan.record["device"]
-    folder = RunFolder(run_dir(out, plan.record["task"], plan.record["label"], plan.seed))
+    """:func:`train_run` of a checked :class:`ResolvedRun`, into ``OUT/<task>/<label>/seed<S>``."""
+    steps, device = resolved.steps, resolved.record["device"]
+    folder = RunFolder(
+        run_dir(out, resolved.record["task"], resolved.record["label"], resolved.seed)
+    )
     check_writable(folder.path)
     if resume and not folder.started:
         raise ConfigError(
@@ -112,13 +114,13 @@ def train_plan(
         )
     with folder.lock():
         # every read and check comes first: a refusal leaves the folder as it was
-        stored = read_record(plan, folder, resume) if folder.started else None
+        stored = read_record(resolved, folder, resume) if folder.started else None
         extending = None
         if folder.finished:
-            if not (resume and extends(plan, stored)):
-                check_finished(plan, folder.path, stored)
+            if not (resume and extends(resolved, stored)):
+                check_finished(resolved, folder.path, stored)
                 if resume:
-                    rebuild_logs(plan, folder)
+                    rebuild_logs(resolved, folder)
                 log.warning(
                     "note: %s is finished (%s real steps); nothing to do",
                     folder.path,
@@ -129,21 +131,21 @@ def train_plan(
             # checkpoint precedes the evaluation, which leaves training randomness untouched
             extending = stored["steps"]
             folder.check_summary_aside(extending)
-        agent, run_log, resumed_from = open_run(plan, folder, resume, stored)
+        agent, run_log, resumed_from = open_run(resolved, folder, resume, stored)
         if extending is not None:
             folder.set_summary_aside(extending)  # the first write
         prov = provenance(device)
         if resumed_from is not None:
             prov["resumed_from"] = resumed_from  # the code that made the first part of the run
-        folder.write_record({**plan.record, "steps": steps, "provenance": prov})
+        folder.write_record({**resolved.record, "steps": steps, "provenance": prov})
         folder.remove_stale_temps()
         try:
-            stopped = train(agent, plan, folder, run_log, progress, tensorboard, on_iteration)
+            stopped = train(agent, resolved, folder, run_log, progress, tensorboard, on_iteration)
         except IterationDropped as e:
             raise RunInterrupted(folder.path, e.args[0], last_checkpoint(folder)) from None
         if stopped is not None:
             raise RunInterrupted(folder.path, stopped)
-        finish(agent, plan, folder, run_log, prov)
+        finish(agent, resolved, folder, run_log, prov)
     return folder.path
 
 
@@ -197,20 +199,20 @@ def save_checkpoint(agent: Algorithm, folder: RunFolder, run_log: RunLog) -> Pat
     return folder.save_checkpoint({**agent.state_dict(), "run": run_log.state()})
 
 
-def evaluation_due(agent: Algorithm, plan: RunPlan, run_log: RunLog) -> bool:
+def evaluation_due(agent: Algorithm, resolved: ResolvedRun, run_log: RunLog) -> bool:
     """A periodic evaluation is due once the real steps pass the next multiple of
     ``eval_every`` (one evaluation where an iteration passes several)."""
-    if plan.eval_every is None:
+    if resolved.eval_every is None:
         return False
     last = run_log.evaluations[-1]["real_steps"] if run_log.evaluations else 0
-    return agent.real_steps // plan.eval_every > int(last) // plan.eval_every
+    return agent.real_steps // resolved.eval_every > int(last) // resolved.eval_every
 
 
-def periodic_evaluation(agent: Algorithm, plan: RunPlan) -> dict[str, float]:
+def periodic_evaluation(agent: Algorithm, resolved: ResolvedRun) -> dict[str, float]:
     """One row of ``evaluations.csv``: ``eval_episodes`` episodes of the mean action on a
     separate env (:meth:`Algorithm.evaluate`; training randomness untouched)."""
     t0 = time.perf_counter()
-    ev = agent.evaluate(plan.eval_episodes)
+    ev = agent.evaluate(resolved.eval_episodes)
     return {
         "iteration": agent.iteration,
         "real_steps": agent.real_steps,
@@ -223,22 +225,22 @@ def periodic_evaluation(agent: Algorithm, plan: RunPlan) -> dict[str, float]:
 
 def train(
     agent: Algorithm,
-    plan: RunPlan,
+    resolved: ResolvedRun,
     folder: RunFolder,
     run_log: RunLog,
     progress: bool,
     tensorboard: bool,
     on_iteration: Callable[[dict[str, float]], None] | None,
 ) -> int | None:
-    """``agent.learn`` to ``plan.steps`` with the run's loggers, which start from the history
+    """``agent.learn`` to ``resolved.steps`` with the run's loggers, which start from the history
     the agent carries; returns the signal that stopped it, if one did."""
     walls = run_log.wall_s
     rows = [{"wall_s": w, **h} for w, h in zip(walls, agent.history, strict=True)]
     loggers: list[Any] = [CSVLogger(folder.progress_path, rows)]
     if tensorboard:
         loggers.append(TensorBoardLogger(folder.tensorboard_path, rows))
-    evals = CSVLogger(folder.evaluations_path, run_log.evaluations) if plan.eval_every else None
-    bar = ProgressBar(plan.steps, agent.real_steps) if progress else None
+    evals = CSVLogger(folder.evaluations_path, run_log.evaluations) if resolved.eval_every else None
+    bar = ProgressBar(resolved.steps, agent.real_steps) if progress else None
     wall0 = next((w for w in reversed(walls) if math.isfinite(w)), 0.0)
     t0, eval_s = time.perf_counter(), 0.0
     imagination = ImaginationWatch(agent.history)
@@ -251,22 +253,22 @@ def train(
             for logger in loggers:
                 logger.write({"wall_s": walls[-1], **stats})
             evaluated: dict[str, float] = {}
-            if evals is not None and evaluation_due(a, plan, run_log):
-                evaluated = periodic_evaluation(a, plan)
+            if evals is not None and evaluation_due(a, resolved, run_log):
+                evaluated = periodic_evaluation(a, resolved)
                 run_log.evaluations.append(evaluated)
                 evals.write(evaluated)
                 eval_s += evaluated["time_eval_s"]
             if bar is not None:
                 bar(a, stats)
             # and at each evaluation: a run stopped on its result (ASHA) resumes from there
-            if stop or a.iteration % plan.checkpoint_every == 0 or evaluated:
+            if stop or a.iteration % resolved.checkpoint_every == 0 or evaluated:
                 save_checkpoint(a, folder, run_log)
             if on_iteration is not None:  # with this iteration's evaluation, if one ran
                 on_iteration({**stats, **evaluated})
             return not stop
 
         try:
-            agent.learn(plan.steps, callback=after_iteration)
+            agent.learn(resolved.steps, callback=after_iteration)
         finally:
             for closer in (*loggers, bar):
                 if hasattr(closer, "close"):
@@ -274,14 +276,16 @@ def train(
     return stop[0] if stop else None
 
 
-def finish(agent: Algorithm, plan: RunPlan, folder: RunFolder, run_log: RunLog, prov: dict) -> None:
+def finish(
+    agent: Algorithm, resolved: ResolvedRun, folder: RunFolder, run_log: RunLog, prov: dict
+) -> None:
     """The last checkpoint, an evaluation, and ``summary.json`` (which marks the run done)."""
     walls = run_log.wall_s
     save_checkpoint(agent, folder, run_log)
-    ev = agent.evaluate(plan.eval_episodes)
+    ev = agent.evaluate(resolved.eval_episodes)
     last = agent.history[-1] if agent.history else {}
     wall = walls[-1] if walls else 0.0
-    r = plan.record
+    r = resolved.record
     summary = {
         "algo": r["algo"],
         "task": r["task"],

@@ -32,7 +32,7 @@ from pathlib import Path
 import yaml
 
 from mbpge.config import positive_int, seed_value
-from mbpge.experiments.loading import config_value, nested, run_folders
+from mbpge.reporting.loading import config_value, nested, run_folders
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
@@ -255,11 +255,11 @@ def _subset(name: str, asked, planned: list) -> list:
 
 
 def plan_specs(path: str | Path, labels=None, tasks=None, seeds=None) -> list:
-    """The :class:`~mbpge.experiments.spec.RunSpec` of every run the plan at ``path`` asks for
+    """The :class:`~mbpge.running.spec.RunSpec` of every run the plan at ``path`` asks for
     (or of the ``labels``, ``tasks`` and ``seeds`` named, each checked against the plan), in
     batches: per task and seed, the methods in the plan's order; their folders are under the
     plan's ``runs``."""
-    from mbpge.experiments.spec import RunSpec
+    from mbpge.running.spec import RunSpec
 
     path = Path(path)
     plan = read_plan(path)

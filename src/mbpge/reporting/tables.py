@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mbpge.experiments import studies
-from mbpge.experiments.loading import Run, group
-from mbpge.experiments.statistics import (
+from mbpge.reporting.loading import Run, group
+from mbpge.reporting.statistics import (
     MIN_SEEDS_FOR_CI,
     band_name,
     compare,
@@ -21,6 +20,7 @@ from mbpge.experiments.statistics import (
     on_grid,
     seed_band,
 )
+from mbpge.running import studies
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:

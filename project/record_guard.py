@@ -9,8 +9,8 @@ commit, CPU, versions, threads, and under ``guard`` the initial policy's first a
 ``constraints.txt``; each CPU kind gets its own folder ``results/guard/<cpu kind>/``, and a CPU
 with no recording of its own runs the cross-CPU check and skips the exact one.
 
-Run: python benchmarks/record_guard.py [--out results/guard/<this CPU's kind>] [--iterations 3]
-     python benchmarks/record_guard.py --fingerprint FOLDER...  (add ``guard.first_action``)
+Run: python -m project.record_guard [--out results/guard/<this CPU's kind>] [--iterations 3]
+     python -m project.record_guard --fingerprint FOLDER...  (add ``guard.first_action``)
 """
 
 from __future__ import annotations
@@ -23,11 +23,11 @@ import torch
 import yaml
 
 from mbpge.callbacks import CSVLogger
-from mbpge.experiments.provenance import provenance
-from mbpge.experiments.replay import first_action, rebuild
-from mbpge.experiments.run_folder import RunFolder
-from mbpge.experiments.spec import RunSpec, plain, plan_run
 from mbpge.hardware import cpu_kind, describe
+from mbpge.running.provenance import provenance
+from mbpge.running.run_folder import RunFolder
+from mbpge.running.spec import RunSpec, plain, resolve_run
+from project.replay import first_action, rebuild
 
 TASKS = ("Hopper", "Walker2d", "HalfCheetah", "Swimmer", "Ant")
 ALGOS = ("ppo", "trpo", "mbmpo", "mbpge", "mbpge-det", "mbpge-plus", "mbpge-plus-fm4-cap14")
@@ -41,7 +41,7 @@ CASES = [(a, t, None, {}) for t in TASKS for a in ALGOS] + [
 
 def record_case(algo: str, task: str, label: str | None, overrides: dict, out: Path,
                 iterations: int) -> Path:  # fmt: skip
-    plan = plan_run(RunSpec(algo, task, seed=0, steps=10**9, label=label, overrides=overrides))
+    plan = resolve_run(RunSpec(algo, task, seed=0, steps=10**9, label=label, overrides=overrides))
     agent = plan.new_agent()
     action = first_action(agent)
     agent.learn(10**9, callback=lambda a, _: a.iteration < iterations)

@@ -6,9 +6,7 @@ traced to the code that made it (and a stale one recognised).
 
 from __future__ import annotations
 
-import os
 import subprocess
-import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -61,26 +59,3 @@ def provenance(device: str | torch.device = "cpu") -> dict[str, Any]:
         "device": str(device),
         "threads": torch.get_num_threads(),
     }
-
-
-def measured_on(device: str | torch.device = "cpu") -> str:
-    """One line for a benchmark's table: hardware, torch threads, commit (``-dirty`` when
-    tracked files differ), date, and the 1-minute load average at the time of the call (above
-    0 means other processes were running: a shared machine skews absolute times, less so the
-    side-by-side ratios)."""
-    state = git_state()
-    sha = state["commit"][:7] + ("-dirty" if state["dirty"] else "")
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (
-        f"Hardware: {describe(device)}; {torch.get_num_threads()} torch thread(s); "
-        f"commit {sha}; {time.strftime('%Y-%m-%d')}; load average {load:.1f} at start."
-    )
-
-
-def write_report(lines: list[str], out: Path) -> str:
-    """Print a benchmark's markdown report and write it to ``out`` (folders made as needed)."""
-    text = "\n".join(lines) + "\n"
-    print(text)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    return text

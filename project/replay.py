@@ -23,10 +23,10 @@ import torch
 from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
 from mbpge.algorithms.base import Algorithm
 from mbpge.config import config_from_dict
-from mbpge.experiments.provenance import versions
-from mbpge.experiments.run_folder import RunFolder
-from mbpge.experiments.spec import plain
 from mbpge.hardware import describe
+from mbpge.running.provenance import versions
+from mbpge.running.run_folder import RunFolder
+from mbpge.running.spec import plain
 from mbpge.tasks import make_task
 
 REPLAY_PACKAGES = ("torch", "numpy", "gymnasium", "mujoco")

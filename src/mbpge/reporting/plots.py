@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpge.experiments.loading import Run, group
-from mbpge.experiments.statistics import (
+from mbpge.reporting.loading import Run, group
+from mbpge.reporting.statistics import (
     MIN_SEEDS_FOR_CI,
     bootstrap_band,
     common_grid,

@@ -31,10 +31,10 @@ import yaml
 
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError
-from mbpge.experiments.launch import RunSpec, ray_session, run_spec
-from mbpge.experiments.loading import nested
-from mbpge.experiments.spec import run_config, run_dir
-from mbpge.experiments.tables import markdown_table
+from mbpge.reporting.loading import nested
+from mbpge.reporting.tables import markdown_table
+from mbpge.running.launch import RunSpec, ray_session, run_spec
+from mbpge.running.spec import run_config, run_dir
 
 KINDS = ("uniform", "log_uniform", "int", "choice")
 METRIC = "eval_return_mean"

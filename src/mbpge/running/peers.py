@@ -34,10 +34,10 @@ import yaml
 from mbpge.checkpoint import write_text_atomic
 from mbpge.config import ConfigError, as_int, positive_int, require, seed_value
 from mbpge.errors import Parser
-from mbpge.experiments import studies
-from mbpge.experiments.provenance import provenance
-from mbpge.experiments.run_folder import RunFolder, check_writable
-from mbpge.experiments.spec import plain, run_dir
+from mbpge.running import studies
+from mbpge.running.provenance import provenance
+from mbpge.running.run_folder import RunFolder, check_writable
+from mbpge.running.spec import plain, run_dir
 from mbpge.tasks import make_task
 from mbpge.tasks.base import quiet_mujoco_warnings
 
@@ -251,7 +251,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = Parser(
-        prog="python -m mbpge.experiments.peers",
+        prog="python -m mbpge.running.peers",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

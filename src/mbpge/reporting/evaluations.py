@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpge.experiments.loading import load_folders, read_folder, settings_json
+from mbpge.reporting.loading import load_folders, read_folder, settings_json
 
 log = logging.getLogger("mbpge")
 

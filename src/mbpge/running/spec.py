@@ -1,5 +1,5 @@
 """What a run is (:class:`RunSpec`) and what it resolves to before anything is written
-(:func:`plan_run` -> :class:`RunPlan`): the names, the config, the task, the folder."""
+(:func:`resolve_run` -> :class:`ResolvedRun`): the names, the config, the task, the folder."""
 
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ def plain(x: Any) -> Any:
 
 
 @dataclasses.dataclass
-class RunPlan:
+class ResolvedRun:
     """Everything a run is, checked and resolved before anything is written."""
 
     cls: type[Algorithm]
@@ -170,10 +170,10 @@ class RunPlan:
         return {**stored, "config": plain(dataclasses.asdict(resolved))} == self.record
 
 
-def plan_run(spec: RunSpec) -> RunPlan:
+def resolve_run(spec: RunSpec) -> ResolvedRun:
     """Every input of the run ``spec`` checked and resolved (nothing written)."""
     if not isinstance(spec, RunSpec):
-        raise TypeError(f"plan_run takes a RunSpec, got {type(spec).__name__}")
+        raise TypeError(f"resolve_run takes a RunSpec, got {type(spec).__name__}")
     check_label(spec.label)
     steps, seed = as_int(spec.steps), as_int(spec.seed)
     if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= MAX_STEPS:
@@ -212,7 +212,7 @@ def plan_run(spec: RunSpec) -> RunPlan:
     if spec.eval_every is not None:  # runs without it keep the record they always had
         record["eval_every"] = spec.eval_every
         record["eval_episodes"] = spec.eval_episodes
-    return RunPlan(
+    return ResolvedRun(
         cls, config, task_obj, steps, spec.checkpoint_every, spec.eval_episodes, plain(record),
         spec.eval_every,
     )  # fmt: skip

@@ -6,7 +6,7 @@
   ``tune.with_resources`` (1 CPU per run by default), ``tune.report`` after every iteration;
   ``address="auto"`` joins an existing cluster.
 
-Both launchers call :func:`~mbpge.experiments.training.train_run` with the same arguments, so they
+Both launchers call :func:`~mbpge.running.training.train_run` with the same arguments, so they
 write identical run folders; a finished run is skipped when a plan is launched again.
 """
 
@@ -21,11 +21,11 @@ from typing import Any
 
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
-from mbpge.experiments import studies
-from mbpge.experiments.spec import RunSpec, run_config
-from mbpge.experiments.training import train_run
+from mbpge.running import studies
+from mbpge.running.spec import RunSpec, run_config
+from mbpge.running.training import train_run
 
-EXPERIMENTS = studies.plans()
+EXPERIMENTS = studies.launchable()
 """The studies ``mbpge reproduce`` runs: every data file ``studies/<name>.yaml`` that lists
 ``forms`` (its tasks, default seeds and steps, horizon, evaluation, forms and peers); adding a
 study is adding its file."""
@@ -43,7 +43,7 @@ MAX_SEEDS = 100
 specs took minutes to plan before any output)."""
 
 
-def plan(
+def study_runs(
     experiment: str,
     seeds: int | None = None,
     steps: int | None = None,
@@ -96,7 +96,7 @@ def peer_specs(peers, tasks, seeds: int, steps: int, common: dict) -> tuple[list
         import stable_baselines3  # noqa: F401
     except ImportError:
         return [], ["peers left out: pip install 'mbpge[bench]' runs SB3 PPO and SAC beside ours"]
-    from mbpge.experiments.peers import ZOO
+    from mbpge.running.peers import ZOO
 
     specs, notes = [], []
     for peer in peers:
@@ -115,7 +115,7 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
 
     torch.set_num_threads(1)  # one thread per run: runs side by side do not oversubscribe cores
     if spec.algo.startswith("sb3-"):
-        from mbpge.experiments.peers import train_peer
+        from mbpge.running.peers import train_peer
 
         return str(
             train_peer(

@@ -24,10 +24,10 @@ import torch
 from mbpge.algorithms.mbpge import return_ratio
 from mbpge.collect import collect_real
 from mbpge.data import TrajectoryBatch
-from mbpge.experiments.loading import group
-from mbpge.experiments.statistics import finite_mean
-from mbpge.experiments.tables import markdown_table
 from mbpge.imagine import imagine
+from mbpge.reporting.loading import group
+from mbpge.reporting.statistics import finite_mean
+from mbpge.reporting.tables import markdown_table
 
 PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
 """Prefix lengths of the compounding table on the paper's 200-step tasks; longer horizons add

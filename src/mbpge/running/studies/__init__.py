@@ -27,6 +27,6 @@ def load(name: str) -> Any:
     return copy.deepcopy(_read(name))
 
 
-def plans() -> tuple[str, ...]:
+def launchable() -> tuple[str, ...]:
     """The names of the study files that are run plans (they list ``forms``)."""
     return tuple(sorted(p.stem for p in HERE.glob("*.yaml") if "forms" in (_read(p.stem) or {})))

@@ -3,7 +3,7 @@ way, by its periodic evaluation (``evaluations.csv``: the mean action, 10 episod
 env, every 5k real steps), with published reference rows beside them.
 
 Per task a table (evaluation return at 25k/50k/75k/100k real steps: the mean over seeds and an
-interval the table names, :class:`~mbpge.experiments.statistics.Band`; the real steps SB3 PPO
+interval the table names, :class:`~mbpge.reporting.statistics.Band`; the real steps SB3 PPO
 needs to reach its own 100k return divided by the method's; wall-clock seconds per 10k real
 steps, evaluations excluded), the comparisons with the peers, and a figure; across tasks the
 IQM of normalised scores and a performance profile.
@@ -16,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpge.experiments import studies
-from mbpge.experiments.evaluations import EvalCurve, by_label, load_eval_curves, on_marks
-from mbpge.experiments.loading import by_number, pooled
-from mbpge.experiments.plots import plot_seeds, save_figure
-from mbpge.experiments.statistics import (
+from mbpge.reporting.evaluations import EvalCurve, by_label, load_eval_curves, on_marks
+from mbpge.reporting.loading import by_number, pooled
+from mbpge.reporting.plots import plot_seeds, save_figure
+from mbpge.reporting.statistics import (
     BOOT_SEED,
     MIN_SEEDS_FOR_CI,
     Band,
@@ -32,7 +31,8 @@ from mbpge.experiments.statistics import (
     profile_intervals,
     seed_band,
 )
-from mbpge.experiments.tables import markdown_table
+from mbpge.reporting.tables import markdown_table
+from mbpge.running import studies
 
 log = logging.getLogger("mbpge")
 MARKS = (25_000, 50_000, 75_000, 100_000)

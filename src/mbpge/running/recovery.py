@@ -17,13 +17,13 @@ from mbpge.callbacks import (
 )
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError, config_from_dict
-from mbpge.experiments.run_folder import RunFolder
-from mbpge.experiments.spec import RunPlan, plain
+from mbpge.running.run_folder import RunFolder
+from mbpge.running.spec import ResolvedRun, plain
 
 log = logging.getLogger("mbpge")
 
 
-def read_record(plan: RunPlan, folder: RunFolder, resume: bool) -> dict[str, Any] | None:
+def read_record(resolved: ResolvedRun, folder: RunFolder, resume: bool) -> dict[str, Any] | None:
     """The folder's ``config.yaml``; with ``resume``, one that is missing or damaged is rebuilt
     from a checkpoint of this very run (with a warning), else None is returned for a folder
     whose run never wrote one."""
@@ -34,31 +34,35 @@ def read_record(plan: RunPlan, folder: RunFolder, resume: bool) -> dict[str, Any
             if not folder.record_path.exists() and not folder.finished:
                 return None  # stopped before its record (e.g. a progress.csv alone)
             raise ConfigError(f"{e}; --resume rebuilds it from the run's checkpoint") from None
-        loaded = load_agent(plan, folder)  # refuses a checkpoint of another run
+        loaded = load_agent(resolved, folder)  # refuses a checkpoint of another run
         if loaded is None:
             raise
-        steps = plan.steps
+        steps = resolved.steps
         if folder.finished:
             done = folder.read_summary().get("real_steps")
-            steps = min(plan.steps, done) if isinstance(done, int) and done < plan.steps else steps
+            steps = (
+                min(resolved.steps, done)
+                if isinstance(done, int) and done < resolved.steps
+                else steps
+            )
         log.warning("warning: %s; rebuilt from %s", e, loaded[2])
-        record = {**plan.record, "steps": steps}
+        record = {**resolved.record, "steps": steps}
         folder.write_record(record)  # the run's own record: what the checkpoint holds
         return record
 
 
-def extends(plan: RunPlan, stored: dict[str, Any]) -> bool:
-    """The finished run recorded in ``stored`` is this plan's run, asked for more real steps."""
+def extends(resolved: ResolvedRun, stored: dict[str, Any]) -> bool:
+    """The finished run recorded in ``stored`` is this resolved run, asked for more real steps."""
     steps = stored.get("steps")
-    return plan.same_run(stored) and isinstance(steps, int) and steps < plan.steps
+    return resolved.same_run(stored) and isinstance(steps, int) and steps < resolved.steps
 
 
-def check_finished(plan: RunPlan, path: Path, stored: dict[str, Any]) -> None:
-    if not plan.same_run(stored) or stored.get("steps") != plan.steps:
+def check_finished(resolved: ResolvedRun, path: Path, stored: dict[str, Any]) -> None:
+    if not resolved.same_run(stored) or stored.get("steps") != resolved.steps:
         raise ConfigError(
             f"{path} holds a finished run with other settings (steps "
-            f"{stored.get('steps')} vs {plan.steps}, or its config.yaml differs"
-            f"{differences_note(plan, stored)}); choose another --out or --label, or pass "
+            f"{stored.get('steps')} vs {resolved.steps}, or its config.yaml differs"
+            f"{differences_note(resolved, stored)}); choose another --out or --label, or pass "
             "--resume with the same settings and more --steps to extend it (nothing was "
             "overwritten)"
         )
@@ -74,14 +78,14 @@ def differences(a: Any, b: Any, prefix: str = "") -> list[str]:
     return [] if a == b else [f"{prefix.rstrip('.')}: {a!r} vs {b!r}"]
 
 
-def differences_note(plan: RunPlan, stored: dict[str, Any]) -> str:
+def differences_note(resolved: ResolvedRun, stored: dict[str, Any]) -> str:
     """``: key: stored vs asked, ...`` for the first differing keys of a record (compared as
     resolved), or nothing."""
     mine = {k: v for k, v in stored.items() if k not in ("steps", "provenance", "label")}
-    asked = {k: v for k, v in plan.record.items() if k != "label"}
+    asked = {k: v for k, v in resolved.record.items() if k != "label"}
     with contextlib.suppress(ConfigError, KeyError, TypeError):
-        config = config_from_dict(plan.cls.config_cls, mine["config"])
-        resolved = plan.cls.resolve_config(config, plan.task, plan.record["device"])
+        config = config_from_dict(resolved.cls.config_cls, mine["config"])
+        resolved = resolved.cls.resolve_config(config, resolved.task, resolved.record["device"])
         mine["config"] = plain(dataclasses.asdict(resolved))
     diff = differences(mine, asked)
     return f": {'; '.join(diff[:4])}" if diff else ""
@@ -101,7 +105,7 @@ class RunLog:
 
 
 def open_run(
-    plan: RunPlan, folder: RunFolder, resume: bool, stored: dict[str, Any] | None
+    resolved: ResolvedRun, folder: RunFolder, resume: bool, stored: dict[str, Any] | None
 ) -> tuple[Algorithm, RunLog, Any]:
     """(agent, its :class:`RunLog` so far, provenance of the run's first part). A new run, or
     the one in ``folder`` (its record ``stored``) continued from its newest usable checkpoint
@@ -113,33 +117,35 @@ def open_run(
                 f"{folder.path} holds an unfinished run; pass --resume to continue it "
                 "or choose another --out (nothing was overwritten)"
             )
-        return plan.new_agent(), RunLog(), None
-    if stored is not None and not plan.same_run(stored):
+        return resolved.new_agent(), RunLog(), None
+    if stored is not None and not resolved.same_run(stored):
         raise ConfigError(
             f"--resume: the resolved config differs from {folder.record_path}"
-            f"{differences_note(plan, stored)}; resume with the same --algo/--task/--horizon/"
+            f"{differences_note(resolved, stored)}; resume with the same --algo/--task/--horizon/"
             "--profile/--seed/--set as the original (model.bf16 'auto' resolves per machine: "
             "--set model.bf16=true or false to match it)"
         )
     prov = (stored or {}).get("provenance")
-    loaded = load_agent(plan, folder)
+    loaded = load_agent(resolved, folder)
     if loaded is None:
         log.warning("warning: %s has no checkpoint; starting it from iteration 0", folder.path)
-        return plan.new_agent(), RunLog(), prov
+        return resolved.new_agent(), RunLog(), prov
     agent, run_log, _ = loaded
     return agent, run_log, prov
 
 
-def load_agent(plan: RunPlan, folder: RunFolder) -> tuple[Algorithm, RunLog, Path] | None:
+def load_agent(resolved: ResolvedRun, folder: RunFolder) -> tuple[Algorithm, RunLog, Path] | None:
     """The agent and run log of the folder's newest usable checkpoint (``latest.pt``, else
     ``previous.pt`` with a warning) and its path; None without checkpoint files. A checkpoint
     that cannot be read or does not hold a consistent agent is passed over; one of another
     run (its algorithm, task, horizon, seed or config) is refused: a :class:`ConfigError`."""
 
     def use(state: dict[str, Any], path: Path) -> tuple[Algorithm, RunLog]:
-        check_own_checkpoint(plan, state, path)  # another run's: refused, not passed over
+        check_own_checkpoint(resolved, state, path)  # another run's: refused, not passed over
         try:
-            agent = plan.cls.from_state(state, plan.record["device"], plan.task, str(path))
+            agent = resolved.cls.from_state(
+                state, resolved.record["device"], resolved.task, str(path)
+            )
             return agent, run_log_of(state, agent, folder)
         except (CheckpointError, ConfigError, KeyError, TypeError, ValueError, IndexError) as e:
             raise CheckpointError(
@@ -153,12 +159,12 @@ def load_agent(plan: RunPlan, folder: RunFolder) -> tuple[Algorithm, RunLog, Pat
     return agent, run_log, path
 
 
-def check_own_checkpoint(plan: RunPlan, state: dict[str, Any], path: Path) -> None:
-    """:class:`ConfigError` unless the checkpoint at ``path`` is of this plan's run: the same
+def check_own_checkpoint(resolved: ResolvedRun, state: dict[str, Any], path: Path) -> None:
+    """:class:`ConfigError` unless the checkpoint at ``path`` is of this resolved run: the same
     algorithm, task, profile, horizon, seed and resolved config."""
-    r = plan.record
+    r = resolved.record
     asked = {
-        "algo": plan.cls.name,
+        "algo": resolved.cls.name,
         "task": r["task"],
         "profile": r["profile"],
         "horizon": r["horizon"],
@@ -166,8 +172,8 @@ def check_own_checkpoint(plan: RunPlan, state: dict[str, Any], path: Path) -> No
         "config": r["config"],
     }
     try:
-        config = config_from_dict(plan.cls.config_cls, state["config"])
-        resolved = plan.cls.resolve_config(config, plan.task, r["device"])
+        config = config_from_dict(resolved.cls.config_cls, state["config"])
+        resolved = resolved.cls.resolve_config(config, resolved.task, r["device"])
         held = {
             "algo": state["algo"],
             "task": state["task"],
@@ -204,10 +210,10 @@ def run_log_of(state: dict[str, Any], agent: Algorithm, folder: RunFolder) -> Ru
     return RunLog([float(w) for w in walls], evaluations)
 
 
-def rebuild_logs(plan: RunPlan, folder: RunFolder) -> None:
+def rebuild_logs(resolved: ResolvedRun, folder: RunFolder) -> None:
     """``progress.csv`` (and ``evaluations.csv``) of a finished run rebuilt from its last
     checkpoint where either is missing or does not hold one row per iteration."""
-    loaded = load_agent(plan, folder)
+    loaded = load_agent(resolved, folder)
     if loaded is None:
         return
     agent, run_log, _ = loaded
@@ -217,7 +223,7 @@ def rebuild_logs(plan: RunPlan, folder: RunFolder) -> None:
         )
         rows = [{"wall_s": w, **h} for w, h in zip(run_log.wall_s, agent.history, strict=True)]
         CSVLogger(folder.progress_path, rows)
-    if plan.eval_every and logged_rows(folder.evaluations_path) != len(run_log.evaluations):
+    if resolved.eval_every and logged_rows(folder.evaluations_path) != len(run_log.evaluations):
         log.warning(
             "warning: %s is missing or torn; rebuilt from the checkpoint", folder.evaluations_path
         )

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mbpge.experiments.loading import Run, group
+from mbpge.reporting.loading import Run, group
 
 
 def bootstrap(

@@ -1,1 +1,0 @@
-"""Experiment tooling: run folders, launchers, statistics and plots (imports the algorithms)."""
