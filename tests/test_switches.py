@@ -51,7 +51,8 @@ def test_visited_starts_and_the_real_return_they_are_compared_with():
     agent = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
     o = agent.task.obs_dim
     real = [trajectory([1.0, 2.0, 3.0, 4.0], obs_dim=o, act_dim=3), trajectory([7.0], obs_dim=o)]
-    starts, (prev_s, prev_a), r = agent.enrichment.starts(real, agent.dataset, 2)
+    starts, (prev_s, prev_a) = agent.enrichment.starts(real, agent.dataset)
+    r = agent.enrichment.real_return(real, agent.dataset, 2)
     # branch points t = 1, 2, 3 of the first trajectory (the 1-step one has none)
     np.testing.assert_array_equal(starts, real[0].observations[1:4])
     np.testing.assert_array_equal(prev_s, real[0].observations[0:3])
@@ -61,8 +62,15 @@ def test_visited_starts_and_the_real_return_they_are_compared_with():
     # 'initial' (Algorithm 2) with H = T: D's initial states and the whole return
     paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
     paper.add_real(real)
-    s0, prev, r0 = paper.enrichment.starts(real, paper.dataset, paper.task.horizon)
+    s0, prev = paper.enrichment.starts(real, paper.dataset)
+    r0 = paper.enrichment.real_return(real, paper.dataset)
     assert prev is None and len(s0) == 2 and r0 == pytest.approx((10 + 7) / 2)
+    # 'visited' with no state inside a trajectory: the initial starts and their R, whole
+    short = [trajectory([7.0], obs_dim=o), trajectory([5.0], obs_dim=o)]
+    agent.add_real(short)
+    s1, prev1 = agent.enrichment.starts(short, agent.dataset)
+    assert prev1 is None and len(s1) == len(agent.dataset.initial_states())
+    assert agent.enrichment.real_return(short, agent.dataset, 2) == pytest.approx(6.0)
 
 
 def test_branched_imagination_uses_the_predecessor_from_the_first_step():
@@ -685,7 +693,8 @@ def test_start_window_branches_from_the_newest_trajectories_of_D_that_fill_it():
          trajectory([3.0] * 5, o, 3, start=200.0)]  # fmt: skip
     agent.add_real(d)
     this_iteration = [d[-1]]
-    starts, (prev_s, prev_a), r = agent.enrichment.starts(this_iteration, agent.dataset, 2)
+    starts, (prev_s, prev_a) = agent.enrichment.starts(this_iteration, agent.dataset)
+    r = agent.enrichment.real_return(this_iteration, agent.dataset, 2)
     want = np.concatenate([d[1].observations[1:4], d[2].observations[1:5]])
     np.testing.assert_array_equal(starts, want.astype(np.float32))
     np.testing.assert_array_equal(prev_s[:3], d[1].observations[0:3].astype(np.float32))
@@ -695,7 +704,8 @@ def test_start_window_branches_from_the_newest_trajectories_of_D_that_fill_it():
     # without the window: this iteration's trajectory alone
     plain = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
     plain.add_real(d)
-    starts, _, r = plain.enrichment.starts(this_iteration, plain.dataset, 2)
+    starts, _ = plain.enrichment.starts(this_iteration, plain.dataset)
+    r = plain.enrichment.real_return(this_iteration, plain.dataset, 2)
     np.testing.assert_array_equal(starts, d[2].observations[1:5])
     assert r == pytest.approx((6 + 6 + 6 + 3) / 4)
 

@@ -51,9 +51,14 @@ class InitialStarts:
     states in D; eq. 16's R is the real trajectories' whole return (their first H steps' when
     ``imagine_horizon`` cuts the imagined ones at H < T)."""
 
-    def starts(self, real: list[Trajectory], dataset, H: int, whole: bool, box):
-        """(start states, their predecessors or None, the real mean return R of eq. 16)."""
-        return dataset.initial_states(), None, mean_return(real, None if whole else H)
+    def starts(self, real: list[Trajectory], dataset, box):
+        """(start states, their predecessors: None, the first state has none)."""
+        return dataset.initial_states(), None
+
+    def real_return(self, real: list[Trajectory], dataset, H: int, whole: bool, box) -> float:
+        """Eq. 16's R: the real trajectories' mean return (of their first H steps unless
+        ``whole``)."""
+        return mean_return(real, None if whole else H)
 
     def returns_over_d(self, dataset, H: int) -> np.ndarray:
         """The real returns over D that R averages (``ratio_scale='real_std'`` takes their
@@ -88,15 +93,23 @@ class VisitedStarts:
             out.reverse()
         return [p for p in out if len(p[1]) >= 2]
 
-    def starts(self, real: list[Trajectory], dataset, H: int, whole: bool, box):
+    def starts(self, real: list[Trajectory], dataset, box):
+        """(every s_t, t >= 1, of the trajectories branched from, (s_{t-1}, a_{t-1}))."""
         branch = self.pieces(real, dataset, box)
         if not branch:  # no state inside a trajectory to branch from
-            return InitialStarts().starts(real, dataset, H, whole, box)
+            return InitialStarts().starts(real, dataset, box)
         states = np.concatenate([o[1 : len(a)] for o, a, _ in branch])
         prev_s = np.concatenate([o[: len(a) - 1] for o, a, _ in branch])
         prev_a = np.concatenate([a[: len(a) - 1] for _, a, _ in branch])
-        rets = segment_returns([r for _, _, r in branch], H)
-        return states, (prev_s, prev_a), float(rets.mean())
+        return states, (prev_s, prev_a)
+
+    def real_return(self, real: list[Trajectory], dataset, H: int, whole: bool, box) -> float:
+        """Eq. 16's R: the mean over the start states of the real return of the H steps from
+        each (from initial states, :class:`InitialStarts`', where there is no branch)."""
+        branch = self.pieces(real, dataset, box)
+        if not branch:
+            return InitialStarts().real_return(real, dataset, H, whole, box)
+        return float(segment_returns([r for _, _, r in branch], H).mean())
 
     def returns_over_d(self, dataset, H: int) -> np.ndarray:
         rewards = [t.rewards for t in dataset.trajectories]
@@ -116,9 +129,9 @@ RATIO_SCALES = {
 
 class Enrichment:
     """How imagination enriches U, built once from the config (Algorithm 2's when every switch
-    is off): the imagined horizon H, where rollouts start and what eq. 16's R is
-    (:meth:`starts`), how many rollouts (:meth:`count`), and how eq. 16 is read
-    (:meth:`scale`)."""
+    is off): the imagined horizon H, where rollouts start (:meth:`starts`, line 9), how many
+    rollouts (:meth:`count`, line 9), what eq. 16's R is (:meth:`real_return`, line 10) and
+    how eq. 16 is read (:meth:`scale`, line 10)."""
 
     def __init__(self, config: MBPGEConfig, task_horizon: int, action_box) -> None:
         self.config, self.box = config, action_box
@@ -135,9 +148,14 @@ class Enrichment:
             else InitialStarts()
         )
 
-    def starts(self, real: list[Trajectory], dataset, H: int | None = None):
-        """(start states, their predecessors or None, eq. 16's real mean return R)."""
-        return self.start.starts(real, dataset, H or self.horizon, self.whole, self.box)
+    def starts(self, real: list[Trajectory], dataset):
+        """(start states, their predecessors or None) of line 9's rollouts."""
+        return self.start.starts(real, dataset, self.box)
+
+    def real_return(self, real: list[Trajectory], dataset, H: int | None = None) -> float:
+        """Eq. 16's R, the real mean return the imagined one is compared with: over the same
+        starts and the same horizon H as the imagined trajectories."""
+        return self.start.real_return(real, dataset, H or self.horizon, self.whole, self.box)
 
     def count(self, n_k: int, n_fict_k: int) -> int:
         """Imagined rollouts of up to H steps: Algorithm 2's ñ_k (times the multiplier, capped;
@@ -507,30 +525,25 @@ class MBPGE(ModelBasedAlgorithm):
         clock.lap("model_fit")
         # line 9: imagine ñ_k trajectories with the current policy into U (from where, how many
         # and how long: the enrichment; Algorithm 2: ñ_k whole ones from initial states)
-        starts, prev, it.r_real = enrich.starts(it.real, self.dataset)
+        starts, prev = enrich.starts(it.real, self.dataset)
         n_rollouts, H = enrich.count(it.n_k, it.n_fict_k), enrich.horizon
         engine = self.imagination()
         it.fict, it.info = self.imagine(engine, starts, n_rollouts, H, prev)
         clock.lap("imagine")
-        # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns
-        it.r_fict, scale = mean_return(it.fict), enrich.scale(self.dataset)
-        r_real, r_fict = it.r_real, it.r_fict
+        # lines 10-11: eq. 16 and eq. 17 from this iteration's mean returns, the real R over
+        # the imagined trajectories' starts and horizon
+        it.r_real, it.r_fict = enrich.real_return(it.real, self.dataset), mean_return(it.fict)
+        r_real, r_fict, scale = it.r_real, it.r_fict, enrich.scale(self.dataset)
         it.ratio = return_ratio(r_real, r_fict, scale)
         self.n_real, self.n_fict = schedule(r_real, r_fict, cfg.alpha, cfg.n_r, cfg.n_min, scale)
-        # line 12: one PPO update on U = real + fictitious (norm_reward, beyond the paper:
+        # line 12: the PPO update on U = real + fictitious (norm_reward, beyond the paper:
         # the real trajectories update the return statistics first; a no-op in Algorithm 2)
         self.learner.observe_real(it.real)
         real_batch = TrajectoryBatch.from_trajectories(it.real, self.device)
         U = TrajectoryBatch.cat([real_batch, it.fict])
-        self.total_steps += it.n_real_steps + it.fict.n_steps
-        ppo_stats = self.learner.update(U)
         it.n_updates = self.n_updates(it.n_real_steps)
-        for _ in range(it.n_updates - 1):  # beyond the paper: fresh imagined batches
-            more, _ = self.imagine(engine, starts, n_rollouts, H, prev)
-            if more.n_trajectories:
-                self.total_steps += more.n_steps
-                ppo_stats = self.learner.update(more)
-        it.learned = {**it.learned, **ppo_stats}
+        more = lambda: self.imagine(engine, starts, n_rollouts, H, prev)[0]  # noqa: E731
+        it.learned = {**it.learned, **self.update(U, it.n_updates, more)}
         self.observe_real(it.real)
         clock.lap("update")
         return self.log_row(it, clock.times)
@@ -560,6 +573,19 @@ class MBPGE(ModelBasedAlgorithm):
             **times,
             **self.form_stats(it),
         }
+
+    def update(self, U: TrajectoryBatch, n_updates: int, more) -> dict[str, float]:
+        """Line 12: one PPO update on U (Algorithm 2); beyond the paper, ``n_updates - 1``
+        more, each on a fresh imagined batch ``more()`` of line 9's size (none where it is
+        empty). Returns the last update's statistics."""
+        self.total_steps += U.n_steps
+        stats = self.learner.update(U)
+        for _ in range(n_updates - 1):
+            batch = more()
+            if batch.n_trajectories:
+                self.total_steps += batch.n_steps
+                stats = self.learner.update(batch)
+        return stats
 
     def n_updates(self, n_real_steps: int) -> int:
         """PPO updates this iteration: ``updates_per_iteration``, or with ``updates_per_1k_real``
