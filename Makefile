@@ -27,7 +27,7 @@ test: $(STAMP)
 guard: $(STAMP)
 	MBPGE_GUARD=full $(PY) -m pytest -q tests/test_reproduction.py
 
-# results/README.md from each study's header (tests/test_results_index.py checks it)
+# results/README.md from each study's header (tests/test_index.py checks it)
 index: $(STAMP)
 	$(PY) -m project.index
 

@@ -1,8 +1,15 @@
+import csv
 import warnings
+from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from gymnasium.envs.mujoco.inverted_pendulum_v5 import InvertedPendulumEnv
+
+import mbpge
+from mbpge.cli import main, parse_set
 
 warnings.filterwarnings("ignore", message=".*settotalmass.*")
 torch.set_num_threads(1)  # small nets: threads only add overhead, and results stay comparable
@@ -57,7 +64,6 @@ def policy_dataset(task, n_steps: int, seed: int = 0, **policy_kwargs):
 
 @pytest.fixture(scope="session")
 def hopper_random_data():
-    import mbpge
 
     task = mbpge.make_task("Hopper")
     return task, random_transitions(task, 4000, seed=0)
@@ -78,7 +84,6 @@ def inverted_pendulum_reward(obs, action, next_obs):
 @pytest.fixture(scope="session")
 def inverted_pendulum():
     """A task PPO learns in seconds: InvertedPendulum-v5, 100-step horizon."""
-    import mbpge
 
     mbpge.register_task(
         "InvertedPendulum",
@@ -116,7 +121,6 @@ def policy_for(task, seed=0):
 @pytest.fixture(scope="session")
 def hopper_narrow_dataset():
     """~6k real Hopper transitions of a narrow random policy (std 0.5, near-zero mean)."""
-    import mbpge
 
     task = mbpge.make_task("Hopper")
     return task, policy_dataset(task, 6000, init_std=0.5, output_scale=0.01)
@@ -125,7 +129,107 @@ def hopper_narrow_dataset():
 @pytest.fixture(scope="session")
 def hopper_wide_dataset():
     """~6k real Hopper transitions of a random Gaussian policy (falls every ~20-40 steps)."""
-    import mbpge
 
     task = mbpge.make_task("Hopper")
     return task, policy_dataset(task, 6000)
+
+
+# --- one place for what many test files share: the committed results, tiny runs, faults ------
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+"""The committed results; tests read them through this one path."""
+STANDARD = RESULTS / "beyond" / "standard" / "runs"
+"""The standard benchmark's committed runs (1000-step episodes, seeds 0-2)."""
+
+TINY = ["--set", *TINY_PPO]
+"""``--set`` of a PPO run that finishes in seconds."""
+
+
+def tiny_mbpge_config(**kw):
+    """The one tiny MBPGE config of the Python tests: :data:`TINY_MB`'s values (the CLI tests'
+    ``--set``), with ``kw`` laid over Algorithm 2's other settings."""
+    from mbpge.algorithms.base import deep_update
+    from mbpge.config import config_from_dict
+
+    return config_from_dict(mbpge.MBPGEConfig, deep_update(parse_set(TINY_MB), kw))
+
+
+def one_line(capsys) -> str:
+    """The one line a refused command printed to stderr (fails on more or none)."""
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+def tiny_train(out, *extra, task="InvertedPendulum-v5", steps=300):
+    """``mbpge train`` of a tiny PPO run into ``out``."""
+    return ["train", "--algo", "ppo", "--task", task, "--steps", str(steps), "--out", str(out),
+            "--no-progress", *extra, *TINY]  # fmt: skip
+
+
+def untimed(folder) -> list[dict[str, str]]:
+    """``progress.csv``'s rows of a run folder (a path or a RunFolder), timings left out: what
+    two runs of one seed must share exactly."""
+    path = Path(getattr(folder, "path", folder)) / "progress.csv"
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if not k.startswith(("time_", "wall_s"))}
+                for r in csv.DictReader(f)]  # fmt: skip
+
+
+def files(folder) -> dict:
+    """Every file of a folder and its bytes (the lock aside): what a refused command must leave."""
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".lock"}
+
+
+FAULTY = "MbpgeTest/Faulty-v0"
+"""A user env that breaks once where a test says (:data:`FAULT`)."""
+FAULT: dict = {"at": None, "what": None}
+"""The next fault of :class:`FaultyEnv`: at its ``at``-th step (counted over every instance),
+``what`` is 'observation' or 'reward' (NaN), 'shape' (one value short) or 'raise'; one-shot,
+then the env is healthy."""
+
+
+class FaultyEnv(InvertedPendulumEnv):
+    steps = 0
+
+    def step(self, action):
+        obs, reward, term, trunc, info = super().step(action)
+        FaultyEnv.steps += 1
+        if FAULT["at"] is not None and FaultyEnv.steps >= FAULT["at"]:
+            what, FAULT["at"] = FAULT["what"], None
+            if what == "raise":
+                raise RuntimeError("the simulator broke")
+            if what == "shape":
+                obs = obs[:-1]
+            elif what == "observation":
+                obs = obs.copy()
+                obs[2] = np.nan
+            else:
+                reward = float("inf")
+        return obs, reward, term, trunc, info
+
+
+if FAULTY not in gym.registry:
+    gym.register(FAULTY, entry_point=FaultyEnv, max_episode_steps=50)
+
+
+def faulty_run(out, steps=1000, *extra):
+    """``mbpge train`` of a tiny PPO run on :data:`FAULTY`, seed 1, a checkpoint every 2
+    iterations."""
+    return ["train", "--algo", "ppo", "--task", FAULTY, "--steps", str(steps), "--seed", "1",
+            "--out", str(out), "--no-progress", "--checkpoint-every", "2",
+            *extra, *TINY]  # fmt: skip
+
+
+def faulty_folder(out):
+    return out / FAULTY / "ppo" / "seed1"
+
+
+@pytest.fixture(scope="session")
+def reference(tmp_path_factory):
+    """The :func:`faulty_run` never interrupted (no fault), to 1000 and to 2000 real steps."""
+
+    out = tmp_path_factory.mktemp("reference")
+    assert main(faulty_run(out)) == 0
+    long = tmp_path_factory.mktemp("reference_long")
+    assert main(faulty_run(long, 2000)) == 0
+    return {1000: untimed(faulty_folder(out)), 2000: untimed(faulty_folder(long)), "out": out}

@@ -88,3 +88,9 @@ def test_no_module_of_running_reporting_or_workflows_is_over_400_lines():
     assert len(modules) >= 20
     long = {p.name: n for p in modules if (n := len(p.read_text().splitlines())) > 400}
     assert long == {}
+
+
+def test_every_test_file_is_named_in_the_architecture_page():
+    tests = sorted(p.name for p in (ROOT / "tests").glob("test_*.py"))
+    section = DOC.read_text().split("## Tests, by unit", 1)[1]
+    assert [t for t in tests if f"`{t}`" not in section] == []

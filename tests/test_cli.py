@@ -1,20 +1,35 @@
+from __future__ import annotations
+
 import json
+import shutil
 import subprocess
 import sys
-from pathlib import Path
+import warnings
 
+import numpy as np
 import pytest
 import torch
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from conftest import TINY_MB, TINY_PPO, TINY_TRPO
-from mbpge.cli import main, parse_set
+import mbpge
+from conftest import (
+    FAULTY,
+    RESULTS,
+    TINY_MB,
+    TINY_PPO,
+    TINY_TRPO,
+    faulty_folder,
+    faulty_run,
+    one_line,
+    tiny_train,
+)
+from mbpge.cli import main, parse_set, read_config_file
 from mbpge.config import ConfigError
 from mbpge.reporting.loading import find_runs
 from mbpge.reporting.tables import rliable_table, summary_table
 from mbpge.running.spec import run_config
-
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def test_parse_set_nested_yaml_values():
@@ -153,7 +168,6 @@ def test_config_command_prints_the_resolved_config(capsys, tmp_path):
 
 
 def test_walker_default_alpha():
-    import mbpge
 
     assert mbpge.MBPGE("Walker2d").config.alpha == 0.8  # the Python API agrees with the CLI
     assert mbpge.MBPGE("Hopper").config.alpha == 1.0
@@ -393,3 +407,132 @@ def test_the_peers_command_line_says_a_mistake_in_one_line(capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--seed" in err[0]
+
+
+def test_a_horizon_past_the_limit_is_one_line_and_writes_nothing(tmp_path, capsys):
+    huge = str(10**20)
+    assert main(["train", "--algo", "mbpge", "--horizon", huge, "--out", str(tmp_path / "o")]) == 2
+    assert "horizon must be an integer from 1 to 2147483647" in one_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_of_a_run_whose_module_cannot_be_imported_is_one_line(tmp_path, capsys):
+    mod = tmp_path / "mod"
+    mod.mkdir()
+    (mod / "careful_env_mod.py").write_text(
+        "import gymnasium as gym\n"
+        "if 'CarefulMod-v0' not in gym.registry:\n"
+        "    gym.register('CarefulMod-v0', entry_point="
+        "'gymnasium.envs.mujoco.inverted_pendulum_v5:InvertedPendulumEnv', max_episode_steps=50)\n"
+    )
+    sys.path.insert(0, str(mod))
+    try:
+        assert main(tiny_train(tmp_path / "o", task="careful_env_mod:CarefulMod-v0")) == 0
+    finally:
+        sys.path.remove(str(mod))
+        sys.modules.pop("careful_env_mod", None)
+    shutil.rmtree(mod)
+    capsys.readouterr()
+    run = tmp_path / "o" / "careful_env_mod:CarefulMod-v0" / "ppo" / "seed0"
+    assert main(["evaluate", str(run)]) == 2
+    assert "importing module 'careful_env_mod' failed" in one_line(capsys)
+
+
+@pytest.mark.parametrize("bad", [["--horizon", "abc"], ["--eval-every", "2e3"]])
+def test_a_type_error_of_an_option_is_one_line(capsys, bad):
+    with pytest.raises(SystemExit) as e:
+        main(["train", *bad])
+    assert e.value.code == 2
+    assert "invalid int value" in one_line(capsys)
+
+
+def test_failures_leave_no_folder_behind(tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["plot", str(empty), "--evaluations", "--out", str(tmp_path / "rep")]) == 2
+    assert not (tmp_path / "rep").exists()
+    assert main(tiny_train(tmp_path / "o", "--label", "x" * 300)) == 2
+    assert "at most 255 bytes" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_infinite_or_nan_setting_is_refused(capsys):
+    for value in (".inf", "-.inf", ".nan", "1e999"):
+        assert main(["config", "--algo", "ppo", "--set", f"lr={value}"]) == 2
+        assert "lr" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="state_bound_factor"):
+        run_config("mbpge", {"state_bound_factor": float("inf")})
+
+
+def test_config_file_numbers_parse_as_set_does(tmp_path, capsys):
+    f = tmp_path / "o.yaml"
+    f.write_text("ppo: {lr: 1e-4, t_min: 1_000}\nn_r: 5\n")
+    assert main(["config", "--algo", "mbpge", "--config", str(f)]) == 0
+    cfg = yaml.safe_load(capsys.readouterr().out)["config"]
+    assert cfg["ppo"]["lr"] == 1e-4 and cfg["ppo"]["t_min"] == 1000 and cfg["n_r"] == 5
+    assert read_config_file(str(f)) == parse_set(["ppo.lr=1e-4", "ppo.t_min=1_000", "n_r=5"])
+
+
+def test_a_label_cannot_leave_out(tmp_path, capsys):
+    for label in ("../../../x", "a/b", "..", ""):
+        assert main(faulty_run(tmp_path / "o", 300, "--label", label)) == 2
+        assert "--label" in capsys.readouterr().err
+    assert not any(tmp_path.rglob("x")) and not (tmp_path / "o").exists()
+
+
+def test_plot_writes_the_path_it_prints(tmp_path, reference, capsys):
+    assert main(["plot", str(reference["out"]), "--out", str(tmp_path / "curves")]) == 2
+    assert main(["plot", str(reference["out"]), "--out", str(tmp_path)]) == 2
+    assert ".png" in capsys.readouterr().err
+    with warnings.catch_warnings(record=True) as seen:  # and no dependency's FutureWarning
+        warnings.simplefilter("always")
+        assert main(["plot", str(reference["out"]), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").is_file()
+    assert not [w for w in seen if issubclass(w.category, FutureWarning)]
+
+
+def test_evaluate_falls_back_without_saying_resuming(reference, tmp_path, caplog, capsys):
+    shutil.copytree(reference["out"], tmp_path / "r", dirs_exist_ok=True)
+    folder = faulty_folder(tmp_path / "r")
+    (folder / "checkpoints" / "latest.pt").write_bytes(b"damaged")
+    assert main(["evaluate", str(folder), "--episodes", "1"]) == 0
+    msgs = [r.getMessage() for r in caplog.records if "previous.pt" in r.getMessage()]
+    assert msgs and not any("resuming" in m for m in msgs)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.text(max_size=12))
+def test_any_set_value_parses_or_is_one_config_error(value):
+    try:
+        out = parse_set([f"ppo.lr={value}"])
+    except ConfigError:
+        return
+    assert set(out) == {"ppo"} and set(out["ppo"]) == {"lr"}
+    try:
+        cls, config = run_config("mbpge", out)
+    except ConfigError:
+        return
+    lr = config.ppo.lr
+    assert isinstance(lr, int | float) and np.isfinite(lr) and lr > 0
+
+
+@settings(deadline=None)
+@given(st.floats(min_value=1e-12, max_value=1e6, allow_nan=False))
+def test_a_number_parses_to_what_was_written(x):
+    assert parse_set([f"ppo.lr={x!r}"]) == {"ppo": {"lr": x}}
+    assert parse_set([f"ppo.lr={x:e}"]) == {"ppo": {"lr": float(f"{x:e}")}}
+
+
+def test_two_set_flags_add_up(capsys):
+    """``--set a=1 --set b=2`` is both, not the last one alone."""
+    assert main(["config", "--algo", "ppo", "--set", "lr=1e-4", "--set", "t_min=128"]) == 0
+    cfg = yaml.safe_load(capsys.readouterr().out)["config"]
+    assert cfg["lr"] == 1e-4 and cfg["t_min"] == 128
+
+
+def test_plot_names_a_run_it_skips_for_having_no_rows(tmp_path, reference, caplog):
+    shutil.copytree(reference["out"], tmp_path / "r", dirs_exist_ok=True)
+    progress = faulty_folder(tmp_path / "r") / "progress.csv"
+    progress.write_text(progress.read_text().split("\n")[0] + "\n")  # header only
+    assert main(["plot", str(tmp_path / "r"), "--out", str(tmp_path / "c.png")]) == 2
+    assert any("no rows" in r.getMessage() and FAULTY in r.getMessage() for r in caplog.records)

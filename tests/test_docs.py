@@ -4,7 +4,7 @@ given defined first, and their step counts cut), the YAML blocks are read by wha
 (a plan by ``read_plan``, a space by ``read_space``), and every ``mbpge`` command line is parsed
 by the real parser; the cheap commands of docs/usage.md then run in order on a tiny run. The
 expensive ones (``tune``, ``reproduce``, ``confirm``, Ray) are parsed here and run end to end
-in their own tests (test_tune.py, test_launch.py, test_plans.py)."""
+in their own tests (test_tune.py, test_launch.py, test_confirm.py)."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ import torch
 import yaml
 
 import mbpge
-from conftest import TINY_MB, TINY_PPO, DriftModel, policy_for
+from conftest import STANDARD, TINY_MB, TINY_PPO, DriftModel, policy_for
 from mbpge.cli import main
 from mbpge.imagine import imagine
 from mbpge.running.spec import RunSpec, run_config
@@ -338,13 +338,12 @@ def test_the_compounding_table_reaches_the_horizon():
 def test_the_committed_exploration_runs_are_the_plans():
     """The committed runs of the standard study's forms with ``set`` ran the config that ``mbpge
     reproduce standard`` gives them, so the one command remakes them."""
-    from pathlib import Path
 
     from mbpge.config import config_from_dict
     from mbpge.running.launch import study_runs
     from mbpge.running.spec import plain
 
-    runs = Path(__file__).resolve().parents[1] / "results/beyond/standard/runs"
+    runs = STANDARD
     specs, _ = study_runs("standard", 1, 100_000, "/tmp/x")
     # the forms with settings of their own: the tuned ones and plain ppo (pinned to PPO's
     # settings before its long-episode base); the peers have no overrides

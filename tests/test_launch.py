@@ -1,10 +1,12 @@
+from __future__ import annotations
+
 import csv
 import importlib.util
 
 import pytest
 import yaml
 
-from conftest import TINY_MB
+from conftest import TINY_MB, one_line
 from mbpge.cli import main
 from mbpge.config import ConfigError
 from mbpge.running.launch import RunSpec, launch_local, launch_ray, study_runs
@@ -125,3 +127,10 @@ def test_a_seed_count_past_the_limit_is_refused_before_planning():
     with pytest.raises(ConfigError, match="an integer from 1 to 100"):
         study_runs("standard", seeds=10_000_000)
     assert len({s.seed for s in study_runs("figure1", seeds=100)[0]}) == 100
+
+
+@pytest.mark.parametrize("option", ["--seeds", "--steps", "--horizon", "--workers"])
+def test_reproduce_refuses_zero_instead_of_reading_it_as_not_given(tmp_path, capsys, option):
+    out = tmp_path / "o"
+    assert main(["reproduce", "standard", option, "0", "--out", str(out)]) == 2
+    assert "0" in one_line(capsys) and not out.exists()

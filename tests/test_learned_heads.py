@@ -1,14 +1,12 @@
 """Learned reward and termination heads: tasks without hand-written functions (any Gymnasium
 id), the heads' hold-out quality against baselines, and imagination that uses them."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 
 import mbpge
-from conftest import DriftModel, policy_for
+from conftest import DriftModel, policy_for, tiny_mbpge_config
 from mbpge.imagine import imagine
 from mbpge.models import DynamicsConfig, DynamicsModel
 
@@ -90,27 +88,11 @@ def test_make_task_from_any_gymnasium_id():
         mbpge.make_task("Hopper", reward_fn=lambda o, a, n: o[..., 0])
 
 
-def tiny_mbpge(**model):
-    cfg = mbpge.MBPGEConfig()
-    return dataclasses.replace(
-        cfg,
-        n_r=3,
-        ppo=dataclasses.replace(cfg.ppo, hidden=(16,), n_epochs=1),
-        model=dataclasses.replace(
-            cfg.model,
-            hidden=(16,),
-            first_hidden=(8,),
-            head_hidden=(16,),
-            max_epochs=2,
-            max_steps=3,
-            **model,
-        ),
-    )
-
-
 @pytest.mark.slow
 def test_tiny_learn_on_inverted_double_pendulum_logs_the_heads(tmp_path):
-    agent = mbpge.MBPGE("InvertedDoublePendulum-v5", tiny_mbpge(), seed=0).learn(300)
+    agent = mbpge.MBPGE(
+        "InvertedDoublePendulum-v5", tiny_mbpge_config(model={"head_hidden": [16]}), seed=0
+    ).learn(300)
     assert agent.config.model.learn_reward and agent.config.model.learn_termination
     last = agent.history[-1]
     for key in (
@@ -137,7 +119,9 @@ def test_tiny_learn_on_inverted_double_pendulum_logs_the_heads(tmp_path):
 
 
 def test_forced_learning_on_a_task_with_exact_functions():
-    agent = mbpge.MBPGE("Hopper", tiny_mbpge(learn_reward=True), seed=0).learn(300)
+    agent = mbpge.MBPGE(
+        "Hopper", tiny_mbpge_config(model={"head_hidden": [16], "learn_reward": True}), seed=0
+    ).learn(300)
     assert agent.model.learns_reward and not agent.model.learns_termination
     assert "model_reward_rmse" in agent.history[-1]
     assert "model_termination_f1" not in agent.history[-1]
@@ -151,7 +135,7 @@ def test_load_with_your_own_functions_takes_the_task(tmp_path):
             "InvertedDoublePendulum-v5", termination_fn=mbpge.tasks.never_terminates
         )
 
-    agent = mbpge.MBPGE(own(), tiny_mbpge(), seed=1).learn(200)
+    agent = mbpge.MBPGE(own(), tiny_mbpge_config(model={"head_hidden": [16]}), seed=1).learn(200)
     assert agent.model.learns_reward and not agent.model.learns_termination
     agent.save(tmp_path / "a.pt")
     back = mbpge.MBPGE.load(tmp_path / "a.pt", task=own())

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import mbpge
-from conftest import DriftModel, policy_for
+from conftest import DriftModel, policy_for, tiny_mbpge_config
 from mbpge.algorithms.mbpge import MBPGEConfig, return_ratio, schedule
 from mbpge.collect import collect_real
 from mbpge.data import TransitionDataset
@@ -166,15 +166,9 @@ def test_imagine_on_real_model_deterministic_replay(small_model):
     torch.testing.assert_close(stoch.obs, again.obs, rtol=0, atol=0)
 
 
-def tiny_config(**kw):
-    ppo = mbpge.PPOConfig(hidden=(16, 16), n_epochs=2)
-    model = DynamicsConfig(hidden=(32, 32), first_hidden=(16,), max_epochs=3, max_steps=5)
-    return MBPGEConfig(n_r=4, ppo=ppo, model=model, **kw)
-
-
 @pytest.mark.parametrize("deterministic", [False, True])
 def test_tiny_learn_both_variants(deterministic):
-    agent = mbpge.MBPGE("Hopper", tiny_config(deterministic_model=deterministic), seed=0)
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(deterministic_model=deterministic), seed=0)
     agent.learn(400)
     h = agent.history
     assert agent.real_steps >= 400 and len(h) >= 2
@@ -189,7 +183,7 @@ def test_tiny_learn_both_variants(deterministic):
 
 
 def test_nan_imagination_never_reaches_the_policy():
-    agent = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0)
     agent.model.step = lambda s, *a, **k: torch.full_like(s, float("nan"))
     stats = agent.learn(150).history[-1]
     assert stats["n_fict_used"] == 0 and stats["n_fict_diverged"] == stats["n_fict_k"]
@@ -198,7 +192,7 @@ def test_nan_imagination_never_reaches_the_policy():
 
 
 def test_save_load_mid_training_round_trip(tmp_path):
-    a = mbpge.MBPGE("Hopper", tiny_config(), seed=5).learn(300)
+    a = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=5).learn(300)
     a.save(tmp_path / "ckpt.pt")
     b = mbpge.MBPGE.load(tmp_path / "ckpt.pt")
     assert (b.n_real, b.n_fict) == (a.n_real, a.n_fict)

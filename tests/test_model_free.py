@@ -1,13 +1,19 @@
+from __future__ import annotations
+
 import numpy as np
 import pytest
 import torch
+import yaml
 
 import mbpge
-from conftest import random_transitions
+from conftest import faulty_folder, faulty_run, random_transitions
 from mbpge.algorithms.functional import conjugate_gradient, gaussian_kl, line_search
+from mbpge.checkpoint import load_checkpoint
+from mbpge.cli import main
 from mbpge.collect import collect_real
 from mbpge.config import ConfigError
 from mbpge.data import Trajectory, TrajectoryBatch, gae
+from mbpge.errors import NonFiniteError
 from mbpge.nets import GaussianPolicy
 
 GAMMA, LAM = 0.99, 0.95
@@ -312,8 +318,6 @@ def test_numpy_values_in_a_config_are_the_python_values_they_hold():
     record is plain YAML."""
     import dataclasses
 
-    import yaml
-
     cfg = mbpge.PPOConfig(t_min=np.int64(128), lr=np.float64(1e-3), obs_norm=np.bool_(True),
                           hidden=np.array([16, 16]))  # fmt: skip
     agent = mbpge.PPO("Hopper", cfg, seed=0)
@@ -322,3 +326,28 @@ def test_numpy_values_in_a_config_are_the_python_values_they_hold():
     assert type(c.t_min) is int and type(c.obs_norm) is bool
     yaml.safe_dump(dataclasses.asdict(c))  # plain values only: safe_dump refuses NumPy's
     assert type(mbpge.MBPGE("Hopper", mbpge.MBPGE.config_cls(n_r=np.int64(3))).config.n_r) is int
+
+
+def test_a_std_that_overflows_stops_the_run():
+    agent = mbpge.PPO("InvertedPendulum-v5", seed=0)
+    with torch.no_grad():
+        agent.policy.log_std.fill_(5.9e8)  # finite, its exp is not
+    with pytest.raises(NonFiniteError, match="std"):
+        agent.check_finite({})
+
+
+def test_numpy_integers_are_accepted_where_ints_are():
+    task = mbpge.make_task("InvertedPendulum-v5", horizon=np.int64(7))
+    assert task.horizon == 7 and type(task.horizon) is int
+    agent = mbpge.PPO(task, mbpge.PPO.config_cls(t_min=8, hidden=(8,)), seed=np.int64(3))
+    agent.learn(total_steps=np.int64(10))
+    assert agent.real_steps >= 10 and type(agent.seed) is int
+
+
+def test_a_loss_that_overflows_stops_the_run_before_it_is_saved(tmp_path, capsys):
+    assert main(faulty_run(tmp_path, 3000, "--set", "lr=1e30")) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ("non-finite" in err[0] or "_loss = " in err[0]), err
+    for ckpt in (faulty_folder(tmp_path) / "checkpoints").glob("*.pt"):
+        state = load_checkpoint(ckpt)
+        assert all(torch.isfinite(p).all() for p in state["policy"].values())

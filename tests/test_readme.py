@@ -4,8 +4,10 @@
 import re
 from pathlib import Path
 
+from conftest import RESULTS
+
 ROOT = Path(__file__).resolve().parents[1]
-REPORT = ROOT / "results" / "beyond" / "standard"
+REPORT = RESULTS / "beyond" / "standard"
 
 
 def table_rows(text: str) -> list[list[str]]:

@@ -1,6 +1,7 @@
 """The reports of run folders: the standard benchmark's (``plot --evaluations``,
-``experiments.standard``) and the learning-curve report (plain ``plot``), which pool a method's
-seeds only where the runs are comparable (``experiments.loading.pooled``, ``horizons_apart``)."""
+``mbpge.reporting.standard``) and the learning-curve report (plain ``plot``), which pool a
+method's seeds only where the runs are comparable (``mbpge.reporting.loading.pooled``,
+``horizons_apart``); damaged folders are skipped by name; every committed report regenerates."""
 
 from __future__ import annotations
 
@@ -11,9 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from conftest import STANDARD, one_line
 from mbpge.cli import main
-
-STANDARD = Path(__file__).resolve().parents[1] / "results" / "beyond" / "standard" / "runs"
 
 
 def copy_run(root: Path, run: str, to: str | None = None, **record) -> Path:
@@ -120,3 +120,53 @@ def test_every_committed_report_is_regenerated_from_its_runs_byte_for_byte(
     assert made and set(made) <= set(committed), (made, committed)  # no report goes unchecked
     for name in made:
         assert (tmp_path / name).read_text() == (BEYOND / report / name).read_text(), name
+
+
+def copy_runs(tmp_path: Path, *runs: str) -> Path:
+    root = tmp_path / "runs"
+    for run in runs:
+        shutil.copytree(STANDARD / run, root / run)
+    return root
+
+
+TWO = ("Hopper/ppo/seed0", "Hopper/ppo/seed1")
+
+
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [("torn", "another length"), ("text", "could not convert"), ("column", "eval_return_mean"),
+     ("config", "ParserError")],
+)  # fmt: skip
+def test_one_bad_folder_is_skipped_with_a_warning_not_the_whole_report(
+    tmp_path, caplog, damage, why
+):
+    root = copy_runs(tmp_path, *TWO)
+    bad = root / TWO[1]
+    ev = bad / "evaluations.csv"
+    text = ev.read_text()
+    if damage == "torn":
+        ev.write_text(text + "1,2,3\n")
+    elif damage == "text":
+        ev.write_text(text.replace(text.splitlines()[2].split(",")[2], "abc", 1))
+    elif damage == "column":
+        ev.write_text(text.replace("eval_return_mean", "something_else"))
+    else:
+        (bad / "config.yaml").write_text("a: [b\n")
+    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep")]) == 0
+    table = (tmp_path / "rep" / "Hopper.md").read_text()
+    assert "| ppo | 1 |" in table
+    assert any(f"skipped {bad}" in r.message and why in r.message for r in caplog.records), [
+        r.message for r in caplog.records
+    ]
+
+
+def test_a_run_without_progress_is_reported_and_a_file_out_is_an_input_mistake(tmp_path, capsys):
+    root = copy_runs(tmp_path, *TWO)
+    (root / TWO[1] / "progress.csv").unlink()
+    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "rep")]) == 0
+    assert "| ppo | 2 |" in (tmp_path / "rep" / "Hopper.md").read_text()
+    capsys.readouterr()
+    (tmp_path / "file").write_text("")
+    assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "file")]) == 2
+    line = one_line(capsys)
+    assert "is a file" in line and "the run stopped" not in line

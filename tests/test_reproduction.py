@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from conftest import RESULTS
 from mbpge.running.run_folder import RunFolder
 from project.replay import (
     ReplayMismatch,
@@ -30,7 +31,6 @@ from project.replay import (
     replay,
 )
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 GUARD = RESULTS / "guard"
 SINGLE = [  # (run folder under results/, iterations compared): one recording each
     ("paper/figure1/runs/Hopper/ppo/seed0", 24),

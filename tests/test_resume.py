@@ -1,9 +1,12 @@
 """Exact resume after a real SIGTERM, and checkpoints that are safe to open."""
 
+from __future__ import annotations
+
 import csv
 import json
 import os
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,6 +17,7 @@ import pytest
 import torch
 
 import mbpge
+from conftest import FAULT, FAULTY, FaultyEnv, faulty_folder, faulty_run, files, tiny_train, untimed
 from mbpge.checkpoint import CheckpointError, load_checkpoint
 from mbpge.cli import main
 from mbpge.running.run_folder import RunFolder
@@ -329,3 +333,97 @@ def test_an_iteration_that_overruns_the_stop_grace_is_dropped_and_resume_is_exac
     pb = load_checkpoint(b / "checkpoints" / "latest.pt")["policy"]
     for k in pa:
         torch.testing.assert_close(pa[k], pb[k], rtol=0, atol=0)
+
+
+def test_a_torn_last_field_of_evaluations_is_rebuilt(tmp_path):
+    run = tiny_train(tmp_path, "--steps", "600", "--eval-every", "200", "--eval-episodes", "1")
+    assert main(run) == 0
+    ev = tmp_path / "InvertedPendulum-v5" / "ppo" / "seed0" / "evaluations.csv"
+    whole = ev.read_text()
+    ev.write_text(whole[:-3])  # inside the last field of the last row
+    assert main([*run, "--resume"]) == 0
+    assert ev.read_text() == whole
+    assert len(list(csv.DictReader(whole.splitlines()))) >= 2
+
+
+@pytest.mark.parametrize("what", ["observation", "reward", "shape"])
+def test_a_non_finite_env_output_stops_the_run_and_resume_is_exact(
+    tmp_path, reference, capsys, what
+):
+    FAULT.update(at=FaultyEnv.steps + 700, what=what)
+    assert main(faulty_run(tmp_path)) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and FAULTY in err[0] and what in err[0] and "step" in err[0], err
+    folder = faulty_folder(tmp_path)
+    assert not (folder / "summary.json").exists()
+    state = load_checkpoint(folder / "checkpoints" / "latest.pt")
+    assert 0 < state["real_steps"] < 700  # the last good checkpoint, before the fault
+    for p in [*state["policy"].values(), *state["value"].values()]:
+        assert torch.isfinite(p).all()
+    assert main(faulty_run(tmp_path, 1000, "--resume")) == 0
+    assert untimed(folder) == reference[1000]
+
+
+def test_a_throwing_env_keeps_the_last_checkpoint_and_resume_is_exact(tmp_path, reference):
+    FAULT.update(at=FaultyEnv.steps + 700, what="raise")
+    with pytest.raises(RuntimeError, match="simulator broke"):
+        main(faulty_run(tmp_path))
+    assert not (faulty_folder(tmp_path) / "summary.json").exists()
+    assert main(faulty_run(tmp_path, 1000, "--resume")) == 0
+    assert untimed(faulty_folder(tmp_path)) == reference[1000]
+
+
+def test_a_failed_extension_changes_nothing_and_then_extends_exactly(tmp_path, reference, capsys):
+    shutil.copytree(reference["out"], tmp_path / "r", dirs_exist_ok=True)
+    folder = faulty_folder(tmp_path / "r")
+    ckpts = folder / "checkpoints"
+    backup = {p.name: p.read_bytes() for p in ckpts.glob("*.pt")}
+    for p in ckpts.glob("*.pt"):
+        p.write_bytes(b"damaged")
+    before = files(folder)
+    assert main(faulty_run(tmp_path / "r", 2000, "--resume")) == 2
+    assert "checkpoint" in capsys.readouterr().err
+    assert files(folder) == before  # summary.json still there, not set aside
+    for name, data in backup.items():
+        (ckpts / name).write_bytes(data)
+    assert main(faulty_run(tmp_path / "r", 2000, "--resume")) == 0
+    assert untimed(folder) == reference[2000]
+    assert (folder / "summary_1000.json").exists()
+
+
+@pytest.mark.parametrize("damage", ["missing", "torn", "header only"])
+def test_resume_of_a_finished_run_rebuilds_its_progress(tmp_path, reference, damage, capsys):
+    shutil.copytree(reference["out"], tmp_path / "r", dirs_exist_ok=True)
+    progress = faulty_folder(tmp_path / "r") / "progress.csv"
+    whole = progress.read_text()
+    if damage == "missing":
+        progress.unlink()
+    else:
+        progress.write_text(whole[: len(whole) // 2] if damage == "torn" else whole.split("\n")[0])
+    assert main(faulty_run(tmp_path / "r", 1000, "--resume")) == 0
+    assert progress.read_text() == whole
+    assert main(["plot", str(tmp_path / "r"), "--out", str(tmp_path / "c.png")]) == 0
+
+
+def test_a_foreign_checkpoint_is_refused_and_the_run_resumes_exactly(tmp_path, reference, capsys):
+    other = tmp_path / "other"
+    assert main(faulty_run(other, 1000, "--set", "lr=1e-4")) == 0
+    mine = tmp_path / "mine"
+    shutil.copytree(reference["out"], mine, dirs_exist_ok=True)
+    (faulty_folder(mine) / "summary.json").unlink()
+    latest = faulty_folder(mine) / "checkpoints" / "latest.pt"
+    own = latest.read_bytes()
+    shutil.copy(faulty_folder(other) / "checkpoints" / "latest.pt", latest)
+    before = files(faulty_folder(mine))
+    assert main(faulty_run(mine, 1000, "--resume")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "another run" in err[0] and "lr" in err[0]
+    assert files(faulty_folder(mine)) == before
+    latest.write_bytes(own)
+    assert main(faulty_run(mine, 1000, "--resume")) == 0
+    assert untimed(faulty_folder(mine)) == reference[1000]
+
+
+def test_a_finished_run_says_so(reference, caplog):
+    assert main(faulty_run(reference["out"])) == 0
+    assert any("is finished" in r.getMessage() for r in caplog.records)

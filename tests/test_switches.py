@@ -10,19 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import mbpge
-from conftest import DriftModel, policy_for
+from conftest import RESULTS, DriftModel, policy_for, tiny_mbpge_config
 from mbpge.algorithms.mbpge import MBPGEConfig, mean_return
 from mbpge.algorithms.ppo import PPOLearner, minibatch_bounds
+from mbpge.config import ConfigError
 from mbpge.data import Trajectory
 from mbpge.imagine import Imagination, imagine
-from mbpge.models import DynamicsConfig
 from mbpge.nets import GaussianPolicy, ObsNorm, ReturnNorm, ValueNet
-
-
-def tiny_config(**kw):
-    ppo = mbpge.PPOConfig(hidden=(16, 16), n_epochs=2)
-    model = DynamicsConfig(hidden=(32, 32), first_hidden=(16,), max_epochs=3, max_steps=5)
-    return MBPGEConfig(n_r=4, ppo=ppo, model=model, **kw)
 
 
 def trajectory(rewards, obs_dim=2, act_dim=1, source="real", start=0.0):
@@ -48,7 +42,7 @@ def test_mean_return_over_the_first_steps():
 
 
 def test_visited_starts_and_the_real_return_they_are_compared_with():
-    agent = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(imagine_start="visited"), seed=0)
     o = agent.task.obs_dim
     real = [trajectory([1.0, 2.0, 3.0, 4.0], obs_dim=o, act_dim=3), trajectory([7.0], obs_dim=o)]
     starts, (prev_s, prev_a) = agent.enrichment.starts(real, agent.dataset)
@@ -60,7 +54,7 @@ def test_visited_starts_and_the_real_return_they_are_compared_with():
     # 2-step real returns from t = 1, 2, 3: 2 + 3, 3 + 4, 4 (cut by the episode's end)
     assert r == pytest.approx((5 + 7 + 4) / 3)
     # 'initial' (Algorithm 2) with H = T: D's initial states and the whole return
-    paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
+    paper = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0)
     paper.add_real(real)
     s0, prev = paper.enrichment.starts(real, paper.dataset)
     r0 = paper.enrichment.real_return(real, paper.dataset)
@@ -114,7 +108,7 @@ def test_branched_imagination_uses_the_predecessor_from_the_first_step():
 @pytest.mark.parametrize("start", ["initial", "visited"])
 def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
     # (with the other switches on too: every switch runs end to end)
-    cfg = tiny_config(imagine_horizon=60, imagine_start=start, ratio_scale="real_std")
+    cfg = tiny_mbpge_config(imagine_horizon=60, imagine_start=start, ratio_scale="real_std")
     agent = mbpge.MBPGE("Hopper", cfg, seed=0)
     agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
     agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
@@ -122,7 +116,7 @@ def test_short_imagination_makes_ceil_T_over_H_segments_per_trajectory(start):
     h = agent.learn(300).history
     # the logged real return is the episodes' own (iteration 1's real batch comes from the same
     # initial policy and seed as Algorithm 2's); what eq. 16 compared is logged apart
-    paper = mbpge.MBPGE("Hopper", tiny_config(), seed=0)
+    paper = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0)
     paper.learn(10**9, callback=lambda a, _: a.iteration < 1)
     assert h[0]["return_real_mean"] == paper.history[0]["return_real_mean"]
     if start == "visited":  # (the first episodes fall before 60 steps: prefix = whole return)
@@ -196,7 +190,7 @@ def test_ratio_with_a_scale_hand_worked(r, rf, scale, expected):
 def test_return_scale_is_the_std_of_the_real_returns_in_D():
     from mbpge.algorithms.mbpge import segment_returns
 
-    agent = mbpge.MBPGE("Hopper", tiny_config(ratio_scale="real_std"), seed=0)
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(ratio_scale="real_std"), seed=0)
     o, a = agent.task.obs_dim, agent.task.act_dim
     real = [trajectory([1.0, 2.0, 3.0, 4.0], o, a), trajectory([10.0, 20.0], o, a)]
     agent.add_real(real)
@@ -204,11 +198,13 @@ def test_return_scale_is_the_std_of_the_real_returns_in_D():
     assert agent.enrichment.scale(agent.dataset, 2) == pytest.approx(np.std([3.0, 30.0]))
     # H-step returns from every t >= 1: 2 + 3, 3 + 4, 4 and 20
     np.testing.assert_allclose(segment_returns([t.rewards for t in real], 2), [5, 7, 4, 20])
-    visited = mbpge.MBPGE("Hopper", tiny_config(ratio_scale="real_std", imagine_start="visited"))
+    visited = mbpge.MBPGE(
+        "Hopper", tiny_mbpge_config(ratio_scale="real_std", imagine_start="visited")
+    )
     visited.add_real(real)  # the enrichment is built once from the config
     want = np.std([5.0, 7.0, 4.0, 20.0])
     assert visited.enrichment.scale(visited.dataset, 2) == pytest.approx(want)
-    assert mbpge.MBPGE("Hopper", tiny_config(), seed=0).enrichment.scale(None, 200) == 0.0
+    assert mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0).enrichment.scale(None, 200) == 0.0
 
 
 def test_mbpge_plus_is_mbpge_with_its_switches_and_mbpge_stays_algorithm_2():
@@ -247,7 +243,7 @@ def test_the_capped_multiplier_variant_is_mbpge_plus_with_two_more_switches():
 # --- fict_multiplier ------------------------------------------------------------------------------
 def test_fict_multiplier_imagines_m_per_slot_and_leaves_the_schedule():
     def run(m, cap=None):
-        cfg = tiny_config(fict_multiplier=m, fict_per_real_max=cap)
+        cfg = tiny_mbpge_config(fict_multiplier=m, fict_per_real_max=cap)
         agent = mbpge.MBPGE("Hopper", cfg, seed=0)
         agent.model.step = DriftModel(0.0).step  # never terminates, never diverges
         agent.model.terminated = lambda s: torch.zeros(len(s), dtype=torch.bool)
@@ -568,7 +564,7 @@ def test_norm_reward_is_off_by_default_checked_and_survives_save_and_load(tmp_pa
 
 def test_mbpge_feeds_its_real_trajectories_to_the_return_statistic():
     ppo = mbpge.PPOConfig(hidden=(16, 16), n_epochs=2, norm_reward=True)
-    cfg = tiny_config()
+    cfg = tiny_mbpge_config()
     cfg.ppo = ppo
     agent = mbpge.MBPGE("Hopper", cfg, seed=0)
     agent.learn(1)
@@ -658,7 +654,7 @@ def test_member_rollouts_give_each_member_ceil_n_over_K_whole_trajectories():
     """7 rollouts on K = 5 members: ceil(7 / 5) = 2 on each, 10 in all, member-major; a
     trajectory on member k drifts by k at every one of its 3 steps, never by a mix of members
     (the members' mean would drift by 2 everywhere)."""
-    agent = mbpge.MBPGE("Hopper", tiny_config(deterministic_model=True, member_rollouts=True))
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(deterministic_model=True, member_rollouts=True))
     assert agent.imagination().propagation == "per_member"
     task = agent.task
     task.termination_fn = lambda s: torch.zeros(len(s), dtype=torch.bool)
@@ -673,10 +669,10 @@ def test_member_rollouts_give_each_member_ceil_n_over_K_whole_trajectories():
 
 def test_member_rollouts_are_off_by_default_need_the_mean_and_run_end_to_end():
     assert MBPGEConfig().member_rollouts is False
-    assert mbpge.MBPGE("Hopper", tiny_config()).imagination().propagation == "sample"
+    assert mbpge.MBPGE("Hopper", tiny_mbpge_config()).imagination().propagation == "sample"
     with pytest.raises(ValueError, match="deterministic_model = true"):
-        mbpge.MBPGE("Hopper", tiny_config(member_rollouts=True))
-    cfg = tiny_config(deterministic_model=True, member_rollouts=True)
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(member_rollouts=True))
+    cfg = tiny_mbpge_config(deterministic_model=True, member_rollouts=True)
     h = mbpge.MBPGE("Hopper", cfg, seed=0).learn(300).history
     # ñ_k rollouts become ceil(ñ_k / 5) on each of the 5 members (diverged ones dropped)
     assert all(r["n_fict_used"] + r["n_fict_diverged"] == 5 * -(-r["n_fict_k"] // 5) for r in h)
@@ -687,7 +683,9 @@ def test_start_window_branches_from_the_newest_trajectories_of_D_that_fill_it():
     """D holds trajectories of 3, 4 and 5 steps, oldest first; a window of 6 takes the newest
     (5 steps, short of 6) and the one before (4): starts t = 1..4 of the newest and t = 1..3 of
     the one before, in D's order; eq. 16's R is the mean 2-step real return over those starts."""
-    agent = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited", start_window=6), seed=0)
+    agent = mbpge.MBPGE(
+        "Hopper", tiny_mbpge_config(imagine_start="visited", start_window=6), seed=0
+    )
     o = agent.task.obs_dim
     d = [trajectory([1.0] * 3, o, 3), trajectory([2.0] * 4, o, 3, start=100.0),
          trajectory([3.0] * 5, o, 3, start=200.0)]  # fmt: skip
@@ -702,7 +700,7 @@ def test_start_window_branches_from_the_newest_trajectories_of_D_that_fill_it():
     # 2-step returns: 4, 4, 2 from the 4-step trajectory, 6, 6, 6, 3 from the 5-step one
     assert r == pytest.approx((4 + 4 + 2 + 6 + 6 + 6 + 3) / 7)
     # without the window: this iteration's trajectory alone
-    plain = mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited"), seed=0)
+    plain = mbpge.MBPGE("Hopper", tiny_mbpge_config(imagine_start="visited"), seed=0)
     plain.add_real(d)
     starts, _ = plain.enrichment.starts(this_iteration, plain.dataset)
     r = plain.enrichment.real_return(this_iteration, plain.dataset, 2)
@@ -713,9 +711,9 @@ def test_start_window_branches_from_the_newest_trajectories_of_D_that_fill_it():
 def test_start_window_is_off_by_default_and_needs_branched_starts():
     assert MBPGEConfig().start_window is None
     with pytest.raises(ValueError, match="start_window"):
-        mbpge.MBPGE("Hopper", tiny_config(start_window=100))
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(start_window=100))
     with pytest.raises(ValueError, match="start_window"):
-        mbpge.MBPGE("Hopper", tiny_config(imagine_start="visited", start_window=0))
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(imagine_start="visited", start_window=0))
 
 
 # --- the entropy target (target_entropy, issue 50) ---------------------------------------------
@@ -756,28 +754,27 @@ def test_target_entropy_is_off_by_default_needs_a_start_and_survives_save_and_lo
 
 # --- real steps per iteration (real_steps_min, issue 50) ---------------------------------------
 def test_real_steps_min_collects_n_k_trajectories_and_at_least_that_many_steps():
-    agent = mbpge.MBPGE("Hopper", tiny_config(real_steps_min=500), seed=0)
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(real_steps_min=500), seed=0)
     row = agent.learn(1).history[0]
     assert row["n_real"] >= agent.config.n_r and row["real_steps_iter"] >= 500
-    plain = mbpge.MBPGE("Hopper", tiny_config(), seed=0).learn(1).history[0]
+    plain = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0).learn(1).history[0]
     assert plain["n_real"] == 4 and plain["real_steps_iter"] < 500  # n_0 = N_r = 4 episodes
     assert MBPGEConfig().real_steps_min is None
     with pytest.raises(ValueError, match="real_steps_min"):
-        mbpge.MBPGE("Hopper", tiny_config(real_steps_min=0))
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(real_steps_min=0))
 
 
 def test_the_wide_variant_is_the_screens_chosen_arm():
     """``mbpge-plus-wide`` resolves to the config of the imagined-batch screen's s64000 runs
     (made with ``--algo mbpge-plus-branched --set ...``), the logging switch aside."""
     from dataclasses import asdict
-    from pathlib import Path
 
     import yaml
 
     from mbpge.config import config_from_dict
     from mbpge.running.spec import plain, run_config
 
-    root = Path(__file__).resolve().parents[1] / "results/beyond/imagined_batch/runs"
+    root = RESULTS / "beyond/imagined_batch/runs"
     records = sorted(root.glob("*/s64000/seed*/config.yaml"))
     assert records
     for path in records:
@@ -789,3 +786,200 @@ def test_the_wide_variant_is_the_screens_chosen_arm():
         _, wide = run_config("mbpge-plus-wide", over, recorded["task"], "cpu", horizon=1000)
         stored = config_from_dict(MBPGEConfig, recorded["config"])
         assert plain(asdict(stored)) == plain(asdict(wide)), path
+
+
+# --- the forms that use the model more (issue 39): each off by default -------------------------
+def test_the_forms_are_off_by_default_and_checked():
+    c = MBPGEConfig()
+    assert (c.imagined_steps, c.updates_per_iteration, c.model_refit_every) == (None, 1, None)
+    for bad in ({"imagined_steps": 0}, {"updates_per_iteration": 0}, {"model_refit_every": -5}):
+        with pytest.raises(ConfigError, match="allowed"):
+            mbpge.MBPGE("Hopper", tiny_mbpge_config(**bad), seed=0)
+    with pytest.raises(ConfigError, match="bootstrap_at_horizon"):
+        cfg = tiny_mbpge_config(imagine_cut_quantile=0.9)
+        cfg.ppo.bootstrap_at_horizon = False
+        mbpge.MBPGE("Hopper", cfg, seed=0)
+    with pytest.raises(ConfigError, match="imagined_steps sizes the imagined batch itself"):
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(imagined_steps=1000, fict_multiplier=4), seed=0)
+
+
+class TrustedModel(DriftModel):
+    """A stand-in whose members always agree: a disagreement cut never fires by itself."""
+
+    def disagreement(self, s, a, s_prev=None, a_prev=None):
+        return torch.zeros(len(s))
+
+
+def test_with_a_cut_a_diverging_trajectory_is_cut_at_its_last_state_inside_the_bound():
+    # s_t = 5 t in every dimension; the bound is 12: s_3 = 15 leaves it at step t = 2. Without
+    # a disagreement cut it is dropped (Algorithm 2); with one it is truncated there.
+    task = mbpge.make_task("HalfCheetah")
+    gen = torch.Generator().manual_seed(0)
+    starts = np.zeros((1, task.obs_dim), dtype=np.float32)
+    model = TrustedModel(torch.full((task.obs_dim,), 5.0))
+    drop = Imagination(model, task, gen, "mean", 12.0)
+    batch, info = drop.rollout(policy_for(task), starts, 3, 20)
+    assert batch.n_trajectories == 0 and info.n_diverged == 3
+    assert info.diverged_step == 2.0 and info.diverged_dim == 0  # every dimension at once: 0
+    cut = Imagination(model, task, gen, "mean", 12.0, cut=1.0)
+    batch, info = cut.rollout(policy_for(task), starts, 3, 20)
+    assert info.n_diverged == 3 and info.steps == 6
+    assert batch.lengths.tolist() == [2, 2, 2] and batch.bootstrap.all()  # V(s_2) bootstraps
+    # the states kept are s_0, s_1 and the last one inside the bound, s_2 = 10
+    np.testing.assert_array_equal(batch.obs[0, :3, 0].numpy(), [0.0, 5.0, 10.0])
+    # one that leaves the bound at its first step keeps nothing and is dropped
+    batch, _ = Imagination(model, task, gen, "mean", 4.0, cut=1.0).rollout(
+        policy_for(task), starts, 2, 20
+    )
+    assert batch.n_trajectories == 0
+
+
+def test_the_first_dimension_to_leave_the_bound_is_named():
+    task = mbpge.make_task("HalfCheetah")
+    drift = torch.zeros(task.obs_dim)
+    drift[7] = 3.0  # only dimension 7 moves: it leaves |s| <= 10 at step 3 (s = 12)
+    engine = Imagination(DriftModel(drift), task, torch.Generator(), "mean", 10.0)
+    _, info = engine.rollout(policy_for(task), np.zeros((1, task.obs_dim), np.float32), 4, 10)
+    assert (info.n_diverged, info.diverged_step, info.diverged_dim) == (4, 3.0, 7)
+
+
+@pytest.mark.parametrize(
+    "n_fict_k, n_r, steps, H, expected",
+    [(3, 5, 10_000, 1000, 6), (1, 5, 10_000, 1000, 2), (5, 5, 999, 1000, 1), (1, 15, 200, 1000, 1)],
+)
+def test_imagined_steps_sizes_the_batch_by_the_models_share(n_fict_k, n_r, steps, H, expected):
+    cfg = tiny_mbpge_config(imagined_steps=steps)
+    cfg.n_r = n_r
+    agent = mbpge.MBPGE(mbpge.make_task("Hopper", horizon=H), cfg, seed=0)
+    assert (
+        agent.enrichment.count(1, n_fict_k)
+        == expected
+        == max(1, math.ceil(n_fict_k / n_r * steps / H))
+    )
+    paper = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0)
+    assert paper.enrichment.count(2, 3) == 3  # Algorithm 2: ñ_k
+
+
+def test_several_updates_per_collection_each_on_a_fresh_imagined_batch():
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(updates_per_iteration=3), seed=0)
+    still = DriftModel(torch.zeros(agent.task.obs_dim))  # a model that never diverges
+    agent.imagination = lambda: Imagination(still, agent.task, agent.device_gen, "mean", None)
+    seen = []
+    update = agent.learner.update
+
+    def counting(batch):
+        seen.append((int(batch.is_real.sum()), batch.n_trajectories))
+        return update(batch)
+
+    agent.learner.update = counting
+    row = agent.iterate()
+    assert len(seen) == 3
+    assert seen[0][0] == row["n_real_k"] > 0  # the first update holds the real trajectories
+    assert all(real == 0 and n > 0 for real, n in seen[1:])  # the others imagined ones alone
+    assert agent.total_steps > row["real_steps_iter"] + row["fict_steps_iter"]
+
+
+def test_refit_every_n_real_steps_and_resume_keeps_the_count(tmp_path):
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(model_refit_every=60), seed=0)
+    fits = []
+    fit = agent.model.fit
+    agent.model.fit = lambda d: fits.append(d.n_trajectories) or fit(d)
+    rows = [agent.iterate() for _ in range(6)]
+    steps = np.cumsum([r["real_steps_iter"] for r in rows])
+    # refit at the first iteration, then once 60 real steps have come since the last refit
+    want, since = [], 0
+    for i, n in enumerate(r["real_steps_iter"] for r in rows):
+        since += n
+        if i == 0 or since >= 60:
+            want.append(1)
+            since = 0
+        else:
+            want.append(0)
+    assert [r["model_refit"] for r in rows] == want and len(fits) == sum(want)
+    assert steps[-1] > 60 and 0 in want  # the hand case skips some refits
+    agent.save(tmp_path / "a.pt")
+    again = mbpge.MBPGE.load(tmp_path / "a.pt")
+    assert again.steps_since_fit == agent.steps_since_fit
+
+
+def test_algorithm_2_logs_no_column_of_the_forms():
+    row = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0).iterate()
+    assert not {"model_refit", "fict_diverged_step", "fict_diverged_dim"} & set(row)
+    on = mbpge.MBPGE("Hopper", tiny_mbpge_config(imagine_cut_quantile=0.9, model_refit_every=10),
+                     seed=0)  # fmt: skip
+    assert {"model_refit", "fict_diverged_step", "fict_diverged_dim"} <= set(on.iterate())
+
+
+class SpreadModel(DriftModel):
+    """A stand-in whose members disagree by ``spread * t`` at the t-th second-order step."""
+
+    def __init__(self, drift, spread):
+        super().__init__(drift)
+        self.spread, self.seen = spread, 0
+
+    def disagreement(self, s, a, s_prev=None, a_prev=None):
+        self.seen += 1
+        return torch.full((len(s),), self.spread * self.seen)
+
+
+def test_a_rollout_is_cut_where_the_ensembles_disagreement_passes_the_threshold():
+    # disagreement 1, 2, 3, ... at second-order steps 1, 2, 3 (step 0 uses the first-step
+    # model and is never cut); threshold 2.5: step 3 is past it, so 3 steps are kept
+    task = mbpge.make_task("HalfCheetah")
+    model = SpreadModel(torch.zeros(task.obs_dim), 1.0)
+    engine = Imagination(model, task, torch.Generator(), "mean", None, cut=2.5)
+    batch, info = engine.rollout(policy_for(task), np.zeros((1, task.obs_dim), np.float32), 2, 20)
+    assert batch.lengths.tolist() == [3, 3] and batch.bootstrap.all()
+    assert (info.n_diverged, info.diverged_step, info.diverged_dim) == (2, 3.0, -1)
+    # no cut: the whole horizon
+    full, _ = Imagination(model, task, torch.Generator(), "mean", None).rollout(
+        policy_for(task), np.zeros((1, task.obs_dim), np.float32), 2, 20
+    )
+    assert full.lengths.tolist() == [20, 20]
+
+
+def test_the_cut_is_a_quantile_of_the_disagreement_on_real_transitions():
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(imagine_cut_quantile=0.9), seed=0)
+    assert agent.cut_threshold() is None  # D holds nothing yet
+    row = agent.iterate()
+    real = agent.model.real_disagreement(agent.dataset)
+    assert agent.cut_threshold() == pytest.approx(float(torch.quantile(real, 0.9)))
+    assert real.numel() > 0 and {"fict_diverged_step", "fict_diverged_dim"} <= set(row)
+    assert mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0).cut_threshold() is None
+    with pytest.raises(ConfigError, match="allowed"):
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(imagine_cut_quantile=1.5), seed=0)
+
+
+@pytest.mark.parametrize(
+    "u, real_steps, expected", [(2.0, 5000, 10), (2.0, 150, 1), (1.0, 1500, 2), (0.5, 1000, 1)]
+)
+def test_updates_per_1k_real_steps(u, real_steps, expected):
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(updates_per_1k_real=u), seed=0)
+    assert agent.n_updates(real_steps) == expected  # max(1, round(u x steps / 1000)), halves up
+    assert mbpge.MBPGE("Hopper", tiny_mbpge_config(updates_per_iteration=3)).n_updates(5000) == 3
+    with pytest.raises(ConfigError, match="updates_per_1k_real sets the updates"):
+        mbpge.MBPGE("Hopper", tiny_mbpge_config(updates_per_1k_real=1.0, updates_per_iteration=2))
+
+
+def test_updates_per_1k_real_counts_its_updates_in_the_log():
+    agent = mbpge.MBPGE("Hopper", tiny_mbpge_config(updates_per_1k_real=30.0), seed=0)
+    still = DriftModel(torch.zeros(agent.task.obs_dim))
+    agent.imagination = lambda: Imagination(still, agent.task, agent.device_gen, "mean", None)
+    calls = []
+    update = agent.learner.update
+    agent.learner.update = lambda batch: calls.append(1) or update(batch)
+    row = agent.iterate()
+    want = max(1, math.floor(30 * row["real_steps_iter"] / 1000 + 0.5))  # halves up
+    assert row["ppo_updates"] == len(calls) == want
+
+
+def test_the_branched_variant_is_mbpge_plus_nr5_with_the_screened_keys():
+    """``mbpge-plus-branched`` is the screened form (results/beyond/model_use, screen8's
+    nr5-v100-u2k): mbpge-plus-nr5's values with three keys laid over them, nothing else."""
+    from mbpge.algorithms import ALGO_VARIANTS
+
+    algo, values = ALGO_VARIANTS["mbpge-plus-branched"]
+    _, nr5 = ALGO_VARIANTS["mbpge-plus-nr5"]
+    assert algo == "mbpge"
+    extra = {k: v for k, v in values.items() if nr5.get(k, object()) != v}
+    assert extra == {"imagine_start": "visited", "imagine_horizon": 100, "updates_per_1k_real": 2}

@@ -1,11 +1,18 @@
+from __future__ import annotations
+
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from gymnasium.envs.mujoco.inverted_pendulum_v5 import InvertedPendulumEnv
 from gymnasium.utils.env_checker import check_env
 
 import mbpge
-from conftest import PAPER_TASKS, random_transitions
+from conftest import PAPER_TASKS, one_line, random_transitions, tiny_train
+from mbpge.cli import main
 from mbpge.tasks import available_tasks, make_task, register_task
 
 EXPECTED = {  # obs_dim, act_dim, dt, early termination
@@ -142,8 +149,6 @@ def test_mujoco_warnings_leave_no_log_file_and_only_unknown_ones_show(tmp_path):
     """Building HalfCheetah prints nothing and writes no MUJOCO_LOG.TXT into the working folder
     (issue 52 item 18: Gymnasium's own model's settotalmass deprecation); another MuJoCo warning
     is a Python RuntimeWarning."""
-    import subprocess
-    import sys
     import warnings
 
     from mbpge.tasks.base import _mujoco_warning
@@ -165,8 +170,6 @@ def test_a_mujoco_gl_mujoco_refuses_stops_only_rendering():
     RuntimeError traceback. Now everything but rendering works, and a video is refused in one
     line naming the allowed values; the user's value is left as it was."""
     import os
-    import subprocess
-    import sys
 
     code = (
         "import os, mbpge\n"
@@ -185,3 +188,26 @@ def test_a_mujoco_gl_mujoco_refuses_stops_only_rendering():
     assert out.returncode == 0, out.stderr
     assert "MUJOCO_GL=bogus is not an OpenGL backend MuJoCo knows" in out.stdout
     assert "allowed: egl, osmesa" in out.stdout and out.stderr == ""
+
+
+class ShortResetEnv(InvertedPendulumEnv):
+    def reset(self, **kwargs):
+        obs, info = super().reset(**kwargs)
+        return obs[:-1], info
+
+
+if "MbpgeTest/ShortReset-v0" not in gym.registry:
+    gym.register("MbpgeTest/ShortReset-v0", entry_point=ShortResetEnv, max_episode_steps=50)
+    gym.register("MbpgeTest/Gone-v0", entry_point="no_such_module_xyz:Env", max_episode_steps=50)
+
+
+@pytest.mark.parametrize(
+    ("task", "says"),
+    [("MbpgeTest/ShortReset-v0", "reset() returned an observation of shape (3,), its "
+      "observation space declares (4,)"),
+     ("MbpgeTest/Gone-v0", "its entry point failed (ModuleNotFoundError")],
+)  # fmt: skip
+def test_a_broken_env_is_one_line_before_anything_is_written(tmp_path, capsys, task, says):
+    assert main(tiny_train(tmp_path, task=task)) == 2
+    assert says in one_line(capsys)
+    assert not tmp_path.joinpath(task).exists() and not list(tmp_path.iterdir())

@@ -25,6 +25,8 @@ HERE = Path(__file__).resolve().parent
 FORM = "mbpge-plus-branched"
 TARGETS = {  # per task, the plan's goal readings (Hopper, Walker2d, HalfCheetah)
     "floor": {"Hopper": 2320, "Walker2d": 2430, "HalfCheetah": 6700},  # 0.7 x MBPO at 100k
+    # CrossQ at 100k (2754 / 3253 / 7927; dojeon-ai/SimbaV2, results/baseline/crossq.csv,
+    # 10 seeds), rounded down to 50, as the plan transcribed it
     "model-free level": {"Hopper": 2750, "Walker2d": 3250, "HalfCheetah": 7900},
     "moonshot": {"Hopper": 3399, "Walker2d": 6457, "HalfCheetah": 9878},  # DHMBPO at 100k
 }

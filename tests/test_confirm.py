@@ -9,6 +9,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import RESULTS
 from mbpge.workflows.confirm import PlanError, check_plan, planned_runs, read_plan
 
 REPO = Path(__file__).resolve().parents[1]
@@ -122,7 +123,7 @@ def test_every_committed_plan_is_kept_by_its_runs():
 
     if not (REPO / ".git").exists():
         pytest.skip("not a git checkout: commits cannot be compared")
-    plans = sorted(REPO.glob("results/**/plan.yaml"))
+    plans = sorted(RESULTS.glob("**/plan.yaml"))
     assert len(plans) >= 3
     for plan in plans:
         assert check_plan(plan) == [], plan
@@ -188,7 +189,7 @@ def test_issue_39_goal_over_the_tasks_is_read_once_the_tasks_read_decide_it():
     read settle it, whatever the unread tasks would give."""
     import importlib.util
 
-    path = REPO / "results/beyond/model_use/confirm/goals.py"
+    path = RESULTS / "beyond/model_use/confirm/goals.py"
     spec = importlib.util.spec_from_file_location("issue39_goals", path)
     goals = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(goals)
@@ -426,3 +427,68 @@ def test_confirm_names_an_unfinished_folder_of_another_run_before_any_run(study,
     err = capsys.readouterr().err
     assert "holds an unfinished run that is not this plan's (another config" in err
     assert not (folder / "runs" / "Hopper" / "ppo" / "seed20").exists()  # nothing was run
+
+
+GOALS = sorted(RESULTS.glob("beyond/*/confirm/goals.py"))
+"""Every committed confirmation's goal reader (``goals.py`` beside its ``plan.yaml``)."""
+
+
+def load_goals(path: Path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"goals_{path.parts[-3]}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("path", GOALS, ids=lambda p: p.parts[-3])
+def test_a_goal_readers_thresholds_are_its_committed_plans(path):
+    """Each target a ``goals.py`` reads against is the number its plan's goal states, task by
+    task in the plan's order (a threshold edited with its goals.md fails here); a plan's
+    goal that names numbers has its targets in the reader."""
+    import re
+
+    goals = load_goals(path)
+    plan = yaml.safe_load((path.parent / "plan.yaml").read_text())
+    targets = getattr(goals, "TARGETS", {})
+    stated = {}
+    for g in plan["goals"]:
+        m = re.search(r"(\d+) / (\d+) / (\d+)", g["reading"])
+        if m:
+            stated[g["name"]] = dict(zip(plan["tasks"], map(int, m.groups()), strict=True))
+    assert targets == stated
+    if path.parts[-3] == "base":
+        assert not stated  # its targets are SB3 PPO's IQM, read from the runs
+    else:
+        assert {"floor", "moonshot"} <= set(stated)
+
+
+def test_the_published_mbpo_row_a_goal_reader_scores_against_is_the_committed_one():
+    from mbpge.reporting.standard import PUBLISHED
+
+    goals = load_goals(RESULTS / "beyond/imagined_batch/confirm/goals.py")
+    published = {t: round(v[100_000]) for t, v in PUBLISHED["MBPO (published)"].items()}
+    assert goals.MBPO == {t: published[t] for t in goals.MBPO}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", GOALS, ids=lambda p: p.parts[-3])
+def test_every_committed_goals_md_is_what_its_reader_makes_from_the_runs(path, monkeypatch):
+    """``goals.md`` edited by hand, or a reader changed without it being made again, fails:
+    the reader runs on the committed runs and what it would write is compared byte for byte
+    (nothing is written)."""
+    written = {}
+    real = Path.write_text
+
+    def capture(self, text, *args, **kwargs):
+        if self.name == "goals.md":
+            written[self] = text
+            return len(text)
+        return real(self, text, *args, **kwargs)
+
+    goals = load_goals(path)
+    monkeypatch.setattr(Path, "write_text", capture)
+    goals.main()
+    assert list(written) == [path.parent / "goals.md"]
+    assert written[path.parent / "goals.md"] == (path.parent / "goals.md").read_text()

@@ -1,12 +1,9 @@
 """The results index is what ``make index`` builds from the studies' own headers (issue 33)."""
 
-from pathlib import Path
-
 import pytest
 
+from conftest import RESULTS
 from project.index import AREAS, build_index, read_header, studies
-
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def test_the_committed_index_is_up_to_date():

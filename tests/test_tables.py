@@ -1,4 +1,4 @@
-"""The tables (experiments.tables) and statistics against curves whose answers are known by
+"""The tables (``mbpge.reporting.tables``) and statistics against curves whose answers are known by
 hand."""
 
 from pathlib import Path
@@ -100,6 +100,12 @@ def test_report_has_every_table():
     text = report(runs, at=(50_000, 100_000), window=1)
     for title in ("Return, upscale and cost", "Sample efficiency", "Upscale", "rliable"):
         assert title in text
+    # each table holds the hand-known values: returns are slope x steps, mbpge twice as fast
+    assert "| Hopper | ppo | 2 | 50 [50, 50] | 100 [100, 100] | 1.00 | 10.0 |" in text
+    assert "| Hopper | mbpge | 1 | 100 [100, 100] | 200 [200, 200] | 1.00 | 10.0 |" in text
+    assert "| Hopper | mbpge | 1/2 | 100 | 100,000 | 50,000 | 2.00 (no CI below 5 seeds) |" in text
+    assert "| Hopper | mbpge | 1 | 1.00 [1.00, 1.00] | 10.62 |" in text  # upscale vs Fig. 1e
+    assert "| Hopper | mbpge | 1 | 100000 | 200.0 | 200.0 [200.0, 200.0] | 1.00 " in text
 
 
 def test_diagnostics_table_gives_the_first_and_last_quarter_medians():

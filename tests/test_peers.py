@@ -1,0 +1,50 @@
+"""The SB3 peers (``mbpge.running.peers``): their inputs checked first, their folder locked."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from conftest import one_line
+from mbpge.running.run_folder import RunFolder
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [["--steps", "0"], ["--steps", "-10"], ["--eval-every", "0"], ["--horizon", "0"],
+     ["--threads", "0"], ["--seed", "-1"], ["--out", "FILE"]],
+)  # fmt: skip
+def test_the_peers_check_every_input_before_writing(tmp_path, capsys, bad):
+    pytest.importorskip("stable_baselines3")
+    from mbpge.running.peers import main as peers_main
+
+    (tmp_path / "FILE").write_text("")
+    bad = [str(tmp_path / "FILE") if b == "FILE" else b for b in bad]
+    out = ["--out", str(tmp_path / "o")] if "--out" not in bad else []
+    assert peers_main(["--algo", "sb3-ppo", "--task", "Hopper", *out, *bad]) == 2
+    assert one_line(capsys).startswith("error: ")
+    assert not (tmp_path / "o").exists()
+
+
+def test_two_peer_processes_on_one_folder_the_second_is_refused(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from mbpge.running.peers import train_peer
+    from mbpge.running.run_folder import FolderInUse
+
+    folder = RunFolder(tmp_path / "Hopper" / "sb3-ppo" / "seed0")
+    holder = subprocess.Popen(  # the first peer process, holding the folder
+        [sys.executable, "-c", "import sys, time\nfrom mbpge.running.run_folder import "
+         f"RunFolder\nwith RunFolder({str(folder.path)!r}).lock():\n    print('held', "
+         "flush=True)\n    time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(FolderInUse, match=rf"another process \(pid {holder.pid}\)"):
+            train_peer("sb3-ppo", "Hopper", 100, 0, tmp_path)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not folder.record_path.exists()
