@@ -172,9 +172,9 @@ def test_tiny_learn_both_variants(deterministic):
     agent.learn(400)
     h = agent.history
     assert agent.real_steps >= 400 and len(h) >= 2
-    assert h[0]["n_real_k"] == 4 and h[0]["n_fict_k"] == 1  # n_0 = N_r, ñ_0 = 1
+    assert h[0]["n_real_k"] == 3 and h[0]["n_fict_k"] == 1  # n_0 = N_r (3, tiny), ñ_0 = 1
     for row in h:
-        assert row["n_real_k"] + row["n_fict_k"] >= 4
+        assert row["n_real_k"] + row["n_fict_k"] >= 3
         assert math.isfinite(row["return_real_mean"])
         assert row["upscale"] >= 1.0
     assert h[-1]["total_steps"] > h[-1]["real_steps"]
@@ -201,8 +201,9 @@ def test_save_load_mid_training_round_trip(tmp_path):
     a.learn(700)
     b.learn(700)
 
-    def untimed(history):
-        return [{k: v for k, v in row.items() if not k.startswith("time_")} for row in history]
+    def untimed(history):  # NaN (an iteration with no usable imagined return) equals itself
+        return [{k: "nan" if v != v else v for k, v in row.items() if not k.startswith("time_")}
+                for row in history]  # fmt: skip
 
     assert untimed(a.history) == untimed(b.history)
     for p, q in zip(a.policy.parameters(), b.policy.parameters(), strict=True):

@@ -16,6 +16,7 @@ import yaml
 from conftest import TINY_MB
 from mbpge.checkpoint import load_checkpoint, temp_name
 from mbpge.cli import main
+from mbpge.running.run_folder import RunFolder
 
 PPO_SETS = ["t_min=256", "hidden=[16]", "n_epochs=1"]
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
@@ -417,3 +418,25 @@ def test_predict_refuses_non_finite_observations():
     obs[1, 3], obs[0, 0] = np.nan, np.inf
     with pytest.raises(ValueError, match=r"2 non-finite entries .*\(0, 0\), \(1, 3\)"):
         agent.predict(obs)
+
+
+def test_a_refused_command_leaves_the_lock_and_the_folders_as_they_were(tmp_path):
+    """Issue 52: a refusal inside the lock rewrote ``.lock`` (its pid) and left the folders it
+    made. A lock that was there gets back its bytes and times; one a process made, with the
+    folders made for it, is gone where nothing else was written."""
+    import os
+
+    folder = RunFolder(tmp_path / "out" / "Hopper" / "ppo" / "seed0")
+    with folder.lock():
+        assert folder.lock_path.read_text() == f"{os.getpid()}\n"
+    assert not (tmp_path / "out").exists()  # nothing written: nothing left
+    folder.path.mkdir(parents=True)
+    folder.lock_path.write_text("12345\n")
+    os.utime(folder.lock_path, ns=(1_000_000_000, 2_000_000_000))
+    with pytest.raises(ValueError, match="refused"), folder.lock():
+        raise ValueError("refused")
+    assert folder.lock_path.read_text() == "12345\n"
+    assert folder.lock_path.stat().st_mtime_ns == 2_000_000_000
+    with folder.lock():  # a run that writes keeps its folder
+        folder.write_summary({"real_steps": 1})
+    assert folder.summary_path.exists()

@@ -758,7 +758,8 @@ def test_real_steps_min_collects_n_k_trajectories_and_at_least_that_many_steps()
     row = agent.learn(1).history[0]
     assert row["n_real"] >= agent.config.n_r and row["real_steps_iter"] >= 500
     plain = mbpge.MBPGE("Hopper", tiny_mbpge_config(), seed=0).learn(1).history[0]
-    assert plain["n_real"] == 4 and plain["real_steps_iter"] < 500  # n_0 = N_r = 4 episodes
+    # n_0 = N_r = 3 episodes (the tiny config's N_r), fewer than 500 steps
+    assert plain["n_real"] == agent.config.n_r == 3 and plain["real_steps_iter"] < 500
     assert MBPGEConfig().real_steps_min is None
     with pytest.raises(ValueError, match="real_steps_min"):
         mbpge.MBPGE("Hopper", tiny_mbpge_config(real_steps_min=0))

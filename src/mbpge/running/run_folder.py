@@ -93,7 +93,11 @@ class RunFolder:
     def lock(self) -> Iterator[None]:
         """Hold the folder for this process, or raise :class:`FolderInUse` naming the holder.
         An OS lock (``fcntl.flock``): it dies with its process, so a killed run never blocks
-        ``--resume``."""
+        ``--resume``. A process that writes nothing else leaves the folder as it found it: a
+        ``.lock`` that was there gets back its bytes and times, one it made is removed, and so
+        are the folders it made for it."""
+        made = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        before = self.lock_path.stat() if self.lock_path.is_file() else None
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -108,11 +112,29 @@ class RunFolder:
                     f"{self.path} is being written by another process (pid {holder}); wait "
                     "for it to end or choose another --out or --label"
                 ) from None
+            old = os.pread(fd, 64, 0)
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-            yield
+            try:
+                yield
+            finally:
+                self.release(fd, old, before, made)
         finally:
             os.close(fd)  # releases the lock
+
+    def release(self, fd: int, old: bytes, before: os.stat_result | None, made: list[Path]):
+        """Put the lock file back as :meth:`lock` found it (still holding it): its bytes and
+        times where it was there; gone, with the folders made for it, where nothing else was
+        written into them."""
+        with contextlib.suppress(OSError):
+            if before is not None:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, old, 0)
+                os.utime(self.lock_path, ns=(before.st_atime_ns, before.st_mtime_ns))
+            elif not any(p != self.lock_path for p in self.path.iterdir()):
+                self.lock_path.unlink()
+                for folder in made:  # the deepest first
+                    folder.rmdir()
 
     # --- records ------------------------------------------------------------------------------
     def read_record(self) -> dict[str, Any]:
