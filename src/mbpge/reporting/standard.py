@@ -86,9 +86,9 @@ def standard_table(
     grid = np.linspace(0.0, MARKS[-1], 401)
     groups = by_label(curves, task)
     header = ["method", "seeds", *(f"eval return @ {m // 1000}k" for m in MARKS)]
-    header += [f"IQM @ {MARKS[-1] // 1000}k (from {MIN_SEEDS_FOR_CI} seeds)"]
+    header += [f"IQM @ {MARKS[-1] // 1000}k [its 95% CI] (from {MIN_SEEDS_FOR_CI} seeds)"]
     header += [f"{baseline} steps to its 100k return / method's", "s per 10k real steps"]
-    header.append("interval")
+    header.append("interval of the eval return columns")
     rows = []
     base = groups.get(baseline)
     for label, cs in groups.items():
@@ -196,7 +196,7 @@ def aggregate_table(curves: list[EvalCurve], tasks: list[str], mark: int = MARKS
     normalised by each of :data:`NORMALISERS`, with its named interval."""
     header = ["method", "seeds x tasks"]
     header += [f"IQM of score / published {by} @ {mark // 1000}k" for by in NORMALISERS]
-    header.append("interval")
+    header.append("interval of the IQM columns")
     per = {by: normalised_scores(curves, tasks, by, mark) for by in NORMALISERS}
     rows = []
     for label, m in per[NORMALISERS[0]].items():
@@ -304,8 +304,8 @@ def report_standard(paths: list[str | Path], out_dir: str | Path) -> list[Path]:
     if len(known) > 1 and several:  # a screen of one seed per task has nothing to aggregate
         md = out_dir / "aggregate.md"
         md.write_text(
-            f"# Across {', '.join(known)} at {PUBLISHED_HORIZON}-step episodes: the standard "
-            f"benchmark at {MARKS[-1] // 1000}k\n\n{aggregate_table(standard, known)}\n"
+            f"# Across {', '.join(known)} at {PUBLISHED_HORIZON}-step episodes: score / "
+            f"published rows at {MARKS[-1] // 1000}k\n\n{aggregate_table(standard, known)}\n"
             f"{AGGREGATE_NOTE}\n"
         )
         written += [md, plot_profile(standard, known, out_dir / "profile.png")]
@@ -327,7 +327,7 @@ def write_task_report(
     )
     md = stem.with_suffix(".md")
     md.write_text(
-        f"# {task}, {horizon}-step episodes: the standard benchmark\n\n"
+        f"# {task}, {horizon}-step episodes: evaluation return, ours and the peers'\n\n"
         f"{standard_table(curves, task, published=published)}\n{rows}\n"
         f"## Against the peers at {MARKS[-1] // 1000}k\n\n{comparison_table(curves, task)}\n"
         f"{COMPARISON_NOTE}\n"
