@@ -284,7 +284,9 @@ def test_confirm_checks_every_spec_first_and_never_counts_an_off_plan_folder(stu
     (folder / "plan.yaml").write_text(yaml.safe_dump(bad))
     commit_all(folder, "a plan with a bad set key")
     assert main(["confirm", str(folder / "plan.yaml")]) == 2
-    assert "no_such_key" in capsys.readouterr().err
+    err = capsys.readouterr().err  # one line naming the plan, the method and the task
+    assert f"{folder / 'plan.yaml'}: 'x' on Hopper: " in err and "no_such_key" in err
+    assert len(err.strip().splitlines()) == 1
     assert not (folder / "runs").exists()
     ok = {**PLAN, "compared": [{"label": "ppo", "algo": "ppo"}], "seeds": [20]}
     (folder / "plan.yaml").write_text(yaml.safe_dump(ok))

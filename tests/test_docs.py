@@ -116,7 +116,7 @@ def test_the_documented_plan_and_space_read_and_plan_valid_runs(tmp_path):
     (space,) = [t for w, t in blocks("yaml") if w.startswith("docs/tuning.md")]
     (tmp_path / "plan.yaml").write_text(plan)
     read_plan(tmp_path / "plan.yaml")
-    check_specs(plan_specs(tmp_path / "plan.yaml"))  # every run of it would start
+    check_specs(plan_specs(tmp_path / "plan.yaml"), "plan.yaml")  # every run of it would start
     (tmp_path / "space.yaml").write_text(space)
     assert set(read_space(tmp_path / "space.yaml", "mbpge-plus-nr5", "HalfCheetah", 1000)) == {
         "ppo.lr", "n_r", "ppo.init_std", "imagined_steps"

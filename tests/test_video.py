@@ -162,11 +162,17 @@ def test_a_failed_backend_prints_nothing_but_its_one_line(trained_run, tmp_path)
     import subprocess
     import sys
 
-    env = {**os.environ, "MUJOCO_GL": "osmesa"}
     code = "import sys; from mbpge.cli import main; sys.exit(main(sys.argv[1:]))"
-    out = subprocess.run([sys.executable, "-c", code, "evaluate", str(trained_run), "--video",
-                          str(tmp_path / "v.gif"), "--video-steps", "2"], capture_output=True,
-                         text=True, timeout=300, env=env)  # fmt: skip
-    if out.returncode == 0:
-        pytest.skip("OSMesa renders here: no backend fails")
-    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    # osmesa: its library missing; glfw without a display: GLFW's own warnings too
+    failed = 0
+    for backend in ("osmesa", "glfw"):
+        env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+        out = subprocess.run([sys.executable, "-c", code, "evaluate", str(trained_run), "--video",
+                              str(tmp_path / "v.gif"), "--video-steps", "2"], capture_output=True,
+                             text=True, timeout=300, env={**env, "MUJOCO_GL": backend})  # fmt: skip
+        if out.returncode != 0:
+            failed += 1
+            assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+            assert f"MUJOCO_GL={backend}" in out.stderr
+    if not failed:
+        pytest.skip("OSMesa and GLFW both render here: no backend fails")

@@ -434,7 +434,7 @@ def cmd_confirm(args: argparse.Namespace) -> None:
         raise ConfigError(str(e)) from None
     if git(path.parent, "status", "--porcelain", "--", path.name).stdout.strip():
         raise ConfigError(f"{path}: changed since its commit; commit the plan before its runs")
-    check_specs(specs)  # every planned run checked before the first one starts
+    check_specs(specs, str(path))  # every planned run checked before the first one starts
     plan = read_plan(path)
     todo = []
     for s in specs:
@@ -493,22 +493,26 @@ def run_differs(spec, record: dict) -> list[str]:
     return [f"another config{differences_note(resolved, record) or ''}"]
 
 
-def check_specs(specs) -> None:
+def check_specs(specs, where: str) -> None:
     """Every run spec resolved and checked as its run would be, nothing written (ours by
     :func:`resolve_run`, the peers by their record): a mistake in the last method of a plan stops
-    the first run from starting."""
+    the first run from starting. A refusal names ``where`` (the plan), the method and the task."""
     from mbpge.config import positive_int, require, seed_value
     from mbpge.running.peers import peer_record
     from mbpge.running.spec import resolve_run
 
     for s in specs:
-        if s.algo.startswith("sb3-"):
-            for name, value in (("steps", s.steps), ("horizon", s.horizon)):
-                require(value, positive_int, f"{s.name}: {name}")
-            require(s.seed, seed_value, f"{s.name}: seed")
-            peer_record(s.algo, s.task, s.seed, s.steps, s.horizon, s.eval_every, s.eval_episodes)
-        else:
-            resolve_run(s)
+        try:
+            if s.algo.startswith("sb3-"):
+                for name, value in (("steps", s.steps), ("horizon", s.horizon)):
+                    require(value, positive_int, name)
+                require(s.seed, seed_value, "seed")
+                peer_record(s.algo, s.task, s.seed, s.steps, s.horizon, s.eval_every,
+                            s.eval_episodes)  # fmt: skip
+            else:
+                resolve_run(s)
+        except (ConfigError, ValueError) as e:
+            raise ConfigError(f"{where}: {s.name!r} on {s.task}: {e}") from None
 
 
 MAX_THREADS = 1024

@@ -13,6 +13,7 @@ import contextlib
 import gc
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -155,12 +156,14 @@ def first_frame(env, seed: int, name: str) -> np.ndarray:
 @contextlib.contextmanager
 def quiet_teardown():
     """Within: the garbage of a failed OpenGL context is collected without printing its
-    destructors' errors ("Exception ignored in ... __del__"), which say nothing the RenderError
-    does not."""
+    destructors' errors ("Exception ignored in ... __del__"), and GLFW's own warnings (no
+    DISPLAY, not initialised) are not printed: neither says anything the RenderError does not."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda unraisable: None
     try:
-        yield
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", module="glfw")
+            yield
     finally:
         gc.collect()
         sys.unraisablehook = hook
