@@ -16,6 +16,7 @@ from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
+from mbpge.running.run_folder import RunFolder
 from mbpge.running.spec import RunSpec, run_config
 from mbpge.running.training import RunInterrupted, train_run
 
@@ -438,14 +439,15 @@ def cmd_confirm(args: argparse.Namespace) -> None:
     plan = read_plan(path)
     todo = []
     for s in specs:
-        if not (s.folder / "summary.json").exists():
+        run = RunFolder(s.folder)
+        if not run.finished:
             todo.append(s)
             continue
         try:  # a finished folder counts only where its record is this plan's run, whole
-            record = yaml.safe_load((s.folder / "config.yaml").read_text())
+            record = yaml.safe_load(run.record_path.read_text())
             why = off_plan(record, plan) if isinstance(record, dict) else ["no record"]
             why = why or run_differs(s, record)
-            json.loads((s.folder / "summary.json").read_text())
+            json.loads(run.summary_path.read_text())
         except (OSError, yaml.YAMLError, UnicodeDecodeError) as e:
             why = [f"its config.yaml does not read ({type(e).__name__})"]
         except json.JSONDecodeError:
@@ -456,7 +458,7 @@ def cmd_confirm(args: argparse.Namespace) -> None:
                 "move it away (nothing was run)"
             )
     for s in todo:  # an unfinished run there is resumed: it must be the planned one
-        started = s.folder / "config.yaml"
+        started = RunFolder(s.folder).record_path
         try:
             record = yaml.safe_load(started.read_text()) if started.is_file() else None
         except (OSError, yaml.YAMLError, UnicodeDecodeError):
@@ -699,15 +701,11 @@ def check_writable_file(option: str, path: Path) -> None:
         raise ConfigError(f"{option} {path} is a folder; give the path of a file to write")
     if not path.parent.is_dir():
         raise ConfigError(f"{option} {path}: no folder {path.parent} to write it in")
-    if any((path.parent / marker).exists() for marker in RUN_MARKERS):
+    if any((path.parent / marker).exists() for marker in RunFolder.MARKERS):
         raise ConfigError(
             f"{option} {path} is inside the run folder {path.parent}; a report is written "
             "outside run folders (nothing of a run is overwritten)"
         )
-
-
-RUN_MARKERS = ("config.yaml", "progress.csv", "evaluations.csv", "summary.json")
-"""Files that make a folder a run folder, which no report writes into."""
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
@@ -741,7 +739,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
         )
     if args.table is not None and Path(args.table).resolve() == out.resolve():
         raise ConfigError(f"--table {args.table} is --out's file; give the table its own file")
-    if args.evaluations and any((out / marker).exists() for marker in RUN_MARKERS):
+    if args.evaluations and any((out / marker).exists() for marker in RunFolder.MARKERS):
         raise ConfigError(f"--out {out} is a run folder; a report is written outside run folders")
     if args.evaluations:
         from mbpge.reporting.standard import report_standard

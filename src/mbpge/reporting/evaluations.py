@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from mbpge.reporting.loading import load_folders, read_folder, settings_json
+from mbpge.running.run_folder import RunFolder
 
 log = logging.getLogger("mbpge")
 
@@ -42,13 +43,13 @@ def load_eval_curves(paths: list[str | Path]) -> list[EvalCurve]:
     """Every run folder with an ``evaluations.csv`` under ``paths`` (ours and the peers'); a
     folder that cannot be read (a damaged ``config.yaml``, a torn or non-numeric
     ``evaluations.csv``, a missing column) is skipped with a one-line warning naming it."""
-    return load_folders(paths, "evaluations.csv", load_eval_curve)
+    return load_folders(paths, RunFolder.EVALUATIONS, load_eval_curve)
 
 
 def load_eval_curve(f: Path) -> EvalCurve | None:
     """The :class:`EvalCurve` of run folder ``f`` (None before its first evaluation); raises on
     a damaged file."""
-    meta, rows = read_folder(f, "evaluations.csv")
+    meta, rows = read_folder(f, RunFolder.EVALUATIONS)
     if not rows:
         return None
     if any(None in r or None in r.values() for r in rows):
@@ -74,7 +75,7 @@ def load_eval_curve(f: Path) -> EvalCurve | None:
 def _seconds_per_10k(folder: Path) -> float:
     """From the last row of ``progress.csv``; NaN where it is missing or unreadable."""
     try:
-        with open(folder / "progress.csv", newline="") as fh:
+        with open(RunFolder(folder).progress_path, newline="") as fh:
             rows = list(csv.DictReader(fh))
         return float(rows[-1]["wall_s"]) / float(rows[-1]["real_steps"]) * 1e4
     except (OSError, IndexError, KeyError, TypeError, ValueError, ZeroDivisionError, csv.Error):

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mbpge.running.run_folder import RunFolder
+
 log = logging.getLogger("mbpge")
 
 
@@ -68,7 +70,7 @@ def find_runs(paths: list[str | Path], label_by: str | None = None) -> list[Run]
     trained under. Figure 2 uses ``alpha``, so that a default-profile ``mbpge`` run shows as
     the alpha its task resolved to (Hopper 1, Walker2d 0.8) next to the ``--set alpha=X`` runs.
     """
-    return load_folders(paths, "progress.csv", lambda f: load_run(f, label_by))
+    return load_folders(paths, RunFolder.PROGRESS, lambda f: load_run(f, label_by))
 
 
 UNREADABLE = (OSError, ValueError, KeyError, TypeError, csv.Error, yaml.YAMLError)
@@ -109,7 +111,7 @@ def run_folders(paths: list[str | Path], marker: str) -> list[Path]:
 def read_folder(folder: Path, log_file: str) -> tuple[dict, list[dict[str, str]]]:
     """A run folder's record (``config.yaml``) and the rows of one of its CSV logs; raises on
     a damaged record."""
-    meta = yaml.safe_load((folder / "config.yaml").read_text())
+    meta = yaml.safe_load(RunFolder(folder).record_path.read_text())
     if not isinstance(meta, dict):
         raise ValueError("config.yaml is not a run record")
     with open(folder / log_file, newline="") as fh:
@@ -118,17 +120,14 @@ def read_folder(folder: Path, log_file: str) -> tuple[dict, list[dict[str, str]]
 
 def load_run(folder: Path, label_by: str | None = None) -> Run | None:
     """The run in ``folder`` (None if it has no iteration yet); raises on a damaged file."""
-    meta, rows = read_folder(folder, "progress.csv")
+    meta, rows = read_folder(folder, RunFolder.PROGRESS)
     if not rows:
         return None
     cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
     if "real_steps" not in cols or len(cols["real_steps"]) == 0:
         raise ValueError("progress.csv has no real_steps column")
-    summary = (
-        json.loads((folder / "summary.json").read_text())
-        if (folder / "summary.json").exists()
-        else {}
-    )
+    summary_path = RunFolder(folder).summary_path
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     label = meta.get("label", meta["algo"])
     if label_by is not None:
         value = config_value(meta.get("config") or {}, label_by)

@@ -22,6 +22,7 @@ from typing import Any
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.running import studies
+from mbpge.running.run_folder import RunFolder
 from mbpge.running.spec import RunSpec, run_config
 from mbpge.running.training import train_run
 
@@ -134,10 +135,8 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
 
 def _resumable(spec: RunSpec) -> bool:
     """A plan relaunched after a crash continues unfinished runs from their checkpoints."""
-    folder = spec.folder
-    return (folder / "checkpoints" / "latest.pt").exists() and not (
-        folder / "summary.json"
-    ).exists()
+    folder = RunFolder(spec.folder)
+    return folder.latest.exists() and not folder.finished
 
 
 def launch_local(specs: list[RunSpec], workers: int = 1) -> list[str]:

@@ -55,12 +55,19 @@ class RunFolder:
     """The files of one run. Every write goes through here; reads of damaged files are
     :class:`ConfigError` or :class:`CheckpointError` that say which file and what is wrong."""
 
+    RECORD, PROGRESS, EVALUATIONS, SUMMARY = (
+        "config.yaml", "progress.csv", "evaluations.csv", "summary.json"
+    )  # fmt: skip
+    """The names of a run folder's files: what readers look for (a folder holding one is a run
+    folder)."""
+    MARKERS = (RECORD, PROGRESS, EVALUATIONS, SUMMARY)
+
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.record_path = self.path / "config.yaml"
-        self.progress_path = self.path / "progress.csv"
-        self.evaluations_path = self.path / "evaluations.csv"
-        self.summary_path = self.path / "summary.json"
+        self.record_path = self.path / self.RECORD
+        self.progress_path = self.path / self.PROGRESS
+        self.evaluations_path = self.path / self.EVALUATIONS
+        self.summary_path = self.path / self.SUMMARY
         self.tensorboard_path = self.path / "tensorboard"
         self.checkpoints = self.path / "checkpoints"
         self.latest = self.checkpoints / "latest.pt"

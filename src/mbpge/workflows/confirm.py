@@ -33,6 +33,7 @@ import yaml
 
 from mbpge.config import positive_int, seed_value
 from mbpge.reporting.loading import config_value, nested, run_folders
+from mbpge.running.run_folder import RunFolder
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
@@ -209,8 +210,8 @@ def check_plan(path: str | Path) -> list[str]:
     plan = read_plan(path)
     commit = plan_commit(path)
     problems = []
-    for folder in run_folders([path.parent / plan["runs"]], "config.yaml"):
-        record = yaml.safe_load((folder / "config.yaml").read_text())
+    for folder in run_folders([path.parent / plan["runs"]], RunFolder.RECORD):
+        record = yaml.safe_load(RunFolder(folder).record_path.read_text())
         where = folder.relative_to(path.parent)
         problems += [f"{where}: {w}" for w in off_plan(record, plan)]
         made_at = str((record.get("provenance") or {}).get("commit", "unrecorded"))
@@ -226,7 +227,7 @@ def unfinished_runs(path: str | Path) -> list[str]:
     """The planned runs of the plan at ``path`` whose folder holds no finished run (no
     ``summary.json``), as ``task label seed``: empty once the plan is carried out."""
     return [f"{s.task} {s.name} seed {s.seed}" for s in plan_specs(path)
-            if not (s.folder / "summary.json").exists()]  # fmt: skip
+            if not RunFolder(s.folder).finished]  # fmt: skip
 
 
 def entry_seeds(entry: dict, plan: dict) -> list[int]:
