@@ -14,7 +14,7 @@ import yaml
 from mbpge.algorithms import ALGO_VARIANTS
 from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
-from mbpge.config import ConfigError
+from mbpge.config import ConfigError, positive_int, require
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
 from mbpge.running.run_folder import RunFolder
 from mbpge.running.spec import RunSpec, run_config
@@ -332,9 +332,8 @@ def cmd_tune(args: argparse.Namespace) -> None:
 
     for name in ("trials", "steps", "workers", "eval_every", "grace"):
         value = getattr(args, name)
-        if value is not None and value < 1:
-            flag = "--" + name.replace("_", "-")
-            raise ConfigError(f"{flag} must be an integer >= 1, got {value}")
+        if value is not None:
+            require(value, positive_int, "--" + name.replace("_", "-"))
     check_seed(args.seed)
     overrides = overrides_of(args)
     run_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
@@ -368,10 +367,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from mbpge.running.launch import check_address, launch_local, launch_ray, study_runs
 
     evaluated = studies.load(args.experiment).get("eval_every") is not None
-    if (
-        args.workers < 1
-    ):  # study_runs() refuses --seeds and --steps 0, which are no longer "not given"
-        raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
+    require(args.workers, positive_int, "--workers")  # study_runs() checks --seeds and --steps
     if args.address is not None and args.launcher != "ray":
         raise ConfigError("--address is the Ray cluster's; give it with --launcher ray")
     if args.launcher == "ray" and args.address is not None:
@@ -425,8 +421,7 @@ def cmd_confirm(args: argparse.Namespace) -> None:
         read_plan,
     )
 
-    if args.workers < 1:
-        raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
+    require(args.workers, positive_int, "--workers")
     path = Path(args.plan).resolve()
     try:
         specs = plan_specs(path, args.labels, args.tasks, args.seeds)
@@ -499,7 +494,7 @@ def check_specs(specs, where: str) -> None:
     """Every run spec resolved and checked as its run would be, nothing written (ours by
     :func:`resolve_run`, the peers by their record): a mistake in the last method of a plan stops
     the first run from starting. A refusal names ``where`` (the plan), the method and the task."""
-    from mbpge.config import positive_int, require, seed_value
+    from mbpge.config import seed_value
     from mbpge.running.peers import peer_record
     from mbpge.running.spec import resolve_run
 
@@ -631,10 +626,9 @@ def check_checkpoint_is_the_folders(folder, state: dict[str, Any]) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
-    from mbpge.running.run_folder import RunFolder
 
-    if args.episodes is not None and args.episodes < 1:
-        raise ConfigError(f"--episodes must be an integer >= 1, got {args.episodes}")
+    if args.episodes is not None:
+        require(args.episodes, positive_int, "--episodes")
     if args.video is None and (args.size is not None or args.video_steps is not None):
         raise ConfigError("--size and --video-steps set the video: give --video FILE with them")
     if args.video is not None:
@@ -643,8 +637,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         check_video_path(args.video)  # before the checkpoint loads
         if args.size is not None and not 1 <= args.size <= SIZE_MAX:
             raise ConfigError(f"--size must be an integer from 1 to {SIZE_MAX}, got {args.size}")
-        if args.video_steps is not None and args.video_steps < 1:
-            raise ConfigError(f"--video-steps must be an integer >= 1, got {args.video_steps}")
+        if args.video_steps is not None:
+            require(args.video_steps, positive_int, "--video-steps")
         if args.stochastic:
             raise ConfigError("--video records the policy's mean action; leave out --stochastic")
     folder = RunFolder(args.run)
@@ -689,7 +683,7 @@ def peer_record_of(folder) -> dict | None:
 
 def check_seed(seed) -> None:
     """``--seed`` as every run takes it (0..2**32-1), before any work (Ray, gymnasium)."""
-    from mbpge.config import require, seed_value
+    from mbpge.config import seed_value
 
     require(seed, seed_value, "--seed")
 
@@ -722,8 +716,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     at = tuple(args.at or (25_000, 50_000, 100_000))
     if not at or any(a <= 0 for a in at):
         raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
-    if args.window < 1:
-        raise ConfigError(f"--window must be an integer >= 1 (episodes), got {args.window}")
+    require(args.window, positive_int, "--window", "an integer >= 1 (episodes)")
     out = Path(args.out)
     if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):
         raise ConfigError(f"--out {args.out}: give the path of a .png file to write")

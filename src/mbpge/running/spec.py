@@ -14,7 +14,7 @@ import torch
 
 from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
 from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.config import ConfigError, as_int, config_from_dict, require, seed_value
+from mbpge.config import ConfigError, as_int, config_from_dict, positive_int, require, seed_value
 from mbpge.tasks import Task, available_tasks, make_task
 from mbpge.tasks.base import check_profile, is_task
 
@@ -186,8 +186,7 @@ def resolve_run(spec: RunSpec) -> ResolvedRun:
     if spec.eval_every is not None:
         counts.append(("eval_every", spec.eval_every))
     for name, value in counts:
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+        require(value, positive_int, name)
     device = spec.device
     if device not in ("cpu", "cuda") or (device == "cuda" and not torch.cuda.is_available()):
         raise ConfigError(
