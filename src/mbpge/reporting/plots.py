@@ -44,13 +44,7 @@ def plot_curves(runs: list[Run], out: str | Path, window: int = 10) -> Path:
             grid = common_grid(rs)
             vals = np.stack([on_grid(r, grid, window) for r in rs])
             plot_seeds(ax, grid, vals, color[algo], f"{algo} (n={len(rs)})")
-        ax.set(
-            title=f"{task} (thin: seeds, bold: mean)",
-            xlabel="real environment steps",
-            ylabel=f"return (last {window} ep.)",
-        )
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        finish_axes(ax, f"{task} (thin: seeds, bold: mean)", f"return (last {window} ep.)")
     if enriched:
         plot_samples(axes[n_panels - 1], enriched)
     return save_figure(fig, out, dpi=110)
@@ -70,6 +64,13 @@ def plot_samples(ax, enriched: list[Run]) -> None:
                 label=f"{task} {algo} (x{up:.2f})")  # fmt: skip
     ax.plot([0, ax.get_xlim()[1]], [0, ax.get_xlim()[1]], "k", lw=0.8, label="real only")
     ax.set(title="samples used for updates", xlabel="real steps", ylabel="real + fictitious")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def finish_axes(ax, title: str, ylabel: str) -> None:
+    """A learning-curve panel's title and labels (x: real environment steps), grid and legend."""
+    ax.set(title=title, xlabel="real environment steps", ylabel=ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
 

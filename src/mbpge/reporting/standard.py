@@ -18,7 +18,7 @@ import numpy as np
 
 from mbpge.reporting.evaluations import EvalCurve, by_label, load_eval_curves, on_marks
 from mbpge.reporting.loading import by_number, pooled
-from mbpge.reporting.plots import plot_seeds, save_figure
+from mbpge.reporting.plots import finish_axes, plot_seeds, save_figure
 from mbpge.reporting.statistics import (
     BOOT_SEED,
     MIN_SEEDS_FOR_CI,
@@ -261,13 +261,11 @@ def plot_standard(
             ax.plot(xs, [tasks[task][x] for x in xs], "k" + "s^vD"[j % 4], ls="", label=method)
     horizons = sorted({c.horizon for c in mine}, key=by_number)
     episodes = sorted({c.eval_episodes for c in mine}, key=by_number)
-    ax.set(
-        title=f"{task} ({' / '.join(map(str, horizons))}-step episodes; thin: seeds, bold: mean)",
-        xlabel="real environment steps",
-        ylabel=f"evaluation return ({' / '.join(map(str, episodes))} episodes, mean action)",
+    finish_axes(
+        ax,
+        f"{task} ({' / '.join(map(str, horizons))}-step episodes; thin: seeds, bold: mean)",
+        f"evaluation return ({' / '.join(map(str, episodes))} episodes, mean action)",
     )
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
     return save_figure(fig, out, dpi=120)
 
 
