@@ -288,3 +288,20 @@ def test_the_finite_mean_leaves_out_nan_and_inf_without_a_warning():
         warnings.simplefilter("error")
         assert np.isnan(finite_mean([np.nan, np.inf])) and np.isnan(finite_mean([]))
         assert finite_mean([1.0, np.nan, 3.0, -np.inf]) == 2.0
+
+
+def test_a_run_whose_first_point_is_past_the_common_step_is_scored_at_its_own_end():
+    """QA (issue 52): a 2-iteration ppo run ends at 2,000 real steps, an mbpge run's first
+    iteration ends at 3,000: the final-return table scored mbpge at 2,000 as NaN ("1 seed",
+    "min-max of 0 seeds"). It is scored at its own final step and not compared with ppo."""
+    from mbpge.reporting.tables import rliable_table
+
+    ppo = linear_run("ppo", 0, 1e-3)
+    ppo.columns = {k: v[:2] for k, v in ppo.columns.items()}  # 1,000 and 2,000 real steps
+    late = linear_run("mbpge", 0, 1e-3)
+    late.columns = {k: v[2:5] for k, v in late.columns.items()}  # 3,000 to 5,000
+    table = rliable_table([ppo, late], window=1)
+    row = "| Hopper | mbpge | 1 | 5000 | 5.0 | 5.0 [5.0, 5.0] | n/a (scored at another step"
+    assert row in table
+    assert "| Hopper | ppo | 1 | 2000 | 2.0 |" in table
+    assert "nan" not in table

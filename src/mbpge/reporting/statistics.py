@@ -88,12 +88,21 @@ def final_step(runs: list[Run], task: str) -> float:
     return min(r.col("real_steps")[-1] for r in runs if r.task == task)
 
 
-def final_scores(runs: list[Run], window: int = 10) -> dict[tuple[str, str], np.ndarray]:
-    """Per (task, algo): each seed's return at the task's common final real step."""
+def final_scores(
+    runs: list[Run], window: int = 10
+) -> dict[tuple[str, str], tuple[float, np.ndarray]]:
+    """Per (task, algo): the real step its seeds are scored at and each seed's return there.
+    The step is the task's common final real step (:func:`final_step`), where the methods
+    compare; a group with a seed that has no point by then (its first iteration ends past it)
+    is scored at its own final step instead, never as NaN."""
     out = {}
     for (task, algo), rs in group(runs).items():
-        last = np.array([final_step(runs, task)])
-        out[(task, algo)] = np.array([on_grid(r, last, window)[0] for r in rs])
+        step = final_step(runs, task)
+        vals = np.array([on_grid(r, np.array([step]), window)[0] for r in rs])
+        if not np.isfinite(vals).all():
+            step = final_step(rs, task)
+            vals = np.array([on_grid(r, np.array([step]), window)[0] for r in rs])
+        out[(task, algo)] = (step, vals)
     return out
 
 

@@ -14,7 +14,6 @@ from mbpge.reporting.statistics import (
     efficiency_interval,
     efficiency_ratio,
     final_scores,
-    final_step,
     final_upscale,
     iteration_seconds,
     on_grid,
@@ -57,9 +56,10 @@ def summary_table(
 
 
 def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> str:
-    """Final return per task and algorithm: the mean and the IQM (rliable) with the interval
-    the last column names, and against ``baseline`` the probability of improvement (rliable,
-    its CI from 5 seeds each) and the exact permutation p over seeds."""
+    """Final return per task and algorithm at the real step :func:`final_scores` scores it
+    at: the mean and the IQM (rliable) with the interval the last column names, and against
+    ``baseline`` scored at the same step the probability of improvement (rliable, its CI from
+    5 seeds each) and the exact permutation p over seeds."""
     scores = final_scores(runs, window)
     tasks = sorted({t for t, _ in scores})
     algos = sorted({a for _, a in scores})
@@ -70,13 +70,17 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
         for algo in algos:
             if (task, algo) not in scores:
                 continue
-            s = scores[(task, algo)]
+            at, s = scores[(task, algo)]
             iqm = seed_band(s, "IQM")
             p_imp, p_val = "n/a", "n/a"
             if algo != baseline and (task, baseline) in scores:
-                c = compare(s, scores[(task, baseline)])
-                p_imp, p_val = c.improve_cell(), c.p_cell()
-            step, mean = f"{final_step(runs, task):.0f}", f"{s.mean():.1f}"
+                base_at, base = scores[(task, baseline)]
+                if at == base_at:  # compared only at one real step
+                    c = compare(s, base)
+                    p_imp, p_val = c.improve_cell(), c.p_cell()
+                else:
+                    p_imp = p_val = f"n/a (scored at another step than {baseline})"
+            step, mean = f"{at:.0f}", f"{s.mean():.1f}"
             rows.append(
                 [task, algo, str(len(s)), step, mean, iqm.cell(".1f"), p_imp, p_val, iqm.statistic]
             )
