@@ -451,3 +451,38 @@ def test_the_ensemble_takes_numpy_as_the_usage_example_calls_it():
             AnchoredEnsemble(**{"in_dim": 3, "out_dim": 2, **bad})
     with pytest.raises(ValueError, match="batch_size must be an integer >= 1, got 0"):
         ens.fit(X, Y, epochs=1, batch_size=0, lr=1e-3)
+
+
+def test_one_input_predicts_its_own_row_and_a_wrong_shape_is_one_error():
+    """QA (issue 52): a 1-D input broadcast against the members' biases into a [K, out] of
+    wrong values; a 3-D input of another member count was a raw torch error."""
+    ens = AnchoredEnsemble(3, 2, hidden=(8, 8), ensemble_size=5,
+                           generator=torch.Generator().manual_seed(0))  # fmt: skip
+    x = np.array([0.1, -0.2, 0.3], np.float32)
+    mean, var = ens.predict(x)
+    row_mean, row_var = ens.predict(x[None])
+    assert mean.shape == var.shape == (2,)
+    np.testing.assert_array_equal(mean, row_mean[0])
+    np.testing.assert_array_equal(var, row_var[0])
+    with pytest.raises(ValueError, match=r"\[5, B, 3\]"):
+        ens(torch.zeros(2, 4, 3))
+    with pytest.raises(ValueError, match="predict takes"):
+        ens.predict(np.zeros((2, 4, 3), np.float32))
+
+
+def test_fitting_non_finite_data_is_refused_before_the_weights_change():
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2,
+                           generator=torch.Generator().manual_seed(0))  # fmt: skip
+    before = [w.detach().clone() for w in ens.weights]
+    X, Y = np.full((16, 3), np.nan, np.float32), np.zeros((16, 2), np.float32)
+    with pytest.raises(ValueError, match="X holds non-finite"):
+        ens.fit(X, Y, epochs=1, batch_size=8)
+    with pytest.raises(ValueError, match="validation Y holds non-finite"):
+        ens.fit(
+            Y @ np.zeros((2, 3), np.float32),
+            Y,
+            epochs=1,
+            batch_size=8,
+            validation=(np.zeros((4, 3), np.float32), np.full((4, 2), np.inf, np.float32)),
+        )
+    assert all(torch.equal(w, b) for w, b in zip(ens.weights, before, strict=True))

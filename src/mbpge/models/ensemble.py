@@ -115,8 +115,12 @@ class AnchoredEnsemble(nn.Module):
         """``x`` is ``[B, in]`` (shared by all members) or ``[K, B, in]`` (one batch per member);
         returns ``[K, B, out]``. With ``members`` (indices), only those members run, member
         ``members[j]`` on ``x[j]`` when ``x`` is ``[len(members), B, in]``."""
-        if x.shape[-1] != self.in_dim:
-            raise ValueError(f"input must have shape [..., {self.in_dim}], got {tuple(x.shape)}")
+        k = self.K if members is None else len(members)
+        if x.dim() not in (2, 3) or x.shape[-1] != self.in_dim or (x.dim() == 3 and len(x) != k):
+            raise ValueError(
+                f"input must have shape [B, {self.in_dim}] or [{k}, B, {self.in_dim}] (one batch "
+                f"per member), got {tuple(x.shape)}"
+            )
         weights, biases = list(self.weights), list(self.biases)
         if members is not None and list(members) != list(range(self.K)):
             sel = torch.as_tensor(members, dtype=torch.long, device=self.device)
@@ -155,17 +159,26 @@ class AnchoredEnsemble(nn.Module):
             ) from None
 
     def predict(self, x: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """Predictive mean (eq. 14) and variance (eq. 15), ``[B, out]`` each (NumPy arrays for
-        NumPy input, as the agents' ``predict``).
+        """Predictive mean (eq. 14) and variance (eq. 15), ``[B, out]`` each for ``x`` ``[B,
+        in]``, ``[out]`` for one input ``[in]`` (NumPy arrays for NumPy input, as the agents'
+        ``predict``).
 
         ``variance='per_dim'`` (Pearce et al. 2018's reading): ``noise_var + mean_j (f_j -
         mean)_d^2`` for each output dimension d. ``'isotropic'`` (eq. 15 as printed): ``I noise_var
         + (1/K) sum_j (f_j - mean)^T (f_j - mean)``, one scalar, the spread summed over all output
         dimensions, added to every dimension."""
+        rows = self.as_input(x)
+        if rows.dim() not in (1, 2):
+            raise ValueError(
+                f"predict takes [B, {self.in_dim}] or one input [{self.in_dim}], got "
+                f"{tuple(rows.shape)}"
+            )
+        mean, var = self.predictive(self.members(rows.reshape(-1, rows.shape[-1])))
+        if rows.dim() == 1:
+            mean, var = mean[0], var[0]
         if not isinstance(x, torch.Tensor):
-            mean, var = self.predictive(self.members(self.as_input(x)))
             return mean.cpu().numpy(), var.cpu().numpy()
-        return self.predictive(self.members(self.as_input(x)))
+        return mean, var
 
     def predictive(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """eq. 14-15 from the members' predictions ``f`` ``[K, B, out]`` (see :meth:`predict`)."""
@@ -286,6 +299,11 @@ class AnchoredEnsemble(nn.Module):
         if validation is not None:
             validation = (self.as_input(validation[0], "validation X"),
                           self.as_input(validation[1], "validation Y"))  # fmt: skip
+        for name, t in (("X", X), ("Y", Y), *zip(("validation X", "validation Y"),
+                                                 validation or (), strict=False)):  # fmt: skip
+            if t.is_floating_point() and not torch.isfinite(t).all():
+                raise ValueError(f"{name} holds non-finite values (NaN or inf); the ensemble "
+                                 "fits finite data only")  # fmt: skip
         optimizer = o["optimizer"] or self.make_optimizer(o["lr"])
         fitter = EnsembleTrainer(self, optimizer, batch_size, o["early_stopping"], o["fused"])
         return fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
