@@ -185,3 +185,23 @@ def test_space_values_refused_together_are_one_line_before_ray(tmp_path, capsys)
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "refused together" in err and "'n_r': 3" in err
     assert not out.exists()
+
+
+def test_the_evaluation_past_the_budget_is_reported_once_the_run_has_finished():
+    """QA (issue 52): a 400-step trial whose first iteration ended at 2,200 real steps
+    reported past ASHA's max_t from inside the run, which Tune then stopped before its
+    summary.json: such a trial ran its budget yet stayed unfinished. Inside the budget each
+    evaluation is reported at once; the one at or past it only after the run ends."""
+    from mbpge.workflows.tune import METRIC, Reporter
+
+    seen = []
+    r = Reporter(400, seen.append)
+    r({"real_steps": 100})  # an iteration without an evaluation: nothing to report
+    r({METRIC: 1.0, "real_steps": 200})
+    r({METRIC: 2.0, "real_steps": 2200})
+    assert seen == [{METRIC: 1.0, "real_steps": 200}]  # the last waits for the run's end
+    r.finish()
+    assert seen[-1] == {METRIC: 2.0, "real_steps": 2200} and len(seen) == 2
+    quiet = Reporter(400, seen.append)
+    quiet.finish()  # nothing past the budget: nothing more
+    assert len(seen) == 2

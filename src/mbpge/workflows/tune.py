@@ -197,11 +197,32 @@ def _trial(config: dict[str, Any]) -> None:
         label=trial_label(spec.algo, values),
     )
 
-    def report(stats: dict[str, float]) -> None:
-        if METRIC in stats:
-            tune.report({METRIC: stats[METRIC], "real_steps": stats["real_steps"]})
+    reporter = Reporter(spec.steps, tune.report)
+    run_spec(spec, on_iteration=reporter)
+    reporter.finish()
 
-    run_spec(spec, on_iteration=report)
+
+class Reporter:
+    """A trial's evaluations, reported to Tune (ASHA's rungs) while the run is inside its
+    budget; the evaluation at or past it is reported once the run has finished (its
+    ``summary.json`` written), so that ASHA's stop at ``max_t`` never cuts a trial that ran its
+    budget (an iteration may overshoot the budget by more than an evaluation interval)."""
+
+    def __init__(self, steps: int, report) -> None:
+        self.steps, self.report, self.last = steps, report, None
+
+    def __call__(self, stats: dict[str, float]) -> None:
+        if METRIC not in stats:
+            return
+        result = {METRIC: stats[METRIC], "real_steps": stats["real_steps"]}
+        if result["real_steps"] < self.steps:
+            self.report(result)
+        else:
+            self.last = result
+
+    def finish(self) -> None:
+        if self.last is not None:
+            self.report(self.last)
 
 
 def run_search(ts: TuneSpec) -> list[dict[str, Any]]:
