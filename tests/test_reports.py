@@ -170,3 +170,39 @@ def test_a_run_without_progress_is_reported_and_a_file_out_is_an_input_mistake(t
     assert main(["plot", str(root), "--evaluations", "--out", str(tmp_path / "file")]) == 2
     line = one_line(capsys)
     assert "is a file" in line and "the run stopped" not in line
+
+
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [("nan", "not a finite number"), ("no return", "no return_real_mean column"),
+     ("shuffled", "do not increase"), ("twice", "real_steps twice"), ("torn", "another length")],
+)  # fmt: skip
+def test_a_damaged_progress_csv_is_skipped_by_name_in_the_learning_curve_report(
+    tmp_path, caplog, damage, why
+):
+    """QA (issue 52): a NaN return, a missing return column, rows out of order or a header
+    naming a column twice gave tables of NaN or wrong steps, exit 0 and no warning."""
+    root = copy_runs(tmp_path, *TWO)
+    bad = root / TWO[1]
+    progress = bad / "progress.csv"
+    head, *rows = progress.read_text().splitlines()
+    names = head.split(",")
+    ret = names.index("return_real_mean")
+    if damage == "nan":
+        cells = rows[4].split(",")
+        rows[4] = ",".join([*cells[:ret], "nan", *cells[ret + 1 :]])
+    elif damage == "no return":
+        names[ret] = "something_else"
+    elif damage == "shuffled":
+        rows = [rows[1], rows[0], *rows[2:]]
+    elif damage == "twice":
+        names[ret] = "real_steps"
+    else:
+        rows[3] = rows[3][: len(rows[3]) // 2]
+    progress.write_text("\n".join([",".join(names), *rows]) + "\n")
+    table = tmp_path / "t.md"
+    assert main(["plot", str(root), "--out", str(tmp_path / "c.png"), "--table", str(table)]) == 0
+    assert "| Hopper | ppo | 1 |" in table.read_text() and "nan" not in table.read_text()
+    assert any(f"skipped {bad}" in r.message and why in r.message for r in caplog.records), [
+        r.message for r in caplog.records
+    ]

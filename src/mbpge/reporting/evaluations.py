@@ -52,12 +52,12 @@ def load_eval_curve(f: Path) -> EvalCurve | None:
     meta, rows = read_folder(f, RunFolder.EVALUATIONS)
     if not rows:
         return None
-    if any(None in r or None in r.values() for r in rows):
-        raise ValueError("evaluations.csv has a row of another length (torn?)")
     steps = np.array([float(r["real_steps"]) for r in rows])
     rets = np.array([float(r["eval_return_mean"]) for r in rows])
     if not (np.isfinite(steps).all() and np.isfinite(rets).all()):
         raise ValueError("evaluations.csv holds a value that is not a finite number")
+    if (np.diff(steps) <= 0).any():
+        raise ValueError("evaluations.csv's real_steps do not increase row by row (out of order?)")
     return EvalCurve(
         f,
         str(meta["task"]),

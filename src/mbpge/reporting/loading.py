@@ -115,7 +115,15 @@ def read_folder(folder: Path, log_file: str) -> tuple[dict, list[dict[str, str]]
     if not isinstance(meta, dict):
         raise ValueError("config.yaml is not a run record")
     with open(folder / log_file, newline="") as fh:
-        return meta, list(csv.DictReader(fh))
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+    names = reader.fieldnames or []
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"{log_file} has the column {twice[0]} twice")
+    if any(None in r or None in r.values() for r in rows):
+        raise ValueError(f"{log_file} has a row of another length (torn?)")
+    return meta, rows
 
 
 def load_run(folder: Path, label_by: str | None = None) -> Run | None:
@@ -124,8 +132,13 @@ def load_run(folder: Path, label_by: str | None = None) -> Run | None:
     if not rows:
         return None
     cols = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
-    if "real_steps" not in cols or len(cols["real_steps"]) == 0:
-        raise ValueError("progress.csv has no real_steps column")
+    for key in ("real_steps", "return_real_mean"):  # what every curve and table reads
+        if key not in cols:
+            raise ValueError(f"progress.csv has no {key} column")
+        if not np.isfinite(cols[key]).all():
+            raise ValueError(f"progress.csv's {key} holds a value that is not a finite number")
+    if (np.diff(cols["real_steps"]) <= 0).any():
+        raise ValueError("progress.csv's real_steps do not increase row by row (out of order?)")
     summary_path = RunFolder(folder).summary_path
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     label = meta.get("label", meta["algo"])
