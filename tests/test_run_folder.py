@@ -16,6 +16,7 @@ import yaml
 from conftest import TINY_MB
 from mbpge.checkpoint import load_checkpoint, temp_name
 from mbpge.cli import main
+from mbpge.config import ConfigError
 from mbpge.running.run_folder import RunFolder
 
 PPO_SETS = ["t_min=256", "hidden=[16]", "n_epochs=1"]
@@ -334,7 +335,6 @@ def test_python_api_mistakes_are_config_errors(tmp_path):
 
     import mbpge
     from mbpge.checkpoint import CheckpointError
-    from mbpge.config import ConfigError
 
     with pytest.raises(ConfigError, match="task must be a task name"):
         mbpge.MBPGE(5)
@@ -440,3 +440,16 @@ def test_a_refused_command_leaves_the_lock_and_the_folders_as_they_were(tmp_path
     with folder.lock():  # a run that writes keeps its folder
         folder.write_summary({"real_steps": 1})
     assert folder.summary_path.exists()
+
+
+def test_a_lock_that_is_a_symbolic_link_is_refused_and_its_target_untouched(tmp_path):
+    """QA (issue 52): ``.lock`` linked to a file outside the folder had that file overwritten
+    with the pid."""
+    outside = tmp_path / "afile"
+    outside.write_text("hi")
+    folder = RunFolder(tmp_path / "run")
+    folder.path.mkdir()
+    folder.lock_path.symlink_to(outside)
+    with pytest.raises(ConfigError, match="symbolic link"), folder.lock():
+        pass
+    assert outside.read_text() == "hi" and folder.lock_path.is_symlink()

@@ -103,11 +103,14 @@ class RunFolder:
         ``--resume``. A process that writes nothing else leaves the folder as it found it: a
         ``.lock`` that was there gets back its bytes and times, one it made is removed, and so
         are the folders it made for it."""
+        if self.lock_path.is_symlink():  # writing the pid through it would change another file
+            raise ConfigError(f"{self.lock_path} is a symbolic link; a run folder's lock is a "
+                              "file of its own: remove the link (nothing was written)")  # fmt: skip
         made = [p for p in (self.path, *self.path.parents) if not p.exists()]
         before = self.lock_path.stat() if self.lock_path.is_file() else None
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
         except OSError as e:
             raise ConfigError(f"cannot write the run folder {self.path}: {e.strerror}") from None
         try:
