@@ -45,3 +45,23 @@ def test_a_model_with_non_finite_weights_is_a_stop_not_a_rollout():
         agent.check_finite({})
     with pytest.raises(NonFiniteError, match="model_holdout_mse"):
         mbpge.MBPGE(FAULTY, seed=0).check_finite({"model_holdout_mse": float("nan")})
+
+
+def test_imagines_arguments_are_checked_in_one_error_each():
+    """QA (issue 52): a fractional horizon, a member past the ensemble and no generator were
+    raw torch errors deep in the rollout."""
+    from mbpge.config import ConfigError
+    from mbpge.imagine import imagine
+
+    agent = mbpge.MBPGE("Hopper", seed=0)
+    starts = np.zeros((2, agent.task.obs_dim), np.float32)
+    g = torch.Generator().manual_seed(0)
+    args = (agent.model, agent.task, agent.policy, starts, 2)
+    with pytest.raises(ConfigError, match="horizon = 10.5 is invalid; allowed: an integer >= 1"):
+        imagine(*args, 10.5, g)
+    with pytest.raises(ValueError, match=r"members = \[99\]; allowed: member indices from 0 to 4"):
+        imagine(*args, 3, g, members=[99])
+    with pytest.raises(TypeError, match="generator must be a torch.Generator"):
+        imagine(*args, 3, None)
+    batch, _ = imagine(*args, np.int64(3), g)  # a NumPy integer is an integer
+    assert batch.max_length <= 3

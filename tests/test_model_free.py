@@ -351,3 +351,10 @@ def test_a_loss_that_overflows_stops_the_run_before_it_is_saved(tmp_path, capsys
     for ckpt in (faulty_folder(tmp_path) / "checkpoints").glob("*.pt"):
         state = load_checkpoint(ckpt)
         assert all(torch.isfinite(p).all() for p in state["policy"].values())
+
+
+def test_saving_to_a_folder_is_one_error_and_writes_nothing(tmp_path):
+    agent = mbpge.PPO("InvertedPendulum-v5", seed=0)
+    with pytest.raises(ValueError, match="is a folder; save writes one file"):
+        agent.save(tmp_path)
+    assert list(tmp_path.iterdir()) == []

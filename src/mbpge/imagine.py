@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from torch.func import functional_call, vmap
 
+from mbpge.config import as_int, positive_int, require
 from mbpge.data import TrajectoryBatch
 from mbpge.models import DynamicsModel
 from mbpge.nets import GaussianPolicy, gaussian_sample
@@ -132,10 +133,15 @@ class Imagination:
             raise ValueError("members go with propagation='per_member', and only with it")
         if policy_params is not None and members is None:
             raise ValueError("policy_params (one policy per member) needs members")
-        if n_trajectories < 1 or horizon < 1:
-            raise ValueError(
-                f"n_trajectories and horizon must be >= 1, got {n_trajectories}, {horizon}"
-            )
+        for name, value in (("n_trajectories", n_trajectories), ("horizon", horizon)):
+            require(as_int(value), positive_int, name)
+        n_trajectories, horizon = as_int(n_trajectories), as_int(horizon)
+        if members is not None:
+            # a model's member count (any object with step serves as a model: it may not say)
+            K = getattr(getattr(self.model, "config", None), "ensemble_size", None)
+            if not members or (K is not None and not all(0 <= m < K for m in members)):
+                raise ValueError(f"members = {list(members)}; allowed: member indices from 0 "
+                                 f"to {'K - 1' if K is None else K - 1}")  # fmt: skip
         task, model, generator = self.task, self.model, self.generator
         starts, prev = _checked_starts(task, start_states, start_prev)
         device = model.device
@@ -191,6 +197,9 @@ def imagine(
     if unknown:
         raise TypeError(f"imagine got {sorted(unknown)}; it takes "
                         f"{', '.join([*engine_keys, *sorted(rollout_keys)])}")  # fmt: skip
+    if not isinstance(generator, torch.Generator):
+        raise TypeError(f"generator must be a torch.Generator (imagination's randomness is "
+                        f"explicit), got {type(generator).__name__}")  # fmt: skip
     engine = {k: options.pop(k, v) for k, v in engine_keys.items()}
     members = options.get("members")
     propagation = (

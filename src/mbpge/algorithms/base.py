@@ -12,6 +12,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -450,7 +451,11 @@ class Algorithm:
         self.load_extra_state(state["extra"])
 
     def save(self, path: str | os.PathLike) -> None:
-        """Everything needed to continue as if never stopped, written atomically."""
+        """Everything needed to continue as if never stopped, written atomically to the file
+        ``path`` (a folder there is a ValueError: nothing is written)."""
+        if Path(path).is_dir():
+            raise ValueError(f"{path} is a folder; save writes one file: give a file path, "
+                             f"e.g. {Path(path) / 'agent.pt'}")  # fmt: skip
         atomic_torch_save(self.state_dict(), path)
 
     @classmethod
