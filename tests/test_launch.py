@@ -134,3 +134,25 @@ def test_reproduce_refuses_zero_instead_of_reading_it_as_not_given(tmp_path, cap
     out = tmp_path / "o"
     assert main(["reproduce", "standard", option, "0", "--out", str(out)]) == 2
     assert "0" in one_line(capsys) and not out.exists()
+
+
+def test_a_studys_set_goes_to_the_methods_that_have_the_key():
+    """QA (issue 52): ``reproduce figure1 --set`` could never run: every key was laid over
+    every method, and no key is in all of PPO's, TRPO's and MBPGE's configs."""
+    over = {"n_r": 5, "ppo": {"lr": 1e-4}, "lr": 3e-4}
+    specs, notes = study_runs("figure1", 1, 1000, "/tmp/x", ("Hopper",), over)
+    got = {s.name: s.overrides for s in specs}
+    assert got["mbpge"] == got["mbpge-det"] == {"n_r": 5, "ppo": {"lr": 1e-4}}
+    assert got["ppo"] == {"lr": 3e-4} and got["trpo"] == got["mbmpo"] == {}
+    assert "--set lr applies to ppo only" in notes
+    with pytest.raises(ConfigError, match="--set bogus: no method of this study has it"):
+        study_runs("figure1", 1, 1000, "/tmp/x", ("Hopper",), {"bogus": 1})
+    with pytest.raises(ConfigError, match="--tasks names Swimmer twice"):
+        study_runs("figure1", 1, 1000, "/tmp/x", ("Swimmer", "Swimmer"))
+
+
+def test_reproduce_into_a_file_says_only_the_error(tmp_path, capsys):
+    (tmp_path / "ff").write_text("")
+    assert main(["reproduce", "figure1", "--seeds", "1", "--out", str(tmp_path / "ff")]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and "is a file" in out.err

@@ -16,7 +16,7 @@ from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
-from mbpge.running.run_folder import RunFolder
+from mbpge.running.run_folder import RunFolder, check_writable
 from mbpge.running.spec import RunSpec, run_config
 from mbpge.running.training import RunInterrupted, train_run
 
@@ -234,7 +234,7 @@ def add_reproduce(sub) -> None:
     r.add_argument("--launcher", choices=["local", "ray"], default="local")
     r.add_argument("--workers", type=int, default=1, help="local launcher: parallel processes")
     r.add_argument("--address", help="ray launcher: cluster address, e.g. auto")
-    add_set(r, "config overrides applied to every run")
+    add_set(r, "config overrides, each applied to the methods whose config has the key")
 
 
 def add_diagnose(sub) -> None:
@@ -372,6 +372,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         raise ConfigError("--address is the Ray cluster's; give it with --launcher ray")
     if args.launcher == "ray" and args.address is not None:
         check_address(args.address)
+    check_writable(Path(args.out))  # before a line says where the runs go
     specs, notes = study_runs(
         args.experiment,
         args.seeds,  # None: the study's own (studies/<experiment>.yaml)

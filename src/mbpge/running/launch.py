@@ -13,6 +13,7 @@ write identical run folders; a finished run is skipped when a plan is launched a
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import multiprocessing as mp
 from contextlib import contextmanager
 from dataclasses import asdict
@@ -67,10 +68,14 @@ def study_runs(
     out = str(Path(out).resolve())
     horizon = data.get("horizon") if horizon is None else horizon
     tasks = tuple(tasks or data["tasks"])
+    twice = sorted({t for t in tasks if tasks.count(t) > 1})
+    if twice:
+        raise ConfigError(f"--tasks names {twice[0]} twice; allowed: each task once")
     common = dict(out=out, profile=profile, horizon=horizon, eval_every=data.get("eval_every"))
     specs: list[RunSpec] = []
-    for form in data["forms"]:
-        values = form_values(form, overrides or {}, data.get("varies", ()))
+    per_form, notes = overrides_by_form(data["forms"], overrides or {})
+    for form, mine in zip(data["forms"], per_form, strict=True):
+        values = form_values(form, mine, data.get("varies", ()))
         for task in form.get("tasks") or tasks:
             if task not in tasks:
                 continue
@@ -78,8 +83,60 @@ def study_runs(
             label = form.get("label", form["algo"])
             specs += [RunSpec(form["algo"], task, seed=s, steps=steps, label=label,
                               overrides=values, **common) for s in range(seeds)]  # fmt: skip
-    peers, notes = peer_specs(data.get("peers", ()), tasks, seeds, steps, common)
-    return specs + peers, notes
+    peers, peer_notes = peer_specs(data.get("peers", ()), tasks, seeds, steps, common)
+    return specs + peers, notes + peer_notes
+
+
+def flat_keys(values: dict[str, Any], prefix: str = "") -> list[str]:
+    """The dotted keys of a nested ``--set`` mapping: ``{"ppo": {"lr": 1}}`` -> ``["ppo.lr"]``."""
+    out = []
+    for k, v in values.items():
+        key = f"{prefix}{k}"
+        out += flat_keys(v, key + ".") if isinstance(v, dict) and v else [key]
+    return out
+
+
+def has_key(algo: str, key: str) -> bool:
+    """``algo``'s config has the dotted ``key`` (a field, or a field of a nested config)."""
+    from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
+
+    config = ALGORITHMS[ALGO_VARIANTS.get(algo, (algo, {}))[0]].config_cls()
+    for part in key.split("."):
+        if not dataclasses.is_dataclass(config) or part not in {
+            f.name for f in dataclasses.fields(config)
+        }:
+            return False
+        config = getattr(config, part)
+    return True
+
+
+def overrides_by_form(forms: list[dict], overrides: dict[str, Any]):
+    """``--set`` for a study of several methods: each key goes to the forms whose config has
+    it (``n_r`` to MBPGE's, ``lr`` to PPO's, ``ppo.lr`` to the model-based ones'); a key no
+    form has is refused. Returns (the overrides per form, notes of the keys some forms skip)."""
+    keys = flat_keys(overrides)
+    has = {k: [has_key(f["algo"], k) for f in forms] for k in keys}
+    for k, where in has.items():
+        if not any(where):
+            algos = sorted({f["algo"] for f in forms})
+            raise ConfigError(f"--set {k}: no method of this study has it ({', '.join(algos)})")
+    per_form = []
+    for i, _ in enumerate(forms):
+        mine: dict[str, Any] = {}
+        for k in keys:
+            if has[k][i]:
+                node, value = mine, overrides
+                *path, leaf = k.split(".")
+                for part in path:
+                    node, value = node.setdefault(part, {}), value[part]
+                node[leaf] = value[leaf]
+        per_form.append(mine)
+    notes = []
+    for k, where in has.items():
+        if not all(where):
+            algos = [f.get("label", f["algo"]) for f, h in zip(forms, where, strict=True) if h]
+            notes.append(f"--set {k} applies to {', '.join(algos)} only")
+    return per_form, notes
 
 
 def form_values(form: dict, overrides: dict[str, Any], varies) -> dict[str, Any]:
