@@ -536,3 +536,12 @@ def test_plot_names_a_run_it_skips_for_having_no_rows(tmp_path, reference, caplo
     progress.write_text(progress.read_text().split("\n")[0] + "\n")  # header only
     assert main(["plot", str(tmp_path / "r"), "--out", str(tmp_path / "c.png")]) == 2
     assert any("no rows" in r.getMessage() and FAULTY in r.getMessage() for r in caplog.records)
+
+
+def test_a_label_with_a_newline_or_a_control_character_is_refused(tmp_path, capsys):
+    """QA (issue 52): ``--label $'x\\ny'`` made a folder whose name broke the reports'
+    markdown rows."""
+    for label in ("x\ny", "tab\there", "bell\x07"):
+        assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
+        assert "is not a folder name" in one_line(capsys)
+    assert not (tmp_path / "o").exists()

@@ -64,19 +64,30 @@ MAX_STEPS = 10**12
 years here)."""
 
 
+FOLDER_NAME = (
+    "a name of at most 255 bytes without '/', '\\', NUL or control characters (a newline) that "
+    "is not '.' or '..'"
+)
+"""What :func:`is_folder_name` allows, in the words of its errors."""
+
+
+def is_folder_name(name: Any) -> bool:
+    """``name`` names one folder inside another (a label, a plan's runs folder)."""
+    return (
+        isinstance(name, str)
+        and name not in ("", ".", "..")
+        and not any(c in name for c in "/\\")
+        and all(ord(c) >= 32 and ord(c) != 127 for c in name)
+        and len(name.encode()) <= 255
+    )
+
+
 def check_label(label: str | None) -> None:
     """:class:`ConfigError` unless ``label`` names one folder inside ``OUT/<task>``."""
-    if label is None:
-        return
-    if (
-        not isinstance(label, str)
-        or label in ("", ".", "..")
-        or any(c in label for c in "/\\\0")
-        or len(label.encode()) > 255
-    ):
+    if label is not None and not is_folder_name(label):
         raise ConfigError(
-            f"--label {label!r} is not a folder name; allowed: a name of at most 255 bytes "
-            "without '/', '\\' or NUL that is not '.' or '..' (it names OUT/<task>/<label>)"
+            f"--label {label!r} is not a folder name; allowed: {FOLDER_NAME} (it names "
+            "OUT/<task>/<label>)"
         )
 
 

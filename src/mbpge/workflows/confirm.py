@@ -34,6 +34,7 @@ import yaml
 from mbpge.config import positive_int, seed_value
 from mbpge.reporting.loading import config_value, nested, run_folders
 from mbpge.running.run_folder import RunFolder
+from mbpge.running.spec import FOLDER_NAME, is_folder_name
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
@@ -103,6 +104,9 @@ def check_entry(path, plan: dict, entry) -> None:
         if not isinstance(entry[key], str) or not entry[key].strip():
             raise PlanError(f"{path}: compared entry {entry!r}: {key} = {entry[key]!r}; "
                             "allowed: a non-empty name")  # fmt: skip
+    if not is_folder_name(entry["label"]):
+        raise PlanError(f"{path}: label {entry['label']!r} is not a folder name; allowed: "
+                        f"{FOLDER_NAME} (it names the method's run folders)")  # fmt: skip
     peer = entry["algo"].startswith("sb3-")
     if peer and (entry["label"] != entry["algo"] or entry.get("set")):
         raise PlanError(f"{path}: {entry['label']!r}: an SB3 peer runs the zoo's values in "
@@ -141,9 +145,9 @@ def check_fields(path, plan: dict) -> None:
         raise PlanError(f"{path}: tasks = {tasks!r}; allowed: a non-empty list of task names")
     if len(set(tasks)) != len(tasks):
         raise PlanError(f"{path}: tasks = {tasks!r} lists a task twice; allowed: each task once")
-    if not isinstance(runs, str) or not runs.strip() or (Path(path).parent / runs).is_file():
+    if not is_folder_name(runs) or (Path(path).parent / runs).is_file():
         raise PlanError(f"{path}: runs = {runs!r}; allowed: the name of the folder of the "
-                        "plan's run folders, beside the plan")  # fmt: skip
+                        f"plan's run folders, beside the plan ({FOLDER_NAME})")  # fmt: skip
     if not isinstance(marks, list) or not marks or not all(map(positive_int, marks)):
         raise PlanError(f"{path}: marks = {marks!r}; allowed: a non-empty list of integers >= 1")
     if len(set(marks)) != len(marks) or max(marks) > plan["steps"]:
