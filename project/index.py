@@ -68,7 +68,10 @@ what differs.
 def read_header(readme: Path) -> list[dict[str, str]]:
     """The index entries a study's README opens with (a ValueError naming the file where it
     has none, one that is not YAML, or an entry lacks a key)."""
-    m = HEADER.match(readme.read_text())
+    try:
+        m = HEADER.match(readme.read_text())
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{readme} is not UTF-8 text ({e.reason} at byte {e.start})") from None
     if not m:
         raise ValueError(f"{readme} does not open with an '<!-- index' header")
     try:
@@ -101,6 +104,8 @@ def cell(text: str) -> str:
 
 def build_index(results: str | Path = "results") -> str:
     results = Path(results)
+    if not results.is_dir():
+        raise ValueError(f"{results} is not a folder of results (give --results)")
     lines = [INTRO]
     for area, folders in studies(results).items():
         lines += [f"## {area}/: {AREAS[area]}", ""]

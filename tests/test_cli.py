@@ -545,3 +545,37 @@ def test_a_label_with_a_newline_or_a_control_character_is_refused(tmp_path, caps
         assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
         assert "is not a folder name" in one_line(capsys)
     assert not (tmp_path / "o").exists()
+
+
+def test_plot_refuses_a_path_that_is_not_a_folder_and_a_label_by_key_no_run_has(
+    tmp_path, capsys
+):
+    """QA (issue 52): ``plot RUNS afile`` left the file out silently; ``--label-by nosuch``
+    changed nothing and said nothing."""
+    runs = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "ppo"
+    (tmp_path / "afile").write_text("")
+    for extra, says in (([str(tmp_path / "afile")], "afile is not a folder"),
+                        (["--label-by", "nosuch"], "--label-by 'nosuch': no run's config")):
+        argv = ["plot", str(runs), *extra, "--out", str(tmp_path / "c.png")]
+        assert main(argv) == 2
+        assert says in one_line(capsys)
+    assert not (tmp_path / "c.png").exists()
+    assert main(["plot", str(runs), "--label-by", "lr", "--out", str(tmp_path / "c.png")]) == 0
+
+
+def test_a_refused_first_checkpoint_says_there_is_none_to_resume_from(tmp_path):
+    from mbpge.cli import kept_checkpoint
+
+    ckpt = tmp_path / "run" / "checkpoints" / "latest.pt"
+    assert "no complete checkpoint yet" in kept_checkpoint(str(ckpt))
+    ckpt.parent.mkdir(parents=True)
+    ckpt.write_bytes(b"x")
+    assert "last complete checkpoint is kept" in kept_checkpoint(str(ckpt))
+    assert "last complete checkpoint is kept" in kept_checkpoint(str(tmp_path / "run" / "p.csv"))
+    assert "if it had one" in kept_checkpoint(None)
+
+
+def test_an_empty_video_path_is_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", str(tmp_path), "--video", ""])
+    assert e.value.code == 2 and "--video" in capsys.readouterr().err

@@ -30,3 +30,12 @@ def test_a_header_that_is_not_yaml_is_one_line_naming_the_file(tmp_path):
     readme.write_text("<!-- index\n- files: a\n  commit: x (8: y), z\n-->\n# study\n")
     with pytest.raises(ValueError, match=r"README.md: the index header is not YAML \(header line"):
         read_header(readme)
+
+
+def test_a_missing_results_folder_or_a_readme_that_is_not_utf8_is_one_named_error(tmp_path):
+    with pytest.raises(ValueError, match="is not a folder of results"):
+        build_index(tmp_path / "nowhere")
+    readme = tmp_path / "README.md"
+    readme.write_bytes(b"\xff\xfe<!-- index")
+    with pytest.raises(ValueError, match=r"README.md is not UTF-8 text"):
+        read_header(readme)

@@ -358,3 +358,11 @@ def test_saving_to_a_folder_is_one_error_and_writes_nothing(tmp_path):
     with pytest.raises(ValueError, match="is a folder; save writes one file"):
         agent.save(tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_predict_takes_a_boolean_deterministic_only():
+    agent = mbpge.PPO("InvertedPendulum-v5", seed=0)
+    obs = np.zeros(agent.task.obs_dim)
+    with pytest.raises(TypeError, match="deterministic must be True or False"):
+        agent.predict(obs, deterministic="no")
+    assert agent.predict(obs, deterministic=np.bool_(True)).shape == (agent.task.act_dim,)

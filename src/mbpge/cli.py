@@ -164,6 +164,7 @@ def add_analysis(sub) -> None:
     e.add_argument(
         "--video",
         metavar="FILE",
+        type=path_text,
         help="instead, record --episodes deterministic episodes (default 1) into FILE (.mp4 or "
         ".gif), rendered headless (MUJOCO_GL, else EGL, then OSMesa)",
     )
@@ -704,10 +705,14 @@ def check_writable_file(option: str, path: Path) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from mbpge.reporting.loading import comparable, find_runs
+    from mbpge.reporting.loading import comparable, config_value, find_runs
     from mbpge.reporting.plots import plot_curves
     from mbpge.reporting.tables import report
 
+    for run in args.runs:  # a file or a typo among them is a mistake, not a folder to skip
+        if not Path(run).is_dir():
+            raise ConfigError(f"{run} is not a folder; plot reads run folders or folders that "
+                              "hold them")  # fmt: skip
     ignored = [f for f, v in (("--at", args.at), ("--window", args.window)) if v is not None]
     if args.evaluations and ignored:
         raise ConfigError(f"--evaluations reports at 25k / 50k / 75k / 100k from the evaluations; "
@@ -747,12 +752,28 @@ def cmd_plot(args: argparse.Namespace) -> None:
     runs = find_runs(args.runs, label_by=args.label_by)
     if not runs:
         raise ConfigError(f"no readable run folders (with progress.csv) under {args.runs}")
+    has = (config_value(r.config, args.label_by) is not None for r in runs)
+    if args.label_by is not None and not any(has):
+        raise ConfigError(f"--label-by {args.label_by!r}: no run's config has this key; give a "
+                          "dotted config key (e.g. alpha, ppo.lr)")  # fmt: skip
     runs, notes = comparable(runs)
     print(f"learning curves: {plot_curves(runs, args.out, args.window)}")
     table = noted(notes) + report(runs, at, args.window)
     print(table)
     if args.table:
         Path(args.table).write_text(table)
+
+
+def kept_checkpoint(filename: str | None) -> str:
+    """What a run stopped by a refused write keeps: its last complete checkpoint, or none yet
+    (the write that failed was its first), as far as the file's folder says."""
+    if not filename:
+        return "its last complete checkpoint, if it had one, is kept (--resume continues from it)"
+    path = Path(filename)
+    folder = RunFolder(path.parent.parent if path.parent.name == "checkpoints" else path.parent)
+    if folder.checkpoint_files():
+        return "its last complete checkpoint is kept (--resume continues from it)"
+    return "it had no complete checkpoint yet: start it again once the write can succeed"
 
 
 def noted(notes: list[str]) -> str:
@@ -859,11 +880,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command not in ("train", "reproduce"):  # no run to stop: a file not read or written
             print(f"error: cannot read or write{where}: {e.strerror or e}", file=sys.stderr)
             return 2
-        print(
-            f"error: cannot write{where}: {e.strerror or e}; the run stopped, its last "
-            "complete checkpoint is kept (--resume continues from it)",
-            file=sys.stderr,
-        )
+        print(f"error: cannot write{where}: {e.strerror or e}; the run stopped, "
+              f"{kept_checkpoint(e.filename)}", file=sys.stderr)  # fmt: skip
         return 3
     except KeyboardInterrupt:
         print(

@@ -374,6 +374,8 @@ class Algorithm:
     # --- acting -------------------------------------------------------------------------------
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) for ``obs`` of shape ``[obs_dim]`` or ``[B, obs_dim]``, clipped to the box."""
+        if not isinstance(deterministic, bool | np.bool_):  # "no" would read as True
+            raise TypeError(f"deterministic must be True or False, got {deterministic!r}")
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim == 0 or obs.shape[-1] != self.task.obs_dim:
             raise ValueError(f"obs must have shape [..., {self.task.obs_dim}], got {obs.shape}")
