@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -366,3 +367,28 @@ def test_predict_takes_a_boolean_deterministic_only():
     with pytest.raises(TypeError, match="deterministic must be True or False"):
         agent.predict(obs, deterministic="no")
     assert agent.predict(obs, deterministic=np.bool_(True)).shape == (agent.task.act_dim,)
+
+
+def test_an_exception_of_the_env_is_an_env_error_and_one_of_the_policy_is_not():
+    """run_episode names the env and where it raised; a failure outside the env's calls (here
+    the policy's) keeps its own type and traceback."""
+    from mbpge.collect import run_episode
+    from mbpge.errors import EnvError
+
+    class Broken(gym.Wrapper):
+        def step(self, action):
+            raise KeyError("no such joint")
+
+    env = Broken(gym.make("InvertedPendulum-v5"))
+    policy = GaussianPolicy(4, 1, generator=torch.Generator().manual_seed(0)).numpy_snapshot()
+    with pytest.raises(EnvError, match=r"raised KeyError: 'no such joint' \(.*test_model_free"):
+        run_episode(env, policy, np.random.default_rng(0))
+
+    class Failing:
+        log_std, std = policy.log_std, policy.std
+
+        def sample(self, obs, rng):
+            raise ZeroDivisionError("policy bug")
+
+    with pytest.raises(ZeroDivisionError):
+        run_episode(gym.make("InvertedPendulum-v5"), Failing(), np.random.default_rng(0))

@@ -364,10 +364,17 @@ def test_a_non_finite_env_output_stops_the_run_and_resume_is_exact(
     assert untimed(folder) == reference[1000]
 
 
-def test_a_throwing_env_keeps_the_last_checkpoint_and_resume_is_exact(tmp_path, reference):
+def test_a_throwing_env_keeps_the_last_checkpoint_and_resume_is_exact(
+    tmp_path, reference, capsys
+):
+    """The env's own exception is one line naming the env, the error and where it was raised
+    (QA, issue 52: a 46-line traceback), exit 3; the last checkpoint stays for --resume."""
     FAULT.update(at=FaultyEnv.steps + 700, what="raise")
-    with pytest.raises(RuntimeError, match="simulator broke"):
-        main(faulty_run(tmp_path))
+    assert main(faulty_run(tmp_path)) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert f"env {FAULTY!r} raised RuntimeError: the simulator broke (" in err[0]
+    assert "conftest.py:" in err[0] and "last checkpoint is kept" in err[0]
     assert not (faulty_folder(tmp_path) / "summary.json").exists()
     assert main(faulty_run(tmp_path, 1000, "--resume")) == 0
     assert untimed(faulty_folder(tmp_path)) == reference[1000]

@@ -6,6 +6,8 @@ name: ``collect_real`` touches the simulator, ``imagine`` never does.)
 
 from __future__ import annotations
 
+import traceback
+
 import gymnasium as gym
 import numpy as np
 
@@ -57,7 +59,34 @@ def run_episode(
     """One whole episode from ``env.reset()``: actions sampled with ``rng`` (stored unclipped,
     clipped for the simulator), or with ``deterministic`` the policy's mean (log-probability
     that of the mean; no random draw). ``frames``: a list that gets ``env.render()`` after the
-    reset and after every step; ``max_steps``: stop (truncated) after that many steps."""
+    reset and after every step; ``max_steps``: stop (truncated) after that many steps. An
+    exception the env raises is an :class:`EnvError` naming the env and where it raised."""
+    try:
+        return _run_episode(env, policy, rng, deterministic, frames, max_steps)
+    except (EnvError, NonFiniteError):
+        raise
+    except Exception as e:
+        where = raised_in_env(e)
+        if where is None:  # this library's own failure: its traceback is the report
+            raise
+        first = (str(e).splitlines() or [""])[0]
+        raise EnvError(
+            f"env {env_name(env)!r} raised {type(e).__name__}: {first} ({where}); the run "
+            "stops, its last checkpoint is kept"
+        ) from e
+
+
+def raised_in_env(e: BaseException) -> str | None:
+    """``file:line`` where ``e`` was raised when it came out of a call of the env's own
+    (``env.reset``, ``env.step``, ``env.render`` in :func:`_run_episode`), else None."""
+    frames = traceback.extract_tb(e.__traceback__)
+    ours = [i for i, f in enumerate(frames) if f.name == "_run_episode" and f.filename == __file__]
+    if not ours or ours[-1] == len(frames) - 1 or "env." not in (frames[ours[-1]].line or ""):
+        return None
+    return f"{frames[-1].filename}:{frames[-1].lineno}"
+
+
+def _run_episode(env, policy, rng, deterministic, frames, max_steps) -> Trajectory:
     low, high = env.action_space.low, env.action_space.high
     mean_logp = -policy.log_std.sum() - 0.5 * len(policy.std) * LOG_2PI  # log pi(mean | s)
     obs, _ = env.reset()
