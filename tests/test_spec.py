@@ -63,3 +63,15 @@ def test_a_run_spec_takes_algo_and_task_by_position_and_the_rest_by_name():
 
     with pytest.raises(TypeError):
         TuneSpec("ppo", "Hopper", {"lr": {"uniform": [0.1, 0.2]}}, 2, 100, "out")
+
+
+def test_a_run_builds_its_task_once(monkeypatch):
+    """Issue 51: resolving a run built its task (an env) twice, once for the config and once
+    for the record."""
+    from mbpge.running import spec as spec_module
+
+    calls = []
+    real = spec_module.build_task
+    monkeypatch.setattr(spec_module, "build_task", lambda *a: calls.append(a) or real(*a))
+    resolved = resolve_run(RunSpec("mbpge", "Hopper", seed=0, steps=10))
+    assert len(calls) == 1 and resolved.record["horizon"] == 200

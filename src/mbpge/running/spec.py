@@ -130,6 +130,12 @@ def run_config(
         raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
     check_profile(profile)
     task_obj = build_task(task, profile, horizon) if task is not None else None
+    return task_config(algo, overrides, task, task_obj, device, profile)
+
+
+def task_config(algo: str, overrides, task: str | None, task_obj: Task | None, device, profile):
+    """:func:`run_config` for the task named ``task`` already built (``task_obj``; None and
+    None for no task)."""
     name, variant = ALGO_VARIANTS[algo]
     cls = ALGORITHMS[name]
     horizon_of = task_obj.horizon if task_obj is not None else None
@@ -204,10 +210,11 @@ def resolve_run(spec: RunSpec) -> ResolvedRun:
             f"device {device!r} is not available here; allowed: cpu"
             + (", cuda" if torch.cuda.is_available() else "")
         )
-    cls, config = run_config(
-        spec.algo, spec.overrides, spec.task, device, spec.profile, spec.horizon
-    )  # every name checked
-    task_obj = build_task(spec.task, spec.profile, spec.horizon)
+    if spec.algo not in ALGO_VARIANTS:
+        raise ConfigError(f"unknown algo {spec.algo!r}; allowed: {', '.join(ALGO_VARIANTS)}")
+    check_profile(spec.profile)
+    task_obj = build_task(spec.task, spec.profile, spec.horizon)  # once per run
+    cls, config = task_config(spec.algo, spec.overrides, spec.task, task_obj, device, spec.profile)
     record = {
         "algo": spec.algo,
         "label": spec.name,
