@@ -476,11 +476,11 @@ def run_differs(spec, record: dict) -> list[str]:
     """How a finished run's record differs from the run ``spec`` would make (empty where it is
     that run): ours by the whole resolved config, profile, horizon and evaluation (not only the
     plan's ``set``), the peers by the zoo's hyperparameters and the evaluation."""
-    from mbpge.running.peers import peer_record
+    from mbpge.running.peers import is_peer, peer_record
     from mbpge.running.recovery import differences_note
     from mbpge.running.spec import resolve_run
 
-    if spec.algo.startswith("sb3-"):
+    if is_peer(spec.algo):
         want = peer_record(spec.algo, spec.task, spec.seed, spec.steps, spec.horizon,
                            spec.eval_every, spec.eval_episodes)  # fmt: skip
         keys = ("hyperparameters", "horizon", "eval_every", "eval_episodes")
@@ -497,12 +497,12 @@ def check_specs(specs, where: str) -> None:
     :func:`resolve_run`, the peers by their record): a mistake in the last method of a plan stops
     the first run from starting. A refusal names ``where`` (the plan), the method and the task."""
     from mbpge.config import seed_value
-    from mbpge.running.peers import peer_record
+    from mbpge.running.peers import is_peer, peer_record
     from mbpge.running.spec import resolve_run
 
     for s in specs:
         try:
-            if s.algo.startswith("sb3-"):
+            if is_peer(s.algo):
                 for name, value in (("steps", s.steps), ("horizon", s.horizon)):
                     require(value, positive_int, name)
                 require(s.seed, seed_value, "seed")

@@ -23,6 +23,7 @@ from typing import Any
 from mbpge.algorithms.base import deep_update
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.running import studies
+from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder
 from mbpge.running.spec import RunSpec, run_config
 from mbpge.running.training import train_run
@@ -172,7 +173,7 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
     import torch
 
     torch.set_num_threads(1)  # one thread per run: runs side by side do not oversubscribe cores
-    if spec.algo.startswith("sb3-"):
+    if is_peer(spec.algo):
         from mbpge.running.peers import train_peer
 
         return str(

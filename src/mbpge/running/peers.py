@@ -48,6 +48,12 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = studies.load("zoo")["hyperparameters
 class (``studies/zoo.yaml``, which says what each means and where it comes from)."""
 
 PEERS = tuple(ZOO)
+"""The SB3 peers' names (``sb3-ppo``, ``sb3-sac``): the algo of their runs."""
+
+
+def is_peer(algo: str) -> bool:
+    """``algo`` is an SB3 peer (run by :func:`train_peer`), not one of our algorithms."""
+    return algo in PEERS
 
 
 log = logging.getLogger("mbpge")

@@ -33,6 +33,7 @@ import yaml
 
 from mbpge.config import positive_int, seed_value
 from mbpge.reporting.loading import config_value, nested, run_folders
+from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder
 from mbpge.running.spec import FOLDER_NAME, is_folder_name
 
@@ -107,7 +108,7 @@ def check_entry(path, plan: dict, entry) -> None:
     if not is_folder_name(entry["label"]):
         raise PlanError(f"{path}: label {entry['label']!r} is not a folder name; allowed: "
                         f"{FOLDER_NAME} (it names the method's run folders)")  # fmt: skip
-    peer = entry["algo"].startswith("sb3-")
+    peer = is_peer(entry["algo"])
     if peer and (entry["label"] != entry["algo"] or entry.get("set")):
         raise PlanError(f"{path}: {entry['label']!r}: an SB3 peer runs the zoo's values in "
                         f"a folder named {entry['algo']}; allowed: label = algo, no "
