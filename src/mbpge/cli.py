@@ -787,7 +787,6 @@ def noted(notes: list[str]) -> str:
 def cmd_diagnose(args: argparse.Namespace) -> None:
     from mbpge.algorithms import Algorithm
     from mbpge.reporting.diagnostics import compounding_error, compounding_table, plot_compounding
-    from mbpge.running.run_folder import RunFolder
 
     given = [f"--{k}" for k in ("episodes", "copies", "seed") if getattr(args, k) is not None]
     if args.logs and given:
@@ -800,10 +799,8 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
         check_writable_file("--out", Path(f"{args.out}{suffix}"))
     if args.logs:
         return diagnose_logs(args)
-    if args.episodes < 1 or args.copies < 1:
-        raise ConfigError(
-            f"--episodes and --copies must be >= 1, got {args.episodes}, {args.copies}"
-        )
+    require(args.episodes, positive_int, "--episodes")
+    require(args.copies, positive_int, "--copies")
     agents = {}
     for run in args.runs:
         state = RunFolder(run).load_checkpoint()
