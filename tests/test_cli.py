@@ -248,11 +248,8 @@ def test_a_seed_out_of_range_is_one_line_and_writes_nothing(seed, algo, tmp_path
     argv = ["--algo", algo, "--seed", seed, "--steps", "10", "--out", str(tmp_path)]
     if algo.startswith("sb3-"):
         pytest.importorskip("stable_baselines3")
-        from mbpge.running.peers import main as peers_main
-
-        assert peers_main([*argv, "--task", "Hopper"]) == 2
-    else:
-        assert main(["train", *argv]) == 2
+        argv += ["--eval-every", "5"]
+    assert main(["train", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "from 0 to 4294967295" in err[0]
     assert list(tmp_path.iterdir()) == []
@@ -397,18 +394,6 @@ def test_evaluate_names_a_missing_folder_and_a_peer_run_for_what_they_are(tmp_pa
         assert len(err) == 1 and says in err[0]
 
 
-def test_the_peers_command_line_says_a_mistake_in_one_line(capsys):
-    """python -m mbpge.running.peers with a bad option: one line, exit 2, as mbpge's own
-    commands (issue 52 item 19: 7 lines of usage)."""
-    from mbpge.running.peers import main as peers_main
-
-    with pytest.raises(SystemExit) as e:
-        peers_main(["--algo", "sb3-ppo", "--task", "Hopper", "--seed", "x"])
-    assert e.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--seed" in err[0]
-
-
 def test_a_horizon_past_the_limit_is_one_line_and_writes_nothing(tmp_path, capsys):
     huge = str(10**20)
     assert main(["train", "--algo", "mbpge", "--horizon", huge, "--out", str(tmp_path / "o")]) == 2
@@ -547,15 +532,15 @@ def test_a_label_with_a_newline_or_a_control_character_is_refused(tmp_path, caps
     assert not (tmp_path / "o").exists()
 
 
-def test_plot_refuses_a_path_that_is_not_a_folder_and_a_label_by_key_no_run_has(
-    tmp_path, capsys
-):
+def test_plot_refuses_a_path_that_is_not_a_folder_and_a_label_by_key_no_run_has(tmp_path, capsys):
     """QA (issue 52): ``plot RUNS afile`` left the file out silently; ``--label-by nosuch``
     changed nothing and said nothing."""
     runs = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "ppo"
     (tmp_path / "afile").write_text("")
-    for extra, says in (([str(tmp_path / "afile")], "afile is not a folder"),
-                        (["--label-by", "nosuch"], "--label-by 'nosuch': no run's config")):
+    for extra, says in (
+        ([str(tmp_path / "afile")], "afile is not a folder"),
+        (["--label-by", "nosuch"], "--label-by 'nosuch': no run's config"),
+    ):
         argv = ["plot", str(runs), *extra, "--out", str(tmp_path / "c.png")]
         assert main(argv) == 2
         assert says in one_line(capsys)

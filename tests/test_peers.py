@@ -18,13 +18,32 @@ from mbpge.running.run_folder import RunFolder
 )  # fmt: skip
 def test_the_peers_check_every_input_before_writing(tmp_path, capsys, bad):
     pytest.importorskip("stable_baselines3")
-    from mbpge.running.peers import main as peers_main
+    from mbpge.cli import main
 
     (tmp_path / "FILE").write_text("")
     bad = [str(tmp_path / "FILE") if b == "FILE" else b for b in bad]
     out = ["--out", str(tmp_path / "o")] if "--out" not in bad else []
-    assert peers_main(["--algo", "sb3-ppo", "--task", "Hopper", *out, *bad]) == 2
+    argv = ["train", "--algo", "sb3-ppo", "--task", "Hopper", "--eval-every", "500", *out, *bad]
+    assert main(argv) == 2
     assert one_line(capsys).startswith("error: ")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [(["--set", "lr=1e-4"], "--set: an SB3 peer runs the zoo's values"),
+     (["--label", "x"], "--label"), (["--resume"], "--resume"),
+     (["--profile", "paper"], "--profile"), ([], "give --eval-every")],
+)  # fmt: skip
+def test_train_of_a_peer_refuses_what_does_not_apply_to_it(tmp_path, capsys, extra, says):
+    """The peers run under ``mbpge train`` (issue 51: they had a command line of their own);
+    our algorithms' settings and --resume do not apply to them."""
+    from mbpge.cli import main
+
+    evaluated = [] if not extra else ["--eval-every", "500"]
+    argv = ["train", "--algo", "sb3-sac", "--task", "Hopper", "--out", str(tmp_path / "o")]
+    assert main([*argv, *evaluated, *extra]) == 2
+    assert says in one_line(capsys)
     assert not (tmp_path / "o").exists()
 
 

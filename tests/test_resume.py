@@ -364,9 +364,7 @@ def test_a_non_finite_env_output_stops_the_run_and_resume_is_exact(
     assert untimed(folder) == reference[1000]
 
 
-def test_a_throwing_env_keeps_the_last_checkpoint_and_resume_is_exact(
-    tmp_path, reference, capsys
-):
+def test_a_throwing_env_keeps_the_last_checkpoint_and_resume_is_exact(tmp_path, reference, capsys):
     """The env's own exception is one line naming the env, the error and where it was raised
     (QA, issue 52: a 46-line traceback), exit 3; the last checkpoint stays for --resume."""
     FAULT.update(at=FaultyEnv.steps + 700, what="raise")

@@ -16,6 +16,7 @@ from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
 from mbpge.config import ConfigError, positive_int, require
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
+from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder, check_writable
 from mbpge.running.spec import RunSpec, run_config
 from mbpge.running.training import RunInterrupted, train_run
@@ -79,11 +80,14 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
     """Keeps the epilog's line breaks and shows every option's default."""
 
 
-def add_run_options(p: argparse.ArgumentParser) -> None:
-    """The options ``train`` and ``config`` share: what run, on what, with which settings."""
+def add_run_options(p: argparse.ArgumentParser, peers: bool = False) -> None:
+    """The options ``train`` and ``config`` share: what run, on what, with which settings
+    (``train`` also runs the SB3 peers)."""
+    from mbpge.running.peers import PEERS
     from mbpge.tasks.base import PROFILES
 
-    p.add_argument("--algo", choices=list(ALGO_VARIANTS), default="mbpge")
+    algos = list(ALGO_VARIANTS) + (list(PEERS) if peers else [])
+    p.add_argument("--algo", choices=algos, default="mbpge")
     p.add_argument(
         "--task",
         default="Hopper",
@@ -116,7 +120,7 @@ def add_train(sub) -> None:
         epilog=train_epilog(),
         formatter_class=HelpFormatter,
     )
-    add_run_options(t)
+    add_run_options(t, peers=True)
     t.add_argument("--steps", type=int, default=100_000, help="real environment steps")
     t.add_argument("--seed", type=int, default=0, help="the run's seed")
     t.add_argument("--out", default="runs", type=path_text, help="folder of run folders")
@@ -523,6 +527,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         raise ConfigError(
             f"--threads must be an integer from 1 to {MAX_THREADS}, got {args.threads}"
         )
+    if is_peer(args.algo):
+        return train_peer_run(args)
     overrides = overrides_of(args)
     torch.set_num_threads(args.threads)
     spec = RunSpec(
@@ -532,6 +538,36 @@ def cmd_train(args: argparse.Namespace) -> None:
         checkpoint_every=args.checkpoint_every,
     )  # fmt: skip
     folder = train_run(spec, progress=not args.no_progress, resume=args.resume)
+    print(f"run folder: {folder}")
+
+
+def train_peer_run(args: argparse.Namespace) -> None:
+    """``mbpge train --algo sb3-ppo|sb3-sac``: an SB3 peer with rl-baselines3-zoo's values,
+    scored by its periodic evaluation, in ``OUT/<task>/<algo>/seed<seed>``; the options of our
+    algorithms' settings and resumption do not apply to it (each refused, by name)."""
+    from mbpge.running.peers import train_peer
+    from mbpge.running.spec import build_task
+
+    apart = {
+        "--set": args.set,
+        "--config": args.config,
+        "--label": args.label,
+        "--resume": args.resume,
+        "--profile": args.profile != "default",
+        "--device": args.device != "cpu",
+        "--checkpoint-every": args.checkpoint_every != 10,
+    }
+    given = [flag for flag, on in apart.items() if on]  # fmt: skip
+    if given:
+        raise ConfigError(f"{', '.join(given)}: an SB3 peer runs the zoo's values from step 0 in "
+                          f"a folder named {args.algo}; leave them out")  # fmt: skip
+    if args.eval_every is None:
+        raise ConfigError("an SB3 peer is scored by its periodic evaluation: give --eval-every "
+                          "STEPS (the standard benchmark: 5000)")  # fmt: skip
+    horizon = args.horizon if args.horizon is not None else build_task(args.task).horizon
+    torch.set_num_threads(args.threads)
+    folder = train_peer(args.algo, args.task, args.steps, args.seed, args.out, args.eval_every,
+                        args.eval_episodes, horizon)  # fmt: skip
     print(f"run folder: {folder}")
 
 

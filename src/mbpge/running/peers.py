@@ -11,16 +11,15 @@ SB3's ``EvalCallback`` does), written to ``evaluations.csv`` in the columns our 
 A peer run folder ``OUT/<task>/<sb3-ppo|sb3-sac>/seed<seed>`` holds ``config.yaml`` (the
 hyperparameters, their source, the library versions), ``progress.csv`` (one row per finished
 training episode), ``evaluations.csv`` and ``summary.json``; ``mbpge plot`` reads it like ours.
-A peer run does not resume: an unfinished folder is started again.
+A peer run does not resume: an unfinished folder is started again. Run one with
+``mbpge train --algo sb3-ppo --task Hopper --horizon 1000 --eval-every 5000 ...``.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import logging
-import sys
 import time
 from importlib.metadata import version
 from pathlib import Path
@@ -33,7 +32,6 @@ import yaml
 
 from mbpge.checkpoint import write_text_atomic
 from mbpge.config import ConfigError, as_int, positive_int, require, seed_value
-from mbpge.errors import Parser
 from mbpge.running import studies
 from mbpge.running.provenance import provenance
 from mbpge.running.run_folder import RunFolder, check_writable
@@ -253,36 +251,3 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
         w.writeheader()
         w.writerows(rows)
     write_text_atomic(path, text.getvalue())
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = Parser(
-        prog="python -m mbpge.running.peers",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--algo", choices=PEERS, required=True)
-    p.add_argument("--task", required=True, help="Hopper, Walker2d or HalfCheetah")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=100_000)
-    p.add_argument("--out", default="runs")
-    p.add_argument("--eval-every", type=int, default=5000)
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--horizon", type=int, default=1000)
-    p.add_argument("--threads", type=int, default=1)
-    a = p.parse_args(argv)
-    try:
-        require(a.threads, positive_int, "--threads", "an integer >= 1")
-        torch.set_num_threads(a.threads)
-        folder = train_peer(
-            a.algo, a.task, a.steps, a.seed, a.out, a.eval_every, a.eval_episodes, a.horizon
-        )
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"run folder: {folder}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
