@@ -445,11 +445,11 @@ def test_the_ensemble_takes_numpy_as_the_usage_example_calls_it():
     # a float64 tensor is read as float32, as the members are (it was a torch dtype error)
     np.testing.assert_array_equal(ens.predict(torch.as_tensor(X[:5]))[0].numpy(), mean)
     # sizes the members cannot have, and a batch of none, are one-line errors (the QA probe)
-    for bad, says in (({"hidden": (-1,)}, "hidden must hold integers >= 1, got -1"),
-                      ({"in_dim": 0}, "in_dim must hold integers >= 1, got 0")):  # fmt: skip
+    for bad, says in (({"hidden": (-1,)}, "hidden = -1 is invalid; allowed: an integer >= 1"),
+                      ({"in_dim": 0}, "in_dim = 0 is invalid; allowed: an integer >= 1")):  # fmt: skip
         with pytest.raises(ValueError, match=says):
             AnchoredEnsemble(**{"in_dim": 3, "out_dim": 2, **bad})
-    with pytest.raises(ValueError, match="batch_size must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="batch_size = 0 is invalid; allowed: an integer >= 1"):
         ens.fit(X, Y, epochs=1, batch_size=0, lr=1e-3)
 
 

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mbpge.config import as_int
+from mbpge.config import as_int, positive_int, require
 
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.functional.silu}
 # in-place versions where autograd allows it (the backward of relu and tanh needs only their
@@ -63,14 +63,11 @@ class AnchoredEnsemble(nn.Module):
             raise ValueError(f"variance must be one of {VARIANCES}, got {variance!r}")
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
-        ensemble_size = as_int(ensemble_size)  # a NumPy integer is an integer
-        if not (isinstance(ensemble_size, int) and ensemble_size >= 1):
-            raise ValueError(f"ensemble_size must be an integer >= 1, got {ensemble_size!r}")
+        ensemble_size = require(as_int(ensemble_size), positive_int, "ensemble_size")
         in_dim, out_dim = as_int(in_dim), as_int(out_dim)
         hidden = tuple(as_int(h) for h in hidden)
         for name, n in (("in_dim", in_dim), ("out_dim", out_dim), *(("hidden", h) for h in hidden)):
-            if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-                raise ValueError(f"{name} must hold integers >= 1, got {n!r}")
+            require(n, positive_int, name)  # a NumPy integer is an integer
         if not noise_var > 0:
             raise ValueError(f"noise_var must be > 0, got {noise_var!r}")
         self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
@@ -290,11 +287,7 @@ class AnchoredEnsemble(nn.Module):
         if unknown:
             raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
         o = {**options, **trainer}
-        batch_size = as_int(batch_size)
-        if not (
-            isinstance(batch_size, int) and not isinstance(batch_size, bool) and batch_size >= 1
-        ):
-            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        batch_size = require(as_int(batch_size), positive_int, "batch_size")
         X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")  # NumPy arrays as tensors
         if validation is not None:
             validation = (self.as_input(validation[0], "validation X"),
