@@ -445,8 +445,9 @@ def test_the_ensemble_takes_numpy_as_the_usage_example_calls_it():
     # a float64 tensor is read as float32, as the members are (it was a torch dtype error)
     np.testing.assert_array_equal(ens.predict(torch.as_tensor(X[:5]))[0].numpy(), mean)
     # sizes the members cannot have, and a batch of none, are one-line errors (the QA probe)
-    for bad, says in (({"hidden": (-1,)}, "hidden = -1 is invalid; allowed: an integer >= 1"),
-                      ({"in_dim": 0}, "in_dim = 0 is invalid; allowed: an integer >= 1")):  # fmt: skip
+    allowed = "is invalid; allowed: an integer >= 1"
+    for bad, says in (({"hidden": (-1,)}, f"hidden = -1 {allowed}"),
+                      ({"in_dim": 0}, f"in_dim = 0 {allowed}")):  # fmt: skip
         with pytest.raises(ValueError, match=says):
             AnchoredEnsemble(**{"in_dim": 3, "out_dim": 2, **bad})
     with pytest.raises(ValueError, match="batch_size = 0 is invalid; allowed: an integer >= 1"):

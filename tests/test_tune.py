@@ -42,8 +42,14 @@ def test_tune_runs_two_trials_and_asha_stops_the_worse_one_early(tmp_path, capsy
     out = tmp_path / "out"
     args = ["tune", "--algo", "ppo", "--task", "Hopper", "--space", str(tmp_path / "space.yaml")]
     args += ["--trials", "2", "--steps", "900", "--eval-every", "300", "--out", str(out)]
+    import glob
+    import tempfile
+
+    sessions = set(glob.glob(f"{tempfile.gettempdir()}/mbpge-ray-*"))
     assert main([*args, "--set", *TINY_PPO]) == 0
     assert "2 trials (1 stopped early by ASHA)" in capsys.readouterr().out
+    # Ray's session files went to a folder of their own, removed with the session
+    assert set(glob.glob(f"{tempfile.gettempdir()}/mbpge-ray-*")) == sessions
     with open(out / "trials.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["lr"] for r in rows] == ["0.0003", "0.3"]  # best first

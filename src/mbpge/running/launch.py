@@ -15,6 +15,9 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import multiprocessing as mp
+import os
+import shutil
+import tempfile
 from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
@@ -273,7 +276,9 @@ def check_address(address: str, timeout_s: float = 5.0) -> None:
 @contextmanager
 def ray_session(address: str | None, num_cpus: int | None):
     """Ray, started here (locally with ``num_cpus``, or joined at ``address``) unless it runs
-    already, and shut down afterwards if started here."""
+    already, and shut down afterwards if started here. A local Ray started here keeps its
+    session files (logs, sockets) in a temporary folder of its own, removed afterwards, unless
+    ``RAY_TMPDIR`` names one: a command leaves nothing outside its ``--out``."""
     try:
         import ray
     except ImportError as e:
@@ -281,11 +286,17 @@ def ray_session(address: str | None, num_cpus: int | None):
     started = not ray.is_initialized()
     if started and address is not None:
         check_address(address)
+    session = None
+    if started and address is None and not os.environ.get("RAY_TMPDIR"):
+        session = tempfile.mkdtemp(prefix="mbpge-ray-")  # short: Ray's socket paths are limited
     if started:
         ray.init(address=address, num_cpus=None if address else num_cpus,
-                 include_dashboard=False, log_to_driver=False)  # fmt: skip
+                 include_dashboard=False, log_to_driver=False,
+                 **({"_temp_dir": session} if session else {}))  # fmt: skip
     try:
         yield
     finally:
         if started:
             ray.shutdown()
+        if session:
+            shutil.rmtree(session, ignore_errors=True)
