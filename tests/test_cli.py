@@ -300,8 +300,8 @@ def test_evaluate_reads_a_named_variant_s_run_and_refuses_another_config_s_agent
                  "--episodes", "1"]) == 0  # fmt: skip
     assert main([*base, "--algo", "ppo", "--set", *TINY_PPO]) == 0
     other = tmp_path / "other"
-    assert main([*base[:-2], str(other), "--no-progress", "--algo", "ppo", "--set", *TINY_PPO,
-                 "t_min=96"]) == 0  # fmt: skip
+    sets = [s for s in TINY_PPO if not s.startswith("t_min=")] + ["t_min=96"]  # each key once
+    assert main([*base[:-2], str(other), "--no-progress", "--algo", "ppo", "--set", *sets]) == 0
     mine = tmp_path / "Hopper" / "ppo" / "seed0"
     shutil.rmtree(mine / "checkpoints")
     shutil.copytree(other / "Hopper" / "ppo" / "seed0" / "checkpoints", mine / "checkpoints")
@@ -564,3 +564,12 @@ def test_an_empty_video_path_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["evaluate", str(tmp_path), "--video", ""])
     assert e.value.code == 2 and "--video" in capsys.readouterr().err
+
+
+def test_a_set_key_given_twice_is_refused_as_in_a_config_file(capsys):
+    """QA (issue 52): ``--set lr=1e-3 lr=2e-3`` kept the last; ``--config`` refuses a key
+    twice."""
+    assert main(["config", "--algo", "ppo", "--set", "lr=1e-3", "lr=2e-3"]) == 2
+    assert "--set gives lr twice" in one_line(capsys)
+    assert main(["config", "--algo", "ppo", "--set", "lr=1e-3", "--set", "lr=2e-3"]) == 2
+    assert "--set gives lr twice" in one_line(capsys)  # across two --set flags too

@@ -59,8 +59,11 @@ def test_imagines_arguments_are_checked_in_one_error_each():
     args = (agent.model, agent.task, agent.policy, starts, 2)
     with pytest.raises(ConfigError, match="horizon = 10.5 is invalid; allowed: an integer >= 1"):
         imagine(*args, 10.5, g)
-    with pytest.raises(ValueError, match=r"members = \[99\]; allowed: member indices from 0 to 4"):
-        imagine(*args, 3, g, members=[99])
+    for bad in ([99], [1.5], [True], ["1"], []):  # each one line, none read as a member
+        with pytest.raises(ValueError, match=r"allowed: integer member indices from 0 to 4"):
+            imagine(*args, 3, g, members=bad)
+    batch, _ = imagine(*args, 3, g, members=np.array([0, 1]))  # NumPy indices are indices
+    assert batch.n_trajectories == 4  # 2 per member
     with pytest.raises(TypeError, match="generator must be a torch.Generator"):
         imagine(*args, 3, None)
     batch, _ = imagine(*args, np.int64(3), g)  # a NumPy integer is an integer

@@ -392,3 +392,10 @@ def test_an_exception_of_the_env_is_an_env_error_and_one_of_the_policy_is_not():
 
     with pytest.raises(ZeroDivisionError):
         run_episode(gym.make("InvertedPendulum-v5"), Failing(), np.random.default_rng(0))
+
+
+def test_evaluate_takes_a_boolean_deterministic_only():
+    agent = mbpge.PPO("InvertedPendulum-v5", seed=0)
+    for bad in ("no", "", 0, None):
+        with pytest.raises(TypeError, match="deterministic must be True or False"):
+            agent.evaluate(1, deterministic=bad)

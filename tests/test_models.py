@@ -487,3 +487,14 @@ def test_fitting_non_finite_data_is_refused_before_the_weights_change():
             validation=(np.zeros((4, 3), np.float32), np.full((4, 2), np.inf, np.float32)),
         )
     assert all(torch.equal(w, b) for w, b in zip(ens.weights, before, strict=True))
+
+
+def test_validation_data_of_another_shape_is_refused_not_broadcast():
+    """QA (issue 52): a validation Y of one column was broadcast (a wrong validation loss), an
+    empty one scored a perfect 0 for early stopping."""
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2,
+                           generator=torch.Generator().manual_seed(0))  # fmt: skip
+    X, Y = np.zeros((16, 3), np.float32), np.zeros((16, 2), np.float32)
+    for Xv, Yv in ((X[:4], Y[:4, :1]), (X[:4], Y[:1]), (X[:0], Y[:0]), (X[:2], Y[:4])):
+        with pytest.raises(ValueError, match=r"validation must be \(X \[Nv, 3\], Y \[Nv, 2\]\)"):
+            ens.fit(X, Y, epochs=1, batch_size=8, validation=(Xv, Yv))

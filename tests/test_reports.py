@@ -175,7 +175,8 @@ def test_a_run_without_progress_is_reported_and_a_file_out_is_an_input_mistake(t
 @pytest.mark.parametrize(
     ("damage", "why"),
     [("nan", "not a finite number"), ("no return", "no return_real_mean column"),
-     ("shuffled", "do not increase"), ("twice", "real_steps twice"), ("torn", "another length")],
+     ("shuffled", "do not increase"), ("twice", "real_steps twice"), ("torn", "another length"),
+     ("empty", "has no rows yet")],
 )  # fmt: skip
 def test_a_damaged_progress_csv_is_skipped_by_name_in_the_learning_curve_report(
     tmp_path, caplog, damage, why
@@ -197,9 +198,9 @@ def test_a_damaged_progress_csv_is_skipped_by_name_in_the_learning_curve_report(
         rows = [rows[1], rows[0], *rows[2:]]
     elif damage == "twice":
         names[ret] = "real_steps"
-    else:
+    elif damage == "torn":
         rows[3] = rows[3][: len(rows[3]) // 2]
-    progress.write_text("\n".join([",".join(names), *rows]) + "\n")
+    progress.write_text("\n".join([",".join(names), *rows]) + "\n" if damage != "empty" else "")
     table = tmp_path / "t.md"
     assert main(["plot", str(root), "--out", str(tmp_path / "c.png"), "--table", str(table)]) == 0
     assert "| Hopper | ppo | 1 |" in table.read_text() and "nan" not in table.read_text()

@@ -453,3 +453,10 @@ def test_a_lock_that_is_a_symbolic_link_is_refused_and_its_target_untouched(tmp_
     with pytest.raises(ConfigError, match="symbolic link"), folder.lock():
         pass
     assert outside.read_text() == "hi" and folder.lock_path.is_symlink()
+    folder.lock_path.unlink()
+    folder.lock_path.mkdir()  # a folder where the lock file goes
+    with (
+        pytest.raises(ConfigError, match=r"\.lock is a folder; a run folder's lock"),
+        folder.lock(),
+    ):
+        pass

@@ -305,3 +305,22 @@ def test_a_run_whose_first_point_is_past_the_common_step_is_scored_at_its_own_en
     assert row in table
     assert "| Hopper | ppo | 1 | 2000 | 2.0 |" in table
     assert "nan" not in table
+
+
+def test_a_mark_before_the_runs_first_points_gives_no_row_rather_than_nan_or_an_extrapolation():
+    """QA (issue 52): ``plot --at 1000`` on runs whose first iteration ends at 2,200 and 3,000
+    real steps printed a target of nan, steps of inf and an upscale of total / mark."""
+    ppo = linear_run("ppo", 0, 1e-3)
+    late = linear_run("mbpge", 0, 1e-3, upscale=1.07)
+    for run in (ppo, late):
+        run.columns = {k: v[2:] for k, v in run.columns.items()}  # first point at 3,000
+    assert sample_efficiency_table([ppo, late], at=1_000, window=1).count("\n") == 2  # header only
+    assert upscale_table([ppo, late], at=1_000).count("\n") == 2
+    assert "| Hopper | mbpge | 1 | 1.07 [1.07, 1.07] |" in upscale_table([ppo, late], at=50_000)
+
+
+def test_a_bar_in_a_label_is_escaped_so_the_cells_stay_in_their_columns():
+    from mbpge.reporting.tables import markdown_table
+
+    table = markdown_table(["task", "algo"], [["Hopper", "x|y"]])
+    assert table.splitlines()[-1] == "| Hopper | x\\|y |"

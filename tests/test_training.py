@@ -11,7 +11,7 @@ import signal
 import pytest
 import torch
 
-from conftest import faulty_run
+from conftest import TINY_MB, faulty_run
 from mbpge.cli import main
 from mbpge.running.run_folder import RunFolder
 from mbpge.running.training import stop_on_signals
@@ -24,10 +24,8 @@ def test_a_run_whose_model_always_diverges_says_so_and_records_it(tmp_path, capl
         return torch.full_like(s, float("inf"))
 
     monkeypatch.setattr(DynamicsModel, "step", diverges)
-    tiny_mb = ["--set", "n_r=3", "ppo.hidden=[16]", "ppo.n_epochs=1", "model.hidden=[16]",
-               "model.first_hidden=[8]", "model.max_epochs=2", "model.max_steps=3"]  # fmt: skip
     run = ["train", "--algo", "mbpge", "--task", "InvertedPendulum-v5", "--steps", "400",
-           "--out", str(tmp_path), "--no-progress", *tiny_mb]  # fmt: skip
+           "--out", str(tmp_path), "--no-progress", "--set", *TINY_MB]  # fmt: skip
     assert main(run) == 0
     folder = RunFolder(tmp_path / "InvertedPendulum-v5" / "mbpge" / "seed0")
     summary = folder.read_summary()

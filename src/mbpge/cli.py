@@ -36,12 +36,16 @@ def parse_set(items: list[str]) -> dict[str, Any]:
     list), the one value parser ``--config`` files share; anything else is a ConfigError."""
     from omegaconf import OmegaConf
 
+    seen = set()
     for item in items:
         key = item.split("=", 1)[0]
         if "=" not in item or not key or any(not part for part in key.split(".")):
             raise ConfigError(
                 f"--set expects key=value (dotted keys for nested ones), got {item!r}"
             )
+        if key in seen:  # as --config refuses a key twice: which one was meant?
+            raise ConfigError(f"--set gives {key} twice; allowed: each key once")
+        seen.add(key)
     try:
         return OmegaConf.to_container(OmegaConf.from_dotlist(list(items)))
     except Exception as e:  # YAML and OmegaConf grammar errors of a value

@@ -137,11 +137,7 @@ class Imagination:
             require(as_int(value), positive_int, name)
         n_trajectories, horizon = as_int(n_trajectories), as_int(horizon)
         if members is not None:
-            # a model's member count (any object with step serves as a model: it may not say)
-            K = getattr(getattr(self.model, "config", None), "ensemble_size", None)
-            if not members or (K is not None and not all(0 <= m < K for m in members)):
-                raise ValueError(f"members = {list(members)}; allowed: member indices from 0 "
-                                 f"to {'K - 1' if K is None else K - 1}")  # fmt: skip
+            members = checked_members(members, self.model)
         task, model, generator = self.task, self.model, self.generator
         starts, prev = _checked_starts(task, start_states, start_prev)
         device = model.device
@@ -207,6 +203,23 @@ def imagine(
     )
     imagination = Imagination(model, task, generator, propagation, engine["state_bound"])
     return imagination.rollout(policy, start_states, n_trajectories, horizon, **options)
+
+
+def checked_members(members: Sequence[int], model) -> list[int]:
+    """``members`` as a list of ints (NumPy integers too): a non-empty sequence of indices of
+    the model's members (any object with step serves as a model: it may not say how many),
+    else one ValueError naming what is allowed."""
+    K = getattr(getattr(model, "config", None), "ensemble_size", None)
+    out = [as_int(m) for m in np.asarray(members, dtype=object).reshape(-1)] if len(members) else []
+    ok = out and all(
+        isinstance(m, int) and not isinstance(m, bool) and m >= 0 and (K is None or m < K)
+        for m in out
+    )
+    if not ok:
+        shown = list(members) if not isinstance(members, np.ndarray) else members.tolist()
+        raise ValueError(f"members = {shown}; allowed: integer member indices from 0 to "
+                         f"{'K - 1' if K is None else K - 1}")  # fmt: skip
+    return out
 
 
 def _reward_and_termination(model, task):

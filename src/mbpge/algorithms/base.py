@@ -101,6 +101,12 @@ def deep_update(base: dict, override: dict) -> dict:
     return out
 
 
+def check_flag(value: Any, name: str) -> None:
+    """A TypeError unless ``value`` is a boolean (``"no"`` or ``0`` would be read as one)."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+
+
 class Algorithm:
     """Base class: owns the task, the env, the policy, the value net and all randomness.
 
@@ -374,8 +380,7 @@ class Algorithm:
     # --- acting -------------------------------------------------------------------------------
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) for ``obs`` of shape ``[obs_dim]`` or ``[B, obs_dim]``, clipped to the box."""
-        if not isinstance(deterministic, bool | np.bool_):  # "no" would read as True
-            raise TypeError(f"deterministic must be True or False, got {deterministic!r}")
+        check_flag(deterministic, "deterministic")
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim == 0 or obs.shape[-1] != self.task.obs_dim:
             raise ValueError(f"obs must have shape [..., {self.task.obs_dim}], got {obs.shape}")
@@ -397,6 +402,7 @@ class Algorithm:
         separate env (training randomness untouched)."""
         n_episodes = require(as_int(n_episodes), positive_int, "n_episodes", "an integer >= 1")
         seed = None if seed is None else require(as_int(seed), seed_value, "seed")
+        check_flag(deterministic, "deterministic")
         env = self.task.make_env(seed=self.seed + 1_000_003 if seed is None else seed)
         pol, rng = self.policy.numpy_snapshot(), np.random.default_rng(seed)
         episodes = [run_episode(env, pol, rng, deterministic) for _ in range(n_episodes)]

@@ -380,6 +380,14 @@ class EnsembleTrainer:
             )
         if N == 0:
             raise ValueError("cannot fit on an empty dataset")
+        if validation is not None:  # a broadcast shape would give a wrong validation loss
+            Xv, Yv = validation
+            Nv = Xv.shape[0] if Xv.dim() else 0
+            if Nv == 0 or Xv.shape != (Nv, ens.in_dim) or Yv.shape != (Nv, ens.out_dim):
+                raise ValueError(
+                    f"validation must be (X [Nv, {ens.in_dim}], Y [Nv, {ens.out_dim}]) with "
+                    f"Nv >= 1, got {tuple(Xv.shape)} and {tuple(Yv.shape)}"
+                )
         if self.early_stopping is not None and validation is None:
             raise ValueError("early_stopping needs validation data")
         anchor_consts = ens._fuse_anchor_into(opt, N) if self.fused else None

@@ -117,7 +117,7 @@ def read_folder(folder: Path, log_file: str) -> tuple[dict, list[dict[str, str]]
     with open(folder / log_file, newline="") as fh:
         reader = csv.DictReader(fh)
         rows = list(reader)
-    names = reader.fieldnames or []
+        names = list(reader.fieldnames or [])  # read while open: an empty file has none
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ValueError(f"{log_file} has the column {twice[0]} twice")

@@ -23,10 +23,13 @@ from mbpge.running import studies
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
-    """A markdown table: the header, its separator, one line per row (cells as given)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
+    """A markdown table: the header, its separator, one line per row; a ``|`` inside a cell (a
+    run label may hold one) is escaped, so that every value stays in its column."""
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+
+    return "\n".join([line(header), "|" + "---|" * len(header), *map(line, rows)]) + "\n"
 
 
 def summary_table(
@@ -118,6 +121,8 @@ def sample_efficiency_table(
         b = np.stack([on_grid(r, grid, window) for r in base])
         o = np.stack([on_grid(r, grid, window) for r in rs])
         target, n_base, n_other, ratio = efficiency_ratio(grid, b, o)
+        if not np.isfinite(target):  # the baseline has no point by ``at``: no target either
+            continue
         other = f"{n_other:,.0f}" if np.isfinite(n_other) else f"not reached by {at:,.0f}"
         point = f"{ratio:.2f}" if np.isfinite(n_other) else f"< {n_base / at:.2f}"
         interval = efficiency_interval(grid, b, o, n_boot, seed)
@@ -141,10 +146,10 @@ def upscale_table(runs: list[Run], at: float = 100_000) -> str:
     for (task, algo), rs in group(runs).items():
         if not algo.startswith("mbpge"):
             continue
-        ups = [
+        ups = [  # only runs with points on both sides of ``at``: never extrapolated
             np.interp(at, r.col("real_steps"), r.col("total_steps")) / at
             for r in rs
-            if r.col("real_steps")[-1] >= at
+            if r.col("real_steps")[0] <= at <= r.col("real_steps")[-1]
         ]
         if not ups:
             continue

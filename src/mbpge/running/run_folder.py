@@ -103,9 +103,10 @@ class RunFolder:
         ``--resume``. A process that writes nothing else leaves the folder as it found it: a
         ``.lock`` that was there gets back its bytes and times, one it made is removed, and so
         are the folders it made for it."""
-        if self.lock_path.is_symlink():  # writing the pid through it would change another file
-            raise ConfigError(f"{self.lock_path} is a symbolic link; a run folder's lock is a "
-                              "file of its own: remove the link (nothing was written)")  # fmt: skip
+        if self.lock_path.is_symlink() or self.lock_path.is_dir():  # not a lock file of its own
+            what = "a symbolic link" if self.lock_path.is_symlink() else "a folder"
+            raise ConfigError(f"{self.lock_path} is {what}; a run folder's lock is a file of "
+                              f"its own: remove it (nothing was written)")  # fmt: skip
         made = [p for p in (self.path, *self.path.parents) if not p.exists()]
         before = self.lock_path.stat() if self.lock_path.is_file() else None
         try:
