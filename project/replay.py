@@ -55,7 +55,7 @@ class Outcome:
 
 def committed_rows(folder: Path, n: int) -> list[dict[str, float]]:
     """The first ``n`` rows of ``progress.csv``, timings left out."""
-    with open(Path(folder) / "progress.csv") as f:
+    with open(RunFolder(folder).progress_path) as f:
         rows = list(csv.DictReader(f))[:n]
     return [
         {k: float(v) for k, v in r.items() if v != "" and not k.startswith(UNTIMED)} for r in rows

@@ -64,6 +64,8 @@ def test_imagines_arguments_are_checked_in_one_error_each():
             imagine(*args, 3, g, members=bad)
     batch, _ = imagine(*args, 3, g, members=np.array([0, 1]))  # NumPy indices are indices
     assert batch.n_trajectories == 4  # 2 per member
+    with pytest.raises(ConfigError, match="n_trajectories = 0 is invalid"):
+        imagine(agent.model, agent.task, agent.policy, starts, 0, 3, g)
     with pytest.raises(TypeError, match="generator must be a torch.Generator"):
         imagine(*args, 3, None)
     batch, _ = imagine(*args, np.int64(3), g)  # a NumPy integer is an integer

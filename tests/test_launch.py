@@ -30,7 +30,7 @@ def tiny_specs(out):
     ]
 
 
-def test_plans():
+def test_the_figures_study_runs_are_every_method_on_every_task():
     specs, notes = study_runs("figure1", 2, 1000, "/tmp/x")
     assert {s.task for s in specs} == {"Hopper", "Walker2d", "HalfCheetah", "Swimmer"}
     assert {s.label for s in specs} >= {"ppo", "trpo", "mbpge", "mbpge-det"}

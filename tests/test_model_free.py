@@ -379,10 +379,20 @@ def test_an_exception_of_the_env_is_an_env_error_and_one_of_the_policy_is_not():
         def step(self, action):
             raise KeyError("no such joint")
 
-    env = Broken(gym.make("InvertedPendulum-v5"))
+    class BrokenReset(gym.Wrapper):
+        def reset(self, **kwargs):
+            raise OSError("asset file missing")
+
     policy = GaussianPolicy(4, 1, generator=torch.Generator().manual_seed(0)).numpy_snapshot()
-    with pytest.raises(EnvError, match=r"raised KeyError: 'no such joint' \(.*test_model_free"):
-        run_episode(env, policy, np.random.default_rng(0))
+    for env, says in (
+        (Broken(gym.make("InvertedPendulum-v5")), "KeyError: 'no such joint'"),
+        (BrokenReset(gym.make("InvertedPendulum-v5")), "OSError: asset file"),
+    ):
+        with pytest.raises(EnvError, match=rf"raised {says}.* \(.*test_model_free"):
+            run_episode(env, policy, np.random.default_rng(0))
+    frames = []
+    with pytest.raises(EnvError, match="raised .*render"):  # render without a render mode
+        run_episode(RenderFails(gym.make("InvertedPendulum-v5")), policy, None, True, frames)
 
     class Failing:
         log_std, std = policy.log_std, policy.std
@@ -399,3 +409,8 @@ def test_evaluate_takes_a_boolean_deterministic_only():
     for bad in ("no", "", 0, None):
         with pytest.raises(TypeError, match="deterministic must be True or False"):
             agent.evaluate(1, deterministic=bad)
+
+
+class RenderFails(gym.Wrapper):
+    def render(self):
+        raise RuntimeError("no render mode: render failed")

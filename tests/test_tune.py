@@ -211,3 +211,22 @@ def test_the_evaluation_past_the_budget_is_reported_once_the_run_has_finished():
     quiet = Reporter(400, seen.append)
     quiet.finish()  # nothing past the budget: nothing more
     assert len(seen) == 2
+
+
+@pytest.mark.slow
+def test_a_trial_whose_iteration_overshoots_its_budget_finishes(tmp_path, capsys):
+    """QA (issue 52): Pendulum-v1's first PPO iteration (2,200 real steps) overshot a 400-step
+    budget by more than an evaluation interval; ASHA's max_t then cut the trial before its
+    summary.json."""
+    pytest.importorskip("optuna")
+    pytest.importorskip("ray.tune")
+    (tmp_path / "space.yaml").write_text("gamma: {choice: [0.99]}\n")
+    out = tmp_path / "out"
+    space = str(tmp_path / "space.yaml")
+    argv = ["tune", "--algo", "ppo", "--task", "Pendulum-v1", "--space", space, "--trials", "1",
+            "--steps", "400", "--eval-every", "40", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    with open(out / "trials.csv", newline="") as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert int(row["real_steps"]) > 440 and row["stopped_early"] == "False"
+    assert (out / row["folder"] / "summary.json").exists()

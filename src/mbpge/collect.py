@@ -11,6 +11,7 @@ import traceback
 import gymnasium as gym
 import numpy as np
 
+from mbpge.config import as_int, positive_int, require
 from mbpge.data import Trajectory
 from mbpge.errors import EnvError, NonFiniteError
 from mbpge.nets import LOG_2PI, GaussianPolicy, NumpyPolicy
@@ -32,10 +33,9 @@ def collect_real(
     """
     if n_trajectories is None and min_steps is None:
         raise ValueError("give n_trajectories, min_steps or both")
-    if n_trajectories is not None and n_trajectories < 1:
-        raise ValueError(f"n_trajectories must be >= 1, got {n_trajectories}")
-    if min_steps is not None and min_steps < 1:
-        raise ValueError(f"min_steps must be >= 1, got {min_steps}")
+    for name, value in (("n_trajectories", n_trajectories), ("min_steps", min_steps)):
+        if value is not None:
+            require(as_int(value), positive_int, name)
     if isinstance(policy, GaussianPolicy):
         policy = policy.numpy_snapshot()
     trajectories: list[Trajectory] = []

@@ -1,4 +1,5 @@
-"""Reproduction plans (paper Fig. 1 and Fig. 2) and the launchers that run them.
+"""The studies to reproduce (paper Fig. 1 and Fig. 2, the standard benchmark) and the launchers
+that run them.
 
 * ``local`` (default): runs one after another, or in a process pool (``workers > 1``), one torch
   thread per run;
@@ -7,7 +8,7 @@
   ``address="auto"`` joins an existing cluster.
 
 Both launchers call :func:`~mbpge.running.training.train_run` with the same arguments, so they
-write identical run folders; a finished run is skipped when a plan is launched again.
+write identical run folders; a finished run is skipped when a study is launched again.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ study is adding its file."""
 
 
 def study(experiment: str) -> dict[str, Any]:
-    """The plan of ``experiment`` from its data file (a ConfigError naming the known ones)."""
+    """The study ``experiment`` from its data file (a ConfigError naming the known ones)."""
     if experiment not in EXPERIMENTS:
         raise ConfigError(f"unknown experiment {experiment!r}; allowed: {', '.join(EXPERIMENTS)}")
     return studies.load(experiment)
@@ -46,7 +47,7 @@ def study(experiment: str) -> dict[str, Any]:
 
 MAX_SEEDS = 100
 """The most seeds a study runs (0..99): a count past it is a typo, not a study (10 million
-specs took minutes to plan before any output)."""
+specs took minutes to list before any output)."""
 
 
 def study_runs(
@@ -195,7 +196,7 @@ def run_spec(spec: RunSpec, on_iteration=None) -> str:
 
 
 def _resumable(spec: RunSpec) -> bool:
-    """A plan relaunched after a crash continues unfinished runs from their checkpoints."""
+    """A study relaunched after a crash continues unfinished runs from their checkpoints."""
     folder = RunFolder(spec.folder)
     return folder.latest.exists() and not folder.finished
 

@@ -1,4 +1,4 @@
-"""Study data, beside the code that reads it and out of it: the standard benchmark's plan, the
+"""Study data, beside the code that reads it and out of it: the standard benchmark's runs, the
 peers' hyperparameters, the transcribed published rows and the paper's printed figures, each
 a YAML file here with its source."""
 
@@ -28,5 +28,5 @@ def load(name: str) -> Any:
 
 
 def launchable() -> tuple[str, ...]:
-    """The names of the study files that are run plans (they list ``forms``)."""
+    """The names of the study files that ``mbpge reproduce`` launches (they list ``forms``)."""
     return tuple(sorted(p.stem for p in HERE.glob("*.yaml") if "forms" in (_read(p.stem) or {})))
