@@ -282,21 +282,28 @@ def mistakes(tmp_path: Path) -> dict[str, list[str]]:
     }
 
 
-@pytest.mark.slow
-def test_every_cli_mistake_is_one_line_and_writes_nothing(tmp_path):
+def test_every_cli_mistake_is_one_line_and_writes_nothing(tmp_path, capsys):
     for name, argv in mistakes(tmp_path).items():
         before = sorted(tmp_path.rglob("*"))
-        proc = subprocess.run(
-            [sys.executable, "-m", "mbpge.cli", *argv],
-            env=ENV,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert proc.returncode == 2, (name, proc.stderr[-1500:])
-        err = proc.stderr.strip()
+        assert main(argv) == 2, name
+        err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and "\n" not in err, (name, err)
         assert sorted(tmp_path.rglob("*")) == before, name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["config bad yaml", "CarRacing", "out unwritable"])
+def test_a_cli_mistake_in_a_fresh_process_prints_only_its_line(tmp_path, name):
+    """The same in a process of its own: nothing an import prints joins the one line (the
+    in-process test above runs every case; these three stand for the rest, at ~3 s each)."""
+    argv = mistakes(tmp_path)[name]
+    before = sorted(tmp_path.rglob("*"))
+    proc = subprocess.run([sys.executable, "-m", "mbpge.cli", *argv], env=ENV,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 2, (name, proc.stderr[-1500:])
+    err = proc.stderr.strip()
+    assert err.startswith("error: ") and "\n" not in err, (name, err)
+    assert sorted(tmp_path.rglob("*")) == before, name
 
 
 @pytest.mark.parametrize("damage", ["corrupt", "empty", "missing", "a list"])
