@@ -570,6 +570,17 @@ def test_a_set_key_given_twice_is_refused_as_in_a_config_file(capsys):
     """QA (issue 52): ``--set lr=1e-3 lr=2e-3`` kept the last; ``--config`` refuses a key
     twice."""
     assert main(["config", "--algo", "ppo", "--set", "lr=1e-3", "lr=2e-3"]) == 2
-    assert "--set gives lr twice" in one_line(capsys)
+    assert "--set gives lr and lr, the same key twice" in one_line(capsys)
     assert main(["config", "--algo", "ppo", "--set", "lr=1e-3", "--set", "lr=2e-3"]) == 2
-    assert "--set gives lr twice" in one_line(capsys)  # across two --set flags too
+    assert "the same key twice" in one_line(capsys)  # across two --set flags too
+    # spelled two ways: dotted, and as a section (the third QA pass)
+    assert main(["config", "--algo", "mbpge", "--set", "ppo.lr=1e-3", "ppo={lr: 2e-3}"]) == 2
+    assert "--set gives ppo and ppo.lr, the same key twice" in one_line(capsys)
+
+
+def test_plot_refuses_a_mark_past_the_step_limit_before_writing(tmp_path, capsys):
+    runs = RESULTS / "beyond" / "standard" / "runs" / "Hopper" / "ppo"
+    argv = ["plot", str(runs), "--at", "99999999999999999999999", "--out", str(tmp_path / "x.png")]
+    assert main(argv) == 2
+    assert "--at takes real-step counts from 1 to" in one_line(capsys)
+    assert not (tmp_path / "x.png").exists()

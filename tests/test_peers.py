@@ -14,7 +14,8 @@ from mbpge.running.run_folder import RunFolder
 @pytest.mark.parametrize(
     "bad",
     [["--steps", "0"], ["--steps", "-10"], ["--eval-every", "0"], ["--horizon", "0"],
-     ["--threads", "0"], ["--seed", "-1"], ["--out", "FILE"]],
+     ["--threads", "0"], ["--seed", "-1"], ["--out", "FILE"], ["--horizon", "3000000000"],
+     ["--steps", "300", "--eval-every", "1000"]],
 )  # fmt: skip
 def test_the_peers_check_every_input_before_writing(tmp_path, capsys, bad):
     pytest.importorskip("stable_baselines3")
@@ -62,7 +63,7 @@ def test_two_peer_processes_on_one_folder_the_second_is_refused(tmp_path):
     try:
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(FolderInUse, match=rf"another process \(pid {holder.pid}\)"):
-            train_peer("sb3-ppo", "Hopper", 100, 0, tmp_path)
+            train_peer("sb3-ppo", "Hopper", 100, 0, tmp_path, eval_every=50)
     finally:
         holder.kill()
         holder.wait()

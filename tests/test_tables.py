@@ -324,3 +324,13 @@ def test_a_bar_in_a_label_is_escaped_so_the_cells_stay_in_their_columns():
 
     table = markdown_table(["task", "algo"], [["Hopper", "x|y"]])
     assert table.splitlines()[-1] == "| Hopper | x\\|y |"
+
+
+def test_a_run_without_total_steps_has_no_upscale_rather_than_nan():
+    """The third QA pass: an SB3 peer's run logs no total_steps; its upscale cell said nan."""
+    from mbpge.reporting.tables import summary_table
+
+    peer = linear_run("sb3-ppo", 0, 1e-3)
+    del peer.columns["total_steps"]
+    row = summary_table([peer], at=(50_000,), window=1).splitlines()[-1]
+    assert row.startswith("| Hopper | sb3-ppo | 1 | 50 [50, 50] | n/a |") and "nan" not in row

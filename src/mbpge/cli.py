@@ -18,7 +18,7 @@ from mbpge.config import ConfigError, positive_int, require
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder, check_writable
-from mbpge.running.spec import RunSpec, run_config
+from mbpge.running.spec import MAX_STEPS, RunSpec, run_config
 from mbpge.running.training import RunInterrupted, train_run
 
 
@@ -43,8 +43,10 @@ def parse_set(items: list[str]) -> dict[str, Any]:
             raise ConfigError(
                 f"--set expects key=value (dotted keys for nested ones), got {item!r}"
             )
-        if key in seen:  # as --config refuses a key twice: which one was meant?
-            raise ConfigError(f"--set gives {key} twice; allowed: each key once")
+        clash = [k for k in seen if k == key or key.startswith(k + ".") or k.startswith(key + ".")]
+        if clash:  # as --config refuses a key twice: which one was meant?
+            raise ConfigError(f"--set gives {key} and {clash[0]}, the same key twice; allowed: "
+                              "each key once")  # fmt: skip
         seen.add(key)
     try:
         return OmegaConf.to_container(OmegaConf.from_dotlist(list(items)))
@@ -760,8 +762,8 @@ def cmd_plot(args: argparse.Namespace) -> None:
                           "out)")  # fmt: skip
     args.window = 10 if args.window is None else args.window
     at = tuple(args.at or (25_000, 50_000, 100_000))
-    if not at or any(a <= 0 for a in at):
-        raise ConfigError(f"--at takes positive real-step counts, got {args.at}")
+    if not at or any(not 0 < a <= MAX_STEPS for a in at):
+        raise ConfigError(f"--at takes real-step counts from 1 to {MAX_STEPS:.0e}, got {args.at}")
     require(args.window, positive_int, "--window", "an integer >= 1 (episodes)")
     out = Path(args.out)
     if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):

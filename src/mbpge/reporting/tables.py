@@ -47,12 +47,13 @@ def summary_table(
         vals = np.stack([on_grid(r, grid, window) for r in rs])
         bands = [seed_band(vals[:, j]) for j in range(len(at))]
         cells = [b.cell() + (f" ({b.statistic})" if 0 < b.n < len(rs) else "") for b in bands]
-        up = np.mean([final_upscale(r) for r in rs])
+        ups = [final_upscale(r) for r in rs if "total_steps" in r.columns]  # none: a peer's
+        up = f"{np.mean(ups):.2f}" if ups else "n/a"
         wall = [r.col("wall_s")[-1] / r.col("real_steps")[-1] * 1e4 for r in rs]
         per_it = np.median(np.concatenate([iteration_seconds(r, max(at)) for r in rs]))
         commits = ", ".join(sorted({r.commit for r in rs}))
         rows.append(
-            [task, algo, str(len(rs)), *cells, f"{up:.2f}", f"{np.mean(wall):.1f}"]
+            [task, algo, str(len(rs)), *cells, up, f"{np.mean(wall):.1f}"]
             + [f"{per_it:.2f}", commits, band_name(len(rs))]
         )
     return markdown_table(header, rows)

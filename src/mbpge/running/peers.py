@@ -37,7 +37,7 @@ from mbpge.running.provenance import provenance
 from mbpge.running.run_folder import RunFolder, check_writable
 from mbpge.running.spec import plain, run_dir
 from mbpge.tasks import make_task
-from mbpge.tasks.base import quiet_mujoco_warnings
+from mbpge.tasks.base import MAX_HORIZON, quiet_mujoco_warnings
 
 ZOO_SOURCE: dict[str, str] = studies.load("zoo")["source"]
 """Where :data:`ZOO`'s values come from (``studies/zoo.yaml``)."""
@@ -148,7 +148,11 @@ def train_peer(
     for name, value in counts.items():
         require(as_int(value), positive_int, name, "an integer >= 1")
     require(as_int(seed), seed_value, "seed")
+    require(as_int(horizon), lambda h: h <= MAX_HORIZON, "horizon", f"at most {MAX_HORIZON}")
     record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)
+    if eval_every > steps:  # as our runs: a peer is scored by its periodic evaluation
+        raise ConfigError(f"eval_every = {eval_every} is past steps = {steps}: the run would "
+                          "never be evaluated")  # fmt: skip
     folder = RunFolder(run_dir(out, task, algo, seed))
     check_writable(folder.path)
     with folder.lock():
