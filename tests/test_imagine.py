@@ -66,6 +66,9 @@ def test_imagines_arguments_are_checked_in_one_error_each():
     assert batch.n_trajectories == 4  # 2 per member
     with pytest.raises(ConfigError, match="n_trajectories = 0 is invalid"):
         imagine(agent.model, agent.task, agent.policy, starts, 0, 3, g)
+    for key in ("deterministic", "drop_diverged"):  # the third QA pass: "no" read as True
+        with pytest.raises(TypeError, match=f"{key} must be True or False"):
+            imagine(*args, 3, g, **{key: "no"})
     with pytest.raises(TypeError, match="generator must be a torch.Generator"):
         imagine(*args, 3, None)
     batch, _ = imagine(*args, np.int64(3), g)  # a NumPy integer is an integer

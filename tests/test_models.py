@@ -498,3 +498,15 @@ def test_validation_data_of_another_shape_is_refused_not_broadcast():
     for Xv, Yv in ((X[:4], Y[:4, :1]), (X[:4], Y[:1]), (X[:0], Y[:0]), (X[:2], Y[:4])):
         with pytest.raises(ValueError, match=r"validation must be \(X \[Nv, 3\], Y \[Nv, 2\]\)"):
             ens.fit(X, Y, epochs=1, batch_size=8, validation=(Xv, Yv))
+
+
+def test_integer_and_boolean_tensors_are_read_as_numbers_and_complex_ones_refused():
+    """The third QA pass: int or bool torch tensors gave raw dtype errors (NumPy ones worked)."""
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2,
+                           generator=torch.Generator().manual_seed(0))  # fmt: skip
+    X, Y = torch.ones(8, 3, dtype=torch.int64), torch.zeros(8, 2, dtype=torch.bool)
+    ens.fit(X, Y, epochs=1, batch_size=4)
+    mean, _ = ens.predict(X)
+    torch.testing.assert_close(mean, ens.predict(X.float())[0])
+    with pytest.raises(TypeError, match="must hold real numbers"):
+        ens.predict(torch.ones(2, 3, dtype=torch.complex64))

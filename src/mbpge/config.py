@@ -84,6 +84,12 @@ def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str | Non
     return value
 
 
+def check_flag(value: Any, name: str) -> None:
+    """A TypeError unless ``value`` is a boolean (``"no"`` or ``0`` would be read as one)."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+
+
 def python_value(x: Any) -> Any:
     """A NumPy scalar as the Python number or bool it holds, a NumPy array or a list holding
     NumPy scalars as a tuple of them (layer sizes); anything else as it is. Configs accept

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch.func import functional_call, vmap
 
-from mbpge.config import as_int, positive_int, require
+from mbpge.config import as_int, check_flag, positive_int, require
 from mbpge.data import TrajectoryBatch
 from mbpge.models import DynamicsModel
 from mbpge.nets import GaussianPolicy, gaussian_sample
@@ -197,6 +197,8 @@ def imagine(
         raise TypeError(f"generator must be a torch.Generator (imagination's randomness is "
                         f"explicit), got {type(generator).__name__}")  # fmt: skip
     engine = {k: options.pop(k, v) for k, v in engine_keys.items()}
+    check_flag(engine["deterministic"], "deterministic")
+    check_flag(options.get("drop_diverged", True), "drop_diverged")
     members = options.get("members")
     propagation = (
         "per_member" if members is not None else "mean" if engine["deterministic"] else "sample"

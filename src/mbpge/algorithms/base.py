@@ -32,6 +32,7 @@ from mbpge.config import (
     ConfigError,
     as_int,
     boolean,
+    check_flag,
     check_sections,
     config_from_dict,
     layer_sizes,
@@ -99,12 +100,6 @@ def deep_update(base: dict, override: dict) -> dict:
             deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
         )
     return out
-
-
-def check_flag(value: Any, name: str) -> None:
-    """A TypeError unless ``value`` is a boolean (``"no"`` or ``0`` would be read as one)."""
-    if not isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name} must be True or False, got {value!r}")
 
 
 class Algorithm:

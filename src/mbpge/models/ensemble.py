@@ -145,8 +145,10 @@ class AnchoredEnsemble(nn.Module):
         """``x`` as a tensor: a tensor as it is, a NumPy array or a nested list of numbers as
         float32 on the ensemble's device; anything else is a one-line error naming what is
         accepted."""
-        if isinstance(x, torch.Tensor):  # float32, as the members are (a float64 tensor too)
-            return x if x.dtype == torch.float32 or not x.is_floating_point() else x.float()
+        if isinstance(x, torch.Tensor):  # float32, as the members are (ints, bools, float64 too)
+            if x.is_complex():
+                raise TypeError(f"{name} must hold real numbers, got a {x.dtype} tensor")
+            return x if x.dtype == torch.float32 else x.float()
         try:
             return torch.as_tensor(np.asarray(x, dtype=np.float32), device=self.device)
         except (TypeError, ValueError) as e:
