@@ -5,6 +5,7 @@ periodic evaluation leaves training untouched."""
 
 import csv
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -305,7 +306,7 @@ def test_a_peer_run_writes_what_ours_write(tmp_path):
     from mbpge.running.peers import train_peer
 
     sb3_tmp = set(Path(tempfile.gettempdir()).glob("SB3-*"))
-    folder = train_peer("sb3-ppo", "Hopper", 1024, 0, tmp_path, eval_every=512, eval_episodes=2)
+    folder = train_peer("sb3-ppo", "Hopper", 1000, 0, tmp_path, eval_every=500, eval_episodes=2)
     # SB3's logger made an empty /tmp/SB3-<time> folder per run (the QA probe of issue 52)
     assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == sb3_tmp
     record = yaml.safe_load((folder / "config.yaml").read_text())
@@ -314,15 +315,21 @@ def test_a_peer_run_writes_what_ours_write(tmp_path):
     assert "rl-baselines3-zoo" in record["hyperparameters_source"]
     assert set(record["versions"]) >= {"stable-baselines3", "gymnasium", "mujoco", "torch"}
     evals = rows(folder / "evaluations.csv")
-    assert [int(r["real_steps"]) for r in evals] == [512, 1024]
+    assert [int(r["real_steps"]) for r in evals] == [500, 1000]
     assert all(float(r["eval_length_mean"]) <= 1000 for r in evals)
     episodes = rows(folder / "progress.csv")
     assert sum(int(float(r["length_real_mean"])) for r in episodes) <= 1024
+    # SB3 PPO trains whole rollouts: 1000 steps end at 1024, past the last evaluation (the
+    # third QA pass: the summary gave that evaluation as the run's score); the summary scores
+    # the final policy, as ours does
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["real_steps"] == 1024
+    assert summary["eval_return_mean"] != float(evals[-1]["eval_return_mean"])
     before = (folder / "evaluations.csv").read_text()
-    assert train_peer("sb3-ppo", "Hopper", 1024, 0, tmp_path, 512, 2) == folder  # skipped
+    assert train_peer("sb3-ppo", "Hopper", 1000, 0, tmp_path, 500, 2) == folder  # skipped
     assert (folder / "evaluations.csv").read_text() == before
     with pytest.raises(ConfigError, match="other settings"):
-        train_peer("sb3-ppo", "Hopper", 2048, 0, tmp_path, 512, 2)
+        train_peer("sb3-ppo", "Hopper", 2048, 0, tmp_path, 500, 2)
     with pytest.raises(ConfigError, match="no tuned hyperparameters"):
         train_peer("sb3-sac", "Swimmer", 1024, 0, tmp_path)
 

@@ -60,7 +60,7 @@ def test_imagines_arguments_are_checked_in_one_error_each():
     with pytest.raises(ConfigError, match="horizon = 10.5 is invalid; allowed: an integer >= 1"):
         imagine(*args, 10.5, g)
     for bad in ([99], [1.5], [True], ["1"], []):  # each one line, none read as a member
-        with pytest.raises(ValueError, match=r"allowed: integer member indices from 0 to 4"):
+        with pytest.raises(ValueError, match=r"allowed: a non-empty list of integer .* 0 to 4"):
             imagine(*args, 3, g, members=bad)
     batch, _ = imagine(*args, 3, g, members=np.array([0, 1]))  # NumPy indices are indices
     assert batch.n_trajectories == 4  # 2 per member
@@ -73,3 +73,42 @@ def test_imagines_arguments_are_checked_in_one_error_each():
         imagine(*args, 3, None)
     batch, _ = imagine(*args, np.int64(3), g)  # a NumPy integer is an integer
     assert batch.max_length <= 3
+
+
+def test_imagines_starts_members_and_bound_are_refused_in_one_line_each():
+    """QA pass 3 (issue 52): a negative or NaN state_bound was accepted, all-NaN starts gave an
+    empty batch, and scalar, set or nested members, a malformed start_prev or no start states
+    were raw errors (or, nested, flattened into indices)."""
+    from mbpge.imagine import imagine
+
+    agent = mbpge.MBPGE("Hopper", seed=0)
+    d, k = agent.task.obs_dim, agent.task.act_dim
+    starts = np.zeros((2, d), np.float32)
+    g = torch.Generator().manual_seed(0)
+    model, task, policy = agent.model, agent.task, agent.policy
+    for bound in (-1.0, float("nan"), 0.0, np.ones(d + 1), "big", np.ones((2, d))):
+        with pytest.raises(ValueError, match="state_bound = .* is invalid; allowed: None, or a"):
+            imagine(model, task, policy, starts, 2, 3, g, state_bound=bound)
+    bound = np.full(d, np.inf)
+    bound[0] = 1e6  # inf: that dimension is unbounded
+    batch, info = imagine(model, task, policy, starts, 2, 3, g, state_bound=bound)
+    assert batch.n_trajectories == 2 and info.n_diverged == 0
+    for bad, says in ((np.full((2, d), np.nan), r"non-finite values \(rows \[0, 1\]\)"),
+                      (None, r"start_states must be \[M >= 1, 12\] .*, got None"),
+                      ("abc", "got 'abc'"), (np.zeros(d), rf"got shape \({d},\)"),
+                      (np.zeros((0, d)), rf"got shape \(0, {d}\)")):  # fmt: skip
+        with pytest.raises(ValueError, match=says):
+            imagine(model, task, policy, bad, 2, 3, g)
+    for members in (1, {0, 1}, [[0, 1], [2]], [[0], [1]], "01", {0: 1}):
+        with pytest.raises(ValueError, match="allowed: a non-empty list of integer member"):
+            imagine(model, task, policy, starts, 2, 3, g, members=members)
+    for prev, says in ((np.zeros((2, d)), "start_prev must be a pair"),
+                       ((np.zeros((2, d)),), "start_prev must be a pair"),
+                       ((np.zeros((2, d)), np.zeros((2, k + 1))), r"start_prev\[1\] must be"),
+                       ((np.zeros((2, d)), None), r"start_prev\[1\] must be"),
+                       ((np.zeros((3, d)), np.zeros((3, k))), "one .* row per start")):  # fmt: skip
+        with pytest.raises(ValueError, match=says):
+            imagine(model, task, policy, starts, 2, 3, g, start_prev=prev)
+    batch, _ = imagine(model, task, policy, torch.zeros(2, d), 2, 3, g,
+                       start_prev=(torch.zeros(2, d), torch.zeros(2, k)))  # fmt: skip
+    assert batch.n_trajectories == 2  # tensors serve as arrays do

@@ -369,6 +369,23 @@ def test_predict_takes_a_boolean_deterministic_only():
     assert agent.predict(obs, deterministic=np.bool_(True)).shape == (agent.task.act_dim,)
 
 
+def test_predict_refuses_non_finite_and_non_numeric_observations():
+    """The third QA pass: text or a dict gave a bare NumPy conversion error, and a complex
+    observation silently lost its imaginary part."""
+    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=64, hidden=(8,)), seed=0)
+    obs = np.zeros((2, agent.task.obs_dim))
+    obs[1, 3], obs[0, 0] = np.nan, np.inf
+    with pytest.raises(ValueError, match=r"2 non-finite entries .*\(0, 0\), \(1, 3\)"):
+        agent.predict(obs)
+    d = agent.task.obs_dim
+    for bad in ("obs", {"x": 1.0}, None, np.zeros(d, complex), [[0.0] * d, [0.0]]):
+        with pytest.raises(TypeError, match="obs must be a torch tensor, a NumPy array or a nes"):
+            agent.predict(bad)
+    rows = [[0] * d, [1] * d]  # integers and a CPU tensor are numbers
+    np.testing.assert_array_equal(agent.predict(rows), agent.predict(np.array(rows, float)))
+    np.testing.assert_array_equal(agent.predict(torch.ones(d)), agent.predict(np.ones(d)))
+
+
 def test_an_exception_of_the_env_is_an_env_error_and_one_of_the_policy_is_not():
     """run_episode names the env and where it raised; a failure outside the env's calls (here
     the policy's) keeps its own type and traceback."""

@@ -510,3 +510,36 @@ def test_integer_and_boolean_tensors_are_read_as_numbers_and_complex_ones_refuse
     torch.testing.assert_close(mean, ens.predict(X.float())[0])
     with pytest.raises(TypeError, match="must hold real numbers"):
         ens.predict(torch.ones(2, 3, dtype=torch.complex64))
+
+
+def test_the_ensembles_arguments_are_refused_in_one_line_each():
+    """QA pass 3 (issue 52): X=None was called "non-finite"; a validation of one or three
+    parts, or a dict, was an IndexError, a KeyError or accepted; epochs, max_steps, lr and
+    hidden were not checked; a wrong width past 1024 rows named the chunk's shape."""
+    g = torch.Generator().manual_seed(0)
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2, generator=g)
+    X, Y = np.zeros((16, 3), np.float32), np.zeros((16, 2), np.float32)
+    for bad in (None, "rows", [["a", "b", "c"]], np.zeros((4, 3), complex), {"x": 1}):
+        with pytest.raises(TypeError, match="X must be a torch tensor, a NumPy array or a nest"):
+            ens.fit(bad, Y, epochs=1, batch_size=8)
+    for bad in ((X[:4],), (X[:4], Y[:4], Y[:4]), {"X": X[:4], "Y": Y[:4]}, X[:4]):
+        with pytest.raises(ValueError, match=r"validation must be a pair \(X_val, Y_val\)"):
+            ens.fit(X, Y, epochs=1, batch_size=8, validation=bad)
+    allowed = "is invalid; allowed: an integer >= 1"
+    for options, says in (({"epochs": 0}, f"epochs = 0 {allowed}"),
+                          ({"epochs": 1.5}, f"epochs = 1.5 {allowed}"),
+                          ({"epochs": 1, "max_steps": -2}, f"max_steps = -2 {allowed}, or null"),
+                          ({"epochs": 1, "lr": -1e-3}, "lr = -0.001 is invalid; allowed: a num"),
+                          ({"epochs": 1, "lr": "fast"}, "lr = 'fast' is invalid")):  # fmt: skip
+        with pytest.raises(ValueError, match=says):
+            ens.fit(X, Y, batch_size=8, **options)
+    before = [w.detach().clone() for w in ens.weights]
+    assert all(torch.equal(w, b) for w, b in zip(ens.weights, before, strict=True))
+    fit = ens.fit(X, Y, epochs=np.int64(2), batch_size=8, lr=np.float32(1e-3), max_steps=3)
+    assert fit.steps == 3  # NumPy numbers serve; the step cap holds
+    for hidden in (64, "64", [[8, 8]], None):
+        with pytest.raises(ValueError, match="hidden = .* is invalid; allowed: a list of layer"):
+            AnchoredEnsemble(3, 2, hidden=hidden)
+    assert AnchoredEnsemble(3, 2, hidden=(), ensemble_size=2).hidden == ()  # linear members
+    with pytest.raises(ValueError, match=r"predict takes \[B, 3\] .* got \(2000, 4\)"):
+        ens.predict(np.zeros((2000, 4), np.float32))

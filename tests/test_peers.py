@@ -63,8 +63,27 @@ def test_two_peer_processes_on_one_folder_the_second_is_refused(tmp_path):
     try:
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(FolderInUse, match=rf"another process \(pid {holder.pid}\)"):
-            train_peer("sb3-ppo", "Hopper", 100, 0, tmp_path, eval_every=50)
+            train_peer("sb3-ppo", "Hopper", 512, 0, tmp_path, eval_every=256)
     finally:
         holder.kill()
         holder.wait()
     assert not folder.record_path.exists()
+
+
+@pytest.mark.parametrize(
+    ("algo", "steps", "says"),
+    [("sb3-ppo", "400", "below sb3-ppo's first update on Hopper: SB3 PPO updates after whole "
+      "rollouts of n_steps = 512; allowed: steps >= 512"),
+     ("sb3-sac", "10000", "SB3 SAC takes no gradient step until past learning_starts = 10000; "
+      "allowed: steps >= 10001")],
+)  # fmt: skip
+def test_a_peer_run_too_short_to_update_is_refused(tmp_path, capsys, algo, steps, says):
+    """The third QA pass: --steps 400 of sb3-ppo trained 512 steps and reported the step-400
+    evaluation, taken before any update, as the run's score."""
+    pytest.importorskip("stable_baselines3")
+    from mbpge.cli import main
+
+    argv = ["train", "--algo", algo, "--task", "Hopper", "--steps", steps, "--eval-every", "200"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert says in one_line(capsys)
+    assert not (tmp_path / "o").exists()

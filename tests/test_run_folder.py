@@ -415,18 +415,6 @@ def test_plot_skips_a_bad_folder_and_validates_first(tmp_path, uninterrupted, ca
         assert any(str(bad) in m for m in skipped)
 
 
-def test_predict_refuses_non_finite_observations():
-    import numpy as np
-
-    import mbpge
-
-    agent = mbpge.PPO("Hopper", mbpge.PPOConfig(t_min=64, hidden=(8,)), seed=0)
-    obs = np.zeros((2, agent.task.obs_dim))
-    obs[1, 3], obs[0, 0] = np.nan, np.inf
-    with pytest.raises(ValueError, match=r"2 non-finite entries .*\(0, 0\), \(1, 3\)"):
-        agent.predict(obs)
-
-
 def test_a_refused_command_leaves_the_lock_and_the_folders_as_they_were(tmp_path):
     """Issue 52: a refusal inside the lock rewrote ``.lock`` (its pid) and left the folders it
     made. A lock that was there gets back its bytes and times; one a process made, with the

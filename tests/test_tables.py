@@ -326,6 +326,20 @@ def test_a_bar_in_a_label_is_escaped_so_the_cells_stay_in_their_columns():
     assert table.splitlines()[-1] == "| Hopper | x\\|y |"
 
 
+def test_markup_in_a_label_is_escaped_in_every_table_and_plain_names_are_kept():
+    """The third QA pass: ``*``, backticks and ``<`` in a label went into the tables raw (bold
+    text, code, an HTML tag); only ``|`` was escaped. An underscore inside a word is not markup
+    (``mbpge_plus`` must stay as it is: the committed tables hold such labels)."""
+    from mbpge.reporting.tables import markdown_text, summary_table
+
+    assert markdown_text("mbpge_plus-n_r3") == "mbpge_plus-n_r3"
+    assert markdown_text("_x_ *b* `c` <i>") == "\\_x\\_ \\*b\\* \\`c\\` \\<i\\>"
+    assert markdown_text("[l](u) &lt; ~~s~~ a\\b") == "\\[l\\](u) \\&lt; \\~\\~s\\~\\~ a\\\\b"
+    run = linear_run("<b>*x*</b>", 0, 1e-3)
+    row = summary_table([run], at=(50_000,), window=1).splitlines()[-1]
+    assert row.startswith("| Hopper | \\<b\\>\\*x\\*\\</b\\> | 1 |")
+
+
 def test_a_run_without_total_steps_has_no_upscale_rather_than_nan():
     """The third QA pass: an SB3 peer's run logs no total_steps; its upscale cell said nan."""
     from mbpge.reporting.tables import summary_table

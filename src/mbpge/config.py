@@ -90,6 +90,21 @@ def check_flag(value: Any, name: str) -> None:
         raise TypeError(f"{name} must be True or False, got {value!r}")
 
 
+def real_array(x: Any, name: str) -> np.ndarray:
+    """``x`` (a NumPy array, a CPU tensor, a number or a nested list of them) as a NumPy array
+    of real numbers (booleans and integers too), else one TypeError naming what is accepted:
+    None, text and objects are no numbers, and a complex value would lose its imaginary
+    part."""
+    accepted = f"{name} must be a torch tensor, a NumPy array or a nested list of numbers"
+    try:
+        array = np.asarray(x)
+    except (TypeError, ValueError, RuntimeError) as e:  # a ragged list, a CUDA tensor
+        raise TypeError(f"{accepted}, got {type(x).__name__} ({e})") from None
+    if array.dtype.kind not in "biuf":
+        raise TypeError(f"{accepted}, got {type(x).__name__} of {array.dtype} ({x!r:.60})")
+    return array
+
+
 def python_value(x: Any) -> Any:
     """A NumPy scalar as the Python number or bool it holds, a NumPy array or a list holding
     NumPy scalars as a tuple of them (layer sizes); anything else as it is. Configs accept

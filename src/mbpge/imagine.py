@@ -94,7 +94,8 @@ class Imagination:
                 "a generator on the model's device (Algorithm.device_gen)"
             )
         self.model, self.task, self.generator = model, task, generator
-        self.propagation, self.state_bound = propagation, state_bound
+        self.propagation = propagation
+        self.state_bound = _checked_bound(state_bound, task.obs_dim)
         self.cut = cut  # a step whose ensemble disagreement passes it leaves the trusted region
         self.truncate = cut is not None  # a cut trajectory, and a diverged one, bootstraps
 
@@ -208,19 +209,25 @@ def imagine(
 
 
 def checked_members(members: Sequence[int], model) -> list[int]:
-    """``members`` as a list of ints (NumPy integers too): a non-empty sequence of indices of
-    the model's members (any object with step serves as a model: it may not say how many),
-    else one ValueError naming what is allowed."""
+    """``members`` as a list of ints (NumPy integers too): a non-empty flat sequence of
+    indices of the model's members (any object with step serves as a model: it may not say
+    how many), else one ValueError naming what is allowed."""
     K = getattr(getattr(model, "config", None), "ensemble_size", None)
-    out = [as_int(m) for m in np.asarray(members, dtype=object).reshape(-1)] if len(members) else []
+    if isinstance(members, torch.Tensor):
+        members = members.tolist()
+    flat = isinstance(members, list | tuple | range) or (
+        isinstance(members, np.ndarray) and members.ndim == 1
+    )  # a nested or ragged sequence is not a list of indices
+    flat = flat and not any(isinstance(m, list | tuple | np.ndarray) for m in members)
+    out = [as_int(m) for m in members] if flat else []
     ok = out and all(
         isinstance(m, int) and not isinstance(m, bool) and m >= 0 and (K is None or m < K)
         for m in out
     )
     if not ok:
-        shown = list(members) if not isinstance(members, np.ndarray) else members.tolist()
-        raise ValueError(f"members = {shown}; allowed: integer member indices from 0 to "
-                         f"{'K - 1' if K is None else K - 1}")  # fmt: skip
+        shown = members.tolist() if isinstance(members, np.ndarray) else members
+        raise ValueError(f"members = {shown!r}; allowed: a non-empty list of integer member "
+                         f"indices from 0 to {'K - 1' if K is None else K - 1}")  # fmt: skip
     return out
 
 
@@ -232,18 +239,62 @@ def _reward_and_termination(model, task):
     return reward_fn, model.terminated if learned_done else task.termination_fn
 
 
+def _checked_bound(bound, obs_dim: int) -> torch.Tensor | None:
+    """``state_bound`` as a float32 tensor (a number, or one per observation dimension), each
+    positive (inf: that dimension unbounded), or None; else one ValueError."""
+    if bound is None:
+        return None
+    try:
+        out = torch.as_tensor(np.asarray(bound.cpu() if torch.is_tensor(bound) else bound,
+                                         dtype=np.float64), dtype=torch.float32)  # fmt: skip
+    except (TypeError, ValueError):
+        out = None
+    shaped = out is not None and out.ndim <= 1 and out.numel() in (1, obs_dim)
+    if not shaped or not bool((out > 0).all()):  # NaN fails this too
+        shown = repr(bound) if out is None or out.ndim == 0 else f"shape {tuple(out.shape)}"
+        raise ValueError(f"state_bound = {shown} is invalid; allowed: None, or a positive "
+                         f"number, or {obs_dim} of them (one per observation)")  # fmt: skip
+    return out
+
+
+def _rows(x, name: str, width: int, what: str) -> torch.Tensor:
+    """``x`` as a float32 ``[M, width]`` tensor of finite numbers, else one ValueError."""
+    try:
+        rows = torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=torch.float32)
+    except (TypeError, ValueError, RuntimeError):
+        rows = None
+    if rows is None or rows.ndim != 2 or rows.shape[1] != width or len(rows) == 0:
+        shape = f"{x!r:.60}" if rows is None or rows.ndim == 0 else f"shape {tuple(rows.shape)}"
+        raise ValueError(f"{name} must be [M >= 1, {width}] ({what}), got {shape}")
+    if not bool(torch.isfinite(rows).all()):
+        bad = (~torch.isfinite(rows)).any(-1).nonzero().reshape(-1).tolist()
+        raise ValueError(f"{name} hold non-finite values (rows {bad[:5]}); imagination "
+                         "starts from real, finite states")  # fmt: skip
+    return rows
+
+
 def _checked_starts(
     task, start_states, start_prev
 ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
-    """The start states (and their predecessors) as float32 tensors, their shapes checked."""
-    starts = torch.as_tensor(np.asarray(start_states), dtype=torch.float32)
-    if starts.ndim != 2 or starts.shape[1] != task.obs_dim or len(starts) == 0:
-        raise ValueError(
-            f"start_states must be [M >= 1, {task.obs_dim}], got {tuple(starts.shape)}"
-        )
+    """The start states (and their predecessors) as float32 tensors, shapes and values
+    checked."""
+    if torch.is_tensor(start_states):
+        start_states = start_states.detach().cpu()
+    starts = _rows(start_states, "start_states", task.obs_dim, "one observation per row")
     if start_prev is None:
         return starts, None
-    prev = [torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in start_prev]
+    if not isinstance(start_prev, list | tuple) or len(start_prev) != 2:
+        raise ValueError("start_prev must be a pair (s_prev [M, obs_dim], a_prev [M, act_dim]), "
+                         f"got {type(start_prev).__name__}")  # fmt: skip
+    prev = [
+        _rows(x.detach().cpu() if torch.is_tensor(x) else x, name, width, "one row per start")
+        for x, name, width in zip(
+            start_prev,
+            ("start_prev[0]", "start_prev[1]"),
+            (task.obs_dim, task.act_dim),
+            strict=True,
+        )
+    ]
     if len(prev[0]) != len(starts) or len(prev[1]) != len(starts):
         raise ValueError("start_prev must have one (state, action) row per start state")
     return starts, prev
@@ -293,7 +344,7 @@ class _Rollout:
         reward_fn, termination_fn = fns
         low, high = (torch.as_tensor(x, dtype=torch.float32, device=self.device) for x in box)
         if bound is not None:
-            bound = torch.as_tensor(bound, dtype=torch.float32, device=self.device)
+            bound = bound.to(self.device)
         self.obs[:, 0] = s
         with torch.no_grad():
             for t in range(self.T):

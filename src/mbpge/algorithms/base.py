@@ -40,6 +40,7 @@ from mbpge.config import (
     one_of,
     positive,
     positive_int,
+    real_array,
     require,
     seed_value,
     setting,
@@ -376,7 +377,7 @@ class Algorithm:
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) for ``obs`` of shape ``[obs_dim]`` or ``[B, obs_dim]``, clipped to the box."""
         check_flag(deterministic, "deterministic")
-        obs = np.asarray(obs, dtype=np.float64)
+        obs = real_array(obs, "obs").astype(np.float64, copy=False)
         if obs.ndim == 0 or obs.shape[-1] != self.task.obs_dim:
             raise ValueError(f"obs must have shape [..., {self.task.obs_dim}], got {obs.shape}")
         bad = np.argwhere(~np.isfinite(obs))

@@ -29,7 +29,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from mbpge.config import as_int, positive_int, require
+from mbpge.config import (
+    as_int,
+    optional,
+    positive,
+    positive_int,
+    python_value,
+    real_array,
+    require,
+)
 
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.functional.silu}
 # in-place versions where autograd allows it (the backward of relu and tanh needs only their
@@ -65,6 +73,9 @@ class AnchoredEnsemble(nn.Module):
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         ensemble_size = require(as_int(ensemble_size), positive_int, "ensemble_size")
         in_dim, out_dim = as_int(in_dim), as_int(out_dim)
+        if not isinstance(hidden, list | tuple | np.ndarray) or np.ndim(hidden) != 1:
+            raise ValueError(f"hidden = {hidden!r} is invalid; allowed: a list of layer sizes "
+                             "(integers >= 1; empty: a linear model)")  # fmt: skip
         hidden = tuple(as_int(h) for h in hidden)
         for name, n in (("in_dim", in_dim), ("out_dim", out_dim), *(("hidden", h) for h in hidden)):
             require(n, positive_int, name)  # a NumPy integer is an integer
@@ -149,13 +160,8 @@ class AnchoredEnsemble(nn.Module):
             if x.is_complex():
                 raise TypeError(f"{name} must hold real numbers, got a {x.dtype} tensor")
             return x if x.dtype == torch.float32 else x.float()
-        try:
-            return torch.as_tensor(np.asarray(x, dtype=np.float32), device=self.device)
-        except (TypeError, ValueError) as e:
-            raise TypeError(
-                f"{name} must be a torch tensor, a NumPy array or a nested list of numbers, got "
-                f"{type(x).__name__} ({e})"
-            ) from None
+        array = real_array(x, name).astype(np.float32, copy=False)
+        return torch.as_tensor(array, device=self.device)
 
     def predict(self, x: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Predictive mean (eq. 14) and variance (eq. 15), ``[B, out]`` each for ``x`` ``[B,
@@ -167,7 +173,7 @@ class AnchoredEnsemble(nn.Module):
         + (1/K) sum_j (f_j - mean)^T (f_j - mean)``, one scalar, the spread summed over all output
         dimensions, added to every dimension."""
         rows = self.as_input(x)
-        if rows.dim() not in (1, 2):
+        if rows.dim() not in (1, 2) or rows.shape[-1] != self.in_dim:  # before any chunking
             raise ValueError(
                 f"predict takes [B, {self.in_dim}] or one input [{self.in_dim}], got "
                 f"{tuple(rows.shape)}"
@@ -290,8 +296,13 @@ class AnchoredEnsemble(nn.Module):
             raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
         o = {**options, **trainer}
         batch_size = require(as_int(batch_size), positive_int, "batch_size")
+        if o["optimizer"] is None:
+            o["lr"] = require(python_value(o["lr"]), positive, "lr")  # NumPy floats too
         X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")  # NumPy arrays as tensors
         if validation is not None:
+            if not isinstance(validation, tuple | list) or len(validation) != 2:
+                raise ValueError(f"validation must be a pair (X_val, Y_val), got "
+                                 f"{type(validation).__name__} {validation!r:.60}")  # fmt: skip
             validation = (self.as_input(validation[0], "validation X"),
                           self.as_input(validation[1], "validation Y"))  # fmt: skip
         for name, t in (("X", X), ("Y", Y), *zip(("validation X", "validation Y"),
@@ -374,6 +385,8 @@ class EnsembleTrainer:
         ``fused=False`` differentiates :meth:`AnchoredEnsemble.loss` as written (the reference
         the fast path is tested against)."""
         ens, opt = self.ens, self.optimizer
+        epochs = require(as_int(epochs), positive_int, "epochs")
+        max_steps = require(as_int(max_steps), optional(positive_int), "max_steps")
         N = X.shape[0]
         if X.shape != (N, ens.in_dim) or Y.shape != (N, ens.out_dim):
             raise ValueError(

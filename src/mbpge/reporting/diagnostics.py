@@ -27,7 +27,7 @@ from mbpge.data import TrajectoryBatch
 from mbpge.imagine import imagine
 from mbpge.reporting.loading import group
 from mbpge.reporting.statistics import finite_mean
-from mbpge.reporting.tables import markdown_table
+from mbpge.reporting.tables import markdown_table, markdown_text
 
 PREFIXES = (1, 5, 10, 25, 50, 100, 150, 200)
 """Prefix lengths of the compounding table on the paper's 200-step tasks; longer horizons add
@@ -257,7 +257,14 @@ def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:
         for q in range(4):
             share, ratio, gi, gr, corr = mean[q]
             rows.append(
-                [task, algo, str(len(members)), str(q + 1), f"{share:.2f}", f"{ratio:.2f}"]
+                [
+                    markdown_text(task),
+                    markdown_text(algo),
+                    str(len(members)),
+                    str(q + 1),
+                    f"{share:.2f}",
+                    f"{ratio:.2f}",
+                ]
                 + [f"{gi:.1f}", f"{gr:.1f}", f"{corr:.2f}"]
             )
     return markdown_table(header, rows).splitlines()
@@ -326,7 +333,14 @@ def update_size_table(runs, at=(25_000, 100_000, 200_000, 400_000), last: int = 
             if vals:
                 it, std, kl, clip, ev = np.mean(vals, axis=0)
                 rows.append(
-                    [task, algo, str(len(vals)), f"{step:,}", f"{it:.0f}", f"{std:.3f}"]
+                    [
+                        markdown_text(task),
+                        markdown_text(algo),
+                        str(len(vals)),
+                        f"{step:,}",
+                        f"{it:.0f}",
+                        f"{std:.3f}",
+                    ]
                     + [f"{kl:.4f}", f"{clip:.3f}", f"{ev:.2f}"]
                 )
     return markdown_table(header, rows).splitlines()
@@ -349,7 +363,14 @@ def optimism_table(runs) -> list[str]:
         for q in range(4):
             gap, rel, share, std, kl, clip, cos = (finite_mean(c) for c in per_seed[:, q].T)
             rows.append(
-                [task, algo, str(len(members)), str(q + 1), f"{gap:+.1f}", f"{rel:+.1%}"]
+                [
+                    markdown_text(task),
+                    markdown_text(algo),
+                    str(len(members)),
+                    str(q + 1),
+                    f"{gap:+.1f}",
+                    f"{rel:+.1%}",
+                ]
                 + [f"{share:.2f}", f"{std:.3f}", f"{kl:.4f}", f"{clip:.3f}"]
                 + ["n/a" if np.isnan(cos) else f"{cos:.3f}"]
             )

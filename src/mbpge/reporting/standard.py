@@ -31,7 +31,7 @@ from mbpge.reporting.statistics import (
     profile_intervals,
     seed_band,
 )
-from mbpge.reporting.tables import markdown_table
+from mbpge.reporting.tables import markdown_table, markdown_text
 from mbpge.running import studies
 
 log = logging.getLogger("mbpge")
@@ -87,7 +87,8 @@ def standard_table(
     groups = by_label(curves, task)
     header = ["method", "seeds", *(f"eval return @ {m // 1000}k" for m in MARKS)]
     header += [f"IQM @ {MARKS[-1] // 1000}k [its 95% CI] (from {MIN_SEEDS_FOR_CI} seeds)"]
-    header += [f"{baseline} steps to its 100k return / method's", "s per 10k real steps"]
+    header += [f"{markdown_text(baseline)} steps to its 100k return / method's"]
+    header.append("s per 10k real steps")
     header.append("interval of the eval return columns")
     rows = []
     base = groups.get(baseline)
@@ -102,7 +103,17 @@ def standard_table(
             ratio = ratio_cell(grid, base, cs)
         wall = finite_mean([c.s_per_10k for c in cs])
         names = sorted({b.statistic for b in bands if b.n})
-        rows.append([label, str(len(cs)), *cells, iqm_cell, ratio, f"{wall:.0f}", "; ".join(names)])
+        rows.append(
+            [
+                markdown_text(label),
+                str(len(cs)),
+                *cells,
+                iqm_cell,
+                ratio,
+                f"{wall:.0f}",
+                "; ".join(names),
+            ]
+        )
     for method, tasks in PUBLISHED.items() if published else ():
         if task in tasks:
             cells = [f"{tasks[task][m]:.0f}" if m in tasks[task] else "" for m in MARKS]
@@ -161,8 +172,8 @@ def comparison_table(curves: list[EvalCurve], task: str, mark: int = MARKS[-1]) 
                 continue
             c = compare(a, b)
             means = f"{np.nanmean(a):.0f} / {np.nanmean(b):.0f}"
-            rows.append([label, peer, f"{c.n_a}/{c.n_b}", means, c.improve_cell(),
-                         c.p_cell()])  # fmt: skip
+            names = [markdown_text(label), markdown_text(peer)]
+            rows.append([*names, f"{c.n_a}/{c.n_b}", means, c.improve_cell(), c.p_cell()])
     return markdown_table(header, rows)
 
 
@@ -202,7 +213,9 @@ def aggregate_table(curves: list[EvalCurve], tasks: list[str], mark: int = MARKS
     for label, m in per[NORMALISERS[0]].items():
         bands = [aggregate_iqm(per[by][label]) for by in NORMALISERS]
         shape = f"{m.shape[0]} x {m.shape[1]}"
-        rows.append([label, shape, *(b.cell(".2f") for b in bands), bands[0].statistic])
+        rows.append(
+            [markdown_text(label), shape, *(b.cell(".2f") for b in bands), bands[0].statistic]
+        )
     return markdown_table(header, rows)
 
 

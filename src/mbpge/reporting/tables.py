@@ -4,6 +4,8 @@ final-return statistics; :func:`report` puts them together."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from mbpge.reporting.loading import Run, group
@@ -21,10 +23,22 @@ from mbpge.reporting.statistics import (
 )
 from mbpge.running import studies
 
+_MARKUP = re.compile(r"[\\`*<>\[\]&~]|(?<![0-9A-Za-z])_|_(?![0-9A-Za-z])")
+"""What markdown may read as markup in a name: backslash, code, emphasis, HTML, links,
+entities, strike-through, and an underscore that starts or ends a word (``mbpge_plus`` is
+plain text, ``_x_`` is emphasis)."""
+
+
+def markdown_text(name: object) -> str:
+    """``name`` (a run label, a task name: any text a user chose) as literal markdown: each
+    character of :data:`_MARKUP` backslash-escaped (a ``|`` is :func:`markdown_table`'s)."""
+    return _MARKUP.sub(lambda m: "\\" + m.group(0), str(name))
+
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     """A markdown table: the header, its separator, one line per row; a ``|`` inside a cell (a
-    run label may hold one) is escaped, so that every value stays in its column."""
+    run label may hold one) is escaped, so that every value stays in its column. Cells are
+    markdown: a name a user chose goes in through :func:`markdown_text`."""
 
     def line(cells: list[str]) -> str:
         return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
@@ -53,7 +67,14 @@ def summary_table(
         per_it = np.median(np.concatenate([iteration_seconds(r, max(at)) for r in rs]))
         commits = ", ".join(sorted({r.commit for r in rs}))
         rows.append(
-            [task, algo, str(len(rs)), *cells, up, f"{np.mean(wall):.1f}"]
+            [
+                markdown_text(task),
+                markdown_text(algo),
+                str(len(rs)),
+                *cells,
+                up,
+                f"{np.mean(wall):.1f}",
+            ]
             + [f"{per_it:.2f}", commits, band_name(len(rs))]
         )
     return markdown_table(header, rows)
@@ -68,7 +89,8 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
     tasks = sorted({t for t, _ in scores})
     algos = sorted({a for _, a in scores})
     header = ["task", "algo", "seeds", "at real step", "mean final return", "IQM [interval]"]
-    header += [f"P(algo > {baseline})", f"permutation p vs {baseline}", "interval"]
+    name = markdown_text(baseline)
+    header += [f"P(algo > {name})", f"permutation p vs {name}", "interval"]
     rows = []
     for task in tasks:
         for algo in algos:
@@ -86,7 +108,17 @@ def rliable_table(runs: list[Run], baseline: str = "ppo", window: int = 10) -> s
                     p_imp = p_val = f"n/a (scored at another step than {baseline})"
             step, mean = f"{at:.0f}", f"{s.mean():.1f}"
             rows.append(
-                [task, algo, str(len(s)), step, mean, iqm.cell(".1f"), p_imp, p_val, iqm.statistic]
+                [
+                    markdown_text(task),
+                    markdown_text(algo),
+                    str(len(s)),
+                    step,
+                    mean,
+                    iqm.cell(".1f"),
+                    p_imp,
+                    p_val,
+                    iqm.statistic,
+                ]
             )
     return markdown_table(header, rows)
 
@@ -111,8 +143,9 @@ def sample_efficiency_table(
     which other runs the table holds."""
     groups = group(runs)
     grid = np.linspace(0.0, at, 401)
-    header = ["task", "algo", f"seeds (algo/{baseline})", f"{baseline} return @ {at / 1000:g}k"]
-    header += [f"{baseline} steps to it", "algo steps to it", "ratio [95% bootstrap CI]"]
+    name = markdown_text(baseline)
+    header = ["task", "algo", f"seeds (algo/{name})", f"{name} return @ {at / 1000:g}k"]
+    header += [f"{name} steps to it", "algo steps to it", "ratio [95% bootstrap CI]"]
     header.append("resamples reaching it")
     rows = []
     for (task, algo), rs in groups.items():
@@ -132,7 +165,15 @@ def sample_efficiency_table(
         else:
             cells = [f"{point} [{interval[0]:.2f}, {interval[1]:.2f}]", f"{interval[2]:.0%}"]
         rows.append(
-            [task, algo, f"{len(rs)}/{len(base)}", f"{target:.0f}", f"{n_base:,.0f}", other] + cells
+            [
+                markdown_text(task),
+                markdown_text(algo),
+                f"{len(rs)}/{len(base)}",
+                f"{target:.0f}",
+                f"{n_base:,.0f}",
+                other,
+            ]
+            + cells
         )
     return markdown_table(header, rows)
 
@@ -156,7 +197,16 @@ def upscale_table(runs: list[Run], at: float = 100_000) -> str:
             continue
         band = seed_band(ups)
         paper = f"{PAPER_UPSCALE[task]:.2f}" if task in PAPER_UPSCALE else "n/a"
-        rows.append([task, algo, str(len(ups)), band.cell(".2f"), paper, band.statistic])
+        rows.append(
+            [
+                markdown_text(task),
+                markdown_text(algo),
+                str(len(ups)),
+                band.cell(".2f"),
+                paper,
+                band.statistic,
+            ]
+        )
     return markdown_table(header, rows)
 
 
@@ -192,7 +242,7 @@ def diagnostics_table(runs: list[Run]) -> str:
                     vals.extend(q[np.isfinite(q)])
                 parts.append(f"{np.median(vals):.2f}" if vals else "n/a")
             cells.append(" / ".join(parts))
-        rows.append([task, algo, str(len(rs)), *cells])
+        rows.append([markdown_text(task), markdown_text(algo), str(len(rs)), *cells])
     return markdown_table(header, rows)
 
 

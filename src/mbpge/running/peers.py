@@ -77,6 +77,17 @@ def _kwargs(hyper: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def first_update(algo: str, hyper: dict[str, Any]) -> tuple[int, str]:
+    """The real step after which a peer first updates its policy, and why (SB3's rules): PPO
+    after its first whole rollout of ``n_steps`` (one env), SAC at the first step past
+    ``learning_starts``. A shorter run would never update."""
+    if algo == "sb3-ppo":
+        n = hyper.get("n_steps", 2048)  # SB3 PPO's default
+        return n, f"SB3 PPO updates after whole rollouts of n_steps = {n}"
+    n = hyper.get("learning_starts", 100)  # SB3 SAC's default
+    return n + 1, f"SB3 SAC takes no gradient step until past learning_starts = {n}"
+
+
 def plain_env_id(task: str) -> str:
     """The plain Gymnasium id of one of our tasks (``Hopper`` -> ``Hopper-v5``)."""
     return make_task(task).env_id
@@ -150,6 +161,10 @@ def train_peer(
     require(as_int(seed), seed_value, "seed")
     require(as_int(horizon), lambda h: h <= MAX_HORIZON, "horizon", f"at most {MAX_HORIZON}")
     record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)
+    first, why = first_update(algo, record["hyperparameters"])
+    if steps < first:  # the run would score the initial policy as if it had trained
+        raise ConfigError(f"steps = {steps} is below {algo}'s first update on {task}: {why}; "
+                          f"allowed: steps >= {first}")  # fmt: skip
     if eval_every > steps:  # as our runs: a peer is scored by its periodic evaluation
         raise ConfigError(f"eval_every = {eval_every} is past steps = {steps}: the run would "
                           "never be evaluated")  # fmt: skip
@@ -185,6 +200,9 @@ def train_into(folder: RunFolder, algo: str, record: dict[str, Any], cls) -> Non
     log = _logger(eval_env, eval_every, eval_episodes)
     model.learn(total_timesteps=steps, callback=log, progress_bar=False)
     wall = log.training_seconds()
+    # as ours: the final policy's score (PPO trains whole rollouts, so it may end past the
+    # last periodic evaluation: 1024 steps for --steps 1000)
+    final = log.evaluate(model)
     _write_csv(folder.progress_path, log.episodes)
     _write_csv(folder.evaluations_path, log.evaluations)
     summary = {
@@ -194,7 +212,8 @@ def train_into(folder: RunFolder, algo: str, record: dict[str, Any], cls) -> Non
         "real_steps": int(model.num_timesteps),
         "wall_s": wall,
         "s_per_10k_real_steps": wall / max(model.num_timesteps, 1) * 1e4,
-        "eval_return_mean": log.evaluations[-1]["eval_return_mean"] if log.evaluations else None,
+        "eval_return_mean": final["eval_return_mean"],
+        "eval_return_std": final["eval_return_std"],
     }
     folder.write_summary(summary)
 
@@ -227,21 +246,22 @@ def _logger(eval_env, eval_every: int, eval_episodes: int):
                     row["wall_s"] = self.training_seconds()
                     self.episodes.append(row)
             if n % eval_every == 0:
-                t = time.perf_counter()
-                sync_envs_normalization(self.training_env, eval_env)
-                rets, lens = evaluate_policy(
-                    self.model, eval_env, eval_episodes, deterministic=True,
-                    return_episode_rewards=True,
-                )  # fmt: skip
-                dt = time.perf_counter() - t
-                self.eval_s += dt
-                self.evaluations.append(
-                    {"iteration": len(self.episodes), "real_steps": n,
-                     "eval_return_mean": float(np.mean(rets)),
-                     "eval_return_std": float(np.std(rets)),
-                     "eval_length_mean": float(np.mean(lens)), "time_eval_s": dt}
-                )  # fmt: skip
+                self.evaluations.append(self.evaluate(self.model))
             return True
+
+        def evaluate(self, model) -> dict[str, Any]:
+            """A row of ``evaluations.csv`` for ``model`` now (its seconds kept apart)."""
+            t = time.perf_counter()
+            sync_envs_normalization(model.get_env(), eval_env)
+            rets, lens = evaluate_policy(
+                model, eval_env, eval_episodes, deterministic=True, return_episode_rewards=True
+            )
+            dt = time.perf_counter() - t
+            self.eval_s += dt
+            return {"iteration": len(self.episodes), "real_steps": model.num_timesteps,
+                    "eval_return_mean": float(np.mean(rets)),
+                    "eval_return_std": float(np.std(rets)),
+                    "eval_length_mean": float(np.mean(lens)), "time_eval_s": dt}  # fmt: skip
 
     return Log()
 
