@@ -147,8 +147,7 @@ TINY = ["--set", *TINY_PPO]
 def tiny_mbpge_config(**kw):
     """The one tiny MBPGE config of the Python tests: :data:`TINY_MB`'s values (the CLI tests'
     ``--set``), with ``kw`` laid over Algorithm 2's other settings."""
-    from mbpge.algorithms.base import deep_update
-    from mbpge.config import config_from_dict
+    from mbpge.config import config_from_dict, deep_update
 
     return config_from_dict(mbpge.MBPGEConfig, deep_update(parse_set(TINY_MB), kw))
 

@@ -529,6 +529,10 @@ def test_a_label_with_a_newline_or_a_control_character_is_refused(tmp_path, caps
     for label in ("x\ny", "tab\there", "bell\x07"):
         assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
         assert "is not a folder name" in one_line(capsys)
+    # shown as typed: a backslash once (it was doubled, the third QA pass), a newline escaped
+    for label, shown in (("a\\b", "'a\\b'"), ("x\ny", "'x\\ny'"), ("a/b", "'a/b'")):
+        assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
+        assert one_line(capsys).startswith(f"error: --label {shown} is not a folder name")
     assert not (tmp_path / "o").exists()
 
 
@@ -583,4 +587,9 @@ def test_plot_refuses_a_mark_past_the_step_limit_before_writing(tmp_path, capsys
     argv = ["plot", str(runs), "--at", "99999999999999999999999", "--out", str(tmp_path / "x.png")]
     assert main(argv) == 2
     assert "--at takes real-step counts from 1 to" in one_line(capsys)
+    assert not (tmp_path / "x.png").exists()
+    # a step given twice made two equal columns (the third QA pass)
+    argv = ["plot", str(runs), "--at", "400", "800", "400", "--out", str(tmp_path / "x.png")]
+    assert main(argv) == 2
+    assert "--at names 400 twice; give each step once" in one_line(capsys)
     assert not (tmp_path / "x.png").exists()

@@ -336,8 +336,7 @@ SET_VALUES = (0.001, -1.0, 3, 0)
 
 def valid_entry(entry: dict) -> bool:
     """The oracle: the entry's algorithm knows every key of its set and takes its values."""
-    from mbpge.config import ConfigError
-    from mbpge.reporting.loading import nested
+    from mbpge.config import ConfigError, nested
     from mbpge.running.spec import run_config
 
     try:

@@ -437,6 +437,18 @@ def test_a_refused_command_leaves_the_lock_and_the_folders_as_they_were(tmp_path
     assert folder.summary_path.exists()
 
 
+def test_a_folder_another_process_wrote_into_meanwhile_is_kept_and_the_error_is_ours(tmp_path):
+    """The lock's clean-up removes only empty folders it made; where another run wrote beside
+    it meanwhile (a sibling label), the rest is kept, and the refusal raised inside the lock
+    is what the caller sees (not the clean-up's OSError)."""
+    folder = RunFolder(tmp_path / "out" / "Hopper" / "ppo" / "seed0")
+    with pytest.raises(ValueError, match="refused"), folder.lock():
+        (tmp_path / "out" / "Hopper" / "sac").mkdir()  # another run's folder, made meanwhile
+        raise ValueError("refused")
+    assert not (tmp_path / "out" / "Hopper" / "ppo").exists()  # ours, empty: gone
+    assert sorted(p.name for p in (tmp_path / "out" / "Hopper").iterdir()) == ["sac"]
+
+
 def test_a_lock_that_is_a_symbolic_link_is_refused_and_its_target_untouched(tmp_path):
     """QA (issue 52): ``.lock`` linked to a file outside the folder had that file overwritten
     with the pid."""

@@ -12,9 +12,8 @@ import torch
 import yaml
 
 from mbpge.algorithms import ALGO_VARIANTS
-from mbpge.algorithms.base import deep_update
 from mbpge.checkpoint import CheckpointError
-from mbpge.config import ConfigError, positive_int, require
+from mbpge.config import ConfigError, deep_update, positive_int, require
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder, check_writable
@@ -764,6 +763,9 @@ def cmd_plot(args: argparse.Namespace) -> None:
     at = tuple(args.at or (25_000, 50_000, 100_000))
     if not at or any(not 0 < a <= MAX_STEPS for a in at):
         raise ConfigError(f"--at takes real-step counts from 1 to {MAX_STEPS:.0e}, got {args.at}")
+    if len(set(at)) < len(at):  # one column per step
+        twice = sorted({a for a in at if at.count(a) > 1})
+        raise ConfigError(f"--at names {', '.join(map(str, twice))} twice; give each step once")
     require(args.window, positive_int, "--window", "an integer >= 1 (episodes)")
     out = Path(args.out)
     if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):

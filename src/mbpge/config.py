@@ -196,6 +196,40 @@ def unit_interval(x: Any) -> bool:
     return number(x) and 0.0 <= x <= 1.0
 
 
+def deep_update(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` laid over it, nested dicts merged key by key."""
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = (
+            deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        )
+    return out
+
+
+def flat(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested overrides as dotted keys: ``{"ppo": {"lr": 1}}`` -> ``{"ppo.lr": 1}`` (an empty
+    section stays a key of its own); :func:`nested` is its inverse."""
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        key = f"{prefix}{k}"
+        out.update(flat(v, key + ".") if isinstance(v, dict) and v else {key: v})
+    return out
+
+
+def nested(dotted: dict[str, Any]) -> dict[str, Any]:
+    """``{"ppo.lr": 1e-4}`` -> ``{"ppo": {"lr": 1e-4}}``: dotted keys (a plan's ``set``, a
+    tuning space's values, a study's overrides per method) as the nested overrides a run
+    takes."""
+    out: dict = {}
+    for key, value in dotted.items():
+        *parents, last = key.split(".")
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
 def check_sections(config: Any) -> None:
     """Raise :class:`ConfigError` where a nested config (e.g. ``MBPGEConfig.ppo``) is not of
     its config class, at any depth: ``MBPGEConfig(ppo={...})`` fails here, not deep inside a

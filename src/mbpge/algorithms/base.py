@@ -35,6 +35,7 @@ from mbpge.config import (
     check_flag,
     check_sections,
     config_from_dict,
+    deep_update,
     layer_sizes,
     non_negative_int,
     one_of,
@@ -91,16 +92,6 @@ PAPER_POLICY: dict[str, Any] = {
     "bootstrap_at_horizon": False,  # the finite-horizon return, eq. 2
 }
 """What the paper states for every algorithm's policy, value and returns (the 'paper' profile)."""
-
-
-def deep_update(base: dict, override: dict) -> dict:
-    """``base`` with ``override`` laid over it, nested dicts merged key by key."""
-    out = dict(base)
-    for k, v in override.items():
-        out[k] = (
-            deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-        )
-    return out
 
 
 class Algorithm:

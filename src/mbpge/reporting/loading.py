@@ -264,19 +264,6 @@ def config_value(config: dict, dotted: str, missing=None):
     return value
 
 
-def nested(dotted: dict) -> dict:
-    """``{"ppo.lr": 1e-4}`` -> ``{"ppo": {"lr": 1e-4}}``: dotted keys (a plan's ``set``, a
-    tuning space's values) as the nested overrides a run takes."""
-    out: dict = {}
-    for key, value in dotted.items():
-        *parents, last = key.split(".")
-        node = out
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[last] = value
-    return out
-
-
 def group(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
     out: dict[tuple[str, str], list[Run]] = defaultdict(list)
     for r in runs:

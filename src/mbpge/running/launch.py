@@ -24,8 +24,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from mbpge.algorithms.base import deep_update
-from mbpge.config import ConfigError, positive_int, require
+from mbpge.config import ConfigError, deep_update, flat, nested, positive_int, require
 from mbpge.running import studies
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder
@@ -92,15 +91,6 @@ def study_runs(
     return specs + peers, notes + peer_notes
 
 
-def flat_keys(values: dict[str, Any], prefix: str = "") -> list[str]:
-    """The dotted keys of a nested ``--set`` mapping: ``{"ppo": {"lr": 1}}`` -> ``["ppo.lr"]``."""
-    out = []
-    for k, v in values.items():
-        key = f"{prefix}{k}"
-        out += flat_keys(v, key + ".") if isinstance(v, dict) and v else [key]
-    return out
-
-
 def has_key(algo: str, key: str) -> bool:
     """``algo``'s config has the dotted ``key`` (a field, or a field of a nested config)."""
     from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
@@ -119,23 +109,13 @@ def overrides_by_form(forms: list[dict], overrides: dict[str, Any]):
     """``--set`` for a study of several methods: each key goes to the forms whose config has
     it (``n_r`` to MBPGE's, ``lr`` to PPO's, ``ppo.lr`` to the model-based ones'); a key no
     form has is refused. Returns (the overrides per form, notes of the keys some forms skip)."""
-    keys = flat_keys(overrides)
-    has = {k: [has_key(f["algo"], k) for f in forms] for k in keys}
+    dotted = flat(overrides)
+    has = {k: [has_key(f["algo"], k) for f in forms] for k in dotted}
     for k, where in has.items():
         if not any(where):
             algos = sorted({f["algo"] for f in forms})
             raise ConfigError(f"--set {k}: no method of this study has it ({', '.join(algos)})")
-    per_form = []
-    for i, _ in enumerate(forms):
-        mine: dict[str, Any] = {}
-        for k in keys:
-            if has[k][i]:
-                node, value = mine, overrides
-                *path, leaf = k.split(".")
-                for part in path:
-                    node, value = node.setdefault(part, {}), value[part]
-                node[leaf] = value[leaf]
-        per_form.append(mine)
+    per_form = [nested({k: v for k, v in dotted.items() if has[k][i]}) for i in range(len(forms))]
     notes = []
     for k, where in has.items():
         if not all(where):

@@ -13,8 +13,16 @@ from typing import Any
 import torch
 
 from mbpge.algorithms import ALGO_VARIANTS, ALGORITHMS
-from mbpge.algorithms.base import Algorithm, deep_update
-from mbpge.config import ConfigError, as_int, config_from_dict, positive_int, require, seed_value
+from mbpge.algorithms.base import Algorithm
+from mbpge.config import (
+    ConfigError,
+    as_int,
+    config_from_dict,
+    deep_update,
+    positive_int,
+    require,
+    seed_value,
+)
 from mbpge.tasks import Task, available_tasks, make_task
 from mbpge.tasks.base import check_profile, is_task
 
@@ -82,11 +90,19 @@ def is_folder_name(name: Any) -> bool:
     )
 
 
+def shown_name(name: Any) -> str:
+    """``name`` quoted as a user typed it (``'a\\b'``, not ``'a\\\\b'``); a name with a
+    control character as Python writes it (``'x\\ny'``), so that the error stays one line."""
+    if isinstance(name, str) and name.isprintable():
+        return f"'{name}'"
+    return repr(name)
+
+
 def check_label(label: str | None) -> None:
     """:class:`ConfigError` unless ``label`` names one folder inside ``OUT/<task>``."""
     if label is not None and not is_folder_name(label):
         raise ConfigError(
-            f"--label {label!r} is not a folder name; allowed: {FOLDER_NAME} (it names "
+            f"--label {shown_name(label)} is not a folder name; allowed: {FOLDER_NAME} (it names "
             "OUT/<task>/<label>)"
         )
 

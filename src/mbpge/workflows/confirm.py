@@ -31,11 +31,11 @@ from pathlib import Path
 
 import yaml
 
-from mbpge.config import positive_int, seed_value
-from mbpge.reporting.loading import config_value, nested, run_folders
+from mbpge.config import nested, positive_int, seed_value
+from mbpge.reporting.loading import config_value, run_folders
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder
-from mbpge.running.spec import FOLDER_NAME, is_folder_name
+from mbpge.running.spec import FOLDER_NAME, is_folder_name, shown_name
 
 REQUIRED = ("study", "compared", "tasks", "horizon", "steps", "seeds", "screen_seeds", "marks")
 REQUIRED += ("statistics", "goals", "runs")
@@ -106,8 +106,8 @@ def check_entry(path, plan: dict, entry) -> None:
             raise PlanError(f"{path}: compared entry {entry!r}: {key} = {entry[key]!r}; "
                             "allowed: a non-empty name")  # fmt: skip
     if not is_folder_name(entry["label"]):
-        raise PlanError(f"{path}: label {entry['label']!r} is not a folder name; allowed: "
-                        f"{FOLDER_NAME} (it names the method's run folders)")  # fmt: skip
+        raise PlanError(f"{path}: label {shown_name(entry['label'])} is not a folder name; "
+                        f"allowed: {FOLDER_NAME} (it names the method's run folders)")  # fmt: skip
     peer = is_peer(entry["algo"])
     if peer and (entry["label"] != entry["algo"] or entry.get("set")):
         raise PlanError(f"{path}: {entry['label']!r}: an SB3 peer runs the zoo's values in "

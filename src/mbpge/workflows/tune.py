@@ -29,9 +29,7 @@ from typing import Any
 
 import yaml
 
-from mbpge.algorithms.base import deep_update
-from mbpge.config import ConfigError
-from mbpge.reporting.loading import nested
+from mbpge.config import ConfigError, deep_update, nested
 from mbpge.reporting.tables import markdown_table
 from mbpge.running.launch import RunSpec, ray_session, run_spec
 from mbpge.running.spec import run_config, run_dir
