@@ -530,10 +530,18 @@ def test_a_label_with_a_newline_or_a_control_character_is_refused(tmp_path, caps
         assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
         assert "is not a folder name" in one_line(capsys)
     # shown as typed: a backslash once (it was doubled, the third QA pass), a newline escaped
-    for label, shown in (("a\\b", "'a\\b'"), ("x\ny", "'x\\ny'"), ("a/b", "'a/b'")):
+    for label, shown in (("a\\b", "'a\\b'"), ("x\ny", "'x\\ny'"), ("a/b", "'a/b'"),
+                         # bytes that are not UTF-8 (a traceback, the fourth QA pass), shown
+                         # as given; spaces at an end, invisible in the reports
+                         ("\udcff", "b'\\xff'"), ("a\udcff/b", "b'a\\xff/b'"),
+                         (" a ", "' a '")):  # fmt: skip
         assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
         assert one_line(capsys).startswith(f"error: --label {shown} is not a folder name")
     assert not (tmp_path / "o").exists()
+    assert main(tiny_train(str(tmp_path / "o\udcff"))) == 2  # it wrote the folder, then died
+    assert one_line(capsys).endswith("is not UTF-8; the records, logs and TensorBoard files "
+                                     "of a run need a UTF-8 path")  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_plot_refuses_a_path_that_is_not_a_folder_and_a_label_by_key_no_run_has(tmp_path, capsys):

@@ -348,3 +348,17 @@ def test_a_run_without_total_steps_has_no_upscale_rather_than_nan():
     del peer.columns["total_steps"]
     row = summary_table([peer], at=(50_000,), window=1).splitlines()[-1]
     assert row.startswith("| Hopper | sb3-ppo | 1 | 50 [50, 50] | n/a |") and "nan" not in row
+
+
+def test_a_dollar_in_a_label_is_a_dollar_in_the_figure_and_the_table(tmp_path):
+    """The fourth QA pass: a run labelled ``$^$`` made ``plot`` fail in matplotlib's mathtext
+    parser (and ``$x$`` became an italic x); GitHub renders ``$x$`` in a table as math."""
+    import matplotlib.image
+
+    from mbpge.reporting.plots import plot_curves
+    from mbpge.reporting.tables import markdown_text
+
+    runs = [linear_run("$^$", 0, 1e-3), linear_run("$}$", 0, 2e-3), linear_run("ppo", 0, 1e-3)]
+    out = plot_curves(runs, tmp_path / "c.png", window=1)
+    assert matplotlib.image.imread(out).shape[2] in (3, 4)  # a PNG, written whole
+    assert markdown_text("$x$ :x: @u") == "\\$x\\$ \\:x\\: \\@u"

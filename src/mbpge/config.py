@@ -96,13 +96,21 @@ def real_array(x: Any, name: str) -> np.ndarray:
     None, text and objects are no numbers, and a complex value would lose its imaginary
     part."""
     accepted = f"{name} must be a torch tensor, a NumPy array or a nested list of numbers"
+    if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch tensor: its values, on the CPU
+        x = x.detach().cpu()
     try:
         array = np.asarray(x)
-    except (TypeError, ValueError, RuntimeError) as e:  # a ragged list, a CUDA tensor
-        raise TypeError(f"{accepted}, got {type(x).__name__} ({e})") from None
+    except (TypeError, ValueError, RuntimeError) as e:  # a ragged list
+        raise TypeError(f"{accepted}, got {type(x).__name__} ({one_line_text(e)})") from None
     if array.dtype.kind not in "biuf":
-        raise TypeError(f"{accepted}, got {type(x).__name__} of {array.dtype} ({x!r:.60})")
+        shown = one_line_text(repr(x))[:60]
+        raise TypeError(f"{accepted}, got {type(x).__name__} of {array.dtype} ({shown})")
     return array
+
+
+def one_line_text(x: Any) -> str:
+    """``str(x)`` on one line (an array's repr spans several), runs of spaces kept single."""
+    return " ".join(str(x).split())
 
 
 def python_value(x: Any) -> Any:

@@ -34,11 +34,13 @@ import numpy as np
 import torch
 from torch.func import functional_call, vmap
 
-from mbpge.config import as_int, check_flag, positive_int, require
+from mbpge.config import as_int, check_flag, positive_int, real_array, require, says
 from mbpge.data import TrajectoryBatch
+from mbpge.errors import NonFiniteError
 from mbpge.models import DynamicsModel
 from mbpge.nets import GaussianPolicy, gaussian_sample
 from mbpge.tasks import Task
+from mbpge.tasks.base import MAX_HORIZON
 
 
 @dataclass
@@ -88,6 +90,13 @@ class Imagination:
             raise ValueError(
                 f"propagation must be one of {', '.join(PROPAGATIONS)}, got {propagation!r}"
             )
+        if not isinstance(task, Task):
+            raise TypeError(f"task must be an mbpge Task (mbpge.make_task('Hopper')), got "
+                            f"{type(task).__name__} {task!r:.40}")  # fmt: skip
+        method = "step_members" if propagation == "per_member" else "step"
+        if not (callable(getattr(model, method, None)) and hasattr(model, "device")):
+            raise TypeError(f"model must be a dynamics model (a {method} method and a device, as "
+                            f"agent.model has), got {type(model).__name__}")  # fmt: skip
         if generator.device.type != model.device.type:
             raise ValueError(
                 f"generator is on {generator.device}, the model on {model.device}: imagine needs "
@@ -134,11 +143,16 @@ class Imagination:
             raise ValueError("members go with propagation='per_member', and only with it")
         if policy_params is not None and members is None:
             raise ValueError("policy_params (one policy per member) needs members")
+        if not isinstance(policy, GaussianPolicy):
+            raise TypeError(f"policy must be a GaussianPolicy (agent.policy), got "
+                            f"{type(policy).__name__}")  # fmt: skip
         for name, value in (("n_trajectories", n_trajectories), ("horizon", horizon)):
-            require(as_int(value), positive_int, name)
+            require(as_int(value), count, name)
         n_trajectories, horizon = as_int(n_trajectories), as_int(horizon)
         if members is not None:
             members = checked_members(members, self.model)
+        if policy_params is not None:
+            _check_params(policy, policy_params, len(members))
         task, model, generator = self.task, self.model, self.generator
         starts, prev = _checked_starts(task, start_states, start_prev)
         device = model.device
@@ -208,6 +222,35 @@ def imagine(
     return imagination.rollout(policy, start_states, n_trajectories, horizon, **options)
 
 
+@says(f"an integer from 1 to {MAX_HORIZON} (2**31 - 1)")
+def count(x: Any) -> bool:
+    """A trajectory count or a horizon: indices of the rollout's buffers stay in int32."""
+    return positive_int(x) and x <= MAX_HORIZON
+
+
+def _check_params(policy: GaussianPolicy, params: Any, groups: int) -> None:
+    """``policy_params``: every parameter of ``policy`` by name, each a tensor of its dtype with
+    one leading row per member group; else one error (a missing key silently kept the
+    policy's own weights, an extra one was ignored)."""
+    own = dict(policy.named_parameters())
+    if not isinstance(params, dict):
+        raise TypeError(f"policy_params must be a dict of the policy's parameters by name "
+                        f"(each [members, *shape]), got {type(params).__name__}")  # fmt: skip
+    if set(params) != set(own):
+        missing, extra = sorted(set(own) - set(params)), sorted(set(params) - set(own))
+        raise ValueError(f"policy_params must name each of the policy's parameters once "
+                         f"({', '.join(own)}); missing {missing}, unknown {extra}")  # fmt: skip
+    for name, value in params.items():
+        want = (groups, *own[name].shape)
+        if not torch.is_tensor(value) or value.dtype != own[name].dtype or value.shape != want:
+            got = (f"{value.dtype} {tuple(value.shape)}" if torch.is_tensor(value)
+                   else type(value).__name__)  # fmt: skip
+            raise ValueError(f"policy_params[{name!r}] must be a {own[name].dtype} tensor of "
+                             f"shape {want} (one row per member), got {got}")  # fmt: skip
+        if not bool(torch.isfinite(value).all()):
+            raise NonFiniteError(f"policy_params[{name!r}] holds NaN or inf")
+
+
 def checked_members(members: Sequence[int], model) -> list[int]:
     """``members`` as a list of ints (NumPy integers too): a non-empty flat sequence of
     indices of the model's members (any object with step serves as a model: it may not say
@@ -241,35 +284,34 @@ def _reward_and_termination(model, task):
 
 def _checked_bound(bound, obs_dim: int) -> torch.Tensor | None:
     """``state_bound`` as a float32 tensor (a number, or one per observation dimension), each
-    positive (inf: that dimension unbounded), or None; else one ValueError."""
+    positive (inf: that dimension unbounded), or None; else one error naming what is
+    allowed."""
     if bound is None:
         return None
-    try:
-        out = torch.as_tensor(np.asarray(bound.cpu() if torch.is_tensor(bound) else bound,
-                                         dtype=np.float64), dtype=torch.float32)  # fmt: skip
-    except (TypeError, ValueError):
-        out = None
-    shaped = out is not None and out.ndim <= 1 and out.numel() in (1, obs_dim)
+    array = real_array(bound, "state_bound")
+    out = torch.as_tensor(array.astype(np.float64), dtype=torch.float32)
+    shaped = array.dtype.kind != "b" and out.ndim <= 1 and out.numel() in (1, obs_dim)
     if not shaped or not bool((out > 0).all()):  # NaN fails this too
-        shown = repr(bound) if out is None or out.ndim == 0 else f"shape {tuple(out.shape)}"
+        shown = repr(bound) if out.ndim == 0 else f"shape {tuple(out.shape)}"
         raise ValueError(f"state_bound = {shown} is invalid; allowed: None, or a positive "
                          f"number, or {obs_dim} of them (one per observation)")  # fmt: skip
     return out
 
 
 def _rows(x, name: str, width: int, what: str) -> torch.Tensor:
-    """``x`` as a float32 ``[M, width]`` tensor of finite numbers, else one ValueError."""
-    try:
-        rows = torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=torch.float32)
-    except (TypeError, ValueError, RuntimeError):
-        rows = None
-    if rows is None or rows.ndim != 2 or rows.shape[1] != width or len(rows) == 0:
-        shape = f"{x!r:.60}" if rows is None or rows.ndim == 0 else f"shape {tuple(rows.shape)}"
+    """``x`` as a float32 ``[M, width]`` tensor of finite numbers, else one error."""
+    array = real_array(x, name)
+    if array.ndim != 2 or array.shape[1] != width or len(array) == 0:
+        shape = f"{x!r:.60}" if array.ndim == 0 else f"shape {array.shape}"
         raise ValueError(f"{name} must be [M >= 1, {width}] ({what}), got {shape}")
-    if not bool(torch.isfinite(rows).all()):
-        bad = (~torch.isfinite(rows)).any(-1).nonzero().reshape(-1).tolist()
-        raise ValueError(f"{name} hold non-finite values (rows {bad[:5]}); imagination "
-                         "starts from real, finite states")  # fmt: skip
+    wide = array.astype(np.float64)
+    rows = torch.as_tensor(wide, dtype=torch.float32)
+    for values, what in ((torch.as_tensor(wide), "non-finite values"),
+                         (rows, "values beyond float32's range (|x| > 3.4e38)")):  # fmt: skip
+        if not bool(torch.isfinite(values).all()):
+            bad = (~torch.isfinite(values)).any(-1).nonzero().reshape(-1).tolist()
+            raise ValueError(f"{name} hold {what} (rows {bad[:5]}); imagination starts from "
+                             "real, finite states")  # fmt: skip
     return rows
 
 
@@ -278,8 +320,6 @@ def _checked_starts(
 ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
     """The start states (and their predecessors) as float32 tensors, shapes and values
     checked."""
-    if torch.is_tensor(start_states):
-        start_states = start_states.detach().cpu()
     starts = _rows(start_states, "start_states", task.obs_dim, "one observation per row")
     if start_prev is None:
         return starts, None
@@ -287,7 +327,7 @@ def _checked_starts(
         raise ValueError("start_prev must be a pair (s_prev [M, obs_dim], a_prev [M, act_dim]), "
                          f"got {type(start_prev).__name__}")  # fmt: skip
     prev = [
-        _rows(x.detach().cpu() if torch.is_tensor(x) else x, name, width, "one row per start")
+        _rows(x, name, width, "one row per start")
         for x, name, width in zip(
             start_prev,
             ("start_prev[0]", "start_prev[1]"),

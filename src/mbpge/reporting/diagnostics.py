@@ -26,6 +26,7 @@ from mbpge.collect import collect_real
 from mbpge.data import TrajectoryBatch
 from mbpge.imagine import imagine
 from mbpge.reporting.loading import group
+from mbpge.reporting.plots import save_figure
 from mbpge.reporting.statistics import finite_mean
 from mbpge.reporting.tables import markdown_table, markdown_text
 
@@ -230,11 +231,7 @@ def plot_compounding(results: dict[str, Compounding], out: str | Path) -> Path:
     )
     for ax in axes:
         ax.legend(fontsize=6)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=120)
 
 
 def log_diagnosis_table(runs, windows_per_run: int = 60) -> list[str]:

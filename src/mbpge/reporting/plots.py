@@ -87,9 +87,15 @@ def plot_seeds(ax, grid: np.ndarray, vals: np.ndarray, color: str, label: str) -
 
 
 def save_figure(fig, out: str | Path, dpi: int = 110) -> Path:
-    """Lay ``fig`` out, write it to ``out`` (its folder made), close it, return the path."""
+    """Lay ``fig`` out, write it to ``out`` (its folder made), close it, return the path.
+    Legends and titles are literal text: a ``$`` in a run label is a dollar sign, not
+    matplotlib's mathtext (``'$^$'`` made the whole figure fail); axis labels keep theirs."""
     import matplotlib.pyplot as plt
 
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        for text in [ax.title, *(legend.get_texts() if legend else [])]:
+            text.set_parse_math(False)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -23,10 +23,10 @@ from mbpge.reporting.statistics import (
 )
 from mbpge.running import studies
 
-_MARKUP = re.compile(r"[\\`*<>\[\]&~]|(?<![0-9A-Za-z])_|_(?![0-9A-Za-z])")
-"""What markdown may read as markup in a name: backslash, code, emphasis, HTML, links,
-entities, strike-through, and an underscore that starts or ends a word (``mbpge_plus`` is
-plain text, ``_x_`` is emphasis)."""
+_MARKUP = re.compile(r"[\\`*<>\[\]&~$:@]|(?<![0-9A-Za-z])_|_(?![0-9A-Za-z])")
+"""What markdown (GitHub's) may read as markup in a name: backslash, code, emphasis, HTML,
+links, entities, strike-through, math, emoji codes, mentions, and an underscore that starts
+or ends a word (``mbpge_plus`` is plain text, ``_x_`` is emphasis)."""
 
 
 def markdown_text(name: object) -> str:

@@ -38,9 +38,22 @@ class FolderInUse(ConfigError):
     """Another process holds the folder's lock: it is writing this run now."""
 
 
+def is_utf8(text: str) -> bool:
+    """``text`` is valid UTF-8: the bytes of a non-UTF-8 argument (``$'\\xff'``) reach Python
+    as surrogates, which no record, log or TensorBoard file can be written with."""
+    try:
+        text.encode()
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def check_writable(path: Path) -> None:
     """:class:`ConfigError` unless ``path`` is, or can be made as, a folder this process can
     write: checked before anything is written anywhere."""
+    if not is_utf8(str(path)):
+        raise ConfigError(f"--out {os.fsencode(path)!r} is not UTF-8; the records, logs and "
+                          "TensorBoard files of a run need a UTF-8 path")  # fmt: skip
     p = Path(os.path.abspath(path))
     for parent in (p, *p.parents):
         if parent.exists():

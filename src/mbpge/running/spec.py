@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
 from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from mbpge.config import (
     require,
     seed_value,
 )
+from mbpge.running.run_folder import is_utf8
 from mbpge.tasks import Task, available_tasks, make_task
 from mbpge.tasks.base import check_profile, is_task
 
@@ -73,8 +75,8 @@ years here)."""
 
 
 FOLDER_NAME = (
-    "a name of at most 255 bytes without '/', '\\', NUL or control characters (a newline) that "
-    "is not '.' or '..'"
+    "a UTF-8 name of at most 255 bytes without '/', '\\', NUL, control characters (a newline) "
+    "or spaces at its ends, that is not '.' or '..'"
 )
 """What :func:`is_folder_name` allows, in the words of its errors."""
 
@@ -86,7 +88,9 @@ def is_folder_name(name: Any) -> bool:
         and name not in ("", ".", "..")
         and not any(c in name for c in "/\\")
         and all(ord(c) >= 32 and ord(c) != 127 for c in name)
+        and is_utf8(name)
         and len(name.encode()) <= 255
+        and name == name.strip()  # a space at an end is invisible in every report
     )
 
 
@@ -95,6 +99,8 @@ def shown_name(name: Any) -> str:
     control character as Python writes it (``'x\\ny'``), so that the error stays one line."""
     if isinstance(name, str) and name.isprintable():
         return f"'{name}'"
+    if isinstance(name, str) and not is_utf8(name):  # the bytes as given: b'a\\xff/b'
+        return repr(os.fsencode(name))
     return repr(name)
 
 
