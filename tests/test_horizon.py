@@ -6,6 +6,7 @@ periodic evaluation leaves training untouched."""
 import csv
 import dataclasses
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -298,7 +299,7 @@ def test_the_standard_report_scores_every_run_by_its_evaluations(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_peer_run_writes_what_ours_write(tmp_path):
+def test_a_peer_run_writes_what_ours_write(tmp_path, caplog):
     pytest.importorskip("stable_baselines3")
     import tempfile
 
@@ -306,7 +307,11 @@ def test_a_peer_run_writes_what_ours_write(tmp_path):
     from mbpge.running.peers import train_peer
 
     sb3_tmp = set(Path(tempfile.gettempdir()).glob("SB3-*"))
-    folder = train_peer("sb3-ppo", "Hopper", 1000, 0, tmp_path, eval_every=500, eval_episodes=2)
+    with caplog.at_level(logging.WARNING, logger="mbpge"):
+        folder = train_peer("sb3-ppo", "Hopper", 1000, 0, tmp_path, eval_every=500, eval_episodes=2)
+    assert "note: sb3-ppo trains whole rollouts of 512 steps: --steps 1000 trains 1024" in [
+        r.getMessage() for r in caplog.records
+    ]
     # SB3's logger made an empty /tmp/SB3-<time> folder per run (the QA probe of issue 52)
     assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == sb3_tmp
     record = yaml.safe_load((folder / "config.yaml").read_text())

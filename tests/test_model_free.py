@@ -384,6 +384,9 @@ def test_predict_refuses_non_finite_and_non_numeric_observations():
     rows = [[0] * d, [1] * d]  # integers and a CPU tensor are numbers
     np.testing.assert_array_equal(agent.predict(rows), agent.predict(np.array(rows, float)))
     np.testing.assert_array_equal(agent.predict(torch.ones(d)), agent.predict(np.ones(d)))
+    # a tensor that requires grad (the fourth QA pass: "must be a torch tensor, ... got Tensor")
+    grad = torch.ones(d, requires_grad=True)
+    np.testing.assert_array_equal(agent.predict(grad), agent.predict(np.ones(d)))
 
 
 def test_an_exception_of_the_env_is_an_env_error_and_one_of_the_policy_is_not():

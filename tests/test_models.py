@@ -445,12 +445,14 @@ def test_the_ensemble_takes_numpy_as_the_usage_example_calls_it():
     # a float64 tensor is read as float32, as the members are (it was a torch dtype error)
     np.testing.assert_array_equal(ens.predict(torch.as_tensor(X[:5]))[0].numpy(), mean)
     # sizes the members cannot have, and a batch of none, are one-line errors (the QA probe)
-    allowed = "is invalid; allowed: an integer >= 1"
+    allowed = "is invalid; allowed: an integer from 1 to"
     for bad, says in (({"hidden": (-1,)}, f"hidden = -1 {allowed}"),
                       ({"in_dim": 0}, f"in_dim = 0 {allowed}")):  # fmt: skip
         with pytest.raises(ValueError, match=says):
             AnchoredEnsemble(**{"in_dim": 3, "out_dim": 2, **bad})
-    with pytest.raises(ValueError, match="batch_size = 0 is invalid; allowed: an integer >= 1"):
+    with pytest.raises(
+        ValueError, match="batch_size = 0 is invalid; allowed: an integer from 1"
+    ):
         ens.fit(X, Y, epochs=1, batch_size=0, lr=1e-3)
 
 
@@ -525,9 +527,10 @@ def test_the_ensembles_arguments_are_refused_in_one_line_each():
     for bad in ((X[:4],), (X[:4], Y[:4], Y[:4]), {"X": X[:4], "Y": Y[:4]}, X[:4]):
         with pytest.raises(ValueError, match=r"validation must be a pair \(X_val, Y_val\)"):
             ens.fit(X, Y, epochs=1, batch_size=8, validation=bad)
-    allowed = "is invalid; allowed: an integer >= 1"
+    allowed = "is invalid; allowed: an integer from 1 to 2147483647 \\(2\\*\\*31 - 1\\)"
     for options, says in (({"epochs": 0}, f"epochs = 0 {allowed}"),
                           ({"epochs": 1.5}, f"epochs = 1.5 {allowed}"),
+                          ({"epochs": 10**30}, f"epochs = 10{{30}} {allowed}"),
                           ({"epochs": 1, "max_steps": -2}, f"max_steps = -2 {allowed}, or null"),
                           ({"epochs": 1, "lr": -1e-3}, "lr = -0.001 is invalid; allowed: a num"),
                           ({"epochs": 1, "lr": "fast"}, "lr = 'fast' is invalid")):  # fmt: skip
@@ -543,3 +546,42 @@ def test_the_ensembles_arguments_are_refused_in_one_line_each():
     assert AnchoredEnsemble(3, 2, hidden=(), ensemble_size=2).hidden == ()  # linear members
     with pytest.raises(ValueError, match=r"predict takes \[B, 3\] .* got \(2000, 4\)"):
         ens.predict(np.zeros((2000, 4), np.float32))
+
+
+def test_the_ensembles_other_arguments_are_refused_and_a_diverged_fit_is_a_stop():
+    """The fourth QA pass: scalar data was an IndexError; noise_var as text a raw comparison
+    error (inf and True accepted); a NumPy generator or huge sizes torch's randn signatures;
+    bf16 'no' read as true; device 'gpu', optimizer 'adam', early_stopping 5, members [5] raw
+    errors; sample of a NumPy array a TypeError; lr 1e300 ended with NaN weights, silently."""
+    from mbpge.errors import NonFiniteError
+
+    g = torch.Generator().manual_seed(0)
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2, generator=g)
+    X, Y = np.random.default_rng(0).normal(size=(16, 3)), np.zeros((16, 2))
+    with pytest.raises(ValueError, match=r"X must be \[N, 3\] and Y \[N, 2\], got \(\) and"):
+        ens.fit(1.0, 2.0, epochs=1, batch_size=8)
+    for options, says in (({"noise_var": "1e-3"}, "noise_var = '1e-3' is invalid; allowed: a n"),
+                          ({"noise_var": float("inf")}, "noise_var = inf is invalid"),
+                          ({"noise_var": True}, "noise_var = True is invalid"),
+                          ({"hidden": (10**30,)}, r"hidden = 10{30} is invalid; allowed: an "
+                                                  "integer from 1 to 2147483647"),
+                          ({"ensemble_size": 10**30}, "ensemble_size = 10{30} is invalid"),
+                          ({"device": "gpu"}, "device = 'gpu' is invalid")):  # fmt: skip
+        with pytest.raises(ValueError, match=says):
+            AnchoredEnsemble(3, 2, **{"hidden": (8,), **options})
+    for options, says in (({"bf16": "no"}, "bf16 must be True or False"),
+                          ({"generator": np.random.default_rng(0)}, "generator mus")):  # fmt: skip
+        with pytest.raises(TypeError, match=says):
+            AnchoredEnsemble(3, 2, hidden=(8,), **options)
+    for options, says in (({"optimizer": "adam"}, "optimizer must be a torch.optim.Optimizer"),
+                          ({"early_stopping": 5}, "early_stopping must be an EarlyStopping"),
+                          ({"fused": "no"}, "fused must be True or False"),
+                          ({"generator": 0}, "generator must be a torch.Generator")):  # fmt: skip
+        with pytest.raises(TypeError, match=says):
+            ens.fit(X, Y, epochs=1, batch_size=8, validation=(X[:4], Y[:4]), **options)
+    with pytest.raises(ValueError, match=r"members = \[5\]; allowed: member indices from 0 to 1"):
+        ens(torch.zeros(4, 3), members=[5])
+    draw = ens.sample(X[:4].astype(np.float32), torch.Generator().manual_seed(1))
+    assert isinstance(draw, np.ndarray) and draw.shape == (4, 2)  # NumPy in, NumPy out
+    with pytest.raises(NonFiniteError, match="the fit diverged: the members' weights are no"):
+        ens.fit(X * 1e30, Y + 1e30, epochs=2, batch_size=8, lr=1e300)

@@ -362,3 +362,11 @@ def test_a_dollar_in_a_label_is_a_dollar_in_the_figure_and_the_table(tmp_path):
     out = plot_curves(runs, tmp_path / "c.png", window=1)
     assert matplotlib.image.imread(out).shape[2] in (3, 4)  # a PNG, written whole
     assert markdown_text("$x$ :x: @u") == "\\$x\\$ \\:x\\: \\@u"
+
+
+def test_a_step_count_is_titled_in_thousands_without_an_exponent():
+    from mbpge.reporting.tables import in_thousands
+
+    assert [in_thousands(s) for s in (25_000, 12_500, 100, 10**12)] == [
+        "25k", "12.5k", "0.1k", "1000000000k"
+    ]  # fmt: skip

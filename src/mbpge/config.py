@@ -137,6 +137,17 @@ def positive_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x >= 1
 
 
+MAX_COUNT = 2**31 - 1
+"""The largest size or count an argument takes (layer sizes, members, trajectories, steps of
+an episode): tensor shapes and indices stay int32-safe below it."""
+
+
+@says(f"an integer from 1 to {MAX_COUNT} (2**31 - 1)")
+def count(x: Any) -> bool:
+    """A size or a count: an integer from 1 to :data:`MAX_COUNT`."""
+    return positive_int(x) and x <= MAX_COUNT
+
+
 @says("an integer >= 0")
 def non_negative_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x >= 0

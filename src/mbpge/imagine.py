@@ -34,13 +34,12 @@ import numpy as np
 import torch
 from torch.func import functional_call, vmap
 
-from mbpge.config import as_int, check_flag, positive_int, real_array, require, says
+from mbpge.config import as_int, check_flag, count, real_array, require
 from mbpge.data import TrajectoryBatch
 from mbpge.errors import NonFiniteError
 from mbpge.models import DynamicsModel
 from mbpge.nets import GaussianPolicy, gaussian_sample
 from mbpge.tasks import Task
-from mbpge.tasks.base import MAX_HORIZON
 
 
 @dataclass
@@ -220,12 +219,6 @@ def imagine(
     )
     imagination = Imagination(model, task, generator, propagation, engine["state_bound"])
     return imagination.rollout(policy, start_states, n_trajectories, horizon, **options)
-
-
-@says(f"an integer from 1 to {MAX_HORIZON} (2**31 - 1)")
-def count(x: Any) -> bool:
-    """A trajectory count or a horizon: indices of the rollout's buffers stay in int32."""
-    return positive_int(x) and x <= MAX_HORIZON
 
 
 def _check_params(policy: GaussianPolicy, params: Any, groups: int) -> None:

@@ -31,13 +31,15 @@ from torch import nn
 
 from mbpge.config import (
     as_int,
+    check_flag,
+    count,
     optional,
     positive,
-    positive_int,
     python_value,
     real_array,
     require,
 )
+from mbpge.errors import NonFiniteError
 
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "silu": torch.nn.functional.silu}
 # in-place versions where autograd allows it (the backward of relu and tanh needs only their
@@ -48,6 +50,14 @@ VARIANCES = ("per_dim", "isotropic")
 PREDICT_CHUNK = 1024
 """Rows per chunk in ``members``/``predict``: keeps each layer's [K, chunk, width] activations
 cache-resident (measured in benchmarks/ensemble_speed.py; 4096 rows at once was slower)."""
+
+
+def check_generator(generator: Any) -> None:
+    """A TypeError unless ``generator`` is a ``torch.Generator`` or None (torch's own error for
+    another kind names randn's signatures)."""
+    if generator is not None and not isinstance(generator, torch.Generator):
+        raise TypeError(f"generator must be a torch.Generator or None, got "
+                        f"{type(generator).__name__}")  # fmt: skip
 
 
 class AnchoredEnsemble(nn.Module):
@@ -71,16 +81,22 @@ class AnchoredEnsemble(nn.Module):
             raise ValueError(f"variance must be one of {VARIANCES}, got {variance!r}")
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
-        ensemble_size = require(as_int(ensemble_size), positive_int, "ensemble_size")
+        ensemble_size = require(as_int(ensemble_size), count, "ensemble_size")
         in_dim, out_dim = as_int(in_dim), as_int(out_dim)
         if not isinstance(hidden, list | tuple | np.ndarray) or np.ndim(hidden) != 1:
             raise ValueError(f"hidden = {hidden!r} is invalid; allowed: a list of layer sizes "
                              "(integers >= 1; empty: a linear model)")  # fmt: skip
         hidden = tuple(as_int(h) for h in hidden)
         for name, n in (("in_dim", in_dim), ("out_dim", out_dim), *(("hidden", h) for h in hidden)):
-            require(n, positive_int, name)  # a NumPy integer is an integer
-        if not noise_var > 0:
-            raise ValueError(f"noise_var must be > 0, got {noise_var!r}")
+            require(n, count, name)  # a NumPy integer is an integer
+        noise_var = require(python_value(noise_var), positive, "noise_var")
+        check_flag(bf16, "bf16")
+        check_generator(generator)
+        try:
+            device = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device = {device!r} is invalid; allowed: a torch device such as "
+                             "'cpu' or 'cuda'") from None  # fmt: skip
         self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
         self.K, self.noise_var, self.activation = ensemble_size, float(noise_var), activation
         self.bf16, self.variance = bf16, variance
@@ -123,6 +139,11 @@ class AnchoredEnsemble(nn.Module):
         """``x`` is ``[B, in]`` (shared by all members) or ``[K, B, in]`` (one batch per member);
         returns ``[K, B, out]``. With ``members`` (indices), only those members run, member
         ``members[j]`` on ``x[j]`` when ``x`` is ``[len(members), B, in]``."""
+        if members is not None and not all(
+            isinstance(m, int) and not isinstance(m, bool) and 0 <= m < self.K for m in members
+        ):
+            raise ValueError(f"members = {list(members)!r}; allowed: member indices from 0 to "
+                             f"{self.K - 1}")  # fmt: skip
         k = self.K if members is None else len(members)
         if x.dim() not in (2, 3) or x.shape[-1] != self.in_dim or (x.dim() == 3 and len(x) != k):
             raise ValueError(
@@ -194,10 +215,13 @@ class AnchoredEnsemble(nn.Module):
         return mean, self.noise_var + spread
 
     def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """One draw from ``N(mean, var)`` of :meth:`predict` per input row."""
-        mean, var = self.predict(x)
+        """One draw from ``N(mean, var)`` of :meth:`predict` per input row (NumPy for NumPy
+        input, as :meth:`predict`)."""
+        check_generator(generator)
+        mean, var = self.predict(self.as_input(x))
         eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        return mean + var.sqrt() * eps
+        draw = mean + var.sqrt() * eps
+        return draw if isinstance(x, torch.Tensor) else draw.cpu().numpy()
 
     # --- eq. 13 -------------------------------------------------------------------------------
     def data_loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -295,14 +319,25 @@ class AnchoredEnsemble(nn.Module):
         if unknown:
             raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
         o = {**options, **trainer}
-        batch_size = require(as_int(batch_size), positive_int, "batch_size")
+        batch_size = require(as_int(batch_size), count, "batch_size")
         if o["optimizer"] is None:
             o["lr"] = require(python_value(o["lr"]), positive, "lr")  # NumPy floats too
+        elif not isinstance(o["optimizer"], torch.optim.Optimizer):
+            raise TypeError(f"optimizer must be a torch.optim.Optimizer of this ensemble's "
+                            f"parameters, got {type(o['optimizer']).__name__}")  # fmt: skip
+        if not isinstance(o["early_stopping"], EarlyStopping | None):
+            raise TypeError(f"early_stopping must be an EarlyStopping or None, got "
+                            f"{o['early_stopping']!r}")  # fmt: skip
+        check_flag(o["fused"], "fused")
+        check_generator(generator)
         X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")  # NumPy arrays as tensors
         if validation is not None:
             if not isinstance(validation, tuple | list) or len(validation) != 2:
                 raise ValueError(f"validation must be a pair (X_val, Y_val), got "
-                                 f"{type(validation).__name__} {validation!r:.60}")  # fmt: skip
+                                 f"{type(validation).__name__} of {len(validation)}"
+                                 if isinstance(validation, tuple | list)
+                                 else f"validation must be a pair (X_val, Y_val), got "
+                                 f"{type(validation).__name__}")  # fmt: skip
             validation = (self.as_input(validation[0], "validation X"),
                           self.as_input(validation[1], "validation Y"))  # fmt: skip
         for name, t in (("X", X), ("Y", Y), *zip(("validation X", "validation Y"),
@@ -312,7 +347,12 @@ class AnchoredEnsemble(nn.Module):
                                  "fits finite data only")  # fmt: skip
         optimizer = o["optimizer"] or self.make_optimizer(o["lr"])
         fitter = EnsembleTrainer(self, optimizer, batch_size, o["early_stopping"], o["fused"])
-        return fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
+        result = fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
+        if not all(bool(torch.isfinite(w).all()) for w in self.parameters()):
+            raise NonFiniteError(f"the fit diverged: the members' weights are no longer finite "
+                                 f"(mean training loss by epoch {result.train[:3]}...); a "
+                                 "smaller lr, or smaller targets")  # fmt: skip
+        return result
 
     def member_mse(
         self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192, keep_predictions: bool = False
@@ -385,9 +425,9 @@ class EnsembleTrainer:
         ``fused=False`` differentiates :meth:`AnchoredEnsemble.loss` as written (the reference
         the fast path is tested against)."""
         ens, opt = self.ens, self.optimizer
-        epochs = require(as_int(epochs), positive_int, "epochs")
-        max_steps = require(as_int(max_steps), optional(positive_int), "max_steps")
-        N = X.shape[0]
+        epochs = require(as_int(epochs), count, "epochs")
+        max_steps = require(as_int(max_steps), optional(count), "max_steps")
+        N = X.shape[0] if X.dim() else 0  # a number is no dataset
         if X.shape != (N, ens.in_dim) or Y.shape != (N, ens.out_dim):
             raise ValueError(
                 f"X must be [N, {ens.in_dim}] and Y [N, {ens.out_dim}], "

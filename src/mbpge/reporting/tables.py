@@ -35,6 +35,12 @@ def markdown_text(name: object) -> str:
     return _MARKUP.sub(lambda m: "\\" + m.group(0), str(name))
 
 
+def in_thousands(steps: int) -> str:
+    """A step count in thousands as a column title: ``25k``, ``12.5k``, ``1000000000k`` (``:g``
+    wrote 1e12 steps as ``1e+09k``)."""
+    return f"{int(steps) // 1000}k" if steps % 1000 == 0 else f"{steps / 1000}k"
+
+
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     """A markdown table: the header, its separator, one line per row; a ``|`` inside a cell (a
     run label may hold one) is escaped, so that every value stays in its column. Cells are
@@ -52,7 +58,7 @@ def summary_table(
     """Markdown: return at given real steps (mean over seeds and the interval the last column
     names), upscale, s per 10k real steps, the median seconds per iteration up to the last of
     ``at``, and the commits that made the runs."""
-    header = ["task", "algo", "seeds", *(f"return @ {a / 1000:g}k" for a in at)]
+    header = ["task", "algo", "seeds", *(f"return @ {in_thousands(a)}" for a in at)]
     header += ["upscale total/real", "s per 10k real steps", "s per iteration (median)", "commits"]
     header.append("interval")
     rows = []
@@ -144,7 +150,7 @@ def sample_efficiency_table(
     groups = group(runs)
     grid = np.linspace(0.0, at, 401)
     name = markdown_text(baseline)
-    header = ["task", "algo", f"seeds (algo/{name})", f"{name} return @ {at / 1000:g}k"]
+    header = ["task", "algo", f"seeds (algo/{name})", f"{name} return @ {in_thousands(at)}"]
     header += [f"{name} steps to it", "algo steps to it", "ratio [95% bootstrap CI]"]
     header.append("resamples reaching it")
     rows = []
@@ -182,7 +188,7 @@ def upscale_table(runs: list[Run], at: float = 100_000) -> str:
     """Markdown: total (real + fictitious) / real samples of the MBPGE variants at ``at`` real
     steps (the mean over seeds and the interval the last column names) next to the paper's
     Fig. 1e factor at 4e5."""
-    header = ["task", "algo", "seeds", f"upscale @ {at / 1000:g}k", "paper @ 400k (Fig. 1e)"]
+    header = ["task", "algo", "seeds", f"upscale @ {in_thousands(at)}", "paper @ 400k (Fig. 1e)"]
     header.append("interval")
     rows = []
     for (task, algo), rs in group(runs).items():
@@ -256,9 +262,9 @@ def report(
         [
             "## Return, upscale and cost\n",
             summary_table(runs, at, window),
-            f"## Sample efficiency against PPO (at {last / 1000:g}k real steps)\n",
+            f"## Sample efficiency against PPO (at {in_thousands(last)} real steps)\n",
             sample_efficiency_table(runs, last, window=window),
-            f"## Upscale (Fig. 1e) at {last / 1000:g}k real steps\n",
+            f"## Upscale (Fig. 1e) at {in_thousands(last)} real steps\n",
             upscale_table(runs, last),
             "## The model-based runs' logs: eq. 16 ratio, enrichment, model calibration\n",
             diagnostics_table(runs),

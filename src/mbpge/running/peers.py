@@ -165,6 +165,10 @@ def train_peer(
     if steps < first:  # the run would score the initial policy as if it had trained
         raise ConfigError(f"steps = {steps} is below {algo}'s first update on {task}: {why}; "
                           f"allowed: steps >= {first}")  # fmt: skip
+    whole = -(-steps // first) * first  # SB3 PPO ends with a whole rollout
+    if algo == "sb3-ppo" and whole != steps:
+        log.warning("note: %s trains whole rollouts of %d steps: --steps %d trains %d", algo,
+                    first, steps, whole)  # fmt: skip
     if eval_every > steps:  # as our runs: a peer is scored by its periodic evaluation
         raise ConfigError(f"eval_every = {eval_every} is past steps = {steps}: the run would "
                           "never be evaluated")  # fmt: skip
