@@ -450,9 +450,7 @@ def test_the_ensemble_takes_numpy_as_the_usage_example_calls_it():
                       ({"in_dim": 0}, f"in_dim = 0 {allowed}")):  # fmt: skip
         with pytest.raises(ValueError, match=says):
             AnchoredEnsemble(**{"in_dim": 3, "out_dim": 2, **bad})
-    with pytest.raises(
-        ValueError, match="batch_size = 0 is invalid; allowed: an integer from 1"
-    ):
+    with pytest.raises(ValueError, match="batch_size = 0 is invalid; allowed: an integer from 1"):
         ens.fit(X, Y, epochs=1, batch_size=0, lr=1e-3)
 
 
