@@ -531,17 +531,24 @@ def test_a_label_with_a_newline_or_a_control_character_is_refused(tmp_path, caps
         assert "is not a folder name" in one_line(capsys)
     # shown as typed: a backslash once (it was doubled, the third QA pass), a newline escaped
     for label, shown in (("a\\b", "'a\\b'"), ("x\ny", "'x\\ny'"), ("a/b", "'a/b'"),
-                         # bytes that are not UTF-8 (a traceback, the fourth QA pass), shown
-                         # as given; spaces at an end, invisible in the reports
-                         ("\udcff", "b'\\xff'"), ("a\udcff/b", "b'a\\xff/b'"),
-                         (" a ", "' a '")):  # fmt: skip
+                         (" a ", "' a '")):  # fmt: skip  # spaces at an end: invisible in reports
         assert main(tiny_train(tmp_path / "o", "--label", label)) == 2
         assert one_line(capsys).startswith(f"error: --label {shown} is not a folder name")
     assert not (tmp_path / "o").exists()
-    assert main(tiny_train(str(tmp_path / "o\udcff"))) == 2  # it wrote the folder, then died
-    assert one_line(capsys).endswith("is not UTF-8; the records, logs and TensorBoard files "
-                                     "of a run need a UTF-8 path")  # fmt: skip
+    # bytes that are not UTF-8 (the fourth QA pass: a traceback, after train had written its
+    # folder; diagnose and tune wrote or started Ray first), in any argument of any command
+    for argv in (tiny_train(tmp_path / "o", "--label", "a\udcff/b"),
+                 tiny_train(str(tmp_path / "o\udcff")),
+                 ["diagnose", str(tmp_path), "--out", str(tmp_path / "d\udcff")],
+                 ["tune", "--algo", "ppo", "--space", "s.yaml", "--out", "t\udcff"]):  # fmt: skip
+        assert main(argv) == 2
+        assert one_line(capsys).startswith("error: the argument b'")
     assert list(tmp_path.iterdir()) == []
+    # from Python (no argv), a label the shell could not give is refused by the spec itself
+    from mbpge.running.spec import check_label
+
+    with pytest.raises(ConfigError, match=r"--label b'a\\xff/b' is not a folder name"):
+        check_label("a\udcff/b")
 
 
 def test_plot_refuses_a_path_that_is_not_a_folder_and_a_label_by_key_no_run_has(tmp_path, capsys):
@@ -588,6 +595,21 @@ def test_a_set_key_given_twice_is_refused_as_in_a_config_file(capsys):
     # spelled two ways: dotted, and as a section (the third QA pass)
     assert main(["config", "--algo", "mbpge", "--set", "ppo.lr=1e-3", "ppo={lr: 2e-3}"]) == 2
     assert "--set gives ppo and ppo.lr, the same key twice" in one_line(capsys)
+
+
+def test_a_count_setting_past_2_31_or_a_number_past_float_is_refused_before_any_write(
+    tmp_path, capsys
+):
+    """The fifth QA pass: model.max_epochs = 1e12 passed the config and was refused by the fit
+    after the run folder was written, naming 'epochs'; a 401-digit noise_var was an
+    OverflowError deep in the model (and `mbpge config` printed it)."""
+    for key in ("model.max_epochs=1000000000000", f"model.noise_var={10**400}"):
+        assert main(["config", "--algo", "mbpge", "--task", "Hopper", "--set", key]) == 2
+        assert f"DynamicsConfig.{key.split('.')[1].split('=')[0]} = " in one_line(capsys)
+        argv = ["train", "--algo", "mbpge", "--task", "Hopper", "--steps", "200", "--set", key]
+        assert main([*argv, "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+        assert "is invalid; allowed" in one_line(capsys)
+    assert not (tmp_path / "o").exists()
 
 
 def test_plot_refuses_a_mark_past_the_step_limit_before_writing(tmp_path, capsys):

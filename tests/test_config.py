@@ -1,5 +1,9 @@
 """The config field rules (``mbpge.config``)."""
 
+import sys
+
+import numpy as np
+import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -19,7 +23,9 @@ from mbpge.config import non_negative, positive, unit_interval
 @example(float("nan"))
 @example(10**400)
 def test_the_number_rules_accept_exactly_the_finite_numbers_in_range(x):
-    num = isinstance(x, int | float) and not isinstance(x, bool) and abs(x) < float("inf")
+    # an int past float's range is no number either: settings are used as floats (the fifth
+    # QA pass: --set model.noise_var=<401 digits> was an OverflowError deep in the model)
+    num = isinstance(x, int | float) and not isinstance(x, bool) and abs(x) <= sys.float_info.max
     assert positive(x) == (num and x > 0)
     assert non_negative(x) == (num and x >= 0)
     assert unit_interval(x) == (num and 0 <= x <= 1)
@@ -34,3 +40,21 @@ def test_flat_and_nested_are_inverse_and_keep_an_empty_section():
     assert flat(tree) == dotted and nested(dotted) == tree
     # merged key by key, not replaced: ppo.hidden survives an override of ppo.lr
     assert deep_update(tree, {"ppo": {"lr": 1.0}})["ppo"] == {"lr": 1.0, "hidden": [64, 64]}
+
+
+def test_real_array_reads_every_real_tensor_and_refuses_what_holds_no_numbers():
+    """The fifth QA pass: a bfloat16 tensor was refused with torch's own text, a meta tensor
+    was a raw NotImplementedError; an array's repr spanned two lines of the message."""
+    import torch
+
+    from mbpge.config import real_array
+
+    x = torch.tensor([[0.5, -1.0]])
+    for t in (x.bfloat16(), x.half(), x.double(), x.clone().requires_grad_()):
+        np.testing.assert_array_equal(real_array(t, "x"), [[0.5, -1.0]])  # exact in each
+    assert real_array(x.int(), "x").tolist() == [[0, -1]]
+    assert real_array(x > 0, "x").tolist() == [[True, False]]
+    for bad in (torch.empty(2, 3, device="meta"), np.zeros((40, 40), complex), None, "1.0"):
+        with pytest.raises(TypeError, match="x must be a torch tensor, a NumPy array or") as e:
+            real_array(bad, "x")
+        assert "\n" not in str(e.value)

@@ -383,8 +383,8 @@ def test_dataset_split_holds_out_whole_trajectories():
     [
         ("hidden", [], "non-empty list"),
         ("first_hidden", [8, 0], "non-empty list"),
-        ("ensemble_size", 0, "integer >= 1"),
-        ("ensemble_size", True, "integer >= 1"),
+        ("ensemble_size", 0, "integer from 1 to 2147483647"),
+        ("ensemble_size", True, "integer from 1 to 2147483647"),
         ("max_steps", 2.5, "or null"),
         ("noise_var", 0.0, "> 0"),
         ("weight_decay", -1e-4, ">= 0"),
@@ -564,7 +564,7 @@ def test_the_ensembles_other_arguments_are_refused_and_a_diverged_fit_is_a_stop(
                           ({"hidden": (10**30,)}, r"hidden = 10{30} is invalid; allowed: an "
                                                   "integer from 1 to 2147483647"),
                           ({"ensemble_size": 10**30}, "ensemble_size = 10{30} is invalid"),
-                          ({"device": "gpu"}, "device = 'gpu' is invalid")):  # fmt: skip
+                          ({"device": "gpu"}, "device = 'gpu' is not usable")):  # fmt: skip
         with pytest.raises(ValueError, match=says):
             AnchoredEnsemble(3, 2, **{"hidden": (8,), **options})
     for options, says in (({"bf16": "no"}, "bf16 must be True or False"),
@@ -577,9 +577,54 @@ def test_the_ensembles_other_arguments_are_refused_and_a_diverged_fit_is_a_stop(
                           ({"generator": 0}, "generator must be a torch.Generator")):  # fmt: skip
         with pytest.raises(TypeError, match=says):
             ens.fit(X, Y, epochs=1, batch_size=8, validation=(X[:4], Y[:4]), **options)
-    with pytest.raises(ValueError, match=r"members = \[5\]; allowed: member indices from 0 to 1"):
+    with pytest.raises(
+        ValueError,
+        match=r"members = \[5\]; allowed: a non-empty list of integer member indices from 0 to 1",
+    ):
         ens(torch.zeros(4, 3), members=[5])
     draw = ens.sample(X[:4].astype(np.float32), torch.Generator().manual_seed(1))
     assert isinstance(draw, np.ndarray) and draw.shape == (4, 2)  # NumPy in, NumPy out
     with pytest.raises(NonFiniteError, match="the fit diverged: the members' weights are no"):
         ens.fit(X * 1e30, Y + 1e30, epochs=2, batch_size=8, lr=1e300)
+
+
+def test_the_ensembles_remaining_entry_points_check_their_arguments():
+    """The fifth QA pass: an optimizer over other parameters trained nothing, silently;
+    EarlyStopping took strips 0 (one epoch) and a NaN threshold (never stops); forward and
+    member_mse took no NumPy input, members 1 or [] were raw errors or an empty result;
+    activation ['relu'], unanchor(-1), make_optimizer('x'), a 401-digit noise_var and targets
+    whose squares overflow (an inf loss) went through or gave raw errors."""
+    from mbpge.errors import NonFiniteError
+    from mbpge.models.ensemble import EarlyStopping
+
+    g = torch.Generator().manual_seed(0)
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2, generator=g)
+    X, Y = np.random.default_rng(0).normal(size=(16, 3)), np.zeros((16, 2))
+    other = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=0.1)
+    with pytest.raises(ValueError, match="optimizer does not hold this ensemble's parameters"):
+        ens.fit(X, Y, epochs=1, batch_size=8, optimizer=other)
+    ens.fit(X, Y, epochs=1, batch_size=8, optimizer=ens.make_optimizer(1e-3))  # its own: fine
+    for kwargs, says in (({"strips": 0}, "strips = 0 is invalid"),
+                         ({"threshold": float("nan")}, "threshold = nan is invalid"),
+                         ({"threshold": "5"}, "threshold = '5' is invalid")):  # fmt: skip
+        with pytest.raises(ValueError, match=says):
+            EarlyStopping(**kwargs)
+    rows = X[:4].astype(np.float32)
+    torch.testing.assert_close(ens(rows), ens(torch.as_tensor(rows)))  # NumPy in forward
+    torch.testing.assert_close(ens(torch.as_tensor(X[:4])), ens(torch.as_tensor(rows)))  # fp64
+    torch.testing.assert_close(ens(rows, members=[np.int64(1)]), ens(rows)[1:])
+    for members in (1, [], [[0]]):
+        with pytest.raises(ValueError, match="allowed: a non-empty list of integer member"):
+            ens(rows, members=members)
+    tensors = torch.as_tensor(X), torch.as_tensor(Y)
+    np.testing.assert_allclose(ens.member_mse(X, Y).numpy(), ens.member_mse(*tensors).numpy())
+    bf16 = torch.as_tensor(rows).bfloat16()  # real numbers, a dtype NumPy lacks
+    assert ens.predict(bf16)[0].shape == (4, 2)
+    for call, says in ((lambda: AnchoredEnsemble(3, 2, activation=["relu"]), "activation must"),
+                       (lambda: AnchoredEnsemble(3, 2, noise_var=10**400), "noise_var = 1"),
+                       (lambda: ens.unanchor(-1), "weight_decay = -1 is invalid"),
+                       (lambda: ens.make_optimizer("x"), "lr = 'x' is invalid")):  # fmt: skip
+        with pytest.raises(ValueError, match=says):
+            call()
+    with pytest.raises(NonFiniteError, match="training loss is no longer finite"):
+        ens.fit(X, np.full((16, 2), 1e30), epochs=1, batch_size=8)  # squares overflow float32

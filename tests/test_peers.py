@@ -15,7 +15,7 @@ from mbpge.running.run_folder import RunFolder
     "bad",
     [["--steps", "0"], ["--steps", "-10"], ["--eval-every", "0"], ["--horizon", "0"],
      ["--threads", "0"], ["--seed", "-1"], ["--out", "FILE"], ["--horizon", "3000000000"],
-     ["--steps", "300", "--eval-every", "1000"]],
+     ["--steps", "300", "--eval-every", "1000"], ["--steps", "100000000000000000000"]],
 )  # fmt: skip
 def test_the_peers_check_every_input_before_writing(tmp_path, capsys, bad):
     pytest.importorskip("stable_baselines3")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -13,11 +14,11 @@ import yaml
 
 from mbpge.algorithms import ALGO_VARIANTS
 from mbpge.checkpoint import CheckpointError
-from mbpge.config import ConfigError, deep_update, positive_int, require
+from mbpge.config import MAX_STEPS, ConfigError, deep_update, positive_int, require
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
 from mbpge.running.peers import is_peer
-from mbpge.running.run_folder import RunFolder, check_writable
-from mbpge.running.spec import MAX_STEPS, RunSpec, run_config
+from mbpge.running.run_folder import RunFolder, check_writable, is_utf8
+from mbpge.running.spec import RunSpec, run_config
 from mbpge.running.training import RunInterrupted, train_run
 
 
@@ -766,7 +767,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     if len(set(at)) < len(at):  # one column per step
         twice = sorted({a for a in at if at.count(a) > 1})
         raise ConfigError(f"--at names {', '.join(map(str, twice))} twice; give each step once")
-    require(args.window, positive_int, "--window", "an integer >= 1 (episodes)")
+    require(args.window, positive_int, "--window")
     out = Path(args.out)
     if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):
         raise ConfigError(f"--out {args.out}: give the path of a .png file to write")
@@ -904,6 +905,12 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    bad = next((a for a in argv if not is_utf8(a)), None)
+    if bad is not None:  # its bytes reach Python as surrogates; no record or report takes them
+        print(f"error: the argument {os.fsencode(bad)!r} is not UTF-8; mbpge's records, logs "
+              "and reports are UTF-8 text", file=sys.stderr)  # fmt: skip
+        return 2
     args = build_parser().parse_args(argv)
     try:
         code = COMMANDS[args.command](args)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -96,11 +97,13 @@ def real_array(x: Any, name: str) -> np.ndarray:
     None, text and objects are no numbers, and a complex value would lose its imaginary
     part."""
     accepted = f"{name} must be a torch tensor, a NumPy array or a nested list of numbers"
-    if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch tensor: its values, on the CPU
-        x = x.detach().cpu()
     try:
+        if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch tensor: its values, on the CPU
+            x = x.detach().cpu()
+            if x.is_floating_point() and x.dtype.itemsize < 4:  # bf16, fp16: NumPy lacks bf16
+                x = x.float()
         array = np.asarray(x)
-    except (TypeError, ValueError, RuntimeError) as e:  # a ragged list
+    except (TypeError, ValueError, RuntimeError, NotImplementedError) as e:  # ragged, meta
         raise TypeError(f"{accepted}, got {type(x).__name__} ({one_line_text(e)})") from None
     if array.dtype.kind not in "biuf":
         shown = one_line_text(repr(x))[:60]
@@ -132,20 +135,26 @@ def as_int(x: Any) -> Any:
     return int(x) if isinstance(x, numbers.Integral) and not isinstance(x, bool) else x
 
 
-@says("an integer >= 1")
-def positive_int(x: Any) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool) and x >= 1
-
-
 MAX_COUNT = 2**31 - 1
-"""The largest size or count an argument takes (layer sizes, members, trajectories, steps of
-an episode): tensor shapes and indices stay int32-safe below it."""
+"""The largest size or count a setting or argument takes (layer sizes, members, trajectories,
+epochs, episodes, the steps of an episode): tensor shapes and indices stay int32-safe below it.
+Real-step totals have their own bound, :data:`MAX_STEPS`."""
 
 
 @says(f"an integer from 1 to {MAX_COUNT} (2**31 - 1)")
-def count(x: Any) -> bool:
-    """A size or a count: an integer from 1 to :data:`MAX_COUNT`."""
-    return positive_int(x) and x <= MAX_COUNT
+def positive_int(x: Any) -> bool:
+    """A size or a count: an integer from 1 to :data:`MAX_COUNT` (not a bool)."""
+    return isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= MAX_COUNT
+
+
+MAX_STEPS = 10**12
+"""The most real steps one run takes (``--steps``, a study's or a plan's ``steps``)."""
+
+
+@says(f"an integer from 1 to {MAX_STEPS:.0e}")
+def step_count(x: Any) -> bool:
+    """A run's real-step total: an integer from 1 to :data:`MAX_STEPS`."""
+    return isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= MAX_STEPS
 
 
 @says("an integer >= 0")
@@ -187,7 +196,9 @@ def number(x: Any) -> bool:
     """A finite int or float (not a bool): NaN and inf are no setting's value."""
     if isinstance(x, bool) or not isinstance(x, int | float):
         return False
-    return isinstance(x, int) or math.isfinite(x)  # an int of any size is finite
+    if isinstance(x, int):  # an int past float's range is no number a setting can hold
+        return abs(x) <= sys.float_info.max
+    return math.isfinite(x)
 
 
 @says("a number > 0")

@@ -34,10 +34,11 @@ import numpy as np
 import torch
 from torch.func import functional_call, vmap
 
-from mbpge.config import as_int, check_flag, count, real_array, require
+from mbpge.config import as_int, check_flag, positive_int, real_array, require
 from mbpge.data import TrajectoryBatch
 from mbpge.errors import NonFiniteError
 from mbpge.models import DynamicsModel
+from mbpge.models.ensemble import member_indices
 from mbpge.nets import GaussianPolicy, gaussian_sample
 from mbpge.tasks import Task
 
@@ -146,10 +147,11 @@ class Imagination:
             raise TypeError(f"policy must be a GaussianPolicy (agent.policy), got "
                             f"{type(policy).__name__}")  # fmt: skip
         for name, value in (("n_trajectories", n_trajectories), ("horizon", horizon)):
-            require(as_int(value), count, name)
+            require(as_int(value), positive_int, name)
         n_trajectories, horizon = as_int(n_trajectories), as_int(horizon)
         if members is not None:
-            members = checked_members(members, self.model)
+            K = getattr(getattr(self.model, "config", None), "ensemble_size", None)
+            members = member_indices(members, K)  # any object with step may serve as a model
         if policy_params is not None:
             _check_params(policy, policy_params, len(members))
         task, model, generator = self.task, self.model, self.generator
@@ -244,29 +246,6 @@ def _check_params(policy: GaussianPolicy, params: Any, groups: int) -> None:
             raise NonFiniteError(f"policy_params[{name!r}] holds NaN or inf")
 
 
-def checked_members(members: Sequence[int], model) -> list[int]:
-    """``members`` as a list of ints (NumPy integers too): a non-empty flat sequence of
-    indices of the model's members (any object with step serves as a model: it may not say
-    how many), else one ValueError naming what is allowed."""
-    K = getattr(getattr(model, "config", None), "ensemble_size", None)
-    if isinstance(members, torch.Tensor):
-        members = members.tolist()
-    flat = isinstance(members, list | tuple | range) or (
-        isinstance(members, np.ndarray) and members.ndim == 1
-    )  # a nested or ragged sequence is not a list of indices
-    flat = flat and not any(isinstance(m, list | tuple | np.ndarray) for m in members)
-    out = [as_int(m) for m in members] if flat else []
-    ok = out and all(
-        isinstance(m, int) and not isinstance(m, bool) and m >= 0 and (K is None or m < K)
-        for m in out
-    )
-    if not ok:
-        shown = members.tolist() if isinstance(members, np.ndarray) else members
-        raise ValueError(f"members = {shown!r}; allowed: a non-empty list of integer member "
-                         f"indices from 0 to {'K - 1' if K is None else K - 1}")  # fmt: skip
-    return out
-
-
 def _reward_and_termination(model, task):
     """The model's learned heads where it has them (tasks without the function, or forced),
     else the task's functions (any object with step/device serves as a model)."""
@@ -287,7 +266,8 @@ def _checked_bound(bound, obs_dim: int) -> torch.Tensor | None:
     if not shaped or not bool((out > 0).all()):  # NaN fails this too
         shown = repr(bound) if out.ndim == 0 else f"shape {tuple(out.shape)}"
         raise ValueError(f"state_bound = {shown} is invalid; allowed: None, or a positive "
-                         f"number, or {obs_dim} of them (one per observation)")  # fmt: skip
+                         f"number (float32: from 1.2e-38), or {obs_dim} of them (one per "
+                         "observation)")  # fmt: skip
     return out
 
 

@@ -387,7 +387,7 @@ class Algorithm:
     ) -> dict[str, float]:
         """Mean and std of the undiscounted return over ``n_episodes`` fresh episodes, on a
         separate env (training randomness untouched)."""
-        n_episodes = require(as_int(n_episodes), positive_int, "n_episodes", "an integer >= 1")
+        n_episodes = require(as_int(n_episodes), positive_int, "n_episodes")
         seed = None if seed is None else require(as_int(seed), seed_value, "seed")
         check_flag(deterministic, "deterministic")
         env = self.task.make_env(seed=self.seed + 1_000_003 if seed is None else seed)

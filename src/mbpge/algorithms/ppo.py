@@ -46,7 +46,7 @@ class PPOConfig(PolicyConfig):
     minibatch_size: int = setting(64, positive_int)
     """M: minibatch size (unused where ``n_minibatches`` is set)."""
     n_minibatches: int | None = setting(
-        None, optional(positive_int), "an integer >= 1, or null (by minibatch_size)"
+        None, optional(positive_int), "an integer from 1 to 2**31 - 1, or null (by minibatch_size)"
     )
     """Beyond the paper: each epoch splits the batch into this many minibatches of near-equal
     size (sizes differ by at most 1; SB3's and CleanRL's ``num_minibatches``), so the gradient

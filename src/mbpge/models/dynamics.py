@@ -81,7 +81,7 @@ class DynamicsConfig:
     max_epochs: int = setting(100, positive_int)
     """Epoch cap of one fit."""
     max_steps: int | None = setting(
-        None, optional(positive_int), "an integer >= 1, or null (no cap)"
+        None, optional(positive_int), "an integer from 1 to 2**31 - 1, or null (no cap)"
     )
     """Gradient-step cap of one fit after the first (warm-started refits); None: epochs only."""
     gl_threshold: float = setting(5.0, non_negative)

@@ -32,9 +32,11 @@ from torch import nn
 from mbpge.config import (
     as_int,
     check_flag,
-    count,
+    non_negative,
+    one_line_text,
     optional,
     positive,
+    positive_int,
     python_value,
     real_array,
     require,
@@ -50,6 +52,40 @@ VARIANCES = ("per_dim", "isotropic")
 PREDICT_CHUNK = 1024
 """Rows per chunk in ``members``/``predict``: keeps each layer's [K, chunk, width] activations
 cache-resident (measured in benchmarks/ensemble_speed.py; 4096 rows at once was slower)."""
+
+
+def usable_device(device: Any) -> torch.device:
+    """``device`` as a ``torch.device`` this process can allocate on, else one ValueError
+    (``'gpu'``, or ``'cuda'`` where torch has no CUDA, were torch's own errors)."""
+    try:
+        device = torch.device(device)
+        torch.empty(0, device=device)
+    except (RuntimeError, TypeError, AssertionError, NotImplementedError) as e:
+        raise ValueError(f"device = {device!r} is not usable here ({one_line_text(e)[:80]}); "
+                         "allowed: 'cpu', or 'cuda' where a CUDA device is") from None  # fmt: skip
+    return device
+
+
+def member_indices(members: Any, K: int | None) -> list[int]:
+    """``members`` as a list of ints (NumPy integers too): a non-empty flat sequence of member
+    indices below ``K`` (None: a model that does not say how many), else one ValueError naming
+    what is allowed (a nested list is not flattened, a bool is not an index)."""
+    if isinstance(members, torch.Tensor):
+        members = members.tolist()
+    flat = isinstance(members, list | tuple | range) or (
+        isinstance(members, np.ndarray) and members.ndim == 1
+    )
+    flat = flat and not any(isinstance(m, list | tuple | np.ndarray) for m in members)
+    out = [as_int(m) for m in members] if flat else []
+    ok = out and all(
+        isinstance(m, int) and not isinstance(m, bool) and m >= 0 and (K is None or m < K)
+        for m in out
+    )
+    if not ok:
+        shown = members.tolist() if isinstance(members, np.ndarray) else members
+        raise ValueError(f"members = {shown!r}; allowed: a non-empty list of integer member "
+                         f"indices from 0 to {'K - 1' if K is None else K - 1}")  # fmt: skip
+    return out
 
 
 def check_generator(generator: Any) -> None:
@@ -77,26 +113,22 @@ class AnchoredEnsemble(nn.Module):
         variance: str = "per_dim",
     ) -> None:
         super().__init__()
-        if variance not in VARIANCES:
+        if not isinstance(variance, str) or variance not in VARIANCES:
             raise ValueError(f"variance must be one of {VARIANCES}, got {variance!r}")
-        if activation not in ACTIVATIONS:
+        if not isinstance(activation, str) or activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
-        ensemble_size = require(as_int(ensemble_size), count, "ensemble_size")
+        ensemble_size = require(as_int(ensemble_size), positive_int, "ensemble_size")
         in_dim, out_dim = as_int(in_dim), as_int(out_dim)
         if not isinstance(hidden, list | tuple | np.ndarray) or np.ndim(hidden) != 1:
             raise ValueError(f"hidden = {hidden!r} is invalid; allowed: a list of layer sizes "
                              "(integers >= 1; empty: a linear model)")  # fmt: skip
         hidden = tuple(as_int(h) for h in hidden)
         for name, n in (("in_dim", in_dim), ("out_dim", out_dim), *(("hidden", h) for h in hidden)):
-            require(n, count, name)  # a NumPy integer is an integer
+            require(n, positive_int, name)  # a NumPy integer is an integer
         noise_var = require(python_value(noise_var), positive, "noise_var")
         check_flag(bf16, "bf16")
         check_generator(generator)
-        try:
-            device = torch.device(device)
-        except (RuntimeError, TypeError):
-            raise ValueError(f"device = {device!r} is invalid; allowed: a torch device such as "
-                             "'cpu' or 'cuda'") from None  # fmt: skip
+        device = usable_device(device)
         self.in_dim, self.out_dim, self.hidden = in_dim, out_dim, tuple(hidden)
         self.K, self.noise_var, self.activation = ensemble_size, float(noise_var), activation
         self.bf16, self.variance = bf16, variance
@@ -139,11 +171,10 @@ class AnchoredEnsemble(nn.Module):
         """``x`` is ``[B, in]`` (shared by all members) or ``[K, B, in]`` (one batch per member);
         returns ``[K, B, out]``. With ``members`` (indices), only those members run, member
         ``members[j]`` on ``x[j]`` when ``x`` is ``[len(members), B, in]``."""
-        if members is not None and not all(
-            isinstance(m, int) and not isinstance(m, bool) and 0 <= m < self.K for m in members
-        ):
-            raise ValueError(f"members = {list(members)!r}; allowed: member indices from 0 to "
-                             f"{self.K - 1}")  # fmt: skip
+        if not isinstance(x, torch.Tensor) or x.dtype != torch.float32:
+            x = self.as_input(x)  # NumPy, lists, other dtypes: as predict reads them
+        if members is not None:
+            members = member_indices(members, self.K)
         k = self.K if members is None else len(members)
         if x.dim() not in (2, 3) or x.shape[-1] != self.in_dim or (x.dim() == 3 and len(x) != k):
             raise ValueError(
@@ -283,6 +314,7 @@ class AnchoredEnsemble(nn.Module):
     def make_optimizer(self, lr: float) -> torch.optim.Optimizer:
         """Fused Adam with one parameter group per layer, so that :meth:`fit` can fold each
         layer's anchor term into that group's L2 ``weight_decay``."""
+        lr = require(python_value(lr), positive, "lr")
         fused = self.device.type in ("cpu", "cuda")
         groups = [
             {"params": [w, b], "weight_decay": self.weight_decay}
@@ -293,6 +325,7 @@ class AnchoredEnsemble(nn.Module):
     def unanchor(self, weight_decay: float) -> AnchoredEnsemble:
         """Turn the members into plain point estimates with L2 weight decay (no anchors; the
         random initialisation stays): the deterministic ensemble of ME-TRPO / MB-MPO."""
+        weight_decay = require(python_value(weight_decay), non_negative, "weight_decay")
         self.gammas = [0.0] * len(self.gammas)
         self.weight_decay = float(weight_decay)
         return self
@@ -319,12 +352,17 @@ class AnchoredEnsemble(nn.Module):
         if unknown:
             raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
         o = {**options, **trainer}
-        batch_size = require(as_int(batch_size), count, "batch_size")
+        batch_size = require(as_int(batch_size), positive_int, "batch_size")
         if o["optimizer"] is None:
             o["lr"] = require(python_value(o["lr"]), positive, "lr")  # NumPy floats too
         elif not isinstance(o["optimizer"], torch.optim.Optimizer):
             raise TypeError(f"optimizer must be a torch.optim.Optimizer of this ensemble's "
                             f"parameters, got {type(o['optimizer']).__name__}")  # fmt: skip
+        else:
+            held = {id(p) for group in o["optimizer"].param_groups for p in group["params"]}
+            if not all(id(p) in held for p in self.parameters()):  # it would train nothing
+                raise ValueError("optimizer does not hold this ensemble's parameters (give "
+                                 "ens.make_optimizer(lr))")  # fmt: skip
         if not isinstance(o["early_stopping"], EarlyStopping | None):
             raise TypeError(f"early_stopping must be an EarlyStopping or None, got "
                             f"{o['early_stopping']!r}")  # fmt: skip
@@ -348,8 +386,10 @@ class AnchoredEnsemble(nn.Module):
         optimizer = o["optimizer"] or self.make_optimizer(o["lr"])
         fitter = EnsembleTrainer(self, optimizer, batch_size, o["early_stopping"], o["fused"])
         result = fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
-        if not all(bool(torch.isfinite(w).all()) for w in self.parameters()):
-            raise NonFiniteError(f"the fit diverged: the members' weights are no longer finite "
+        finite = all(bool(torch.isfinite(w).all()) for w in self.parameters())
+        if not finite or not all(math.isfinite(x) for x in result.train):
+            what = "weights are" if not finite else "training loss is"
+            raise NonFiniteError(f"the fit diverged: the members' {what} no longer finite "
                                  f"(mean training loss by epoch {result.train[:3]}...); a "
                                  "smaller lr, or smaller targets")  # fmt: skip
         return result
@@ -360,7 +400,7 @@ class AnchoredEnsemble(nn.Module):
         """Per-member mean squared error (summed over outputs) on (X, Y): ``[K]``; with
         ``keep_predictions`` also the members' predictions ``[K, N, out]`` (the rows
         :meth:`members` gives: ``chunk`` is a multiple of :data:`PREDICT_CHUNK`)."""
-        X, Y = X.to(self.device), Y.to(self.device)
+        X, Y = self.as_input(X, "X").to(self.device), self.as_input(Y, "Y").to(self.device)
         total = torch.zeros(self.K, device=self.device)
         kept = []
         for s in range(0, X.shape[0], chunk):
@@ -425,8 +465,8 @@ class EnsembleTrainer:
         ``fused=False`` differentiates :meth:`AnchoredEnsemble.loss` as written (the reference
         the fast path is tested against)."""
         ens, opt = self.ens, self.optimizer
-        epochs = require(as_int(epochs), count, "epochs")
-        max_steps = require(as_int(max_steps), optional(count), "max_steps")
+        epochs = require(as_int(epochs), positive_int, "epochs")
+        max_steps = require(as_int(max_steps), optional(positive_int), "max_steps")
         N = X.shape[0] if X.dim() else 0  # a number is no dataset
         if X.shape != (N, ens.in_dim) or Y.shape != (N, ens.out_dim):
             raise ValueError(
@@ -511,6 +551,10 @@ class EarlyStopping:
 
     threshold: float = 5.0
     strips: int = 3
+
+    def __post_init__(self) -> None:
+        require(python_value(self.threshold), non_negative, "threshold")  # NaN: never stops
+        require(as_int(self.strips), positive_int, "strips")  # 0: stops after one epoch
 
     def start(self, ens: AnchoredEnsemble, Xv: torch.Tensor, Yv: torch.Tensor) -> _GLRun:
         """The tracker of one fit of ``ens``, starting from its current weights."""

@@ -24,7 +24,15 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from mbpge.config import ConfigError, deep_update, flat, nested, positive_int, require
+from mbpge.config import (
+    ConfigError,
+    deep_update,
+    flat,
+    nested,
+    positive_int,
+    require,
+    step_count,
+)
 from mbpge.running import studies
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder
@@ -68,7 +76,7 @@ def study_runs(
     steps = data["steps"] if steps is None else steps
     require(seeds, lambda n: positive_int(n) and n <= MAX_SEEDS, "seeds",
             f"an integer from 1 to {MAX_SEEDS} (seeds 0..seeds-1)")  # fmt: skip
-    require(steps, positive_int, "steps", "an integer >= 1")
+    require(steps, step_count, "steps")
     out = str(Path(out).resolve())
     horizon = data.get("horizon") if horizon is None else horizon
     tasks = tuple(tasks or data["tasks"])

@@ -31,7 +31,7 @@ import torch
 import yaml
 
 from mbpge.checkpoint import write_text_atomic
-from mbpge.config import ConfigError, as_int, positive_int, require, seed_value
+from mbpge.config import ConfigError, as_int, positive_int, require, seed_value, step_count
 from mbpge.running import studies
 from mbpge.running.provenance import provenance
 from mbpge.running.run_folder import RunFolder, check_writable
@@ -154,10 +154,10 @@ def train_peer(
     _require_sb3()
     from stable_baselines3 import PPO, SAC
 
-    counts = {"steps": steps, "eval_every": eval_every, "eval_episodes": eval_episodes,
-              "horizon": horizon}  # fmt: skip
+    require(as_int(steps), step_count, "steps")  # as ours
+    counts = {"eval_every": eval_every, "eval_episodes": eval_episodes, "horizon": horizon}
     for name, value in counts.items():
-        require(as_int(value), positive_int, name, "an integer >= 1")
+        require(as_int(value), positive_int, name)
     require(as_int(seed), seed_value, "seed")
     require(as_int(horizon), lambda h: h <= MAX_HORIZON, "horizon", f"at most {MAX_HORIZON}")
     record = peer_record(algo, task, seed, steps, horizon, eval_every, eval_episodes)

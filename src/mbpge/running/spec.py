@@ -23,6 +23,7 @@ from mbpge.config import (
     positive_int,
     require,
     seed_value,
+    step_count,
 )
 from mbpge.running.run_folder import is_utf8
 from mbpge.tasks import Task, available_tasks, make_task
@@ -69,7 +70,6 @@ class RunSpec:
         return run_dir(self.out, self.task, self.name, self.seed)
 
 
-MAX_STEPS = 10**12
 """The most real steps a run takes: past it a count is a typo (a run of 10^12 steps would take
 years here)."""
 
@@ -215,8 +215,8 @@ def resolve_run(spec: RunSpec) -> ResolvedRun:
         raise TypeError(f"resolve_run takes a RunSpec, got {type(spec).__name__}")
     check_label(spec.label)
     steps, seed = as_int(spec.steps), as_int(spec.seed)
-    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= MAX_STEPS:
-        raise ConfigError(f"steps must be an integer from 1 to {MAX_STEPS:.0e}, got {steps!r}")
+    if not step_count(steps):
+        raise ConfigError(f"steps must be {step_count.allowed}, got {steps!r}")
     require(seed, seed_value, "seed")
     if spec.eval_every is not None and isinstance(spec.eval_every, int) and spec.eval_every > steps:
         raise ConfigError(f"eval_every = {spec.eval_every} is past steps = {steps}: the run would "

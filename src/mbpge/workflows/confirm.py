@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from mbpge.config import nested, positive_int, seed_value
+from mbpge.config import nested, positive_int, seed_value, step_count
 from mbpge.reporting.loading import config_value, run_folders
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder
@@ -137,10 +137,14 @@ def check_fields(path, plan: dict) -> None:
         twice = sorted({x for x in seeds if seeds.count(x) > 1})
         if twice:
             raise PlanError(f"{path}: {key} lists {twice} more than once; allowed: each seed once")
-    for key in ("steps", "horizon", "eval_every"):
+    for key, rule in (
+        ("steps", step_count),
+        ("horizon", positive_int),
+        ("eval_every", positive_int),
+    ):
         value = plan.get(key)
-        if (key != "eval_every" or value is not None) and not positive_int(value):
-            raise PlanError(f"{path}: {key} = {value!r}; allowed: an integer >= 1")
+        if (key != "eval_every" or value is not None) and not rule(value):
+            raise PlanError(f"{path}: {key} = {value!r}; allowed: {rule.allowed}")
     tasks, marks, runs = plan["tasks"], plan["marks"], plan["runs"]
     if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
         raise PlanError(f"{path}: tasks = {tasks!r}; allowed: a non-empty list of task names")
