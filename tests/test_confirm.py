@@ -231,7 +231,7 @@ def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
         ({"seeds": ["thirty"]}, "seeds = \\['thirty'\\]; allowed: a non-empty list, each an"),
         ({"seeds": [20, 20]}, "lists \\[20\\] more than once"),
         ({"seeds": [-1]}, "an integer from 0 to 4294967295"),
-        ({"steps": 0}, "steps = 0; allowed: an integer from 1 to 1e+12"),
+        ({"steps": 0}, r"steps = 0; allowed: an integer from 1 to 1e\+12"),
         ({"horizon": "long"}, "horizon = 'long'"),
         ({"eval_every": 0}, "eval_every = 0"),
         ({"compared": [{"algo": "ppo"}]}, "a mapping with label, algo"),
