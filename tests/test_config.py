@@ -58,3 +58,14 @@ def test_real_array_reads_every_real_tensor_and_refuses_what_holds_no_numbers():
         with pytest.raises(TypeError, match="x must be a torch tensor, a NumPy array or") as e:
             real_array(bad, "x")
         assert "\n" not in str(e.value)
+
+
+def test_a_refused_value_is_shown_on_one_short_line():
+    """The sixth QA pass: a refused 401-digit number was printed whole (about 470 characters);
+    layer sizes past 2^31-1 were refused as not 'positive integers'."""
+    from mbpge.config import ConfigError, layer_sizes, positive, require
+
+    with pytest.raises(ConfigError, match=r"^x = 100000000000\.\.\. \(401 digits\) is invalid"):
+        require(10**400, positive, "x")
+    assert not layer_sizes([2**31]) and layer_sizes([2**31 - 1])
+    assert "2**31 - 1" in layer_sizes.allowed

@@ -236,7 +236,7 @@ def test_a_method_may_run_on_a_subset_of_the_plans_seeds(tmp_path):
         ({"eval_every": 0}, "eval_every = 0"),
         ({"compared": [{"algo": "ppo"}]}, "a mapping with label, algo"),
         ({"tasks": "Hopper"}, "tasks = 'Hopper'; allowed: a non-empty list of task names"),
-        ({"marks": [0]}, "marks = \\[0\\]; allowed: a non-empty list of integers >= 1"),
+        ({"marks": [0]}, r"marks = \[0\]; allowed: a non-empty list of real-step counts, each"),
         ({"compared": [{"label": "a", "algo": "ppo", "seeds": ["x"]}]}, "'a' seeds = \\['x'\\]"),
         ({"compared": [{"label": "a", "algo": "ppo", "set": [1]}]}, "'a' set = \\[1\\]"),
         ({"tasks": ["Hopper", "Hopper"]}, "lists a task twice"),
@@ -265,6 +265,20 @@ def test_a_plan_with_a_bad_value_is_refused_in_one_line(tmp_path, change, why):
     (tmp_path / "plan.yaml").write_text(yaml.safe_dump({**PLAN, **change}))
     with pytest.raises(PlanError, match=why):
         read_plan(tmp_path / "plan.yaml")
+
+
+def test_a_plan_of_many_real_steps_takes_the_runs_bound_not_a_counts(tmp_path):
+    """The sixth QA pass: marks, eval_every and a peer's steps past 2^31-1 were refused (the
+    count bound), though a run takes up to 1e12 real steps."""
+    from mbpge.cli import check_specs
+    from mbpge.running.launch import study_runs
+
+    big = {"steps": 10**12, "marks": [25_000, 10**12], "eval_every": 3 * 10**9}
+    (tmp_path / "plan.yaml").write_text(yaml.safe_dump({**PLAN, **big}))
+    assert read_plan(tmp_path / "plan.yaml")["marks"] == [25_000, 10**12]
+    specs, _ = study_runs("standard", 1, 3 * 10**9, tmp_path / "out")
+    check_specs(specs, "standard")  # ours and the peers: no refusal
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize(

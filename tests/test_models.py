@@ -628,3 +628,20 @@ def test_the_ensembles_remaining_entry_points_check_their_arguments():
             call()
     with pytest.raises(NonFiniteError, match="training loss is no longer finite"):
         ens.fit(X, np.full((16, 2), 1e30), epochs=1, batch_size=8)  # squares overflow float32
+
+
+def test_member_mse_refuses_a_broadcast_and_a_meta_device_is_refused_at_construction():
+    """The sixth QA pass: Y of one column or one row was broadcast into a wrong error, chunk 0
+    a raw range() error; device 'meta' constructed and then failed inside torch."""
+    ens = AnchoredEnsemble(3, 2, hidden=(8,), ensemble_size=2,
+                           generator=torch.Generator().manual_seed(0))  # fmt: skip
+    X, Y = np.zeros((5, 3)), np.zeros((5, 2))
+    for y in (Y[:, :1], Y[:1], Y[:4]):
+        with pytest.raises(ValueError, match=r"member_mse takes X \[N, 3\] and Y \[N, 2\]"):
+            ens.member_mse(X, y)
+    with pytest.raises(ValueError, match="chunk = 0 is invalid"):
+        ens.member_mse(X, Y, chunk=0)
+    with pytest.raises(TypeError, match="keep_predictions must be True or False"):
+        ens.member_mse(X, Y, keep_predictions="yes")
+    with pytest.raises(ValueError, match="device = .*meta.* is not usable here"):
+        AnchoredEnsemble(3, 2, hidden=(8,), device="meta")

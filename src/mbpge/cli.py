@@ -14,7 +14,14 @@ import yaml
 
 from mbpge.algorithms import ALGO_VARIANTS
 from mbpge.checkpoint import CheckpointError
-from mbpge.config import MAX_STEPS, ConfigError, deep_update, positive_int, require
+from mbpge.config import (
+    MAX_STEPS,
+    ConfigError,
+    deep_update,
+    positive_int,
+    require,
+    step_count,
+)
 from mbpge.errors import EnvError, NonFiniteError, Parser, RenderError
 from mbpge.running.peers import is_peer
 from mbpge.running.run_folder import RunFolder, check_writable, is_utf8
@@ -343,8 +350,9 @@ def cmd_tune(args: argparse.Namespace) -> None:
 
     for name in ("trials", "steps", "workers", "eval_every", "grace"):
         value = getattr(args, name)
-        if value is not None:
-            require(value, positive_int, "--" + name.replace("_", "-"))
+        if value is not None:  # real-step values take a run's bound, counts 2^31-1
+            rule = positive_int if name in ("trials", "workers") else step_count
+            require(value, rule, "--" + name.replace("_", "-"))
     check_seed(args.seed)
     overrides = overrides_of(args)
     run_config(args.algo, overrides, args.task, horizon=args.horizon)  # fails before Ray
@@ -513,8 +521,8 @@ def check_specs(specs, where: str) -> None:
     for s in specs:
         try:
             if is_peer(s.algo):
-                for name, value in (("steps", s.steps), ("horizon", s.horizon)):
-                    require(value, positive_int, name)
+                require(s.steps, step_count, "steps")  # as train_peer checks them
+                require(s.horizon, positive_int, "horizon")
                 require(s.seed, seed_value, "seed")
                 peer_record(s.algo, s.task, s.seed, s.steps, s.horizon, s.eval_every,
                             s.eval_episodes)  # fmt: skip

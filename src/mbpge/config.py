@@ -73,7 +73,7 @@ def check_config(config: Any, rules: dict[str, Rule] | None = None) -> None:
             setattr(config, name, value)
         if not ok(value):
             raise ConfigError(
-                f"{type(config).__name__}.{name} = {value!r} is invalid; allowed: {allowed}"
+                f"{type(config).__name__}.{name} = {shown(value)} is invalid; allowed: {allowed}"
             )
 
 
@@ -81,8 +81,17 @@ def require(value: Any, ok: Callable[[Any], bool], name: str, allowed: str | Non
     """``value`` if ``ok(value)``, else a :class:`ConfigError` naming ``name`` and what is
     allowed (for single arguments such as a seed or a step count)."""
     if not ok(value):
-        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed or ok.allowed}")
+        raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: {allowed or ok.allowed}")
     return value
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` for an error message, on one line and at most 80 characters (a 401-digit
+    number is shown by its first digits and its length)."""
+    text = one_line_text(repr(value))
+    if isinstance(value, int) and len(text) > 80:
+        return f"{text[:12]}... ({len(text)} digits)"
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def check_flag(value: Any, name: str) -> None:
@@ -172,9 +181,9 @@ def seed_value(x: Any) -> bool:
     return non_negative_int(x) and x <= MAX_SEED
 
 
-@says("a non-empty list of positive integers")
+@says(f"a non-empty list of integers from 1 to {MAX_COUNT} (2**31 - 1)")
 def layer_sizes(x: Any) -> bool:
-    """A non-empty list (or tuple) of positive integers: hidden layer sizes."""
+    """A non-empty list (or tuple) of sizes (:func:`positive_int`): hidden layer sizes."""
     return isinstance(x, tuple | list) and len(x) >= 1 and all(positive_int(h) for h in x)
 
 

@@ -39,6 +39,7 @@ from mbpge.config import (
     positive,
     positive_int,
     setting,
+    step_count,
     unit_interval,
 )
 from mbpge.data import Trajectory, TrajectoryBatch
@@ -201,7 +202,7 @@ class MBPGEConfig:
     """Where imagination starts: 'initial', D's initial states (Algorithm 2); 'visited' (beyond
     the paper), this iteration's real states. In full: docs/switches.md."""
     start_window: int | None = setting(
-        None, optional(positive_int), "an integer from 1 to 2**31 - 1 (real steps), or null"
+        None, optional(step_count), "an integer from 1 to 1e+12 (real steps), or null"
     )
     """Beyond the paper, with ``imagine_start='visited'``: branch from the states of the newest
     real trajectories in D holding at least this many steps (a window over D), not only this
@@ -222,7 +223,7 @@ class MBPGEConfig:
     H steps, sized by S imagined steps instead of by eq. 16's ñ_k alone; eq. 16-17 still set
     ñ_k / N_r, the model's share; null: Algorithm 2's ñ_k. In full: docs/switches.md."""
     real_steps_min: int | None = setting(
-        None, optional(positive_int), "an integer from 1 to 2**31 - 1 (real steps), or null"
+        None, optional(step_count), "an integer from 1 to 1e+12 (real steps), or null"
     )
     """Beyond the paper: line 7 collects eq. 17's n_k real trajectories and more, whole, until
     the iteration holds at least this many real steps (PPO's T_min), so that short episodes do
@@ -236,7 +237,7 @@ class MBPGEConfig:
     an iteration makes max(1, round(u x its real steps / 1000)) updates, the further ones on
     fresh imagined batches; null: ``updates_per_iteration``. In full: docs/switches.md."""
     model_refit_every: int | None = setting(
-        None, optional(positive_int), "an integer from 1 to 2**31 - 1 (real steps), or null"
+        None, optional(step_count), "an integer from 1 to 1e+12 (real steps), or null"
     )
     """Beyond the paper: refit the model (warm start) only once this many real steps have come
     since its last fit; null: every iteration (Algorithm 2, line 8)."""

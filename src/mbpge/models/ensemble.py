@@ -59,7 +59,7 @@ def usable_device(device: Any) -> torch.device:
     (``'gpu'``, or ``'cuda'`` where torch has no CUDA, were torch's own errors)."""
     try:
         device = torch.device(device)
-        torch.empty(0, device=device)
+        torch.empty(1, device=device).cpu()  # a device that holds no data (meta) fails here
     except (RuntimeError, TypeError, AssertionError, NotImplementedError) as e:
         raise ValueError(f"device = {device!r} is not usable here ({one_line_text(e)[:80]}); "
                          "allowed: 'cpu', or 'cuda' where a CUDA device is") from None  # fmt: skip
@@ -401,6 +401,12 @@ class AnchoredEnsemble(nn.Module):
         ``keep_predictions`` also the members' predictions ``[K, N, out]`` (the rows
         :meth:`members` gives: ``chunk`` is a multiple of :data:`PREDICT_CHUNK`)."""
         X, Y = self.as_input(X, "X").to(self.device), self.as_input(Y, "Y").to(self.device)
+        N = X.shape[0] if X.dim() else 0
+        if X.shape != (N, self.in_dim) or Y.shape != (N, self.out_dim):  # no broadcast
+            raise ValueError(f"member_mse takes X [N, {self.in_dim}] and Y [N, {self.out_dim}], "
+                             f"got {tuple(X.shape)} and {tuple(Y.shape)}")  # fmt: skip
+        chunk = require(as_int(chunk), positive_int, "chunk")
+        check_flag(keep_predictions, "keep_predictions")
         total = torch.zeros(self.K, device=self.device)
         kept = []
         for s in range(0, X.shape[0], chunk):

@@ -154,9 +154,9 @@ def train_peer(
     _require_sb3()
     from stable_baselines3 import PPO, SAC
 
-    require(as_int(steps), step_count, "steps")  # as ours
-    counts = {"eval_every": eval_every, "eval_episodes": eval_episodes, "horizon": horizon}
-    for name, value in counts.items():
+    for name, value in (("steps", steps), ("eval_every", eval_every)):
+        require(as_int(value), step_count, name)  # real steps, as ours
+    for name, value in (("eval_episodes", eval_episodes), ("horizon", horizon)):
         require(as_int(value), positive_int, name)
     require(as_int(seed), seed_value, "seed")
     require(as_int(horizon), lambda h: h <= MAX_HORIZON, "horizon", f"at most {MAX_HORIZON}")

@@ -221,11 +221,11 @@ def resolve_run(spec: RunSpec) -> ResolvedRun:
     if spec.eval_every is not None and isinstance(spec.eval_every, int) and spec.eval_every > steps:
         raise ConfigError(f"eval_every = {spec.eval_every} is past steps = {steps}: the run would "
                           "never evaluate; allowed: eval_every <= steps")  # fmt: skip
-    counts = [("checkpoint_every", spec.checkpoint_every), ("eval_episodes", spec.eval_episodes)]
-    if spec.eval_every is not None:
-        counts.append(("eval_every", spec.eval_every))
-    for name, value in counts:
+    for name, value in (("checkpoint_every", spec.checkpoint_every),
+                        ("eval_episodes", spec.eval_episodes)):  # fmt: skip
         require(value, positive_int, name)
+    if spec.eval_every is not None:  # real steps: a run's bound
+        require(spec.eval_every, step_count, "eval_every")
     device = spec.device
     if device not in ("cpu", "cuda") or (device == "cuda" and not torch.cuda.is_available()):
         raise ConfigError(

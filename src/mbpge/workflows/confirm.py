@@ -140,7 +140,7 @@ def check_fields(path, plan: dict) -> None:
     for key, rule in (
         ("steps", step_count),
         ("horizon", positive_int),
-        ("eval_every", positive_int),
+        ("eval_every", step_count),
     ):
         value = plan.get(key)
         if (key != "eval_every" or value is not None) and not rule(value):
@@ -153,8 +153,9 @@ def check_fields(path, plan: dict) -> None:
     if not is_folder_name(runs) or (Path(path).parent / runs).is_file():
         raise PlanError(f"{path}: runs = {runs!r}; allowed: the name of the folder of the "
                         f"plan's run folders, beside the plan ({FOLDER_NAME})")  # fmt: skip
-    if not isinstance(marks, list) or not marks or not all(map(positive_int, marks)):
-        raise PlanError(f"{path}: marks = {marks!r}; allowed: a non-empty list of integers >= 1")
+    if not isinstance(marks, list) or not marks or not all(map(step_count, marks)):
+        raise PlanError(f"{path}: marks = {marks!r}; allowed: a non-empty list of real-step "
+                        f"counts, each {step_count.allowed}")  # fmt: skip
     if len(set(marks)) != len(marks) or max(marks) > plan["steps"]:
         raise PlanError(f"{path}: marks = {marks!r}; allowed: each once, none past steps = "
                         f"{plan['steps']}")  # fmt: skip
