@@ -754,6 +754,18 @@ def check_writable_file(option: str, path: Path) -> None:
         )
 
 
+def plot_marks(given: list[int] | None) -> tuple[int, ...]:
+    """``plot --at``'s real steps (25k, 50k, 100k when none are given), each within a run's
+    bound and given once (one table column per step)."""
+    at = tuple(given or (25_000, 50_000, 100_000))
+    if not all(map(step_count, at)):
+        raise ConfigError(f"--at takes real-step counts from 1 to {MAX_STEPS:.0e}, got {given}")
+    twice = sorted({a for a in at if at.count(a) > 1})
+    if twice:
+        raise ConfigError(f"--at names {', '.join(map(str, twice))} twice; give each step once")
+    return at
+
+
 def cmd_plot(args: argparse.Namespace) -> None:
     from mbpge.reporting.loading import comparable, config_value, find_runs
     from mbpge.reporting.plots import plot_curves
@@ -769,12 +781,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
                           f"{', '.join(ignored)} are for the learning-curve report (leave them "
                           "out)")  # fmt: skip
     args.window = 10 if args.window is None else args.window
-    at = tuple(args.at or (25_000, 50_000, 100_000))
-    if not at or any(not 0 < a <= MAX_STEPS for a in at):
-        raise ConfigError(f"--at takes real-step counts from 1 to {MAX_STEPS:.0e}, got {args.at}")
-    if len(set(at)) < len(at):  # one column per step
-        twice = sorted({a for a in at if at.count(a) > 1})
-        raise ConfigError(f"--at names {', '.join(map(str, twice))} twice; give each step once")
+    at = plot_marks(args.at)
     require(args.window, positive_int, "--window")
     out = Path(args.out)
     if not args.evaluations and (out.is_dir() or out.suffix.lower() != ".png"):

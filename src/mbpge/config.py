@@ -115,8 +115,7 @@ def real_array(x: Any, name: str) -> np.ndarray:
     except (TypeError, ValueError, RuntimeError, NotImplementedError) as e:  # ragged, meta
         raise TypeError(f"{accepted}, got {type(x).__name__} ({one_line_text(e)})") from None
     if array.dtype.kind not in "biuf":
-        shown = one_line_text(repr(x))[:60]
-        raise TypeError(f"{accepted}, got {type(x).__name__} of {array.dtype} ({shown})")
+        raise TypeError(f"{accepted}, got {type(x).__name__} of {array.dtype} ({shown(x)})")
     return array
 
 

@@ -138,22 +138,9 @@ class Imagination:
 
         Clipping, rewards, terminations and divergence: see the module docstring.
         """
-        per_member = self.propagation == "per_member"
-        if per_member != (members is not None):
-            raise ValueError("members go with propagation='per_member', and only with it")
-        if policy_params is not None and members is None:
-            raise ValueError("policy_params (one policy per member) needs members")
-        if not isinstance(policy, GaussianPolicy):
-            raise TypeError(f"policy must be a GaussianPolicy (agent.policy), got "
-                            f"{type(policy).__name__}")  # fmt: skip
-        for name, value in (("n_trajectories", n_trajectories), ("horizon", horizon)):
-            require(as_int(value), positive_int, name)
-        n_trajectories, horizon = as_int(n_trajectories), as_int(horizon)
-        if members is not None:
-            K = getattr(getattr(self.model, "config", None), "ensemble_size", None)
-            members = member_indices(members, K)  # any object with step may serve as a model
-        if policy_params is not None:
-            _check_params(policy, policy_params, len(members))
+        n_trajectories, horizon, members = self._checked(
+            policy, n_trajectories, horizon, members, policy_params
+        )
         task, model, generator = self.task, self.model, self.generator
         starts, prev = _checked_starts(task, start_states, start_prev)
         device = model.device
@@ -173,6 +160,25 @@ class Imagination:
         keep = ~out.diverged | (out.lengths > 0) if self.truncate else ~out.diverged
         batch = batch.select(keep if drop_diverged else torch.ones_like(keep))  # trims padding
         return batch, out.info()
+
+    def _checked(self, policy, n_trajectories, horizon, members, policy_params):
+        """:meth:`rollout`'s policy, counts, members and per-member parameters checked, each
+        mistake one error; returns the counts and the members as Python ints."""
+        if (self.propagation == "per_member") != (members is not None):
+            raise ValueError("members go with propagation='per_member', and only with it")
+        if policy_params is not None and members is None:
+            raise ValueError("policy_params (one policy per member) needs members")
+        if not isinstance(policy, GaussianPolicy):
+            raise TypeError(f"policy must be a GaussianPolicy (agent.policy), got "
+                            f"{type(policy).__name__}")  # fmt: skip
+        for name, value in (("n_trajectories", n_trajectories), ("horizon", horizon)):
+            require(as_int(value), positive_int, name)
+        if members is not None:
+            K = getattr(getattr(self.model, "config", None), "ensemble_size", None)
+            members = member_indices(members, K)  # any object with step may serve as a model
+        if policy_params is not None:
+            _check_params(policy, policy_params, len(members))
+        return as_int(n_trajectories), as_int(horizon), members
 
     def uncertain(self):
         """``(s, a, s_prev, a_prev) -> [N] bool``: the steps past ``cut`` (None without one)."""

@@ -346,43 +346,10 @@ class AnchoredEnsemble(nn.Module):
         keywords: ``lr`` (1e-3, of a fresh Adam) or ``optimizer``, ``max_steps``,
         ``early_stopping``, ``fused`` (True). A model that refits keeps an
         :class:`EnsembleTrainer`."""
-        options = {"lr": 1e-3, "optimizer": None, "max_steps": None, "early_stopping": None,
-                   "fused": True}  # fmt: skip
-        unknown = set(trainer) - set(options)
-        if unknown:
-            raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
-        o = {**options, **trainer}
+        o = self._trainer_options(trainer)
         batch_size = require(as_int(batch_size), positive_int, "batch_size")
-        if o["optimizer"] is None:
-            o["lr"] = require(python_value(o["lr"]), positive, "lr")  # NumPy floats too
-        elif not isinstance(o["optimizer"], torch.optim.Optimizer):
-            raise TypeError(f"optimizer must be a torch.optim.Optimizer of this ensemble's "
-                            f"parameters, got {type(o['optimizer']).__name__}")  # fmt: skip
-        else:
-            held = {id(p) for group in o["optimizer"].param_groups for p in group["params"]}
-            if not all(id(p) in held for p in self.parameters()):  # it would train nothing
-                raise ValueError("optimizer does not hold this ensemble's parameters (give "
-                                 "ens.make_optimizer(lr))")  # fmt: skip
-        if not isinstance(o["early_stopping"], EarlyStopping | None):
-            raise TypeError(f"early_stopping must be an EarlyStopping or None, got "
-                            f"{o['early_stopping']!r}")  # fmt: skip
-        check_flag(o["fused"], "fused")
         check_generator(generator)
-        X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")  # NumPy arrays as tensors
-        if validation is not None:
-            if not isinstance(validation, tuple | list) or len(validation) != 2:
-                raise ValueError(f"validation must be a pair (X_val, Y_val), got "
-                                 f"{type(validation).__name__} of {len(validation)}"
-                                 if isinstance(validation, tuple | list)
-                                 else f"validation must be a pair (X_val, Y_val), got "
-                                 f"{type(validation).__name__}")  # fmt: skip
-            validation = (self.as_input(validation[0], "validation X"),
-                          self.as_input(validation[1], "validation Y"))  # fmt: skip
-        for name, t in (("X", X), ("Y", Y), *zip(("validation X", "validation Y"),
-                                                 validation or (), strict=False)):  # fmt: skip
-            if t.is_floating_point() and not torch.isfinite(t).all():
-                raise ValueError(f"{name} holds non-finite values (NaN or inf); the ensemble "
-                                 "fits finite data only")  # fmt: skip
+        X, Y, validation = self._fit_data(X, Y, validation)
         optimizer = o["optimizer"] or self.make_optimizer(o["lr"])
         fitter = EnsembleTrainer(self, optimizer, batch_size, o["early_stopping"], o["fused"])
         result = fitter.fit(X, Y, epochs, validation, generator, o["max_steps"])
@@ -393,6 +360,47 @@ class AnchoredEnsemble(nn.Module):
                                  f"(mean training loss by epoch {result.train[:3]}...); a "
                                  "smaller lr, or smaller targets")  # fmt: skip
         return result
+
+    def _trainer_options(self, trainer: dict[str, Any]) -> dict[str, Any]:
+        """:meth:`fit`'s trainer keywords over their defaults, each checked (``lr`` by
+        :meth:`make_optimizer`)."""
+        options = {"lr": 1e-3, "optimizer": None, "max_steps": None, "early_stopping": None,
+                   "fused": True}  # fmt: skip
+        unknown = set(trainer) - set(options)
+        if unknown:
+            raise TypeError(f"fit got {sorted(unknown)}; a trainer takes {', '.join(options)}")
+        o = {**options, **trainer}
+        if o["optimizer"] is not None:
+            if not isinstance(o["optimizer"], torch.optim.Optimizer):
+                raise TypeError(f"optimizer must be a torch.optim.Optimizer of this ensemble's "
+                                f"parameters, got {type(o['optimizer']).__name__}")  # fmt: skip
+            held = {id(p) for group in o["optimizer"].param_groups for p in group["params"]}
+            if not all(id(p) in held for p in self.parameters()):  # it would train nothing
+                raise ValueError("optimizer does not hold this ensemble's parameters (give "
+                                 "ens.make_optimizer(lr))")  # fmt: skip
+        if not isinstance(o["early_stopping"], EarlyStopping | None):
+            raise TypeError(f"early_stopping must be an EarlyStopping or None, got "
+                            f"{o['early_stopping']!r}")  # fmt: skip
+        check_flag(o["fused"], "fused")
+        return o
+
+    def _fit_data(self, X, Y, validation):
+        """:meth:`fit`'s data as tensors (NumPy arrays too), finite, the validation a pair;
+        shapes are the trainer's to check."""
+        X, Y = self.as_input(X, "X"), self.as_input(Y, "Y")
+        if validation is not None:
+            if not isinstance(validation, tuple | list) or len(validation) != 2:
+                size = f" of {len(validation)}" if isinstance(validation, tuple | list) else ""
+                raise ValueError(f"validation must be a pair (X_val, Y_val), got "
+                                 f"{type(validation).__name__}{size}")  # fmt: skip
+            validation = (self.as_input(validation[0], "validation X"),
+                          self.as_input(validation[1], "validation Y"))  # fmt: skip
+        for name, t in (("X", X), ("Y", Y), *zip(("validation X", "validation Y"),
+                                                 validation or (), strict=False)):  # fmt: skip
+            if t.is_floating_point() and not torch.isfinite(t).all():
+                raise ValueError(f"{name} holds non-finite values (NaN or inf); the ensemble "
+                                 "fits finite data only")  # fmt: skip
+        return X, Y, validation
 
     def member_mse(
         self, X: torch.Tensor, Y: torch.Tensor, chunk: int = 8192, keep_predictions: bool = False
